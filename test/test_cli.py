@@ -47,7 +47,7 @@ def test_bad_input_exit_2(synthetic_bag, tmp_path):
     one_error_line(roadcalc("compare", synthetic_bag, tmp_path / "nope"), "nope", "does not exist")
     (tmp_path / "empty").mkdir()
     one_error_line(roadcalc("compare", tmp_path / "empty", synthetic_bag), "empty", "metadata")
-    one_error_line(roadcalc("replay", synthetic_bag, "-o", synthetic_bag), "exists")
+    one_error_line(roadcalc("replay", synthetic_bag, "-o", synthetic_bag), "is the input")
     assert roadcalc("frobnicate").returncode == 2  # argparse: unknown subcommand
 
 

@@ -156,7 +156,7 @@ def test_bad_input_exit_2(tmp_path, flat_bag, capsys):
     notbag = tmp_path / "notes"
     notbag.mkdir()
     (notbag / "notes.txt").write_text("keep me")
-    one_error_line(err("-o", notbag, "--overwrite"), "not a bag directory")
+    one_error_line(err("-o", notbag, "--overwrite"), "not a bag", "not replaced")
     assert (notbag / "notes.txt").read_text() == "keep me"
     assert not out.exists()
     with pytest.raises(SystemExit) as ex:                  # --help shows the road grammar

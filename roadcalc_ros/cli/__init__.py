@@ -31,22 +31,57 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM in an offline command (``timeout``, systemd, docker): unwinds like Ctrl-C, so
+    temporaries are removed and nothing half-written is left; exit status 143."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None) -> int:
+    import signal
+
     args = build_parser().parse_args(argv)
+    # the node commands (run, replay) handle SIGINT/SIGTERM themselves (nodes.entry.StopSignals)
+    if threading_main():
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return args.func(args)
+        status = args.func(args)
     except user_errors() as exc:
         print(f"{PROG} {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        status = 2
+    except Terminated:
+        print(f"{PROG} {args.command}: terminated (SIGTERM); nothing written", file=sys.stderr)
+        status = 143
     except KeyboardInterrupt:
         print(f"{PROG} {args.command}: interrupted", file=sys.stderr)
-        return 130
+        status = 130
     except BrokenPipeError:  # e.g. `roadcalc compare ... | head`: the reader went away
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+        status = 0
+    except OSError as exc:   # disk full, read-only file system, I/O error: a failed run
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"{PROG} {args.command}: error: {exc.strerror or exc}{where} (nothing written)",
+              file=sys.stderr)
+        status = 1
+    finally:
+        if threading_main():
+            signal.signal(signal.SIGTERM, old_term)
+    if argv is None and args.command in ("run", "replay"):
+        # rclpy/pybind11 objects destroyed by the interpreter's teardown can raise after an
+        # interrupt: the outputs are final, so leave without it
+        from roadcalc_ros.nodes.entry import exit_hard
+        exit_hard(status)
+    return status
 
+
+def threading_main() -> bool:
+    import threading
+    return threading.current_thread() is threading.main_thread()
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -15,8 +15,6 @@ complete: an interrupted run leaves no half-written output.
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
@@ -40,22 +38,6 @@ def register(sub) -> None:
                    help="driver target speed [km/h] (default: from the bag's /truth/info)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     p.set_defaults(func=run)
-
-
-def _tmp_dir(out: Path) -> Path:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-
-
-def _move_into_place(tmp_bag: Path, out: Path, overwrite: bool) -> None:
-    """Replace ``out`` by the finished bag (only bag directories are replaced)."""
-    if out.exists():
-        if not overwrite:
-            raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
-        if not out.is_dir() or any(p.is_dir() for p in out.iterdir()):
-            raise UsageError(f"{out}: exists and is not a bag directory; not replaced")
-        shutil.rmtree(out)
-    tmp_bag.rename(out)      # written as <tmp>/<out.name>: file names match the directory
 
 
 def write_meta(writer, t0: float, meta: dict) -> None:
@@ -89,9 +71,9 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
     from roadcalc_ros.io.inputs import load_two_step_config, reference_from_truth
     from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics, read_truth, write_truth
 
-    out = Path(output)
-    if out.exists() and not overwrite:
-        raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
+    from roadcalc_ros.io.outputs import AtomicOutput, check_output, config_inputs
+
+    out = check_output(output, [bag, *config_inputs(vehicle, surrogate)], overwrite=overwrite)
     if speed_kmh is not None and not (np.isfinite(speed_kmh) and speed_kmh >= 0):
         raise UsageError(f"--speed must be a finite number >= 0 [km/h], got {speed_kmh}")
     wall0 = time.perf_counter()
@@ -119,19 +101,15 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
             "target_speed": res.target_speed, "step1_skipped": res.step1_skipped,
             "x0": None if res.x0 is None else [float(v) for v in res.x0],
             "input": str(bag)}
-    tmp = _tmp_dir(out)
-    try:
-        tmp_bag = tmp / out.name
-        with BagWriter(tmp_bag) as wr:
+    with AtomicOutput(out, overwrite=overwrite) as dest:
+        with BagWriter(dest.path) as wr:
             wr.write_wrenches(drive.t, W)
             wr.write_states(drive.t, res.pos, res.vel, res.acc)
             wr.write_profiles(drive.t, res.u)
             if truth is not None:
                 write_truth(wr, truth[0], truth[1])
             write_meta(wr, float(drive.t[0]), meta)
-        _move_into_place(tmp_bag, out, overwrite)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        dest.commit()
     wall = time.perf_counter() - wall0
     return {"samples": drive.n, "duration": drive.n * drive.sample_period, "wall": wall,
             "step1_skipped": res.step1_skipped, "output": str(out),

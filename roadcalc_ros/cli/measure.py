@@ -25,10 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -40,7 +37,6 @@ DEFAULT_ROAD = "iso8608:C"
 DEFAULT_SUBSTEPS = 4
 #: default anti-alias corner as a fraction of ``--rate``
 DEFAULT_ANTIALIAS_FRACTION = 0.15
-_BAG_SUFFIXES = {".yaml", ".mcap", ".db3", ".zstd"}
 
 
 class _HelpFormatter(argparse.HelpFormatter):
@@ -163,12 +159,10 @@ def _check_args(args):
     if args.duration * args.rate < 1.0:
         raise UsageError(f"--duration {args.duration:g} s at --rate {args.rate:g} Hz gives fewer "
                          "than 2 samples")
-    out = Path(args.output)
-    if out.exists() or out.is_symlink():
-        if not args.overwrite:
-            raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
-        if not out.is_dir() or not all(p.is_file() and p.suffix in _BAG_SUFFIXES for p in out.iterdir()):
-            raise UsageError(f"{out}: exists and is not a bag directory; refusing to overwrite it")
+    from roadcalc_ros.io.outputs import check_output, config_inputs
+
+    out = check_output(args.output, config_inputs(args.vehicle, None, args.tire),
+                       overwrite=args.overwrite)
     if not out.absolute().parent.is_dir():
         raise UsageError(f"{out}: parent directory {out.parent} does not exist")
     return out
@@ -245,21 +239,13 @@ def write_measurement_bag(out, result, truth, *, overwrite=False):
     from roadcalc_ros.io.bags import BagWriter
     from roadcalc_ros.io.truth import write_truth
 
-    out = Path(out)
-    parent = out.parent if str(out.parent) else Path(".")
-    tmp_root = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
-    try:
-        tmp = tmp_root / out.name          # same directory name: the MCAP file is named after it
-        with BagWriter(tmp) as writer:
+    from roadcalc_ros.io.outputs import AtomicOutput
+
+    with AtomicOutput(out, overwrite=overwrite) as dest:
+        with BagWriter(dest.path) as writer:
             writer.write_wrenches(result.t, result.wrench)
             counts = {**writer.message_counts(), **write_truth(writer, result.t, truth)}
-        if out.exists() or out.is_symlink():
-            if not overwrite:
-                raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    finally:
-        shutil.rmtree(tmp_root, ignore_errors=True)
+        dest.commit()
     return counts
 
 

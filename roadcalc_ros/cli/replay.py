@@ -30,9 +30,9 @@ def run(args) -> int:
     from roadcalc_ros.nodes.recorder import RecorderNode, default_topics
     from roadcalc_ros.nodes.replay import ReplayNode
 
-    out = Path(args.output)
-    if out.exists() and not args.overwrite:
-        raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
+    from roadcalc_ros.io.outputs import check_output, config_inputs  # noqa: F401
+
+    out = check_output(args.output, [args.bag], overwrite=args.overwrite)
     ns = f"/roadcalc_{os.getpid()}"  # private namespace: concurrent runs cannot cross-talk
     replay_params = [Parameter("bag", value=str(args.bag)), Parameter("window", value=args.window),
                      Parameter("rate", value=args.rate), Parameter("start_offset", value=args.start_offset),

@@ -3,6 +3,7 @@ recorder), writing the same output bag as ``roadcalc invert``."""
 from __future__ import annotations
 
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -18,6 +19,8 @@ def register(sub) -> None:
     p.add_argument("--surrogate", default="", help="tire-surrogate YAML (default: shipped)")
     p.add_argument("--window", type=int, default=50, help="samples per window (default 50)")
     p.add_argument("--rate", type=float, default=0.0, help="1.0 real time, 0 burst (default)")
+    p.add_argument("--speed", type=float, default=None, metavar="KMH",
+                   help="driver target speed [km/h] (default: from the bag's /truth/info)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     p.add_argument("-v", "--verbose", action="store_true", help="show the nodes' log lines")
     p.add_argument("--no-check", action="store_true",
@@ -25,24 +28,64 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def preflight(args):
+    """Every check of ``roadcalc run`` before any node starts (a set-up error leaves nothing at
+    ``-o``): options, output path, the drive, vehicle and surrogate YAML, the step-1 reference,
+    the sample rate. Returns the drive."""
+    import math
+
+    from roadcalc_ros.io.bags import read_drive
+    from roadcalc_ros.io.inputs import load_two_step_config
+    from roadcalc_ros.io.outputs import check_output, config_inputs
+
+    if args.window < 1:
+        raise UsageError(f"--window must be >= 1, got {args.window}")
+    if not (math.isfinite(args.rate) and args.rate >= 0):
+        raise UsageError(f"--rate must be a finite number >= 0 (1.0 real time, 0 burst), got "
+                         f"{args.rate:g}")
+    speed = getattr(args, "speed", None)
+    if speed is not None and not (math.isfinite(speed) and speed > 0):
+        raise UsageError(f"--speed must be a finite number > 0 [km/h], got {speed:g}")
+    check_output(args.output, [args.bag, *config_inputs(args.vehicle, args.surrogate or None)],
+                 overwrite=args.overwrite)
+    drive = read_drive(args.bag)
+    if drive.n < 8:
+        raise UsageError(f"{args.bag}: {drive.n} samples, the inversion needs at least 8")
+    cfg = load_two_step_config(args.vehicle, args.surrogate or None,
+                               target_speed=None if speed is None else speed / 3.6)
+    from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics
+
+    if CHASSIS_TOPIC not in bag_topics(args.bag) and cfg.target_speed is None:
+        raise UsageError(f"{args.bag}: no /truth topics (chassis motion unknown) and no --speed: "
+                         f"give the driver's target speed")
+    check_rate = getattr(_stability(), "check_step1_rate", None)
+    if check_rate is not None:
+        check_rate(cfg, 1.0 / drive.sample_period, where=str(args.bag))
+    return drive
+
+
+def _stability():
+    try:
+        from roadcalc_ros.core.numerics import stability
+    except ImportError:
+        return None
+    return stability
+
+
 def run(args) -> int:
     import rclpy
 
-    from roadcalc_ros.io.bags import read_drive
     from roadcalc_ros.nodes.entry import build_suite, run_nodes
 
     out = Path(args.output)
-    if out.exists() and not args.overwrite:
-        raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
-    if args.window < 1:
-        raise UsageError(f"--window must be >= 1, got {args.window}")
-    drive = read_drive(args.bag)          # bad input fails here, before any node starts
+    drive = preflight(args)           # bad input fails here, before any node starts
     nodes = []
 
     def build(context):
         nodes[:] = build_suite(context, bag=str(args.bag), output=str(out), window=args.window,
                                rate=args.rate, vehicle=args.vehicle, surrogate=args.surrogate,
-                               overwrite=args.overwrite, namespace=f"/roadcalc_{os.getpid()}")
+                               overwrite=args.overwrite, namespace=f"/roadcalc_{os.getpid()}",
+                               target_speed=0.0 if args.speed is None else args.speed / 3.6)
         return nodes
 
     context = rclpy.Context()
@@ -51,11 +94,14 @@ def run(args) -> int:
                context=context)
     t0 = time.perf_counter()
     try:
-        status = run_nodes(build, prog=f"{PROG} run", context=context)
+        status = run_nodes(build, prog=f"{PROG} run", context=context, fail_fast=True)
     finally:
         rclpy.try_shutdown(context=context)
     wall = time.perf_counter() - t0
     if status != 0:
+        rec = nodes[0] if nodes else None
+        if rec is not None and rec.done.done():
+            print(f"{PROG} run: {rec.done.result()[1]}", file=sys.stderr)
         return status
     sim = drive.n * drive.sample_period
     rec = nodes[0]

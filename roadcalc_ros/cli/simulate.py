@@ -22,7 +22,6 @@ times, written into a temporary directory and moved into place when complete.
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from pathlib import Path
 
@@ -52,7 +51,7 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     """
     import numpy as np
 
-    from roadcalc_ros.cli.invert import _move_into_place, _tmp_dir, read_meta
+    from roadcalc_ros.cli.invert import read_meta
     from roadcalc_ros.core.coupled import (_spindle_pos_vel, simulate_coupled, surrogate_start,
                                            variant_initial_state)
     from roadcalc_ros.core.twostep import TwoStepConfig, initial_state, make_guide
@@ -61,9 +60,11 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     from roadcalc_ros.io.config import load_surrogate, load_vehicle
     from roadcalc_ros.io.inputs import load_reference
 
-    out = None if output is None else Path(output)
-    if out is not None and out.exists() and not overwrite:
-        raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
+    from roadcalc_ros.io.outputs import AtomicOutput, check_output, config_inputs
+
+    out = None if output is None else check_output(
+        output, [profile_bag, reference_bag, *config_inputs(vehicle, surrogate)],
+        overwrite=overwrite)
     wall0 = time.perf_counter()
     drive = read_drive(profile_bag, require_wrench=False)
     if drive.profiles is None:
@@ -150,15 +151,11 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
             qb0, vb0 = surrogate_start(params, qr0, vr0, np.zeros((4, 6)), u0=u[:, 0])
     res = simulate_coupled(model, params, drive.t, u, x0, qb0, vb0, guide=guide, substeps=1)
     if out is not None:
-        tmp = _tmp_dir(out)
-        try:
-            tmp_bag = tmp / out.name
-            with BagWriter(tmp_bag) as wr:
+        with AtomicOutput(out, overwrite=overwrite) as dest:
+            with BagWriter(dest.path) as wr:
                 wr.write_wrenches(drive.t, res.wrench)
                 wr.write_states(drive.t, res.pos, res.vel, res.acc)
-            _move_into_place(tmp_bag, out, overwrite)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+            dest.commit()
     return {"t": drive.t, "wrench": res.wrench, "pos": res.pos, "vel": res.vel, "acc": res.acc,
             "wall": time.perf_counter() - wall0, "same_vehicle": same, "guided": guide is not None,
             "samples": drive.n, "duration": drive.n * drive.sample_period,

@@ -49,6 +49,8 @@ def register(sub) -> None:
                    help="linear surrogate YAML (default config/surrogate.yaml)")
     p.add_argument("--surrogate-nl", default=None, metavar="FILE",
                    help="nonlinear surrogate YAML (default config/surrogate_nl.yaml)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing output directory (one a study wrote)")
     p.set_defaults(func=run)
 
 
@@ -120,8 +122,11 @@ def write_study(result, out_dir) -> list:
     from roadcalc_ros.core.figures import study_figures
     from roadcalc_ros.core.study import metrics_json, report_markdown
 
+    from roadcalc_ros.io.outputs import MARKER
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    (out / MARKER).write_text("roadcalc study\n")   # a roadcalc output: --overwrite may replace it
     figs = study_figures(result, out)
     (out / "report.md").write_text(report_markdown(result, figs))
     with open(out / "metrics.json", "w") as fh:
@@ -137,6 +142,16 @@ def run(args) -> int:
         raise UsageError(f"--duration: must be > 0, got {args.duration}")
     if args.substeps < 1:
         raise UsageError(f"--substeps: must be >= 1, got {args.substeps}")
+    from roadcalc_ros.io.outputs import AtomicOutput, check_output, config_inputs
+    from roadcalc_ros.io.resources import bags_dir
+
+    folder = None
+    if not args.measure:
+        folder = Path(args.bags) if args.bags else bags_dir()
+        if not folder.is_dir():
+            raise UsageError(f"{folder}: no such directory (give --bags DIR or --measure)")
+    out = check_output(args.output, [folder, *config_inputs(None, args.surrogate, args.surrogate_nl)],
+                       overwrite=args.overwrite)
     t_start = time.perf_counter()
     vehicles = {v: load_vehicle(v) for v in VEHICLES}
     lin = load_surrogate(args.surrogate)
@@ -149,9 +164,6 @@ def run(args) -> int:
     if args.measure:
         drives = _measure(vehicles, args.duration or 10.0)
     else:
-        folder = Path(args.bags) if args.bags else Path(__file__).resolve().parents[2] / "bags"
-        if not folder.is_dir():
-            raise UsageError(f"{folder}: no such directory (give --bags DIR or --measure)")
         drives = {}
         for v in VEHICLES:
             p = _find_bag(folder, v)
@@ -159,6 +171,8 @@ def run(args) -> int:
             drives[v] = drive_from_bag(p, v, args.duration)
     result = run_study(drives, vehicles, {"linear": lin, "nonlinear": nl}, skip=args.skip,
                        k=args.k, coupled_substeps=args.substeps, align=args.align, progress=_say)
-    names = write_study(result, args.output)
+    with AtomicOutput(out, overwrite=args.overwrite) as dest:
+        names = write_study(result, dest.path)
+        dest.commit()
     _say(f"wrote {', '.join(names)} to {args.output} ({time.perf_counter() - t_start:.0f} s)")
     return 0

@@ -126,6 +126,12 @@ def load_vehicle(name_or_path: str, _seen: tuple[Path, ...] = ()) -> dict[str, A
             base_ref = str(path.parent / f"{base}.yaml")
         data = merge(load_vehicle(base_ref, (*_seen, path)), data)
     data["name"] = own_name
+    if not _seen:                       # the merged vehicle: validated here, errors name the file
+        from roadcalc_ros.core.vehicle_params import VehicleParams
+        try:
+            VehicleParams.from_dict(data)
+        except ValueError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
     return data
 
 

@@ -20,9 +20,15 @@ __all__ = ["load_two_step_config", "load_reference", "reference_from_truth"]
 def load_two_step_config(vehicle: str = "ref", surrogate: str | None = None, *,
                          target_speed: float | None = None) -> TwoStepConfig:
     """TwoStepConfig from a vehicle (name or YAML path) and a surrogate YAML (None: shipped)."""
+    from roadcalc_ros.io.config import ConfigError
+
     veh = load_vehicle(vehicle)
-    return TwoStepConfig(vehicle=veh, surrogate=load_surrogate(surrogate), target_speed=target_speed,
-                         vehicle_name=str(veh.get("name", vehicle)))
+    sur = load_surrogate(surrogate)
+    try:          # the surrogate block is validated here (nodes too: at start-up), file named
+        return TwoStepConfig(vehicle=veh, surrogate=sur, target_speed=target_speed,
+                             vehicle_name=str(veh.get("name", vehicle)))
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ConfigError(f"{sur.get('_source', surrogate)}: {exc}") from None
 
 
 def load_reference(path: str | Path) -> Step1Reference | None:

@@ -3,10 +3,12 @@
 Each executable builds its node(s) from ``--ros-args`` parameters, spins until every node's
 ``done`` future is set (replay: final window sent; recorder: bag finalised), and exits 0, or 1
 when a node reports a failure, or 2 with one line on stderr for bad parameters or input.
-SIGINT/SIGTERM shut the context down; recorders finalise their bags on the way out.
+SIGINT/SIGTERM stop the spin loop (:class:`StopSignals`); recorders finalise their bags on the way out.
 """
 from __future__ import annotations
 
+import os
+import signal
 import sys
 import time
 from typing import Callable, Sequence
@@ -25,9 +27,64 @@ USER_ERRORS = (ValueError, OSError, ParameterException, InvalidParameterTypeExce
                InvalidParameterValueException, ParameterUninitializedException)
 
 
+class StopSignals:
+    """SIGINT/SIGTERM as a flag for the spin loop (installed for the duration of a run).
+
+    rclpy installs its own handlers only for the default context; with a private context SIGINT
+    would raise KeyboardInterrupt anywhere (inside rclpy's C++ calls too: a pybind11 traceback)
+    and SIGTERM would kill the process before the recorder finalises. These handlers only record
+    the signal: the loop stops, the nodes are closed (the recorder finalises and marks the bag
+    partial) and the exit status is 128 + signal (130, 143). They never raise, since an exception
+    raised in a handler that runs inside a weakref callback or ``__del__`` is swallowed. A second
+    signal while finishing exits at once (the recording's temporary is kept for ``repair``).
+    """
+
+    def __init__(self, prog: str):
+        self.prog = prog
+        self.signum: int | None = None
+        self._old = {}
+
+    def __enter__(self):
+        import threading
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        if self.signum is not None:
+            os.write(2, f"{self.prog}: second signal, exiting without finalising\n".encode())
+            os._exit(128 + signum)
+        self.signum = signum
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
+
+    @property
+    def status(self) -> int | None:
+        return None if self.signum is None else 128 + self.signum
+
+
+def node_failure(nodes) -> str | None:
+    """The first failure a node reported (attribute ``failure``: the drive cannot go on)."""
+    for n in nodes:
+        text = getattr(n, "failure", None)
+        if text:
+            return f"{n.get_name()}: {text}"
+    return None
+
+
 def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] | None = None,
-              context=None, timeout: float | None = None) -> int:
-    """Create the nodes with ``build(context=...)``, spin them, tidy up; return the exit status."""
+              context=None, timeout: float | None = None, fail_fast: bool = False) -> int:
+    """Create the nodes with ``build(context=...)``, spin them, tidy up; return the exit status.
+
+    0 when every node with a ``done`` future finished well, 1 when one failed (``fail_fast``:
+    also as soon as any node sets ``failure`` or a callback raises: the nodes are closed at
+    once, a recorder marks its bag partial with the reason), 2 for bad parameters or input,
+    130 / 143 after SIGINT / SIGTERM.
+    """
     argv = list(sys.argv if argv is None else argv)
     own_context = context is None
     if own_context:
@@ -41,71 +98,144 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
             return 2
     nodes: list = []
     status = 0
+    reason = None
     executor = None
-    try:
+    with StopSignals(prog) as stop:
         try:
-            nodes = list(build(context=context))
-        except USER_ERRORS as exc:
-            print(f"{prog}: error: {exc}", file=sys.stderr)
-            return 2
-        executor = SingleThreadedExecutor(context=context)
-        for n in nodes:
-            executor.add_node(n)
-        # nodes with a `done` future finish (replay, recorder); the others (vehicle, inversion,
-        # batcher) serve one drive after another until shut down
-        futures = [n.done for n in nodes if getattr(n, "done", None) is not None]
-        t_end = None if timeout is None else time.monotonic() + timeout
-        while context.ok() and not (futures and all(f.done() for f in futures)):
-            executor.spin_once(timeout_sec=0.1)
-            if t_end is not None and time.monotonic() > t_end:
-                print(f"{prog}: error: not finished after {timeout} s", file=sys.stderr)
-                status = 1
-                break
-        if not context.ok():  # shut down from outside (SIGINT/SIGTERM through rclpy's handler)
-            status = 130
-        for f in futures:
-            if f.done() and not f.result()[0]:
-                status = status or 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        status = 130
-    finally:
-        for n in nodes:
-            close = getattr(n, "close", None)
-            if close is not None:
+            try:
+                nodes = list(build(context=context))
+            except USER_ERRORS as exc:
+                print(f"{prog}: error: {exc}", file=sys.stderr)
+                return 2
+            executor = SingleThreadedExecutor(context=context)
+            for n in nodes:
+                executor.add_node(n)
+            # nodes with a `done` future finish (replay, recorder); the others (vehicle,
+            # inversion, batcher) serve one drive after another until shut down
+            futures = [n.done for n in nodes if getattr(n, "done", None) is not None]
+            t_end = None if timeout is None else time.monotonic() + timeout
+            while context.ok() and stop.signum is None and not (futures and all(f.done() for f in futures)):
                 try:
-                    close("interrupted before the end of the drive" if status == 130 else None)
-                except Exception as exc:  # finalising must not hide the original status
-                    print(f"{prog}: error while finalising {n.get_name()}: {exc}", file=sys.stderr)
+                    executor.spin_once(timeout_sec=0.1)
+                except (KeyboardInterrupt, ExternalShutdownException):
+                    raise
+                except Exception as exc:
+                    if not fail_fast:
+                        raise
+                    reason = f"{type(exc).__name__}: {exc}"
+                if fail_fast and reason is None:
+                    reason = node_failure(nodes)
+                if reason is not None:
+                    print(f"{prog}: error: a node failed: {reason}", file=sys.stderr)
+                    status = 1
+                    break
+                if t_end is not None and time.monotonic() > t_end:
+                    print(f"{prog}: error: not finished after {timeout} s", file=sys.stderr)
+                    status = 1
+                    break
+            if stop.status is not None:
+                status = stop.status
+            elif not context.ok() and not status:  # shut down from outside
+                status = 130
+            for f in futures:
+                if f.done() and not f.result()[0]:
                     status = status or 1
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        for n in nodes:
-            n.destroy_node()
-        if own_context:
-            rclpy.try_shutdown(context=context)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            status = stop.status or 130
+        finally:
+            why = None
+            if status in (130, 143):
+                why = ("interrupted before the end of the drive (SIG"
+                       + ("TERM" if status == 143 else "INT") + ")")
+            elif reason is not None:
+                why = f"a node failed: {reason}"
+            for n in nodes:
+                close = getattr(n, "close", None)
+                if close is not None:
+                    try:
+                        close(why)
+                    except Exception as exc:  # finalising must not hide the original status
+                        print(f"{prog}: error while finalising {n.get_name()}: {exc}", file=sys.stderr)
+                        status = status or 1
+            if stop.status is not None and status not in (130, 143):
+                status = stop.status
+            _teardown(executor, nodes, context if own_context else None, prog)
     return status
 
 
+def _teardown(executor, nodes, context, prog, limit: float = 20.0) -> None:
+    """Executor, nodes and (own) context down; a watchdog ends the process if rclpy hangs here
+    (the outputs are final by now)."""
+    import threading
+
+    done = threading.Event()
+
+    def watchdog():
+        if not done.wait(limit):
+            os.write(2, f"{prog}: rclpy teardown hung for {limit:g} s; exiting\n".encode())
+            os._exit(1)
+
+    threading.Thread(target=watchdog, daemon=True).start()
+    try:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        for n in nodes:
+            try:
+                n.destroy_node()
+            except Exception:
+                pass
+        if context is not None:
+            rclpy.try_shutdown(context=context)
+    finally:
+        done.set()
+
+
+def exit_hard(status: int) -> None:
+    """Flush and leave without the interpreter's teardown (rclpy/pybind11 objects destroyed at
+    exit can raise after an interrupt); used by the executables and ``roadcalc run/replay``."""
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(status)
+
+
+def _main(fn):
+    def wrapped(argv=None) -> int:
+        status = fn(argv)
+        if argv is None:            # an executable: leave without interpreter teardown
+            exit_hard(status)
+        return status
+    wrapped.__name__ = fn.__name__
+    wrapped.__doc__ = fn.__doc__
+    return wrapped
+
+
+@_main
 def replay_node(argv=None) -> int:
     from roadcalc_ros.nodes.replay import ReplayNode
     return run_nodes(lambda context: [ReplayNode(context=context)], prog="replay_node", argv=argv)
 
 
+@_main
 def recorder_node(argv=None) -> int:
     from roadcalc_ros.nodes.recorder import RecorderNode
     return run_nodes(lambda context: [RecorderNode(context=context)], prog="recorder_node", argv=argv)
 
 
+@_main
 def vehicle_node(argv=None) -> int:
     from roadcalc_ros.nodes.vehicle import VehicleNode
     return run_nodes(lambda context: [VehicleNode(context=context)], prog="vehicle_node", argv=argv)
 
 
+@_main
 def inversion_node(argv=None) -> int:
     from roadcalc_ros.nodes.inversion import InversionNode
     return run_nodes(lambda context: [InversionNode(context=context)], prog="inversion_node", argv=argv)
 
 
+@_main
 def batcher_node(argv=None) -> int:
     from roadcalc_ros.nodes.batcher import BatcherNode
     return run_nodes(lambda context: [BatcherNode(context=context)], prog="batcher_node", argv=argv)
@@ -114,7 +244,8 @@ def batcher_node(argv=None) -> int:
 def build_suite(context, *, bag: str, output: str, namespace: str = "", window: int = 50,
                 rate: float = 0.0, vehicle: str = "ref", surrogate: str = "",
                 reference_bag: str | None = None, overwrite: bool = False,
-                start_offset: float = 0.0, duration: float = 0.0) -> list:
+                start_offset: float = 0.0, duration: float = 0.0,
+                target_speed: float = 0.0) -> list:
     """The node suite in one process: replay -> vehicle -> four inversions -> recorder.
 
     The recorder writes what ``roadcalc invert`` writes (wrench, state and profile topics). In
@@ -127,13 +258,17 @@ def build_suite(context, *, bag: str, output: str, namespace: str = "", window: 
     from roadcalc_ros.nodes.replay import ReplayNode
     from roadcalc_ros.nodes.vehicle import VehicleNode
 
+    from roadcalc_ros.io.outputs import check_output
+
+    check_output(output, [bag, reference_bag], overwrite=overwrite, option="output")
     kw = dict(context=context, namespace=namespace)
     common = [P("vehicle", value=vehicle), P("surrogate", value=surrogate)]
     nodes = [RecorderNode(**kw, parameter_overrides=[
         P("output", value=str(output)), P("overwrite", value=overwrite),
         P("topics", value=default_topics(("wrench", "state", "profile")))])]
     nodes.append(VehicleNode(**kw, parameter_overrides=common + [
-        P("reference_bag", value=str(bag if reference_bag is None else reference_bag))]))
+        P("reference_bag", value=str(bag if reference_bag is None else reference_bag)),
+        P("target_speed", value=float(target_speed))]))
     nodes += [InversionNode(**kw, wheel=w, parameter_overrides=common) for w in ("fl", "fr", "rl", "rr")]
     nodes.append(ReplayNode(**kw, parameter_overrides=[
         P("bag", value=str(bag)), P("window", value=int(window)), P("rate", value=float(rate)),
@@ -142,6 +277,7 @@ def build_suite(context, *, bag: str, output: str, namespace: str = "", window: 
     return nodes
 
 
+@_main
 def pipeline(argv=None) -> int:
     """``pipeline``: the composed suite; parameters ``bag``, ``output`` (+ window, rate, vehicle,
     surrogate, overwrite, start_offset, duration) from ``--ros-args -p name:=value``."""
@@ -163,4 +299,4 @@ def pipeline(argv=None) -> int:
                              "(--ros-args -p bag:=DRIVE -p output:=OUT)")
         return build_suite(context, **kw)
 
-    return run_nodes(build, prog="pipeline", argv=argv)
+    return run_nodes(build, prog="pipeline", argv=argv, fail_fast=True)

@@ -64,6 +64,7 @@ class InversionNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.progress = ProgressReporter(self, bool(g("report_progress")))
         self.problems: list[str] = []
+        self.failure: str | None = None    # a drive that could not go on (roadcalc run ends)
         self.inputs = JoinedInputs(self.topics, {k: w for k in self.topics}, report=self._problem,
                                    on_gap=lambda: self._end_drive(final=False), what="the inversion")
         self.aligner = self.inputs.aligner
@@ -110,8 +111,9 @@ class InversionNode(Node):
             try:
                 out = self.inverter.push(st["position"], st["velocity"], st["acceleration"], wr["wrench"])
             except ValueError as exc:
-                self._problem(f"inversion failed at samples {first}..{first + wr['wrench'].shape[0] - 1}: "
-                              f"{exc}; restarting")
+                self.failure = (f"inversion failed at samples {first}..{first + wr['wrench'].shape[0] - 1}: "
+                                f"{exc}")
+                self._problem(f"{self.failure}; restarting")
                 self._new_drive()
                 return
             self.solve_times.append(time.perf_counter() - t0)

@@ -7,8 +7,16 @@ Topic mapping (DESIGN.md, Bags), whatever namespace the window topic has:
 stamp + i * sample_period. The bag is finalised when every stream has delivered its ``final``
 window, and on shutdown (SIGINT/SIGTERM) with everything received so far; a bag that misses
 samples (gap, interrupted run, a stream that never finished) is marked partial with the reason.
+
+The bag is opened at the first window, written under a locked hidden temporary beside ``output``
+(:class:`roadcalc_ros.io.outputs.AtomicOutput`) and renamed into place when finalised: a killed
+recorder leaves nothing at ``output`` and its temporary for ``roadcalc repair``. A stream whose
+publisher disappears before its final window is reported at once; after ``stall_timeout`` seconds
+without any window the bag is finalised, marked partial, and the node fails (exit 1).
 """
 from __future__ import annotations
+
+import time
 
 import numpy as np
 from rclpy.node import Node
@@ -62,6 +70,9 @@ class RecorderNode(Node):
                                           "delivered its final window"))
         p("report_progress", True, describe("publish progress on replay/progress (credit flow "
                                             "control of a burst replay with pace > 0)"))
+        p("stall_timeout", 30.0, describe("finalise the bag (partial) and fail when no window "
+                                          "arrived for this long after the first one; 0 = wait "
+                                          "forever", unit="s", lo=0.0))
         self.add_on_set_parameters_callback(reject_changes(["output", "topics", "overwrite"]))
         output = self.get_parameter("output").value
         if not output:
@@ -70,8 +81,15 @@ class RecorderNode(Node):
         if not topics:
             raise ValueError("recorder_node: parameter 'topics' is empty")
         self.exit_on_final = bool(self.get_parameter("exit_on_final").value)
+        from roadcalc_ros.io.outputs import check_output
+
         self.output = output
-        self.writer = BagWriter(output, overwrite=bool(self.get_parameter("overwrite").value))
+        self.overwrite = bool(self.get_parameter("overwrite").value)
+        check_output(output, (), overwrite=self.overwrite, option="parameter 'output'")
+        self.stall_timeout = float(self.get_parameter("stall_timeout").value)
+        self.dest = None           # AtomicOutput, opened at the first window
+        self.writer = None
+        self.last_window = None    # monotonic time of the last window
         self.streams: dict[str, dict] = {}
         self.subs = []
         for topic in topics:
@@ -84,7 +102,33 @@ class RecorderNode(Node):
         self.done = Future()
         self.problems: list[str] = []
         self.closed = False
+        self.lost_publishers: set[str] = set()
+        self.watch = self.create_timer(1.0, self._watch)
         self.get_logger().info(f"recording {len(topics)} streams to {output}")
+
+    def _open(self) -> None:
+        from roadcalc_ros.io.outputs import AtomicOutput
+
+        self.dest = AtomicOutput(self.output, overwrite=self.overwrite, recording=True,
+                                 say=lambda line: self.get_logger().warning(line))
+        self.writer = BagWriter(self.dest.path)
+
+    def _watch(self) -> None:
+        """Publisher gone before the final window: say so at once; no window for
+        ``stall_timeout``: finalise partial."""
+        if self.closed or self.last_window is None:
+            return
+        for sub, (topic, s) in zip(self.subs, self.streams.items()):
+            if s["windows"] and not s["final"] and topic not in self.lost_publishers \
+                    and sub.get_publisher_count() == 0:
+                self.lost_publishers.add(topic)
+                self._problem(f"{topic}: publisher disappeared after sample "
+                              f"{s['tracker'].expected - 1 if s['tracker'].expected else '?'} "
+                              f"before the final window")
+        idle = time.monotonic() - self.last_window
+        if self.stall_timeout > 0 and idle > self.stall_timeout:
+            self.failure = f"no window for {idle:.0f} s (stall_timeout {self.stall_timeout:g} s)"
+            self.close(self.failure)
 
     def _on_window(self, topic: str, msg) -> None:
         if self.closed:
@@ -101,6 +145,9 @@ class RecorderNode(Node):
             if verdict.kind != "gap":
                 return
         s["tracker"].accept(verdict, win.final)
+        self.last_window = time.monotonic()
+        if self.writer is None:
+            self._open()
         if s["first"] is None:
             s["first"] = win.first_sample
         # per-sample stamps [ns]: the window's exact stamp + i * period
@@ -145,12 +192,18 @@ class RecorderNode(Node):
             reasons.insert(0, reason)
         if unfinished:
             reasons.append("streams without final window: " + ", ".join(unfinished))
-        if reasons:
-            self.writer.mark_partial("; ".join(reasons))
-        self.writer.close()
+        if self.writer is None:            # nothing arrived: nothing written
+            reasons = reasons or ["no window received"]
+        else:
+            if reasons:
+                self.writer.mark_partial("; ".join(reasons))
+            self.writer.close()    # on failure the temporary stays (roadcalc repair)
+            self.dest.commit()
         n = sum(s["samples"] for s in self.streams.values())
         summary = (f"wrote {self.output}: {n} samples in {len(self.streams)} streams"
-                   + (f" (PARTIAL: {'; '.join(reasons)})" if reasons else ""))
+                   + (f" (PARTIAL: {'; '.join(reasons)})" if reasons else "")
+                   if self.writer is not None else
+                   f"{self.output}: not written ({'; '.join(reasons)})")
         self.get_logger().info(summary)
         if not self.done.done():
             self.done.set_result((not reasons, summary))

@@ -60,6 +60,7 @@ class VehicleNode(Node):
                      for w in WHEELS}
         self.progress = ProgressReporter(self, bool(g("report_progress")))
         self.problems: list[str] = []
+        self.failure: str | None = None
         self.inputs = JoinedInputs({w: f"spindle/{w}/wrench_window" for w in WHEELS},
                                    {w: w for w in WHEELS}, report=self._problem,
                                    on_gap=lambda: self._end_drive(final=False), what="step 1")
@@ -80,6 +81,12 @@ class VehicleNode(Node):
         self.problems.append(text)
         self.get_logger().warning(text)
 
+    def _fail(self, text: str) -> None:
+        """A drive that cannot go on (``failure``: ``roadcalc run`` ends at once)."""
+        self.failure = text
+        self.get_logger().error(text)
+        self.problems.append(text)
+
     def _on_window(self, wheel: str, msg) -> None:
         if self.inputs.receive(wheel, msg) is not None:
             self._process()
@@ -99,10 +106,16 @@ class VehicleNode(Node):
                     self.stream = make_step1_stream(self.cfg, self.t_first, self.dt, W[:, 0],
                                                     self.reference)
                 except ValueError as exc:
-                    self._problem(f"step 1 cannot start at sample {first}: {exc}")
+                    self._fail(f"step 1 cannot start at sample {first}: {exc}")
                     self.aligner.reset()
                     return
             out = self.stream.push(W)
+            if not all(np.isfinite(a).all() for a in out[1:]):
+                self._fail(f"step 1 diverged in samples {first}..{first + W.shape[1] - 1} "
+                           f"(non-finite spindle motion); drive abandoned")
+                self.stream = None
+                self.aligner.reset()
+                return
             self.compute_time += time.perf_counter() - t_start
             self._publish(out, final=False)
         if self.aligner.final:

@@ -1,0 +1,120 @@
+"""Issue 14: no command destroys its input; outputs are atomic; resource faults (disk full,
+read-only directory, odd paths) end in one line and leave nothing behind."""
+from __future__ import annotations
+
+import errno
+import hashlib
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from roadcalc_ros.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def tree_digest(path: Path) -> dict:
+    """Every file under ``path`` (or the file itself) -> sha256 of its bytes."""
+    path = Path(path)
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    return {str(p.relative_to(path.parent)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in files}
+
+
+@pytest.fixture
+def inputs(tmp_path, synthetic_bag):
+    """A small drive bag, a vehicle YAML and a bag folder (study), all copies in tmp_path."""
+    bag = tmp_path / "in" / "drive"
+    shutil.copytree(synthetic_bag, bag)
+    veh = tmp_path / "in" / "car.yaml"
+    veh.write_text("base: ref\nname: car\n")
+    return {"bag": bag, "vehicle": veh, "folder": tmp_path / "in"}
+
+
+#: command line of each command that writes; {IN} is its protected input, {OUT} the output
+COMMANDS = {
+    "invert": ["invert", "{IN}", "-o", "{OUT}"],
+    "simulate": ["simulate", "{IN}", "-o", "{OUT}", "--vehicle", "ref"],
+    "run": ["run", "{IN}", "-o", "{OUT}", "--no-check"],
+    "replay": ["replay", "{IN}", "-o", "{OUT}"],
+    "measure": ["measure", "--vehicle", "{IN}", "-o", "{OUT}", "--duration", "0.1"],
+    "invert-vehicle": ["invert", "{BAG}", "--vehicle", "{IN}", "-o", "{OUT}"],
+    "study": ["study", "--bags", "{IN}", "-o", "{OUT}"],
+    "repair": ["repair", "{IN}", "-o", "{OUT}"],
+}
+INPUT_OF = {"measure": "vehicle", "invert-vehicle": "vehicle", "study": "folder"}
+
+
+def _relations(inp: Path, tmp: Path):
+    """Output paths that are, lie inside or contain ``inp`` (directly, via .. and symlinks)."""
+    link = tmp / "link_to_input"
+    if not link.is_symlink():
+        link.symlink_to(inp)
+    return {
+        "equal": inp,
+        "dotdot": inp.parent / "x" / ".." / inp.name,
+        "symlink": link,
+        "inside": (inp / "sub") if inp.is_dir() else (inp.parent / inp.name / "sub"),
+        "containing": inp.parent,
+    }
+
+
+@pytest.mark.parametrize("overwrite", [False, True])
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_no_command_overwrites_or_deletes_its_input(command, overwrite, inputs, tmp_path, capsys):
+    inp = inputs[INPUT_OF.get(command, "bag")]
+    before = tree_digest(inputs["folder"])
+    (tmp_path / "x").mkdir(exist_ok=True)
+    for relation, out in _relations(inp, tmp_path).items():
+        if relation == "inside" and not inp.is_dir():
+            continue
+        argv = [a.format(IN=inp, OUT=out, BAG=inputs["bag"]) for a in COMMANDS[command]]
+        if overwrite:
+            argv.append("--overwrite")
+        status = main(argv)
+        err = capsys.readouterr().err
+        assert status == 2, (command, relation, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in err, (command, relation, err)
+        assert "input" in lines[0], (command, relation, err)
+        assert tree_digest(inputs["folder"]) == before, (command, relation)
+
+
+@pytest.mark.parametrize("command", ["invert", "simulate", "measure", "study", "run"])
+def test_overwrite_replaces_only_what_roadcalc_writes(command, inputs, tmp_path, capsys):
+    """--overwrite on a directory of someone's files (thesis.tex, results.csv): refused, kept."""
+    out = tmp_path / "thesis"
+    out.mkdir()
+    (out / "thesis.tex").write_text("\\documentclass{article}\n")
+    (out / "results.csv").write_text("a,b\n1,2\n")
+    before = tree_digest(out)
+    inp = inputs[INPUT_OF.get(command, "bag")]
+    argv = [a.format(IN=inp, OUT=out, BAG=inputs["bag"]) for a in COMMANDS[command]] + ["--overwrite"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "not replaced" in err and len(err.strip().splitlines()) == 1, err
+    assert tree_digest(out) == before
+
+
+def test_check_output_unit(tmp_path):
+    from roadcalc_ros.io.outputs import OutputError, check_output, replaceable
+
+    bag = tmp_path / "b"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("x")
+    (bag / "b.mcap").write_bytes(b"x")
+    assert replaceable(bag)
+    (bag / "notes.txt").write_text("mine")
+    assert not replaceable(bag)
+    f = tmp_path / "file.txt"
+    f.write_text("x")
+    assert replaceable(f)
+    assert check_output(f, [bag], overwrite=True) == f
+    with pytest.raises(OutputError, match="output exists"):
+        check_output(f, [bag], overwrite=False)
+    with pytest.raises(OutputError, match="contains the input"):
+        check_output(tmp_path, [bag], overwrite=True)
+    # a sibling sharing a name prefix is neither inside nor containing
+    assert check_output(tmp_path / "b2", [bag]) == tmp_path / "b2"
