@@ -142,7 +142,7 @@ def test_late_consumer_gap_is_reported_and_marked(ros_context, ref_bag, tmp_path
     misses (with their indices) and marks the bag partial."""
     ns = uniq("suite_late")
     nodes = build_suite(ros_context, bag=str(ref_bag), output=str(tmp_path / "out"), namespace=ns,
-                        window=20, rate=4.0, duration=1.0)
+                        window=20, rate=1.0, duration=1.0)
     early = nodes.pop(3)  # inversion fr: replaced by one created mid-drive
     assert early.wheel == "fr"
     early.destroy_node()
@@ -151,8 +151,16 @@ def test_late_consumer_gap_is_reported_and_marked(ros_context, ref_bag, tmp_path
         ex.add_node(nd)
     rec = nodes[0]
     assert spin(ex, lambda: rec.streams["road/fl/profile_window"]["samples"] > 200, 60)
+    replay = nodes[-1]
+    ex.remove_node(replay)         # hold the drive until the late node is discovered (load)
     late = InversionNode(context=ros_context, namespace=ns, wheel="fr")  # joins mid-drive
     ex.add_node(late)
+    rec_fr = rec.subs[list(rec.streams).index("road/fr/profile_window")]
+    assert spin(ex, lambda: late.count_publishers(f"{ns}/spindle/fr/wrench_window") > 0
+                and late.count_publishers(f"{ns}/spindle/fr/state_window") > 0
+                and rec_fr.get_publisher_count() > 0
+                and late.count_subscribers(f"{ns}/road/fr/profile_window") > 0, 60)
+    ex.add_node(replay)
     assert spin(ex, lambda: rec.done.done(), 60)
     meta = (tmp_path / "out" / "metadata.yaml").read_text()
     assert "roadcalc_ros.partial" in meta
