@@ -246,12 +246,19 @@ class Drive:
         return np.stack([self.wrench[w] for w in WHEELS])
 
 
+#: appended to read errors of a damaged storage file (roadcalc_ros.io.repair)
+_REPAIR_HINT = "; `roadcalc repair {path}` recovers its complete messages"
+
+
 def _check_bag_dir(path: Path) -> None:
     if not path.exists():
         raise BagError(f"{path}: bag directory does not exist")
     if not path.is_dir():
         raise BagError(f"{path}: not a directory (a rosbag2 bag is a directory with metadata.yaml)")
     if not (path / "metadata.yaml").is_file():
+        if any(path.glob("*.mcap")):
+            raise BagError(f"{path}: metadata.yaml missing (an unfinished recording?); "
+                           f"`roadcalc repair {path}` recovers its messages")
         raise BagError(f"{path}: metadata.yaml missing (not a rosbag2 bag directory)")
 
 
@@ -266,7 +273,8 @@ def _open_reader(path: Path) -> Reader:
         reader = Reader(path)
         reader.open()
     except Exception as err:  # rosbags raises ReaderError, KeyError, struct errors ...
-        raise BagError(f"{path}: cannot open bag (metadata.yaml, {_storage_names(path)}): {err}") from None
+        raise BagError(f"{path}: cannot open bag (metadata.yaml, {_storage_names(path)}): {err}"
+                       f"{_REPAIR_HINT.format(path=path)}") from None
     return reader
 
 
@@ -286,14 +294,15 @@ def _read_raw(reader: Reader, path: Path, topics: Iterable[str]) -> dict[str, li
     except Exception as err:
         where = (f"after topic {current} sample {len(out[current]) - 1}" if current
                  else "before the first message")
-        raise BagError(f"{path}: corrupt or truncated storage ({_storage_names(path)}) {where}: {err}") from None
+        raise BagError(f"{path}: corrupt or truncated storage ({_storage_names(path)}) {where}: {err}"
+                       f"{_REPAIR_HINT.format(path=path)}") from None
     for topic in topics:
         expected = sum(c.msgcount for c in conns if c.topic == topic)
         if len(out[topic]) != expected:
             raise BagError(
                 f"{path}: topic {topic}: metadata.yaml counts {expected} messages but the storage "
                 f"yielded {len(out[topic])} (truncated file, or metadata QoS/type differing from "
-                "the MCAP channel)"
+                "the MCAP channel)" + _REPAIR_HINT.format(path=path)
             )
     return out
 
