@@ -196,3 +196,28 @@ def test_invert_signals(sig, moment, ref_bag, tmp_path, env):
     no_traceback(err)
     assert len(err.strip().splitlines()) == 1, err
     assert temporaries(out) == []
+
+
+def test_run_sigkill_leaves_nothing_at_the_output_and_repair_recovers(ref_bag, tmp_path, env):
+    """SIGKILL mid-stream: nothing at -o; the recording's temporary is kept (the next output
+    there says so) and `roadcalc repair` gets back every message that reached the disk."""
+    out = tmp_path / "run"
+    proc = roadcalc("run", ref_bag, "-o", out, "--rate", "2.0", "--no-check", env=env)
+    log = LineWatcher(proc)
+    assert wait_until(lambda: recording_started(out, 3 << 20), 300, proc), log.text()
+    proc.kill()
+    assert proc.wait(timeout=60) == -9
+    assert not out.exists()
+    (tmp,) = temporaries(out)
+    assert (tmp / ".recording").exists()
+    from roadcalc_ros.io.outputs import clean_stale
+    said = []
+    clean_stale(out, say=said.append)
+    assert len(said) == 1 and "roadcalc repair" in said[0] and tmp.exists()
+    rep = subprocess.run([sys.executable, "-m", "roadcalc_ros.cli", "repair", str(tmp / out.name),
+                          "-o", str(tmp_path / "rescued")], cwd=REPO, env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert rep.returncode == 0, rep.stderr
+    back = tmp_path / "rescued"
+    assert "repaired by roadcalc repair" in (back / "metadata.yaml").read_text()
+    assert_partial_prefix(back, ref_bag, "MCAP truncated")

@@ -1,0 +1,1 @@
+"""Numerical methods (DAE solver, control constraints, index analysis, stability limits)."""
