@@ -91,6 +91,9 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
         states = tuple(np.stack([drive.states[w][i] for w in ("fl", "fr", "rl", "rr")])
                        for i in range(3))
     else:
+        from roadcalc_ros.core.numerics.stability import check_step1_rate
+
+        check_step1_rate(cfg.vehicle, 1.0 / drive.sample_period, where=str(bag))
         reference = None if truth is None else reference_from_truth(*truth)
         if reference is None and cfg.target_speed is None:
             raise UsageError(f"{bag}: no /truth topics (chassis motion unknown) and no --speed: "

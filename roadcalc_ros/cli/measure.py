@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -159,6 +160,17 @@ def _check_args(args):
     if args.duration * args.rate < 1.0:
         raise UsageError(f"--duration {args.duration:g} s at --rate {args.rate:g} Hz gives fewer "
                          "than 2 samples")
+    # the run keeps every integration step in memory (states, derivatives, loads: ~1.7 kB each)
+    steps = (args.duration + 1.0) * args.rate * args.substeps
+    need = steps * 1.7e3
+    try:
+        avail = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError):
+        avail = 8e9
+    if need > 0.5 * avail:
+        raise UsageError(f"--duration {args.duration:g} s at --rate {args.rate:g} Hz x "
+                         f"{args.substeps} substeps needs about {need / 1e9:.3g} GB of memory, more "
+                         f"than half of this machine's {avail / 1e9:.1f} GB; record shorter drives")
     from roadcalc_ros.io.outputs import check_output, config_inputs
 
     out = check_output(args.output, config_inputs(args.vehicle, None, args.tire),
@@ -265,6 +277,12 @@ def run(args) -> int:
     tire = load_yaml(args.tire) if args.tire else load_config_file("tire.yaml")
     road = parse_road_spec(args.road, seed=args.seed)
     model = VehicleModel(vehicle, target_speed=args.speed / 3.6)   # checks the parameters early
+    from roadcalc_ros.core.numerics.stability import check_step1_rate
+    try:   # system A with tires is at least as stiff as system A alone (measured: see README)
+        check_step1_rate(vehicle, args.rate * args.substeps, where="--rate x --substeps",
+                         what="integration rate")
+    except ValueError as exc:
+        raise UsageError(str(exc).replace("resample the drive to", "choose --rate x --substeps")) from None
     progress = Progress(args.duration, enabled=not args.no_progress)
     try:
         # a diverging run is reported by the core (FloatingPointError), not by numpy warnings

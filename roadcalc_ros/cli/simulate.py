@@ -22,6 +22,7 @@ times, written into a temporary directory and moved into place when complete.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -149,7 +150,11 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
             vb0 = vb0 + (vr0 - vel[:, 0])
         else:
             qb0, vb0 = surrogate_start(params, qr0, vr0, np.zeros((4, 6)), u0=u[:, 0])
-    res = simulate_coupled(model, params, drive.t, u, x0, qb0, vb0, guide=guide, substeps=1)
+    try:
+        res = simulate_coupled(model, params, drive.t, u, x0, qb0, vb0, guide=guide, substeps=1)
+    except FloatingPointError as exc:
+        raise FloatingPointError(f"{profile_bag}: system AB diverged ({exc}); "
+                                 f"{_largest_jump(u, drive.t, str(exc))}") from None
     if out is not None:
         with AtomicOutput(out, overwrite=overwrite) as dest:
             with BagWriter(dest.path) as wr:
@@ -162,9 +167,30 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
             "output": None if out is None else str(out)}
 
 
+def _largest_jump(u, t, text: str) -> str:
+    """Where the profiles make their largest sample-to-sample jump up to the divergence."""
+    import re
+
+    import numpy as np
+
+    from roadcalc_ros.io.bags import VECTOR_CHANNELS, profile_topic
+
+    m = re.search(r"t = ([-0-9.e+]+)", text)
+    k = int(np.searchsorted(t, float(m.group(1)))) + 1 if m else u.shape[1]
+    d = np.abs(np.diff(u[:, : max(k, 2)], axis=1))
+    j, i, c = np.unravel_index(int(np.argmax(d)), d.shape)
+    wheels = ("fl", "fr", "rl", "rr")
+    return (f"largest jump of the input: {profile_topic(wheels[j])} sample {i + 1} channel "
+            f"{VECTOR_CHANNELS[c]}: {u[j, i, c]:.4g} -> {u[j, i + 1, c]:.4g}")
+
+
 def run(args) -> int:
-    s = simulate_bag(args.profile_bag, args.output, vehicle=args.vehicle,
-                     surrogate=args.surrogate, overwrite=args.overwrite)
+    try:
+        s = simulate_bag(args.profile_bag, args.output, vehicle=args.vehicle,
+                         surrogate=args.surrogate, overwrite=args.overwrite)
+    except FloatingPointError as exc:      # a failed run (nothing written), not a traceback
+        print(f"{PROG} simulate: failed: {exc} (nothing written)", file=sys.stderr)
+        return 1
     how = ("vehicle of the inversion, step-1 start" + (" and guidance" if s["guided"] else "")
            if s["same_vehicle"] else "variant start, unguided")
     print(f"{PROG} simulate: system AB of {args.vehicle} ({how}), {s['samples']} samples "

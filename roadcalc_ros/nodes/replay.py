@@ -225,9 +225,10 @@ class ReplayNode(Node):
                 self.t_subscribed = time.monotonic()
             return time.monotonic() - self.t_subscribed >= self.start_delay
         if time.monotonic() - self.t_wait0 > self.wait_timeout:
-            missing = [w for w, c in zip(self.pubs, counts) if c < need]
-            self._finish(f"no subscriber on spindle/{{{','.join(missing)}}}/wrench_window after "
-                         f"{self.wait_timeout} s; nothing published", ok=False)
+            found = ", ".join(f"{w} {c}" for w, c in zip(self.pubs, counts))
+            self._finish(f"wait_for_subscribers {need}: spindle/<w>/wrench_window has fewer "
+                         f"subscribers after {self.wait_timeout} s (found: {found}); nothing "
+                         f"published", ok=False)
         return False
 
     def _tick(self) -> None:

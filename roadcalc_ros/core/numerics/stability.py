@@ -83,3 +83,32 @@ def step1_limit(vehicle_params: dict, speed: float = 13.9) -> dict:
     k = int(np.argmin(steps))
     return {"h_max": float(steps[k]), "min_rate": float(1.0 / steps[k]), "eigenvalue": complex(lam[k]),
             "eigenvalues": lam}
+
+
+_CACHE: dict = {}
+
+
+def step1_min_rate(vehicle_params: dict) -> dict:
+    """:func:`step1_limit`, cached per parameter set (a Jacobian costs ~0.2 s)."""
+    import json
+
+    key = json.dumps(vehicle_params, sort_keys=True, default=str)
+    if key not in _CACHE:
+        _CACHE[key] = step1_limit(vehicle_params)
+    return _CACHE[key]
+
+
+def check_step1_rate(vehicle_params: dict, rate: float, *, where: str, what: str = "sample rate",
+                     margin: float = 1.0) -> None:
+    """ValueError (one line, ``where`` first) when ``rate`` [Hz] is below the lowest rate at
+    which RK4 integrates system A stably (``margin`` > 1 demands more)."""
+    lim = step1_min_rate(vehicle_params)
+    need = lim["min_rate"] * margin
+    if rate < need:
+        lam = lim["eigenvalue"]
+        name = vehicle_params.get("name", "the vehicle")
+        raise ValueError(
+            f"{where}: {what} {rate:g} Hz is below the minimum {need:.1f} Hz of {name}: RK4 of "
+            f"system A is stable only for steps up to "
+            f"{lim['h_max'] * 1e3:.3f} ms (stiffest mode {abs(lam) / (2 * np.pi):.0f} Hz, damping "
+            f"ratio {-lam.real / abs(lam):.2f}); resample the drive to >= {np.ceil(need):.0f} Hz")
