@@ -48,6 +48,9 @@ configure_file(scripts/launcher.py.in ${CMAKE_CURRENT_BINARY_DIR}/launchers/road
 install(PROGRAMS ${CMAKE_CURRENT_BINARY_DIR}/launchers/roadcalc DESTINATION bin)
 
 install(DIRECTORY config/ DESTINATION share/${PROJECT_NAME}/config)
+# the shipped drives: default inputs of `roadcalc study` and the README examples from any
+# working directory (roadcalc_ros/io/resources.py finds them here)
+install(DIRECTORY bags/ DESTINATION share/${PROJECT_NAME}/bags)
 
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()

@@ -29,6 +29,9 @@ setup(
         (f"share/{PACKAGE}/msg", glob("msg/*.msg")),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/config/vehicles", glob("config/vehicles/*.yaml")),
+        # the shipped drives (roadcalc_ros/io/resources.py: default bags from an installed package)
+        (f"share/{PACKAGE}/bags", glob("bags/*.md")),
+        *[(f"share/{PACKAGE}/{d.rstrip('/')}", glob(f"{d}*")) for d in sorted(glob("bags/*/"))],
     ],
     entry_points={"console_scripts": [f"roadcalc = {PACKAGE}.cli:main"]},
 )

@@ -120,6 +120,9 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
 
 
 def run(args) -> int:
+    from roadcalc_ros.io.resources import resolve_bag
+
+    args.bag = resolve_bag(args.bag)
     s = invert_bag(args.bag, args.output, vehicle=args.vehicle, surrogate=args.surrogate,
                    speed_kmh=args.speed, overwrite=args.overwrite)
     step1 = "step 1 skipped (states in the input)" if s["step1_skipped"] else "steps 1+2"

@@ -23,6 +23,9 @@ def register(sub) -> None:
 
 def run(args) -> int:
     """Replay a recorded drive through the replay and recorder nodes (one process, DDS)."""
+    from roadcalc_ros.io.resources import resolve_bag
+
+    args.bag = resolve_bag(args.bag)
     import rclpy
     from rclpy.parameter import Parameter
 

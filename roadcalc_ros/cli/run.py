@@ -66,6 +66,9 @@ def preflight(args):
 
 
 def run(args) -> int:
+    from roadcalc_ros.io.resources import resolve_bag
+
+    args.bag = resolve_bag(args.bag)
     import rclpy
 
     from roadcalc_ros.nodes.entry import build_suite, run_nodes

@@ -185,6 +185,9 @@ def _largest_jump(u, t, text: str) -> str:
 
 
 def run(args) -> int:
+    from roadcalc_ros.io.resources import resolve_bag
+
+    args.profile_bag = resolve_bag(args.profile_bag)
     try:
         s = simulate_bag(args.profile_bag, args.output, vehicle=args.vehicle,
                          surrogate=args.surrogate, overwrite=args.overwrite)

@@ -50,3 +50,17 @@ def share_dir(kind: str, probe=None) -> Path:
 def bags_dir() -> Path:
     """Directory of the shipped drives (``bags/``)."""
     return share_dir("bags", lambda p: any(p.glob("*/metadata.yaml")))
+
+
+def resolve_bag(arg):
+    """A bag argument: the path as given when it exists, else a shipped drive of that name
+    (``roadcalc invert ref_isoC_50kmh_10s ...`` from any directory), else the path as given
+    (the reader reports it)."""
+    p = Path(arg)
+    if p.exists() or os.sep in str(arg) or str(arg) in ("", ".", ".."):
+        return p
+    try:
+        cand = bags_dir() / str(arg)
+    except ResourceError:
+        return p
+    return cand if (cand / "metadata.yaml").is_file() else p
