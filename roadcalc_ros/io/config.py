@@ -6,7 +6,6 @@ bad input as :class:`ConfigError` naming the file and the key.
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -34,21 +33,15 @@ def config_dir() -> Path:
     The source tree's ``config/`` when running from a checkout, else the installed
     ``<prefix>/share/roadcalc_ros/config`` (CMake installs it there).
     """
-    env = os.environ.get("ROADCALC_CONFIG_DIR")
-    candidates = []
-    if env:
-        candidates.append(Path(env))
-    candidates.append(Path(__file__).resolve().parents[2] / "config")
-    candidates.append(Path(sys.prefix) / "share" / "roadcalc_ros" / "config")
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix:
-            candidates.append(Path(prefix) / "share" / "roadcalc_ros" / "config")
-    for c in candidates:
+    from roadcalc_ros.io.resources import candidates
+
+    cands = candidates("config")
+    for c in cands:
         if (c / "vehicles").is_dir() or (c / "surrogate.yaml").is_file():
             return c
     raise ConfigError(
         "roadcalc_ros configuration directory not found (looked in: "
-        + ", ".join(str(c) for c in candidates) + "); set ROADCALC_CONFIG_DIR"
+        + ", ".join(str(c) for c in cands) + "); set ROADCALC_CONFIG_DIR"
     )
 
 

@@ -28,7 +28,11 @@ def candidates(kind: str) -> list[Path]:
     env = os.environ.get(f"ROADCALC_{kind.upper()}_DIR")
     if env:
         out.append(Path(env))
-    out.append(Path(__file__).resolve().parents[2] / kind)
+    here = Path(__file__).resolve()
+    out.append(here.parents[2] / kind)                       # source checkout
+    # the prefix this package is installed in (<prefix>/lib/pythonX.Y/site-packages/roadcalc_ros)
+    if len(here.parents) > 5 and here.parents[2].name in ("site-packages", "dist-packages"):
+        out.append(here.parents[5] / "share" / _PKG / kind)
     out.append(Path(sys.prefix) / "share" / _PKG / kind)
     for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
         if prefix:
