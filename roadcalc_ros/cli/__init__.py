@@ -50,7 +50,8 @@ def main(argv=None) -> int:
     try:
         status = args.func(args)
     except user_errors() as exc:
-        print(f"{PROG} {args.command}: error: {exc}", file=sys.stderr)
+        text = " ".join(str(exc).split())      # one line, whatever the message holds
+        print(f"{PROG} {args.command}: error: {text}", file=sys.stderr)
         status = 2
     except Terminated:
         print(f"{PROG} {args.command}: terminated (SIGTERM); nothing written", file=sys.stderr)

@@ -273,6 +273,7 @@ def _open_reader(path: Path) -> Reader:
         reader = Reader(path)
         reader.open()
     except Exception as err:  # rosbags raises ReaderError, KeyError, struct errors ...
+        err = " ".join(str(err).split())     # one line (YAML errors span several)
         raise BagError(f"{path}: cannot open bag (metadata.yaml, {_storage_names(path)}): {err}"
                        f"{_REPAIR_HINT.format(path=path)}") from None
     return reader
@@ -294,6 +295,7 @@ def _read_raw(reader: Reader, path: Path, topics: Iterable[str]) -> dict[str, li
     except Exception as err:
         where = (f"after topic {current} sample {len(out[current]) - 1}" if current
                  else "before the first message")
+        err = " ".join(str(err).split())
         raise BagError(f"{path}: corrupt or truncated storage ({_storage_names(path)}) {where}: {err}"
                        f"{_REPAIR_HINT.format(path=path)}") from None
     for topic in topics:

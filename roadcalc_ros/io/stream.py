@@ -151,9 +151,15 @@ class Aligner:
 
     def __init__(self, names):
         self.names = tuple(names)
+        self.on_reset = None     # called after every reset (JoinedInputs: release held windows)
         self.reset()
 
     def reset(self) -> None:
+        self._reset()
+        if self.on_reset is not None:
+            self.on_reset()
+
+    def _reset(self) -> None:
         self._buf = {n: [] for n in self.names}     # list of (first, {field: (m, 6)})
         self._end = {n: None for n in self.names}   # one past the last buffered sample
         self._final = {n: False for n in self.names}

@@ -143,6 +143,11 @@ class ProgressReporter:
         self._pub.publish(self._KeyValue(key=self._key, value=str(int(end_sample))))
 
 
+def _key(win) -> tuple:
+    """Identity of a window's content (a repeated final window has the same stamp and data)."""
+    return (win.t0, tuple((k, a.tobytes()) for k, a in sorted(win.arrays.items())))
+
+
 class JoinedInputs:
     """Input side of a node that joins several window streams sample by sample (vehicle_node:
     the four wheels' wrenches; inversion_node: one wheel's wrench and state): validation,
@@ -150,6 +155,11 @@ class JoinedInputs:
 
     ``report(text)`` logs a problem; ``on_gap()`` ends the current drive before the window after
     a gap is used (the consumer starts again there).
+
+    Drives never mix: once a stream has delivered its final window, its later windows (the next
+    drive, e.g. a looping replay that runs ahead on one stream) are held back until the consumer
+    ends the drive (``aligner.reset()``), and an exact repeat of a stream's final window (same
+    samples, stamp and data) is a duplicate (dropped, reported). Found by the fuzz corpus (test/test_fuzz.py).
     """
 
     def __init__(self, topics: dict, wheels: dict, *, report, on_gap, what: str):
@@ -158,7 +168,13 @@ class JoinedInputs:
         self.topics, self.wheels = dict(topics), dict(wheels)
         self.report, self.on_gap, self.what = report, on_gap, what
         self.trackers = {name: StreamTracker() for name in self.topics}
+        self.gen = 0                                          # the consumer's drive number
+        self.rx_gen = {name: 0 for name in self.topics}       # drive of each stream's last window
+        self.rx_start = {name: None for name in self.topics}  # first sample of that drive
+        self.rx_final = {name: None for name in self.topics}  # (start, first, n, key) if final
+        self.held = {name: [] for name in self.topics}        # (drive, window) of later drives
         self.aligner = Aligner(self.topics)
+        self.aligner.on_reset = self._release
 
     def receive(self, name: str, msg):
         """Validate and sequence a window message; the accepted :class:`Window` or None."""
@@ -173,6 +189,59 @@ class JoinedInputs:
         except WindowError as exc:
             self.report(f"rejected window: {exc}")
             return None
+        return self._route(name, win)
+
+    def _route(self, name: str, win):
+        """Number the stream's drives as they arrive (a window after a final window starts the
+        next drive, unless it repeats that final window: dropped); windows of a later drive than
+        the consumer's wait until the consumer has ended its drive. (Windows carry no drive id:
+        a window of drive k arriving after drive k's final window would count as drive k + 1;
+        one DDS writer never reorders.)"""
+        topic = self.topics[name]
+        if self.rx_final[name] is not None:
+            _start, first, n, key = self.rx_final[name]
+            if win.final and (win.first_sample, win.n) == (first, n) and _key(win) == key:
+                self.report(f"{topic}: duplicate: final window {first}..{first + n - 1} "
+                            f"repeated; dropped")
+                return None
+            self.rx_gen[name] += 1
+            self.rx_final[name] = None
+            self.rx_start[name] = win.first_sample
+        elif self.rx_start[name] is None:
+            self.rx_start[name] = win.first_sample
+        gen = self.rx_gen[name]
+        if gen > self.gen:
+            self.held[name].append((gen, win))     # waits until the consumer ends its drive
+            out = win
+        else:
+            out = self._accept(name, win)
+        if win.final:          # after accepting: a gap reset inside must not end this drive yet
+            self.rx_final[name] = (self.rx_start[name], win.first_sample, win.n, _key(win))
+        return out
+
+    def _release(self) -> None:
+        """After the consumer's reset: a drive that every stream finished is over (the next
+        drive's held windows start); after a gap, streams that already delivered their final
+        window of this drive count as finished, so that the drive can still end."""
+        done = {n: self.rx_gen[n] > self.gen or (self.rx_gen[n] == self.gen
+                                                  and self.rx_final[n] is not None)
+                for n in self.topics}
+        if all(done.values()):
+            self.gen += 1
+            held, self.held = self.held, {n: [] for n in self.topics}
+            for name, wins in held.items():
+                for gen, win in wins:
+                    if gen > self.gen:
+                        self.held[name].append((gen, win))
+                    else:
+                        self._accept(name, win)
+        else:
+            for name, d in done.items():
+                if d:
+                    self.aligner._final[name] = True
+
+    def _accept(self, name: str, win):
+        topic = self.topics[name]
         tracker = self.trackers[name]
         verdict = tracker.check(win.first_sample, win.n)
         if verdict.kind in ("duplicate", "overlap"):

@@ -120,6 +120,8 @@ class InversionNode(Node):
             self._publish(out, final=False)
         if self.aligner.final:
             self._end_drive(final=True)
+            if self.aligner.available():   # the next drive's windows were held (JoinedInputs)
+                self._process()
 
     def _publish(self, out, final: bool) -> None:
         k, u = out

@@ -123,6 +123,8 @@ class VehicleNode(Node):
             self._publish(out, final=False)
         if self.aligner.final:
             self._end_drive(final=True)
+            if self.aligner.available():   # the next drive's windows were held (JoinedInputs)
+                self._process()
 
     def _publish(self, out, final: bool) -> None:
         k, pos, vel, acc = out
