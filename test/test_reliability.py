@@ -118,3 +118,114 @@ def test_check_output_unit(tmp_path):
         check_output(tmp_path, [bag], overwrite=True)
     # a sibling sharing a name prefix is neither inside nor containing
     assert check_output(tmp_path / "b2", [bag]) == tmp_path / "b2"
+
+
+# -- resource faults ----------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def small_drive(tmp_path_factory, ref_bag):
+    """0.4 s of the reference drive's loads (no truth: --speed 50)."""
+    from roadcalc_ros.io.bags import BagWriter, read_drive
+
+    d = read_drive(ref_bag)
+    out = tmp_path_factory.mktemp("small") / "drive"
+    with BagWriter(out) as wr:
+        wr.write_wrenches(d.t[:400], d.wrench_array()[:, :400])
+    return out
+
+
+@pytest.mark.parametrize("fault", ["ENOSPC while finalising", "EROFS creating the temporary"])
+def test_disk_full_and_read_only_directory_fail_cleanly(fault, small_drive, tmp_path, capsys,
+                                                        monkeypatch):
+    """Tests run as root (a chmod'ed directory stays writable), so both faults are injected
+    where the suite meets the file system."""
+    import tempfile
+
+    from roadcalc_ros.io import bags
+
+    if fault.startswith("ENOSPC"):
+        def close_chunk(self):
+            raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "out"))
+        monkeypatch.setattr(bags._CrcMcapWriter, "close_chunk", close_chunk)
+    else:
+        def mkdtemp(*a, **k):
+            raise OSError(errno.EROFS, "Read-only file system", str(tmp_path))
+        monkeypatch.setattr(tempfile, "mkdtemp", mkdtemp)
+    out = tmp_path / "out"
+    assert main(["invert", str(small_drive), "-o", str(out), "--speed", "50"]) == 1
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert ("No space left" if fault.startswith("ENOSPC") else "Read-only") in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []      # nothing left behind
+
+
+def test_paths_with_spaces_and_non_ascii_characters(small_drive, tmp_path, capsys):
+    root = tmp_path / "Messfahrt Süd 2026" / "Prüfstand Ä"
+    bag = root / "drive ß 1"
+    shutil.copytree(small_drive, bag.parent / small_drive.name)
+    (bag.parent / small_drive.name).rename(bag)
+    out = root / "Profile ö x"
+    assert main(["invert", str(bag), "-o", str(out), "--speed", "50"]) == 0
+    assert main(["simulate", str(out), "-o", str(root / "sim é"), "--vehicle", "var1"]) == 0
+    assert main(["compare", str(bag), str(root / "sim é")]) == 0
+    assert main(["repair", str(out), "-o", str(root / "repariert ü")]) == 0
+    capsys.readouterr()
+    from roadcalc_ros.io.bags import read_drive
+    assert read_drive(root / "repariert ü").n == 400
+
+
+@pytest.mark.dds
+def test_two_runs_at_once_on_one_domain_do_not_mix(small_drive, tmp_path):
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from roadcalc_ros.io.bags import BagWriter, read_drive
+
+    d = read_drive(small_drive)
+    other = tmp_path / "other"
+    with BagWriter(other) as wr:
+        wr.write_wrenches(d.t, d.wrench_array() * 1.01)       # a different drive, same times
+    procs = {}
+    for name, bag in (("a", small_drive), ("b", other)):
+        procs[name] = subprocess.Popen(
+            [sys.executable, "-m", "roadcalc_ros.cli", "run", str(bag), "-o", str(tmp_path / f"out_{name}"),
+             "--speed", "50", "--no-check", "--window", "10"], cwd=REPO,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for name, p in procs.items():
+        _, err = p.communicate(timeout=600)
+        assert p.returncode == 0, err
+    for name, bag in (("a", small_drive), ("b", other)):
+        src, out = read_drive(bag), read_drive(tmp_path / f"out_{name}")
+        assert out.partial is None
+        for w in src.wrench:
+            np.testing.assert_array_equal(out.wrench[w], src.wrench[w])
+
+
+@pytest.mark.dds
+@pytest.mark.processes
+def test_a_node_started_twice_under_one_name_refuses(tmp_path):
+    import subprocess
+
+    from test_processes import LineWatcher, ros2_run_argv
+
+    ns = f"__ns:=/twice_{os.getpid()}"
+    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / "log"))
+    first = subprocess.Popen(ros2_run_argv("recorder_node", "-r", ns, "-p", f"output:={tmp_path / 'a'}"),
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        log = LineWatcher(first)
+        assert log.wait_for("recording 4 streams", 300), log.text()
+        second = subprocess.run(ros2_run_argv("recorder_node", "-r", ns, "-p", f"output:={tmp_path / 'b'}"),
+                                env=dict(env, ROADCALC_NAME_CHECK_S="20"), capture_output=True,
+                                text=True, timeout=300)
+        assert second.returncode == 2, second.stderr
+        line = [ln for ln in second.stderr.splitlines() if "error" in ln]
+        assert line and "already running" in line[0] and "recorder_node" in line[0]
+        assert first.poll() is None                        # the first one carries on
+    finally:
+        first.terminate()
+        first.wait(timeout=60)
+    assert not (tmp_path / "b").exists()

@@ -815,6 +815,8 @@ class BagWriter:
         self._writer = _Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         try:
             self._writer.open()
+        except OSError:
+            raise
         except Exception as err:
             raise BagError(f"{self.path}: cannot create bag: {err}") from None
         self._conns: dict[str, Any] = {}
@@ -864,6 +866,8 @@ class BagWriter:
             self._writer.set_custom_data(PARTIAL_KEY, "; ".join(self._partial))
         try:
             self._writer.close()
+        except OSError:          # disk full, read-only file system: a failed run (exit 1)
+            raise
         except Exception as err:
             raise BagError(f"{self.path}: cannot finalise bag: {err}") from None
 

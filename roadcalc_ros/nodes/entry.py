@@ -110,6 +110,11 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
             executor = SingleThreadedExecutor(context=context)
             for n in nodes:
                 executor.add_node(n)
+            if own_context:                   # an executable: one node per name on the domain
+                clash = _name_clash(nodes, executor, stop)
+                if clash:
+                    print(f"{prog}: error: {clash}", file=sys.stderr)
+                    return 2
             # nodes with a `done` future finish (replay, recorder); the others (vehicle,
             # inversion, batcher) serve one drive after another until shut down
             futures = [n.done for n in nodes if getattr(n, "done", None) is not None]
@@ -161,6 +166,27 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
                 status = stop.status
             _teardown(executor, nodes, context if own_context else None, prog)
     return status
+
+
+#: how long an executable looks for another node of its name before it starts [s]
+NAME_CHECK_S = float(os.environ.get("ROADCALC_NAME_CHECK_S", "3.0"))
+
+
+def _name_clash(nodes, executor, stop) -> str | None:
+    """Another node of the same fully qualified name on this domain (found by discovery within
+    NAME_CHECK_S): the later one refuses, since two would share topics, parameters and logs."""
+    t_end = time.monotonic() + NAME_CHECK_S
+    while time.monotonic() < t_end and stop.signum is None:
+        executor.spin_once(timeout_sec=0.05)
+        for n in nodes:
+            seen = [(name, ns) for name, ns in n.get_node_names_and_namespaces()
+                    if name == n.get_name() and ns == n.get_namespace()]
+            if len(seen) > 1:
+                domain = os.environ.get("ROS_DOMAIN_ID", "0")
+                return (f"a node named {n.get_fully_qualified_name()} is already running on "
+                        f"ROS_DOMAIN_ID {domain}; give this one another name (--ros-args -r "
+                        f"__node:=NAME) or namespace (-r __ns:=/NS)")
+    return None
 
 
 def _teardown(executor, nodes, context, prog, limit: float = 20.0) -> None:
