@@ -32,6 +32,15 @@ endforeach()
 
 # Python package: same name as the ROS package, so merge it with the generated msg/ package
 # (the generated roadcalc_ros/__init__.py is empty; ours replaces it).
+# Our subpackages (core, io, nodes, cli) are replaced whole: a module moved or removed in the
+# sources must not linger in the install (the generated msg/ package is left alone).
+file(GLOB _rc_subpackages LIST_DIRECTORIES true RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}/${PROJECT_NAME}
+  ${CMAKE_CURRENT_SOURCE_DIR}/${PROJECT_NAME}/*)
+foreach(_sub IN LISTS _rc_subpackages)
+  if(IS_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${PROJECT_NAME}/${_sub} AND NOT _sub STREQUAL "__pycache__")
+    install(CODE "file(REMOVE_RECURSE \"\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/${PYTHON_INSTALL_DIR}/${PROJECT_NAME}/${_sub}\")")
+  endif()
+endforeach()
 install(DIRECTORY ${PROJECT_NAME}/ DESTINATION ${PYTHON_INSTALL_DIR}/${PROJECT_NAME}
   FILES_MATCHING PATTERN "*.py" PATTERN "__pycache__" EXCLUDE)
 

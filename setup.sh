@@ -48,6 +48,7 @@ fi
 # 3. messages + Python package + executables, installed into the venv prefix (ament_cmake).
 #    AMENT_PREFIX_PATH must name the venv while building (else "No 'rosidl_typesupport_c' found").
 src_hash=$( { cat CMakeLists.txt package.xml scripts/launcher.py.in msg/*.msg;
+              find roadcalc_ros config -type f \( -name '*.py' -o -name '*.yaml' \) | sort;   # names: a move rebuilds
               find roadcalc_ros config -type f \( -name '*.py' -o -name '*.yaml' \) -print0 | sort -z | xargs -0 cat; } | sha256sum | cut -d' ' -f1)
 if [[ $(cat "$STAMPS/build" 2>/dev/null) != "$src_hash" || ! -x $VENV/lib/roadcalc_ros/replay_node ]]; then
   log "building messages and package (cmake, install prefix $VENV)"

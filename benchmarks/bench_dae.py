@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Work-precision benchmark of roadcalc_ros.core.dae (RADAU5-class Radau IIA).
+"""Work-precision benchmark of roadcalc_ros.core.numerics.dae (RADAU5-class Radau IIA).
 
 1. Test Set for IVP Solvers (Mazzia & Magherini, Bari, release 2.4):
    transistor amplifier (index 1, n = 8), Fekete (index 2, n = 160),
@@ -36,7 +36,7 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from roadcalc_ros.core.dae import solve_dae  # noqa: E402
+from roadcalc_ros.core.numerics.dae import solve_dae  # noqa: E402
 
 _spec = importlib.util.spec_from_file_location(
     "testset_problems", ROOT / "test" / "data" / "testset_problems.py")

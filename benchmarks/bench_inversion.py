@@ -24,8 +24,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from roadcalc_ros.core import surrogate as sg  # noqa: E402
-from roadcalc_ros.core.surrogate import (  # noqa: E402
+from roadcalc_ros.core.models.surrogates import diagonal as sg  # noqa: E402
+from roadcalc_ros.core.models.surrogates.diagonal import (  # noqa: E402
     SurrogateInverter, SurrogateParams, invert_surrogate, simulate_surrogate)
 
 WHEELS = ("fl", "fr", "rl", "rr")
@@ -55,7 +55,7 @@ def drive(seconds, rate, params, seed=0):
 
 def general_path(d, p, seconds, rate):
     """One wheel through solve_control_constraint (solve_dae), for comparison."""
-    from roadcalc_ros.core.inversion import solve_control_constraint
+    from roadcalc_ros.core.numerics.inversion import solve_control_constraint
 
     t, q, v, a, wr, _ = d
     n = int(round(seconds * rate)) + 1

@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
-"""Real-time factor of the virtual measurement (roadcalc_ros.core.measure).
+"""Real-time factor of the virtual measurement (roadcalc_ros.core.virtual.measure).
 
 Drive: VehicleRef (config/vehicles/ref.yaml) with four detailed tires (config/tire.yaml) on
 ``iso8608:C+cleat@60:0.02x0.1+pothole@90:0.03x0.4,y=0.78,w=0.5`` (seed 0), target 50 km/h from
 40 km/h, 10 s recorded at 1 kHz, 0.5 s unrecorded settle, through the measurement chain of
 ``roadcalc measure`` (default: RK4 at 4 substeps per sample, zero-phase anti-alias FIR with corner
-``--antialias`` 150 Hz, decimation; core.measure). Prints the real-time factor (compute time /
+``--antialias`` 150 Hz, decimation; core.virtual.measure). Prints the real-time factor (compute time /
 simulated time; aim <= 0.5 on the project's 2-core machine) of that chain and, with
 ``--compare``, of the raw recording (1 substep, no filter) and the filter's own cost; then the
 per-call cost of the model parts that make up one RK4 stage (4 stages per step).
@@ -28,10 +28,10 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
-from roadcalc_ros.core import measure as M  # noqa: E402
-from roadcalc_ros.core.road import parse_road_spec  # noqa: E402
-from roadcalc_ros.core.tire import DetailedTire  # noqa: E402
-from roadcalc_ros.core.vehicle import VehicleModel  # noqa: E402
+from roadcalc_ros.core.virtual import measure as M  # noqa: E402
+from roadcalc_ros.core.models.road import parse_road_spec  # noqa: E402
+from roadcalc_ros.core.models.tire import DetailedTire  # noqa: E402
+from roadcalc_ros.core.models.vehicle import VehicleModel  # noqa: E402
 
 SPEC = "iso8608:C+cleat@60:0.02x0.1+pothole@90:0.03x0.4,y=0.78,w=0.5"
 

@@ -15,11 +15,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from roadcalc_ros.core.coupled import (_spindle_pos_vel, simulate_coupled,  # noqa: E402
+from roadcalc_ros.core.method.coupled import (_spindle_pos_vel, simulate_coupled,  # noqa: E402
                                        surrogate_start, variant_initial_state)
 from roadcalc_ros.core.metrics import rms_error  # noqa: E402
-from roadcalc_ros.core.twostep import make_guide, make_model, two_step  # noqa: E402
-from roadcalc_ros.core.vehicle import VehicleModel  # noqa: E402
+from roadcalc_ros.core.method.twostep import make_guide, make_model, two_step  # noqa: E402
+from roadcalc_ros.core.models.vehicle import VehicleModel  # noqa: E402
 from roadcalc_ros.io.bags import read_drive  # noqa: E402
 from roadcalc_ros.io.config import load_vehicle  # noqa: E402
 from roadcalc_ros.io.inputs import load_reference, load_two_step_config  # noqa: E402

@@ -1,10 +1,10 @@
-"""Benchmark of system A (roadcalc_ros.core.vehicle) and step 1 (roadcalc_ros.core.step1).
+"""Benchmark of system A (roadcalc_ros.core.models.vehicle) and step 1 (roadcalc_ros.core.method.step1).
 
 Prints: the cost of one rhs call (scalar and numpy-vectorised twin), one integrate_fixed step,
 and the real-time factor (compute time / simulated time) and accuracy of step 1 for 10 s at
 1 kHz, batch and streamed in 100-sample windows.  The spindle loads come from a synthetic drive
 of the model itself (linear test tire on a bumpy two-track road, 12 -> 14 m/s) and from a
-virtual measurement (core.measure, detailed tires, 50 km/h).
+virtual measurement (core.virtual.measure, detailed tires, 50 km/h).
 
 Usage: .venv/bin/python benchmarks/bench_vehicle.py [--duration S]
 """
@@ -21,18 +21,18 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "test"))
 
-from roadcalc_ros.core.step1 import Guide, Step1Stream, simulate_step1  # noqa: E402
-from roadcalc_ros.core.vehicle import VehicleModel, integrate_fixed  # noqa: E402
+from roadcalc_ros.core.method.step1 import Guide, Step1Stream, simulate_step1  # noqa: E402
+from roadcalc_ros.core.models.vehicle import VehicleModel, integrate_fixed  # noqa: E402
 from test_step1 import make_road, tire_fn  # noqa: E402
 from test_vehicle import load_vehicle  # noqa: E402
 
 
 def vm_drive(duration, rate):
-    """Step 1 on a virtual measurement (core.measure, detailed tires; bench_measure's road)."""
+    """Step 1 on a virtual measurement (core.virtual.measure, detailed tires; bench_measure's road)."""
     import yaml
-    from roadcalc_ros.core import measure
-    from roadcalc_ros.core.road import parse_road_spec
-    from roadcalc_ros.core.step1 import state_from_truth
+    from roadcalc_ros.core.virtual import measure
+    from roadcalc_ros.core.models.road import parse_road_spec
+    from roadcalc_ros.core.method.step1 import state_from_truth
     vp = yaml.safe_load((ROOT / "config" / "vehicles" / "ref.yaml").read_text())
     tp = yaml.safe_load((ROOT / "config" / "tire.yaml").read_text())
     road = parse_road_spec("iso8608:C+cleat@60:0.02x0.1+pothole@90:0.03x0.4,y=0.78,w=0.5",

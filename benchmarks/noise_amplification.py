@@ -28,8 +28,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from roadcalc_ros.core.analysis import constraint_index, spring_damper_chain  # noqa: E402
-from roadcalc_ros.core.inversion import solve_control_constraint  # noqa: E402
+from roadcalc_ros.core.numerics.analysis import constraint_index, spring_damper_chain  # noqa: E402
+from roadcalc_ros.core.numerics.inversion import solve_control_constraint  # noqa: E402
 
 
 def u_true(t):
@@ -91,7 +91,7 @@ def surrogate_rows(seconds, seed, rates=(250.0, 500.0, 1000.0, 2000.0), sigma=1.
     1 N white noise on all six wrench channels; RMS road error per DoF."""
     import yaml
 
-    from roadcalc_ros.core.surrogate import SurrogateParams, invert_surrogate
+    from roadcalc_ros.core.models.surrogates.diagonal import SurrogateParams, invert_surrogate
 
     p = SurrogateParams.from_dict(yaml.safe_load((REPO / "config" / "surrogate.yaml").read_text()), "fl")
     print(f"tire surrogate eqs. 45-47 (index 2), fast path, noise {sigma:g} N|N m on v_REF; "

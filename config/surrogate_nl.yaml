@@ -1,4 +1,4 @@
-# Nonlinear tire surrogate (roadcalc_ros/core/surrogate_nl.py): the 6-D surrogate of
+# Nonlinear tire surrogate (roadcalc_ros/core/models/surrogates/nonlinear.py): the 6-D surrogate of
 # M. Burger, Multibody Syst. Dyn. 2013, eqs. 45-47, with a nonlinear vertical road spring.
 # 6-vectors in the order [x, y, z, rx, ry, rz] (road axes), SI units.
 #

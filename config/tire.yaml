@@ -1,4 +1,4 @@
-# Detailed tire for the virtual measurement (roadcalc_ros/core/tire.py, DetailedTire).
+# Detailed tire for the virtual measurement (roadcalc_ros/core/models/tire.py, DetailedTire).
 # A passenger-car tire 205/55 R16 (about 91 V), nominal load 4000 N, pressure ~2.2 bar.
 # The tire is NOT a fitted data set: coefficients are representative values in the ranges of
 #  [P] H.B. Pacejka, Tire and Vehicle Dynamics, 3rd ed., Butterworth-Heinemann 2012:

@@ -13,7 +13,7 @@ import itertools
 import numpy as np
 import pytest
 
-from roadcalc_ros.core.analysis import (
+from roadcalc_ros.core.numerics.analysis import (
     chain_sigma,
     constraint_index,
     constraint_index_at,
@@ -21,7 +21,7 @@ from roadcalc_ros.core.analysis import (
     spring_damper_chain,
     variable_index,
 )
-from roadcalc_ros.core.surrogate import SurrogateParams
+from roadcalc_ros.core.models.surrogates.diagonal import SurrogateParams
 
 RNG = np.random.default_rng(11)
 

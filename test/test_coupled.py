@@ -1,4 +1,4 @@
-"""System AB (core/coupled.py, paper eq. 38): vehicle + tire surrogates driven by u.
+"""System AB (core/method/coupled.py, paper eq. 38): vehicle + tire surrogates driven by u.
 
 References: system A is affine in the spindle loads for a given state, so the analytic load
 gain G (daR/dV) must equal a difference quotient of VehicleModel.rhs to rounding; the
@@ -9,11 +9,12 @@ spindle acceleration; at rest on a flat virtual road the four vertical loads car
 import numpy as np
 import pytest
 
-from roadcalc_ros.core.coupled import (_apply_load, _interpolate, _spindle_acc, lagrange_weights,
-                                       load_gain, simulate_coupled, surrogate_start,
-                                       variant_initial_state, _spindle_pos_vel)
-from roadcalc_ros.core.surrogate import SurrogateParams, WHEELS, spindle_load
-from roadcalc_ros.core.vehicle import VehicleModel
+from roadcalc_ros.core.method.coupled import (_apply_load, _interpolate, _spindle_acc,
+                                              lagrange_weights, load_gain, simulate_coupled,
+                                              surrogate_start, variant_initial_state,
+                                              _spindle_pos_vel)
+from roadcalc_ros.core.models.surrogates.diagonal import SurrogateParams, WHEELS, spindle_load
+from roadcalc_ros.core.models.vehicle import VehicleModel
 from roadcalc_ros.io.config import load_surrogate, load_vehicle
 
 

@@ -1,4 +1,4 @@
-"""Tests of roadcalc_ros.core.dae: accuracy, convergence orders, cost, errors.
+"""Tests of roadcalc_ros.core.numerics.dae: accuracy, convergence orders, cost, errors.
 
 References
 ----------
@@ -14,7 +14,7 @@ References
 import numpy as np
 import pytest
 
-from roadcalc_ros.core.dae import (
+from roadcalc_ros.core.numerics.dae import (
     A, C, DaeResult, DaeStepError, RadauFixedStep, T, TI, GAMMA, ALPHA, BETA, solve_dae,
 )
 

@@ -1,4 +1,4 @@
-"""Validation of roadcalc_ros.core.dae on the Test Set for IVP Solvers.
+"""Validation of roadcalc_ros.core.numerics.dae on the Test Set for IVP Solvers.
 
 Problems and reference values: F. Mazzia, C. Magherini, "Test Set for IVP
 Solvers", release 2.4, Univ. of Bari (https://archimede.dm.uniba.it/~testset/),
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from roadcalc_ros.core.dae import RadauFixedStep, solve_dae
+from roadcalc_ros.core.numerics.dae import RadauFixedStep, solve_dae
 
 _spec = importlib.util.spec_from_file_location(
     "testset_problems", Path(__file__).parent / "data" / "testset_problems.py")

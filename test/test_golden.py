@@ -68,7 +68,7 @@ def collect(tmp: Path) -> dict:
     from roadcalc_ros.cli.invert import invert_bag
     from roadcalc_ros.cli.simulate import simulate_bag
     from roadcalc_ros.cli.study import VEHICLES, drive_from_bag
-    from roadcalc_ros.core.study import metrics_json, run_study
+    from roadcalc_ros.core.study.invariance import metrics_json, run_study
     from roadcalc_ros.io.bags import read_drive
     from roadcalc_ros.io.config import config_dir, load_surrogate, load_vehicle, load_yaml
 
@@ -171,20 +171,24 @@ def compare(got, want, path="", scale=None, errors=None) -> list:
 
 
 def test_compare_catches_a_change():
-    """The comparison itself: a 1e-11 relative change of one sample, one metric and one record
-    value are each reported; the identical copy passes."""
+    """The comparison itself: a 1e-11 relative change of a kept sample, a 1e-9 change of a sample
+    between the kept ones (seen by the sums), of one metric and of one record value are each
+    reported; the identical copy passes."""
     a = np.linspace(-1.0, 2.0, 40).reshape(1, 20, 2)
     want = json.loads(json.dumps({"x": _summary(a, 5), "m": {"rms": 0.25, "n": 3, "s": "ref"}}))
     assert compare(json.loads(json.dumps(want)), want) == []
     b = a.copy()
     b[0, 10, 1] *= 1 + 1e-11
+    c = a.copy()
+    c[0, 11, 1] *= 1 + 1e-9
     got = json.loads(json.dumps({"x": _summary(b, 5), "m": {"rms": 0.25 * (1 + 1e-11), "n": 3,
                                                            "s": "var1"}}))
     errs = compare(got, want)
     assert any(e.startswith(".x.samples") for e in errs)
-    assert any(e.startswith(".x.sumsq") for e in errs)
     assert any(e.startswith(".m.rms") for e in errs)
     assert any(e.startswith(".m.s") for e in errs)
+    errs = compare(json.loads(json.dumps({"x": _summary(c, 5), "m": want["m"]})), want)
+    assert errs and all(e.startswith(".x.sum") for e in errs)
 
 
 @pytest.fixture(scope="module")

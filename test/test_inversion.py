@@ -2,7 +2,7 @@
 
 References: linear test systems with closed-form solutions (chosen x(t), u(t) that
 satisfy eq. 13 exactly, y_ref = h(x, u)); the tire surrogate's fast fixed-step path
-(roadcalc_ros.core.surrogate, itself checked against DOP853 in test_surrogate.py).
+(roadcalc_ros.core.models.surrogates.diagonal, itself checked against DOP853 in test_surrogate.py).
 Tolerances follow Radau IIA's orders for index-2/3 algebraic variables (Hairer & Wanner,
 Solving ODEs II, SS VII.4): u is computed to about rtol (index 1), a bit worse for index
 2 and 3.
@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from roadcalc_ros.core import surrogate
-from roadcalc_ros.core.inversion import MAX_INDEX, invert_surrogate, solve_control_constraint
+from roadcalc_ros.core.models.surrogates import diagonal as surrogate
+from roadcalc_ros.core.models.surrogates.diagonal import invert_surrogate
+from roadcalc_ros.core.numerics.inversion import MAX_INDEX, solve_control_constraint
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import test_surrogate as ts  # noqa: E402  (shared synthetic drive)

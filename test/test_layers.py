@@ -17,7 +17,7 @@ sys.meta_path.insert(0, Block())
 import roadcalc_ros.core, roadcalc_ros.io
 names = []
 for pkg in (roadcalc_ros.core, roadcalc_ros.io):
-    for m in pkgutil.iter_modules(pkg.__path__, pkg.__name__ + "."):
+    for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
         importlib.import_module(m.name)
         names.append(m.name)
 assert not any(k == "rclpy" or k.startswith("rclpy.") for k in sys.modules), "rclpy got imported"
@@ -30,7 +30,10 @@ def test_core_and_io_import_with_rclpy_blocked():
     assert out.returncode == 0, out.stderr
     names = out.stdout.split()
     assert "roadcalc_ros.io.config" in names and "roadcalc_ros.io.stream" in names
-    assert any(n.startswith("roadcalc_ros.core.") for n in names)
+    # every subpackage of the core is walked (issue 15: numerics, models, method, virtual, study)
+    for sub in ("numerics.dae", "models.surrogates.diagonal", "method.twostep", "virtual.measure",
+                "study.invariance", "metrics"):
+        assert f"roadcalc_ros.core.{sub}" in names, sub
 
 
 def test_core_sources_name_no_ros():

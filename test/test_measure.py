@@ -1,4 +1,4 @@
-"""Tests of roadcalc_ros.core.measure.virtual_measurement (paper §3.2 virtual measurement).
+"""Tests of roadcalc_ros.core.virtual.measure.virtual_measurement (paper §3.2 virtual measurement).
 
 Checks against physics: vertical equilibrium (sum of the tire normal loads = vehicle weight
 when the body does not accelerate vertically), left/right symmetry on a symmetric road,
@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import yaml
 
-from roadcalc_ros.core import measure as M
-from roadcalc_ros.core.road import Bump, FlatRoad, parse_road_spec
-from roadcalc_ros.core.tire import DetailedTire, TireParams
-from roadcalc_ros.core.vehicle import VehicleModel
+from roadcalc_ros.core.virtual import measure as M
+from roadcalc_ros.core.models.road import Bump, FlatRoad, parse_road_spec
+from roadcalc_ros.core.models.tire import DetailedTire, TireParams
+from roadcalc_ros.core.models.vehicle import VehicleModel
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -79,7 +79,7 @@ def test_flat_drive_bag(flat_bag):
     t, tr = read_truth(out)
     np.testing.assert_array_equal(t, d.t)            # truth shares the wrench stamps
     m = load_vehicle("ref")
-    from roadcalc_ros.core.vehicle import VehicleModel
+    from roadcalc_ros.core.models.vehicle import VehicleModel
     weight = VehicleModel(m, target_speed=50 / 3.6).m.sum() * G
     # vertical Newton balance at constant speed on a flat road: mean sum Fz = m g
     assert W[:, :, 2].sum(axis=0).mean() == pytest.approx(weight, rel=1e-3)
@@ -114,7 +114,7 @@ def test_seed_reproducible_and_overwrite(tmp_path):
     assert roadcalc("measure", "-o", a, *args).returncode == 0
     assert roadcalc("measure", "-o", b, *args).returncode == 0
     assert bag_bytes(a) == bag_bytes(b)
-    # noise: measured = true + offset + N(0, std), seeded (core.measure)
+    # noise: measured = true + offset + N(0, std), seeded (core.virtual.measure)
     d = read_drive(a)
     _, tr = read_truth(a, parts=["wrench", "road"])
     e = d.wrench_array() - tr.wrench_true
@@ -167,7 +167,7 @@ def test_bad_input_exit_2(tmp_path, flat_bag, capsys):
 def test_diverging_run_exit_1(tmp_path, capsys, monkeypatch):
     """A run that fails (the core reports a non-finite state) exits 1, one line, no output."""
     from roadcalc_ros.cli import main
-    from roadcalc_ros.core import measure
+    from roadcalc_ros.core.virtual import measure
 
     def diverge(*args, **kw):
         raise FloatingPointError("virtual_measurement: state not finite at t = 0.1550 s")
@@ -249,7 +249,7 @@ def test_shipped_measurement_chain(shipped):
 
 def _carrier_fit(v, d):
     """Least-squares fit of the carrier's vertical force balance (module docstring)."""
-    from roadcalc_ros.core.vehicle import VehicleModel, rotation_zyx
+    from roadcalc_ros.core.models.vehicle import VehicleModel, rotation_zyx
     m = VehicleModel(load_vehicle(v), target_speed=50 / 3.6)
     t, tr = read_truth(d.path, parts=["chassis", "state"])
     attach = tr.chassis_pose[None, :, :3] + np.einsum("nij,wj->wni",
@@ -290,8 +290,8 @@ def test_shipped_variants_differ_as_configured(shipped):
 def test_step1_on_shipped_reference(shipped):
     """Step 1 with the truth chassis pose as guidance reference and the initial state from truth
     reproduces the truth spindle motion (issue 4 §5)."""
-    from roadcalc_ros.core.step1 import Guide, simulate_step1, state_from_truth
-    from roadcalc_ros.core.vehicle import VehicleModel
+    from roadcalc_ros.core.method.step1 import Guide, simulate_step1, state_from_truth
+    from roadcalc_ros.core.models.vehicle import VehicleModel
     d = shipped["ref"]
     t, tr = read_truth(d.path, parts=["chassis", "state", "drive_torque"])
     m = VehicleModel(load_vehicle("ref"), target_speed=50 / 3.6)

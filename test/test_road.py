@@ -1,4 +1,4 @@
-"""Tests of roadcalc_ros.core.road: ISO 8608 profiles, obstacles, OpenCRG, spec parser.
+"""Tests of roadcalc_ros.core.models.road: ISO 8608 profiles, obstacles, OpenCRG, spec parser.
 
 References: ISO 8608:2016 (Gd(n) = Gd(n0)(n/n0)^-2, n0 = 0.1 cycles/m, class geometric means);
 Kamash & Robson, J. Sound Vib. 57 (1978) (isotropic coherence gamma = a K1(a), a = 2 pi n B);
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from roadcalc_ros.core import road as R
+from roadcalc_ros.core.models import road as R
 
 
 def _welch(z, dx, nperseg=2048):

@@ -17,8 +17,8 @@ import pytest
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from test_vehicle import load_vehicle  # noqa: E402
 
-from roadcalc_ros.core.step1 import Guide, Step1Stream, simulate_step1  # noqa: E402
-from roadcalc_ros.core.vehicle import VehicleModel, integrate_fixed  # noqa: E402
+from roadcalc_ros.core.method.step1 import Guide, Step1Stream, simulate_step1  # noqa: E402
+from roadcalc_ros.core.models.vehicle import VehicleModel, integrate_fixed  # noqa: E402
 
 K_T, C_T, C_SLIP, C_LAT = 2.2e5, 300.0, 3000.0, 3000.0   # test tire [N/m, N s/m, N s/m, N s/m]
 NOGUIDE = Guide(0.0, 1.0, 0.0, 1.0)                      # pure force-excited run
@@ -233,8 +233,8 @@ def test_state_from_truth(drive):
     """x0 rebuilt from recorded truth (chassis pose/rate, spindle pos/vel, drive torque) at a
     quasi-static moment (1 s into the drive) is close to the true state; step 1 from it meets
     the acceptance figures."""
-    from roadcalc_ros.core.step1 import state_from_truth
-    from roadcalc_ros.core.vehicle import euler_rates
+    from roadcalc_ros.core.method.step1 import state_from_truth
+    from roadcalc_ros.core.models.vehicle import euler_rates
     m, X = drive["m"], drive["X"]
     k0, k1 = 1000, 5001
     pose = m.chassis_pose(X)
@@ -256,14 +256,14 @@ def test_state_from_truth(drive):
 
 
 def test_step1_on_virtual_measurement():
-    """Step 1 on a virtual measurement (core.measure: detailed tires with lift-off and
+    """Step 1 on a virtual measurement (core.virtual.measure: detailed tires with lift-off and
     enveloping, ISO 8608 class C road with a cleat, 50 km/h): started from the recorded truth,
     guided by the recorded chassis pose and spindle ry, it reproduces the recorded spindle
     motion (issue 4 §5 figures)."""
     import yaml
-    from roadcalc_ros.core import measure
-    from roadcalc_ros.core.road import parse_road_spec
-    from roadcalc_ros.core.step1 import state_from_truth
+    from roadcalc_ros.core.virtual import measure
+    from roadcalc_ros.core.models.road import parse_road_spec
+    from roadcalc_ros.core.method.step1 import state_from_truth
     root = pathlib.Path(__file__).resolve().parents[1]
     vp = yaml.safe_load((root / "config" / "vehicles" / "ref.yaml").read_text())
     tp = yaml.safe_load((root / "config" / "tire.yaml").read_text())

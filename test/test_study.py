@@ -2,7 +2,7 @@
 
 Virtual measurements of ref, var1 (+100 kg chassis), var2 (springs +50 %), var3 (-30 %) over
 the road of the shipped drives (ISO 8608 class C, seed 0, cleat at 35 m) at 50 km/h, 3 s at
-1 kHz, computed in the test with ``core.measure.virtual_measurement`` (raw chain: 1 RK4 step
+1 kHz, computed in the test with ``core.virtual.measure.virtual_measurement`` (raw chain: 1 RK4 step
 per sample, no anti-alias filter, to keep the test fast; the shipped bags use 4 substeps and a
 150 Hz anti-alias filter, with which Theorem 2 holds to 1e-4); metrics from 1 s on
 (the variants' system AB starts in a static equilibrium: its heave/pitch transient decays
@@ -17,10 +17,11 @@ import numpy as np
 import pytest
 
 from roadcalc_ros.cli.study import STUDY_ROAD, write_study
-from roadcalc_ros.core.measure import virtual_measurement
-from roadcalc_ros.core.road import parse_road_spec
-from roadcalc_ros.core.study import (StudyDrive, align_to_reference, ordering_check, run_study)
-from roadcalc_ros.core.surrogate import WHEELS
+from roadcalc_ros.core.virtual.measure import virtual_measurement
+from roadcalc_ros.core.models.road import parse_road_spec
+from roadcalc_ros.core.study.invariance import (StudyDrive, align_to_reference, ordering_check,
+                                                run_study)
+from roadcalc_ros.core.models.surrogates.diagonal import WHEELS
 from roadcalc_ros.io.config import config_dir, load_config_file, load_surrogate, load_vehicle, load_yaml
 
 DURATION = 3.0  # s

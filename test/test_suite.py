@@ -1,6 +1,6 @@
 """The node suite (issue 5): replay -> vehicle -> four inversions -> recorder, launch-free.
 
-The suite's output equals the offline two-step procedure (`core.twostep.two_step`, what
+The suite's output equals the offline two-step procedure (`core.method.twostep.two_step`, what
 `roadcalc invert` runs) to <= 1e-9 relative for any window size; malformed windows, gaps and
 late consumers are reported, never bridged.
 """
@@ -15,7 +15,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from roadcalc_ros import WHEELS
-from roadcalc_ros.core.twostep import two_step
+from roadcalc_ros.core.method.twostep import two_step
 from roadcalc_ros.io.bags import read_drive
 from roadcalc_ros.io.inputs import load_reference, load_two_step_config
 from roadcalc_ros.msg import WrenchWindow

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from roadcalc_ros import WHEELS
-from roadcalc_ros.core.twostep import two_step
+from roadcalc_ros.core.method.twostep import two_step
 from roadcalc_ros.io.bags import read_drive
 from roadcalc_ros.io.inputs import load_reference, load_two_step_config
 from test_processes import finish, ros2_run_argv, start

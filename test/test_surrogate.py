@@ -15,7 +15,7 @@ import pytest
 import yaml
 from scipy.integrate import solve_ivp
 
-from roadcalc_ros.core.surrogate import (
+from roadcalc_ros.core.models.surrogates.diagonal import (
     SurrogateInverter,
     body_acceleration,
     invert_drive,
@@ -135,7 +135,7 @@ def test_radau_tableau_is_the_collocation_matrix():
     polynomial, a_ij = int_0^{c_i} l_j(x) dx with the Lagrange basis l_j on c."""
     from numpy.polynomial import polynomial as npp
 
-    from roadcalc_ros.core.surrogate import RADAU_A, RADAU_C
+    from roadcalc_ros.core.models.surrogates.diagonal import RADAU_A, RADAU_C
 
     # Radau IIA nodes: zeros of d^(s-1)/dx^(s-1) [x^(s-1) (x - 1)^s], s = 3
     roots = np.sort(npp.polyroots(npp.polyder(npp.polymul([0, 0, 1], [-1, 3, -3, 1]), 2)).real)
@@ -248,7 +248,7 @@ def test_streaming_windows_equal_batch(drive, window):
 def test_loop_fallback_equals_modal_recursion(drive):
     """The per-sample recursion without the modal decomposition (used when Phi is
     nearly defective) gives the same road to rounding."""
-    from roadcalc_ros.core import surrogate as sg
+    from roadcalc_ros.core.models.surrogates import diagonal as sg
 
     t, q, v, a, w, _, _ = drive
     modal = invert_surrogate(P, t[:300], q[:300], v[:300], a[:300], w[:300])

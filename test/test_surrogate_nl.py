@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from roadcalc_ros.core import surrogate as lin
-from roadcalc_ros.core.analysis import constraint_index_at
-from roadcalc_ros.core.inversion import solve_control_constraint
-from roadcalc_ros.core.surrogate_nl import (
+from roadcalc_ros.core.models.surrogates import diagonal as lin
+from roadcalc_ros.core.numerics.analysis import constraint_index_at
+from roadcalc_ros.core.numerics.inversion import solve_control_constraint
+from roadcalc_ros.core.models.surrogates.nonlinear import (
     NonlinearSurrogateInverter,
     NonlinearSurrogateParams,
     invert_drive_nl,
@@ -151,7 +151,7 @@ def test_index_two_in_contact_and_no_index_in_lift_off(drive):
 
 
 def test_general_control_constraint_solver_agrees(drive):
-    """The same nonlinear DAE (u as unknown) on core.inversion / core.dae (RADAU5-class)."""
+    """The same nonlinear DAE (u as unknown) on core.numerics.inversion / core.numerics.dae (RADAU5-class)."""
     p, (t, q_r, v_r, a_r, u_true, wrench, q_b, v_b) = drive
     n = 151
     fun = [lambda tt, i=i: motion(tt)[i] for i in range(3)]

@@ -6,14 +6,14 @@ core.metrics.rms_error), in the core and through the command line (invert -> sim
 the vertical profile (mean removed) correlates >= 0.9 with the true road height under the wheel
 on the shipped reference drive.
 
-The Theorem-2 drive is a virtual measurement (core.measure, VehicleRef with detailed tires)
+The Theorem-2 drive is a virtual measurement (core.virtual.measure, VehicleRef with detailed tires)
 over an ISO 8608 class C road whose spectrum the 1 kHz sampling resolves: spatial frequencies
 up to n_max = 5 cycles/m, i.e. 69 Hz at 50 km/h (measured: forces <= 5e-4, torques <= 1.7e-3).
 The shipped drive's road goes up to n_max = 1/(2 dx) = 50 cycles/m (694 Hz at 50 km/h, beyond
 the 500 Hz Nyquist frequency). Sampled raw at 1 kHz, ~20 % of its Fx RMS lay above 100 Hz, which
 no interpolation between the samples represents (the check gave 3 % on Fx). The shipped drives
 are therefore recorded through a measurement chain like a real wheel-force transducer's
-(core.measure, bags/README.md): RK4 at 4 kHz, every channel low-passed by a zero-phase FIR
+(core.virtual.measure, bags/README.md): RK4 at 4 kHz, every channel low-passed by a zero-phase FIR
 anti-alias filter (corner 150 Hz, stop band >= 200 Hz) and decimated to 1 kHz; on them the
 Theorem-2 tolerances hold (test_theorem2_on_shipped_reference; measured forces 4.0e-4,
 torques 2.2e-3, benchmarks/bench_twostep.py prints it).
@@ -25,11 +25,11 @@ import numpy as np
 import pytest
 
 from roadcalc_ros.cli import main as roadcalc
-from roadcalc_ros.core import measure
-from roadcalc_ros.core.coupled import simulate_coupled, surrogate_start
+from roadcalc_ros.core.virtual import measure
+from roadcalc_ros.core.method.coupled import simulate_coupled, surrogate_start
 from roadcalc_ros.core.metrics import correlation, rms_error
-from roadcalc_ros.core.road import parse_road_spec
-from roadcalc_ros.core.twostep import (Step1Reference, TwoStepConfig, make_guide, make_model,
+from roadcalc_ros.core.models.road import parse_road_spec
+from roadcalc_ros.core.method.twostep import (Step1Reference, TwoStepConfig, make_guide, make_model,
                                        two_step, WHEELS)
 from roadcalc_ros.io.config import load_config_file, load_surrogate, load_vehicle
 

@@ -1,4 +1,4 @@
-"""Tests of roadcalc_ros.core.tire.DetailedTire.
+"""Tests of roadcalc_ros.core.models.tire.DetailedTire.
 
 References: Pacejka, Tire and Vehicle Dynamics, 3rd ed. (2012): Magic Formula peak
 (C atan(.) = pi/2 at the peak, value D = mu Fz; slope at the origin B C D = K), first-order
@@ -17,8 +17,8 @@ import yaml
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
-from roadcalc_ros.core import tire as T
-from roadcalc_ros.core.road import Cleat, FlatRoad, parse_road_spec
+from roadcalc_ros.core.models import tire as T
+from roadcalc_ros.core.models.road import Cleat, FlatRoad, parse_road_spec
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "tire.yaml"
 FZ = 3700.0          # static load [N] (a 1500 kg car's front wheel)

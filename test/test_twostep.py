@@ -1,17 +1,17 @@
-"""The two-step procedure offline (core/twostep.py; paper §3.1, eqs. 36, 45-47).
+"""The two-step procedure offline (core/method/twostep.py; paper §3.1, eqs. 36, 45-47).
 
 References: the streaming pieces the node suite runs (Step1Stream, SurrogateInverter) must give
 the offline result to rounding for any window size (issue 5 §2: <= 1e-9 relative); eq. 47 holds
 at the samples to the inversion's accuracy (Radau IIA, Hairer & Wanner, Solving ODEs II, §VII.4);
-a virtual measurement (core.measure) is the drive, its /truth the step-1 reference.
+a virtual measurement (core.virtual.measure) is the drive, its /truth the step-1 reference.
 """
 import numpy as np
 import pytest
 
-from roadcalc_ros.core import measure
-from roadcalc_ros.core.road import parse_road_spec
-from roadcalc_ros.core.surrogate import invert_surrogate
-from roadcalc_ros.core.twostep import (Step1Reference, TwoStepConfig, make_inverter,
+from roadcalc_ros.core.virtual import measure
+from roadcalc_ros.core.models.road import parse_road_spec
+from roadcalc_ros.core.models.surrogates.diagonal import invert_surrogate
+from roadcalc_ros.core.method.twostep import (Step1Reference, TwoStepConfig, make_inverter,
                                        make_step1_stream, two_step, WHEELS)
 from roadcalc_ros.io.config import load_config_file, load_surrogate, load_vehicle
 

@@ -1,4 +1,4 @@
-"""Physics tests of system A (roadcalc_ros.core.vehicle), paper §3.2 "VehicleRef".
+"""Physics tests of system A (roadcalc_ros.core.models.vehicle), paper §3.2 "VehicleRef".
 
 References used for the expected numbers:
 * static equilibrium: Newton's laws (sum of wheel loads = total weight);
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import yaml
 
-from roadcalc_ros.core.vehicle import VehicleModel, integrate_fixed, euler_rates
-from roadcalc_ros.core.vehicle_params import VehicleParams
+from roadcalc_ros.core.models.vehicle import VehicleModel, integrate_fixed, euler_rates
+from roadcalc_ros.core.models.vehicle_params import VehicleParams
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 G = 9.81

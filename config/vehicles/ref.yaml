@@ -1,6 +1,6 @@
 # VehicleRef: system A of Burger (2013) §3.2 - mid-size passenger car (~1500 kg) up to the
 # spindles, without tires.  Units SI.  Read by roadcalc_ros.io (overlays) and validated by
-# roadcalc_ros.core.vehicle_params.VehicleParams.from_dict.
+# roadcalc_ros.core.models.vehicle_params.VehicleParams.from_dict.
 #
 # The values are typical textbook magnitudes for a mid-size sedan, not data of a real car.
 # Where they come from (ranges as discussed in):

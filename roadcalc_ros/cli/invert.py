@@ -14,17 +14,12 @@ complete: an interrupted run leaves no half-written output.
 """
 from __future__ import annotations
 
-import json
 import shutil
-import tempfile
 import time
 from pathlib import Path
 
-from roadcalc_ros.cli.common import PROG, UsageError
-
-#: topic of the run's settings in the output bag
-META_TOPIC = "/roadcalc/invert"
-META_TYPE = "std_msgs/msg/String"
+from roadcalc_ros.cli.common import PROG, UsageError, move_into_place, tmp_dir
+from roadcalc_ros.io.meta import META_TOPIC, write_meta
 
 
 def register(sub) -> None:
@@ -42,49 +37,12 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _tmp_dir(out: Path) -> Path:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-
-
-def _move_into_place(tmp_bag: Path, out: Path, overwrite: bool) -> None:
-    """Replace ``out`` by the finished bag (only bag directories are replaced)."""
-    if out.exists():
-        if not overwrite:
-            raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
-        if not out.is_dir() or any(p.is_dir() for p in out.iterdir()):
-            raise UsageError(f"{out}: exists and is not a bag directory; not replaced")
-        shutil.rmtree(out)
-    tmp_bag.rename(out)      # written as <tmp>/<out.name>: file names match the directory
-
-
-def write_meta(writer, t0: float, meta: dict) -> None:
-    """``/roadcalc/invert``: one JSON message at the first sample time."""
-    writer.write_samples(META_TOPIC, META_TYPE, [t0], {"data": json.dumps(meta, sort_keys=True)})
-
-
-def read_meta(path) -> dict | None:
-    """The JSON of ``/roadcalc/invert`` (None when the bag has none)."""
-    from roadcalc_ros.io.bags import BagError, read_topic_arrays
-    from roadcalc_ros.io.truth import bag_topics
-    if META_TOPIC not in bag_topics(path):
-        return None
-    _, f = read_topic_arrays(path, META_TOPIC, msgtype=META_TYPE)
-    try:
-        meta = json.loads(str(f["data"][0]))
-    except (ValueError, IndexError) as err:
-        raise BagError(f"{path}: topic {META_TOPIC}: not one JSON object: {err}") from None
-    if not isinstance(meta, dict):
-        raise BagError(f"{path}: topic {META_TOPIC}: expected a JSON object")
-    return meta
-
-
 def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
                overwrite=False) -> dict:
     """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
     import numpy as np
 
-    from roadcalc_ros.core.twostep import two_step
+    from roadcalc_ros.core.method.twostep import two_step
     from roadcalc_ros.io.bags import BagWriter, read_drive
     from roadcalc_ros.io.inputs import load_two_step_config, reference_from_truth
     from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics, read_truth, write_truth
@@ -119,7 +77,7 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
             "target_speed": res.target_speed, "step1_skipped": res.step1_skipped,
             "x0": None if res.x0 is None else [float(v) for v in res.x0],
             "input": str(bag)}
-    tmp = _tmp_dir(out)
+    tmp = tmp_dir(out)
     try:
         tmp_bag = tmp / out.name
         with BagWriter(tmp_bag) as wr:
@@ -129,7 +87,7 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
             if truth is not None:
                 write_truth(wr, truth[0], truth[1])
             write_meta(wr, float(drive.t[0]), meta)
-        _move_into_place(tmp_bag, out, overwrite)
+        move_into_place(tmp_bag, out, overwrite)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     wall = time.perf_counter() - wall0

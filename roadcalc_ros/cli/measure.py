@@ -2,7 +2,7 @@
 
 The vehicle (``--vehicle``, ``config/vehicles``) with four detailed tires (``config/tire.yaml``)
 drives straight over the road ``--road SPEC``; the speed controller accelerates from 80 % of
-``--speed`` and holds it (:func:`roadcalc_ros.core.measure.virtual_measurement`). The bag holds
+``--speed`` and holds it (:func:`roadcalc_ros.core.virtual.measure.virtual_measurement`). The bag holds
 ``/spindle/<w>/wrench`` (WrenchStamped, the "measured" loads, with ``--noise`` if given) and the
 ground truth under ``/truth/`` (:mod:`roadcalc_ros.io.truth`).
 
@@ -11,7 +11,7 @@ integrated with ``--substeps 4`` RK4 steps per sample (4 kHz for ``--rate 1000``
 channel (loads and truth alike) is low-passed by a zero-phase Kaiser-window FIR anti-alias filter
 with corner ``--antialias`` (default 0.15 x ``--rate`` = 150 Hz: pass band to 100 Hz, stop band
 from 200 Hz, ~80 dB) and decimated to ``--rate``
-(:func:`roadcalc_ros.core.measure.antialias_filter`). ``--antialias off`` records the raw
+(:func:`roadcalc_ros.core.virtual.measure.antialias_filter`). ``--antialias off`` records the raw
 integration samples.
 
 Seeds: ``--seed N`` seeds both the road's random terms (ISO 8608, Belgian block) and the sensor
@@ -44,13 +44,13 @@ _BAG_SUFFIXES = {".yaml", ".mcap", ".db3", ".zstd"}
 
 
 class _HelpFormatter(argparse.HelpFormatter):
-    """Appends the road grammar (core.road.ROAD_SPEC_HELP) to ``--road`` only when help is
+    """Appends the road grammar (core.models.road.ROAD_SPEC_HELP) to ``--road`` only when help is
     printed, so that registering the subcommand stays cheap (no numpy/scipy import)."""
 
     def _get_help_string(self, action):
         text = super()._get_help_string(action)
         if action.dest == "road":
-            from roadcalc_ros.core.road import ROAD_SPEC_HELP
+            from roadcalc_ros.core.models.road import ROAD_SPEC_HELP
             text += ": " + ROAD_SPEC_HELP.replace("%", "%%")
         return text
 
@@ -139,7 +139,7 @@ def parse_antialias(text, rate):
         raise UsageError(f"--antialias {text!r}: expected a corner frequency in Hz or 'off'") from None
     if not math.isfinite(fc) or fc <= 0:
         raise UsageError(f"--antialias must be a finite frequency > 0 or 'off', got {text}")
-    from roadcalc_ros.core.measure import ANTIALIAS_WIDTH
+    from roadcalc_ros.core.virtual.measure import ANTIALIAS_WIDTH
     fmax = 0.5 * rate / (1.0 + 0.5 * ANTIALIAS_WIDTH)
     if fc > fmax:
         raise UsageError(f"--antialias {fc:g} Hz: the stop band (from {fc * (1 + 0.5 * ANTIALIAS_WIDTH):g} "
@@ -266,9 +266,9 @@ def write_measurement_bag(out, result, truth, *, overwrite=False):
 def run(args) -> int:
     import numpy as np
 
-    from roadcalc_ros.core.measure import virtual_measurement
-    from roadcalc_ros.core.road import parse_road_spec
-    from roadcalc_ros.core.vehicle import VehicleModel
+    from roadcalc_ros.core.virtual.measure import virtual_measurement
+    from roadcalc_ros.core.models.road import parse_road_spec
+    from roadcalc_ros.core.models.vehicle import VehicleModel
     from roadcalc_ros.io.config import load_config_file, load_vehicle, load_yaml
     from roadcalc_ros.io.truth import Truth
 

@@ -1,7 +1,7 @@
 """``roadcalc simulate``: system AB (paper eq. 38), a vehicle with the tire surrogate at each
 wheel driven by the virtual road profiles of an inversion output (``roadcalc invert``).
 
-Start state and guidance (:mod:`roadcalc_ros.core.coupled`):
+Start state and guidance (:mod:`roadcalc_ros.core.method.coupled`):
 
 * the vehicle that made the inversion (``--vehicle`` equal to the one recorded in
   ``/roadcalc/invert``, or, without that record, the vehicle named in the drive's
@@ -12,7 +12,7 @@ Start state and guidance (:mod:`roadcalc_ros.core.coupled`):
   needed to follow the truth);
 * any other vehicle (a variant): step 1's start state (from ``/roadcalc/invert``) plus the
   difference of the two vehicles' static equilibria, or without that record its level static
-  equilibrium placed on the virtual road (:func:`roadcalc_ros.core.coupled.variant_initial_state`);
+  equilibrium placed on the virtual road (:func:`roadcalc_ros.core.method.coupled.variant_initial_state`);
   no guidance (the surrogates tie the car to the road; the paper's AB needs no stabilisation).
   The start mismatch decays as a transient of the first ~0.5 s.
 
@@ -26,7 +26,7 @@ import shutil
 import time
 from pathlib import Path
 
-from roadcalc_ros.cli.common import PROG, UsageError
+from roadcalc_ros.cli.common import PROG, UsageError, move_into_place, tmp_dir
 
 
 def register(sub) -> None:
@@ -52,14 +52,14 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     """
     import numpy as np
 
-    from roadcalc_ros.cli.invert import _move_into_place, _tmp_dir, read_meta
-    from roadcalc_ros.core.coupled import (_spindle_pos_vel, simulate_coupled, surrogate_start,
-                                           variant_initial_state)
-    from roadcalc_ros.core.twostep import TwoStepConfig, initial_state, make_guide
-    from roadcalc_ros.core.vehicle import VehicleModel
+    from roadcalc_ros.core.method.coupled import (_spindle_pos_vel, simulate_coupled,
+                                                  surrogate_start, variant_initial_state)
+    from roadcalc_ros.core.method.twostep import TwoStepConfig, initial_state, make_guide
+    from roadcalc_ros.core.models.vehicle import VehicleModel
     from roadcalc_ros.io.bags import BagWriter, read_drive
     from roadcalc_ros.io.config import load_surrogate, load_vehicle
     from roadcalc_ros.io.inputs import load_reference
+    from roadcalc_ros.io.meta import read_meta
 
     out = None if output is None else Path(output)
     if out is not None and out.exists() and not overwrite:
@@ -150,13 +150,13 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
             qb0, vb0 = surrogate_start(params, qr0, vr0, np.zeros((4, 6)), u0=u[:, 0])
     res = simulate_coupled(model, params, drive.t, u, x0, qb0, vb0, guide=guide, substeps=1)
     if out is not None:
-        tmp = _tmp_dir(out)
+        tmp = tmp_dir(out)
         try:
             tmp_bag = tmp / out.name
             with BagWriter(tmp_bag) as wr:
                 wr.write_wrenches(drive.t, res.wrench)
                 wr.write_states(drive.t, res.pos, res.vel, res.acc)
-            _move_into_place(tmp_bag, out, overwrite)
+            move_into_place(tmp_bag, out, overwrite)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
     return {"t": drive.t, "wrench": res.wrench, "pos": res.pos, "vel": res.vel, "acc": res.acc,

@@ -6,7 +6,7 @@ with ``--measure``, new ones computed in memory with the road and speed of
 variant with the reference's profiles, comparison with the variants' measurements and with the
 baseline (the reference's loads reused), for the linear surrogate (``config/surrogate.yaml``)
 and the nonlinear one (``config/surrogate_nl.yaml``). Writes ``DIR/report.md``,
-``DIR/metrics.json`` and PNG figures (:mod:`roadcalc_ros.core.figures`).
+``DIR/metrics.json`` and PNG figures (:mod:`roadcalc_ros.core.study.figures`).
 """
 from __future__ import annotations
 
@@ -65,10 +65,10 @@ def _find_bag(folder: Path, vehicle: str) -> Path:
 
 
 def drive_from_bag(path, name, duration=None):
-    """:class:`~roadcalc_ros.core.study.StudyDrive` from a virtual-measurement bag."""
+    """:class:`~roadcalc_ros.core.study.invariance.StudyDrive` from a virtual-measurement bag."""
     import numpy as np
 
-    from roadcalc_ros.core.study import StudyDrive
+    from roadcalc_ros.core.study.invariance import StudyDrive
     from roadcalc_ros.io.bags import BagError, read_drive
     from roadcalc_ros.io.truth import read_truth
 
@@ -92,9 +92,9 @@ def drive_from_bag(path, name, duration=None):
 
 
 def _measure(vehicles, duration):
-    from roadcalc_ros.core.measure import virtual_measurement
-    from roadcalc_ros.core.road import parse_road_spec
-    from roadcalc_ros.core.study import StudyDrive
+    from roadcalc_ros.core.virtual.measure import virtual_measurement
+    from roadcalc_ros.core.models.road import parse_road_spec
+    from roadcalc_ros.core.study.invariance import StudyDrive
     from roadcalc_ros.io.config import load_config_file
 
     from roadcalc_ros.cli.measure import DEFAULT_ANTIALIAS_FRACTION, DEFAULT_SUBSTEPS
@@ -117,8 +117,8 @@ def _measure(vehicles, duration):
 
 def write_study(result, out_dir) -> list:
     """report.md, metrics.json and the figures of a StudyResult into out_dir; returns names."""
-    from roadcalc_ros.core.figures import study_figures
-    from roadcalc_ros.core.study import metrics_json, report_markdown
+    from roadcalc_ros.core.study.figures import study_figures
+    from roadcalc_ros.core.study.invariance import metrics_json, report_markdown
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -130,7 +130,7 @@ def write_study(result, out_dir) -> list:
 
 
 def run(args) -> int:
-    from roadcalc_ros.core.study import run_study
+    from roadcalc_ros.core.study.invariance import run_study
     from roadcalc_ros.io.config import config_dir, load_surrogate, load_vehicle, load_yaml
 
     if args.duration is not None and not args.duration > 0:

@@ -1,8 +1,8 @@
 """Inputs of the two-step procedure from files: configuration and what step 1 assumes known.
 
 Shared by ``roadcalc invert`` / ``roadcalc run`` and the nodes, so all build the same
-:class:`~roadcalc_ros.core.twostep.TwoStepConfig` and
-:class:`~roadcalc_ros.core.twostep.Step1Reference`.
+:class:`~roadcalc_ros.core.method.twostep.TwoStepConfig` and
+:class:`~roadcalc_ros.core.method.twostep.Step1Reference`.
 """
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from roadcalc_ros.core.twostep import Step1Reference, TwoStepConfig
+from roadcalc_ros.core.method.twostep import Step1Reference, TwoStepConfig
 from roadcalc_ros.io.bags import BagError
 from roadcalc_ros.io.config import load_surrogate, load_vehicle
 

@@ -191,7 +191,7 @@ class Truth:
 
     @classmethod
     def from_measurement(cls, result, drive_share=(0.0, 0.0, 0.5, 0.5), info=None) -> "Truth":
-        """Truth of a :class:`roadcalc_ros.core.measure.MeasurementResult`.
+        """Truth of a :class:`roadcalc_ros.core.virtual.measure.MeasurementResult`.
 
         Parameters
         ----------

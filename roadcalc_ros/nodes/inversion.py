@@ -2,8 +2,8 @@
 
 Subscribes to ``spindle/<wheel>/wrench_window`` (v_REF) and ``spindle/<wheel>/state_window``
 (q_R, v_R, q''_R from step 1), joins them sample by sample, solves the index-2 DAE of the tire
-surrogate window by window with the :class:`~roadcalc_ros.core.surrogate.SurrogateInverter` that
-``roadcalc invert`` uses (:func:`roadcalc_ros.core.twostep.make_inverter`; fixed-step Radau IIA,
+surrogate window by window with the :class:`~roadcalc_ros.core.models.surrogates.diagonal.SurrogateInverter` that
+``roadcalc invert`` uses (:func:`roadcalc_ros.core.method.twostep.make_inverter`; fixed-step Radau IIA,
 state carried between windows) and publishes the virtual road u_j on
 ``road/<wheel>/profile_window``. The inverter lags a few samples (interpolation look-ahead);
 the final window flushes them, then the node idles, ready for the next drive.
@@ -101,7 +101,7 @@ class InversionNode(Node):
             st, wr = data["state"], data["wrench"]
             t0 = time.perf_counter()
             if self.inverter is None:
-                from roadcalc_ros.core.twostep import make_inverter
+                from roadcalc_ros.core.method.twostep import make_inverter
 
                 self.dt = self.aligner.sample_period
                 self.t_first = self.aligner.t0 - wr["wrench"].shape[0] * self.dt

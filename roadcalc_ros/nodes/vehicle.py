@@ -2,8 +2,8 @@
 
 Subscribes to the four ``spindle/<wheel>/wrench_window`` streams, joins them sample by sample
 (whatever the window sizes), integrates system A window by window with the same
-:class:`~roadcalc_ros.core.step1.Step1Stream` set-up as ``roadcalc invert``
-(:func:`roadcalc_ros.core.twostep.make_step1_stream`) and publishes the spindle motion on
+:class:`~roadcalc_ros.core.method.step1.Step1Stream` set-up as ``roadcalc invert``
+(:func:`roadcalc_ros.core.method.twostep.make_step1_stream`) and publishes the spindle motion on
 ``spindle/<wheel>/state_window``. The stream lags two samples (RK4 midpoint interpolation);
 the final window flushes them. Streaming equals the offline result to rounding.
 
@@ -90,7 +90,7 @@ class VehicleNode(Node):
             W = np.stack([data[w]["wrench"] for w in WHEELS])        # (4, m, 6)
             t_start = time.perf_counter()
             if self.stream is None:
-                from roadcalc_ros.core.twostep import make_step1_stream
+                from roadcalc_ros.core.method.twostep import make_step1_stream
 
                 self.dt = self.aligner.sample_period
                 self.t_first = self.aligner.t0 - W.shape[1] * self.dt

@@ -15,7 +15,7 @@ wheel j only accelerates carrier j and its wheel,
 * rotation ``G[3:, 3:] = (E(eta) diag(1/Ix, 0, 1/Iz) + e_y e_y^T / I_s) R_c^T``: the tire torque in
   carrier axes ``R_c^T M`` turns the carrier about x and z, its spin-axis part the wheel (the
   spindle ``ry`` holds carrier pitch + spin), ``E`` maps the carrier's body angular acceleration
-  to Cardan-angle accelerations (:func:`roadcalc_ros.core.vehicle.euler_accelerations`).
+  to Cardan-angle accelerations (:func:`roadcalc_ros.core.models.vehicle.euler_accelerations`).
 
 Eq. 46 then is the 6x6 linear system ``(I - M~ G_j) V_j = -K_B (qR - qB) - D_B (vR - vB) + M~ a0_j``
 per wheel, solved exactly at every stage (no iteration; a fixed-point iteration would contract
@@ -46,9 +46,9 @@ from typing import Mapping
 
 import numpy as np
 
-from .step1 import Guide, Step1Stream
-from .surrogate import WHEELS, SurrogateParams, steady_state
-from .vehicle import VehicleModel, euler_accelerations, rotation_zyx
+from roadcalc_ros.core.method.step1 import Guide, Step1Stream
+from roadcalc_ros.core.models.surrogates.diagonal import WHEELS, SurrogateParams, steady_state
+from roadcalc_ros.core.models.vehicle import VehicleModel, euler_accelerations, rotation_zyx
 
 __all__ = ["CoupledResult", "simulate_coupled", "load_gain", "surrogate_start",
            "variant_initial_state", "lagrange_weights"]
@@ -164,7 +164,7 @@ def surrogate_start(params: Mapping, q_r0, v_r0, a_r0, *, wrench0=None, u0=None)
 
     With ``wrench0`` (the measured first sample): the inversion's start, the steady state that
     sample implies, ``vB = vR``, ``qB = qR + (v_REF - M~ aR) / K_B``
-    (:func:`roadcalc_ros.core.surrogate.steady_state`), so AB starts where step 2 started.
+    (:func:`roadcalc_ros.core.models.surrogates.diagonal.steady_state`), so AB starts where step 2 started.
     With ``u0`` instead (a vehicle whose loads are unknown): ``vB = vR`` and eq. 45 at rest
     relative to the spindle, ``qB = (K_B qR + K_U u - M aR) / (K_B + K_U)``.
     """

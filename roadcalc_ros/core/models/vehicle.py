@@ -40,7 +40,7 @@ Vehicle Dynamics*; Rill, *Road Vehicle Dynamics*; Mitschke & Wallentowitz, *Dyna
 Kraftfahrzeuge* - and values marked as assumed; the header there says which is which).
 
 Use: ``integrate_fixed(model, t0, x0, h, n, wrench_fn)`` (classical RK4) couples the model to a
-state-dependent load (tires); ``roadcalc_ros.core.step1`` drives it with sampled loads.
+state-dependent load (tires); ``roadcalc_ros.core.method.step1`` drives it with sampled loads.
 Step 1's drift guidance enters through the optional ``chassis_wrench`` / ``wheel_torque``
 arguments of :meth:`VehicleModel.rhs`; system A itself has ``wrench`` as its only input.
 """
@@ -50,7 +50,7 @@ import math
 
 import numpy as np
 
-from .vehicle_params import WHEELS, VehicleParams
+from roadcalc_ros.core.models.vehicle_params import WHEELS, VehicleParams
 
 __all__ = ["VehicleModel", "integrate_fixed", "rk4_step", "VehicleParams", "WHEELS",
            "euler_rates", "euler_accelerations", "rotation_zyx"]

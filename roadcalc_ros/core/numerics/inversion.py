@@ -8,7 +8,7 @@ The inverse control problem "find u with h(t, x, u) = y_ref(t)" for
     (x, u)(t0) = (x0, u0)                  (eq. 15)
 
 in ``z = (x, u)`` with the mass matrix ``diag(I, 0)``, integrated by the
-RADAU5-class solver :func:`roadcalc_ros.core.dae.solve_dae`.
+RADAU5-class solver :func:`roadcalc_ros.core.numerics.dae.solve_dae`.
 
 * ``y_ref`` is given at sample times and interpolated by a quintic
   interpolating B-spline (``scipy.interpolate.make_interp_spline``, k = 5,
@@ -16,7 +16,7 @@ RADAU5-class solver :func:`roadcalc_ros.core.dae.solve_dae`.
   needs are continuous; error O(h^6) in the value and O(h^(6-j)) in the j-th
   derivative for smooth data (h: sample spacing).
 * The index is determined at ``(t0, x0, u0)`` by
-  :func:`roadcalc_ros.core.analysis.constraint_index_at` (structure algorithm
+  :func:`roadcalc_ros.core.numerics.analysis.constraint_index_at` (structure algorithm
   on the linearisation); index > 3 is refused with a ValueError naming the
   index found (Radau IIA is reliable up to index 3, paper SS 2.2.1).
   The per-variable index (``analysis.variable_index``) is passed to the
@@ -32,8 +32,8 @@ RADAU5-class solver :func:`roadcalc_ros.core.dae.solve_dae`.
   matrix is singular (rows combine), the guess ``u0`` is used as is; Radau
   IIA does not need it (the algebraic stage values do not depend on it).
 
-The tire surrogate has a dedicated fast path, :mod:`roadcalc_ros.core.surrogate`
-(re-exported here): :func:`invert_surrogate`, :class:`SurrogateInverter`.
+The tire surrogates have dedicated fast paths (:mod:`roadcalc_ros.core.models.surrogates`);
+this general method is their reference in the tests.
 """
 
 from __future__ import annotations
@@ -44,18 +44,13 @@ import numpy as np
 from scipy.interpolate import make_interp_spline
 from scipy.optimize import root
 
-from .analysis import constraint_index_at, linearize, variable_index
-from .dae import DaeResult, solve_dae
-from .surrogate import InversionResult, SurrogateInverter, invert_surrogate, simulate_surrogate
+from roadcalc_ros.core.numerics.analysis import constraint_index_at, linearize, variable_index
+from roadcalc_ros.core.numerics.dae import DaeResult, solve_dae
 
 __all__ = [
     "solve_control_constraint",
     "ControlConstraintResult",
     "MAX_INDEX",
-    "invert_surrogate",
-    "SurrogateInverter",
-    "InversionResult",
-    "simulate_surrogate",
 ]
 
 #: largest index the method accepts (paper SS 2.2.1: "up to three ... robust")

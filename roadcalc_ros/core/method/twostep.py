@@ -2,7 +2,7 @@
 
 * Step 1 (eq. 36 / 48): force-excited simulation of system A (:class:`VehicleModel`) with the
   measured spindle loads ``v_REF`` gives the spindle motion ``q_R, v_R, q''_R`` of each wheel
-  (:class:`roadcalc_ros.core.step1.Step1Stream`, RK4 at the sample period, drift guidance).
+  (:class:`roadcalc_ros.core.method.step1.Step1Stream`, RK4 at the sample period, drift guidance).
 * Step 2 (eqs. 45-47): per wheel, the control-constraint DAE of the tire surrogate driven by
   that motion is solved for the virtual road ``u_j`` (:class:`SurrogateInverter`, Radau IIA).
 
@@ -18,12 +18,12 @@ What step 1 assumes known (:class:`Step1Reference`, built from a virtual measure
 
 * with a reference: the chassis pose at every sample (drift guidance towards it, ref. 27 of the
   paper), the spindle ``ry`` angles (spin guidance), and the system-A state at the first sample
-  rebuilt from the truth at t0 (:func:`roadcalc_ros.core.step1.state_from_truth`);
+  rebuilt from the truth at t0 (:func:`roadcalc_ros.core.method.step1.state_from_truth`);
 * without one: the car starts at ``initial_speed`` (default: the driver's target speed) driving
   straight along +x from the road origin, in equilibrium with the first measured sample
   (:meth:`VehicleModel.initial_state` with ``wheel_loads``); the guidance then holds y, yaw,
   height, roll and pitch at their initial values (spindle motion only qualitative, see
-  :mod:`roadcalc_ros.core.step1`).
+  :mod:`roadcalc_ros.core.method.step1`).
 
 Target speed of the driver (part of system A): :attr:`TwoStepConfig.target_speed`; when None,
 the reference's ``target_speed`` (if known), else the forward chassis speed at the reference's
@@ -39,10 +39,11 @@ from typing import Mapping
 
 import numpy as np
 
-from .step1 import Guide, Step1Stream, state_from_truth
-from .surrogate import (DEFAULT_STENCIL, DEFAULT_SUBSTEPS, WHEELS, SurrogateInverter,
-                        SurrogateParams, spindle_load)
-from .vehicle import VehicleModel
+from roadcalc_ros.core.method.step1 import Guide, Step1Stream, state_from_truth
+from roadcalc_ros.core.models.surrogates.diagonal import (DEFAULT_STENCIL, DEFAULT_SUBSTEPS, WHEELS,
+                                                        SurrogateInverter, SurrogateParams,
+                                                        spindle_load)
+from roadcalc_ros.core.models.vehicle import VehicleModel
 
 __all__ = ["TwoStepConfig", "Step1Reference", "TwoStepResult", "make_model", "make_guide",
            "initial_state", "make_step1_stream", "make_inverter", "two_step", "WHEELS"]
@@ -63,7 +64,7 @@ class TwoStepConfig:
     initial_speed : float or None
         Start speed [m/s] when no reference is given; None: the target speed.
     guide : dict
-        Keyword arguments of :class:`roadcalc_ros.core.step1.Guide` (bandwidths, dampings;
+        Keyword arguments of :class:`roadcalc_ros.core.method.step1.Guide` (bandwidths, dampings;
         not the references, which come from :class:`Step1Reference`).
     spin_guidance : bool
         Guide the wheel spin towards the reference's spindle ``ry`` (when it has them).

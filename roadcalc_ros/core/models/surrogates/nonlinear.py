@@ -1,6 +1,6 @@
 """Nonlinear six-dimensional tire surrogate: radial lift-off and progressive stiffness.
 
-Extends the linear surrogate of :mod:`roadcalc_ros.core.surrogate` (M. Burger, "Calculating
+Extends the linear surrogate of :mod:`roadcalc_ros.core.models.surrogates.diagonal` (M. Burger, "Calculating
 road input data for vehicle simulation", Multibody Syst. Dyn. 2013, eqs. 45-47) in the
 vertical DoF only, as the paper's conclusion suggests ("a more physical tire model"):
 
@@ -24,7 +24,7 @@ Inversion (index, method)
 The control-constraint DAE eqs. 45 + 47 in ``(qB, vB, u)`` has, while in contact
 (``phi' > 0``), index 2 in every DoF: eq. 47 contains ``(qB, vB)``, its first derivative
 contains ``u`` through ``D_B phi'(delta) / M`` (checked by
-:func:`roadcalc_ros.core.analysis.constraint_index_at` in the tests). In lift-off
+:func:`roadcalc_ros.core.numerics.analysis.constraint_index_at` in the tests). In lift-off
 ``phi' = 0``: ``u_z`` does not enter the equations at all, it is not observable from the load
 (no finite index), and a load that would need a pulling road (``F_U < 0``) cannot be
 reproduced by any ``u_z``.
@@ -36,13 +36,13 @@ in ``(qB, vB, F_U)`` it is *linear*, the Hessenberg index-2 DAE of the linear su
 of an algebraic variable (the stage equations are the same equations with
 ``F_i = phi(u_i - qB_i)`` at every stage, and the method is stiffly accurate), so the
 3-stage Radau IIA solution of the nonlinear DAE is, exactly, the linear fast path of
-:func:`~roadcalc_ros.core.surrogate.invert_surrogate` (same substeps and stencil) followed by
+:func:`~roadcalc_ros.core.models.surrogates.diagonal.invert_surrogate` (same substeps and stencil) followed by
 
     u_z = qB_z + phi^-1(F_U),   F_U = K_U,z (u_lin,z - qB_z).
 
 The tests confirm this against the general Radau IIA solver
-(:class:`roadcalc_ros.core.dae.RadauFixedStep` on the ``(qB, vB, u)`` form with the Newton
-iteration on ``phi``) and against :func:`roadcalc_ros.core.inversion.solve_control_constraint`.
+(:class:`roadcalc_ros.core.numerics.dae.RadauFixedStep` on the ``(qB, vB, u)`` form with the Newton
+iteration on ``phi``) and against :func:`roadcalc_ros.core.numerics.inversion.solve_control_constraint`.
 Where the constraint would need ``F_U < 0`` (lift-off) the inversion keeps ``u_z`` at the
 contact boundary ``u_z = qB_z`` (``delta = 0``), flags the samples (``lift_off``) and
 reports the force deficit ``min(F_U, 0)``; the surrogate state stays on the constraint
@@ -66,7 +66,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .surrogate import (
+from roadcalc_ros.core.models.surrogates.diagonal import (
     DEFAULT_STENCIL,
     DEFAULT_SUBSTEPS,
     RADAU_A,
@@ -80,7 +80,7 @@ from .surrogate import (
     invert_surrogate,
     simulate_surrogate,
 )
-from . import surrogate as _lin
+from roadcalc_ros.core.models.surrogates import diagonal as _lin
 
 __all__ = [
     "NonlinearSurrogateParams",
@@ -250,7 +250,7 @@ def road_force(params, q_b, u):
 def spindle_load(params, q_r, v_r, a_r, q_b, v_b):
     """Eq. 46: ``V = -K_B (qR - qB) - D_B (vR - vB) + M~ aR``, ``(..., 6)`` [N, N m].
 
-    Same signature as :func:`roadcalc_ros.core.surrogate.spindle_load`; accepts linear
+    Same signature as :func:`roadcalc_ros.core.models.surrogates.diagonal.spindle_load`; accepts linear
     or nonlinear parameters (eq. 46 does not contain the road spring).
     """
     return _lin.spindle_load(params, q_r, v_r, a_r, q_b, v_b)
@@ -259,7 +259,7 @@ def spindle_load(params, q_r, v_r, a_r, q_b, v_b):
 def body_acceleration(params, q_r, v_r, q_b, v_b, u):
     """Eq. 45: ``qB'' = (K_B (qR - qB) + D_B (vR - vB) + F_U(qB, u)) / M``, ``(..., 6)``.
 
-    Same signature as :func:`roadcalc_ros.core.surrogate.body_acceleration`; with
+    Same signature as :func:`roadcalc_ros.core.models.surrogates.diagonal.body_acceleration`; with
     :class:`NonlinearSurrogateParams` the vertical road force is ``phi`` (lift-off).
     """
     p = params
@@ -268,7 +268,7 @@ def body_acceleration(params, q_r, v_r, q_b, v_b, u):
 
 
 def nl_dae_functions(params, q_r_fun, v_r_fun, a_r_fun, dof=2):
-    """The inversion DAE of one DoF in the general form of :mod:`roadcalc_ros.core.inversion`.
+    """The inversion DAE of one DoF in the general form of :mod:`roadcalc_ros.core.numerics.inversion`.
 
     Parameters
     ----------
@@ -372,7 +372,7 @@ def invert_surrogate_nl(params, t, q_r, v_r, a_r, wrench, *, substeps=DEFAULT_SU
 
 class NonlinearSurrogateInverter:
     """Streaming inversion of the nonlinear surrogate (same interface as
-    :class:`roadcalc_ros.core.surrogate.SurrogateInverter`).
+    :class:`roadcalc_ros.core.models.surrogates.diagonal.SurrogateInverter`).
 
     ``push(q_r, v_r, a_r, wrench)`` with arrays (m, 6) returns ``(first_index, u (j, 6))``,
     ``finish()`` flushes the rest; the concatenation equals :func:`invert_surrogate_nl`.
@@ -499,7 +499,7 @@ def simulate_surrogate_nl(params, t, q_r, v_r, a_r, u, x0=None, *, substeps=DEFA
 
     Notes
     -----
-    x, y, rx, ry, rz: :func:`roadcalc_ros.core.surrogate.simulate_surrogate` (linear, exact
+    x, y, rx, ry, rz: :func:`roadcalc_ros.core.models.surrogates.diagonal.simulate_surrogate` (linear, exact
     per-sample maps). z: one 3-stage Radau IIA step ``Y = 1 y + hs (A (x) I) f(Y)`` per
     substep; the linear part of f is eliminated, leaving the three stage positions ``Q`` in
     ``Q = P y + R g + T phi(u - Q) / M`` (Newton with ``phi'``; semismooth at the lift-off

@@ -3,11 +3,11 @@
 1. Inversion of the reference drive (two-step, paper SS 3.1): step 1 (system A driven by the
    measured loads v_REF, drift guidance towards the recorded chassis pose) gives the spindle
    motion, step 2 the virtual road profiles u_j (eqs. 45-47) -- once with the linear surrogate
-   (:mod:`roadcalc_ros.core.surrogate`), once with the nonlinear one
-   (:mod:`roadcalc_ros.core.surrogate_nl`: radial lift-off, progressive vertical spring). Step 1
+   (:mod:`roadcalc_ros.core.models.surrogates.diagonal`), once with the nonlinear one
+   (:mod:`roadcalc_ros.core.models.surrogates.nonlinear`: radial lift-off, progressive vertical spring). Step 1
    does not depend on the surrogate, so both inversions share it.
 2. System AB (eq. 38) of every variant (and of the reference, the check of Theorem 2, paper
-   Fig. 5) driven by the reference's profiles: :func:`roadcalc_ros.core.coupled.simulate_coupled`
+   Fig. 5) driven by the reference's profiles: :func:`roadcalc_ros.core.method.coupled.simulate_coupled`
    for the linear surrogate; :func:`simulate_coupled_nl` here for the nonlinear one (coupled.py is
    written for the linear road spring ``-K_U (qB - u)``; this is the same RK4 scheme and the same
    algebraic-loop solution with the road force of the nonlinear surrogate).
@@ -29,10 +29,10 @@ the monotone wheel x(t)); the samples the variant has not reached are dropped at
 
 The metrics exclude the first ``skip`` seconds (default 0.5 s) for both methods alike: the
 variant's AB run starts in a static equilibrium that is not the one of the moving car
-(:func:`roadcalc_ros.core.coupled.variant_initial_state`), a start transient.
+(:func:`roadcalc_ros.core.method.coupled.variant_initial_state`), a start transient.
 
 Core: numpy/scipy only, no files are read; :mod:`roadcalc_ros.cli.study` reads the bags and
-writes ``report.md``, ``metrics.json`` and the figures (:mod:`roadcalc_ros.core.figures`).
+writes ``report.md``, ``metrics.json`` and the figures (:mod:`roadcalc_ros.core.study.figures`).
 """
 from __future__ import annotations
 
@@ -43,12 +43,12 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from . import coupled as _cp
-from .metrics import compare_channels
-from .surrogate import WHEELS, SurrogateParams
-from .surrogate_nl import NonlinearSurrogateParams, invert_drive_nl
-from .twostep import Step1Reference, TwoStepConfig, two_step
-from .vehicle import VehicleModel
+from roadcalc_ros.core.method import coupled as _cp
+from roadcalc_ros.core.metrics import compare_channels
+from roadcalc_ros.core.models.surrogates.diagonal import WHEELS, SurrogateParams
+from roadcalc_ros.core.models.surrogates.nonlinear import NonlinearSurrogateParams, invert_drive_nl
+from roadcalc_ros.core.method.twostep import Step1Reference, TwoStepConfig, two_step
+from roadcalc_ros.core.models.vehicle import VehicleModel
 
 __all__ = ["StudyDrive", "StudyResult", "run_study", "align_to_reference", "simulate_coupled_nl",
            "surrogate_start_nl", "variant_initial_state_nl", "ordering_check", "report_markdown",
@@ -119,7 +119,7 @@ class StudyDrive:
 
     @classmethod
     def from_measurement(cls, name, result) -> "StudyDrive":
-        """From :class:`roadcalc_ros.core.measure.MeasurementResult`."""
+        """From :class:`roadcalc_ros.core.virtual.measure.MeasurementResult`."""
         speed = result.info.get("speed_kmh") if isinstance(result.info, dict) else None
         return cls(name=name, t=result.t, wrench=result.wrench, chassis_pose=result.chassis_pose,
                    chassis_velocity=result.chassis_velocity, spindle_pos=result.spindle_pos,
@@ -167,7 +167,7 @@ def surrogate_start_nl(params: Mapping, q_r0, v_r0, a_r0, u0):
 
 def variant_initial_state_nl(model: VehicleModel, params: Mapping, ref_pos0, ref_vel0, u0,
                              drive_torque0: float = 0.0) -> np.ndarray:
-    """:func:`roadcalc_ros.core.coupled.variant_initial_state` for the nonlinear surrogate: the
+    """:func:`roadcalc_ros.core.method.coupled.variant_initial_state` for the nonlinear surrogate: the
     car stands at ``qR_z = u_z - Fz / K_B - phi^-1(Fz)`` instead of ``u_z - Fz (1/K_B + 1/K_U)``."""
     params = _nl_arrays(params)
     x = _cp.variant_initial_state(model, {w: params[w].linear for w in WHEELS}, ref_pos0,
@@ -183,12 +183,12 @@ def simulate_coupled_nl(model: VehicleModel, params: Mapping, t, u, x0, q_b0, v_
                         stencil: int = 8, substeps: int = 4, progress=None) -> _cp.CoupledResult:
     """System AB (eq. 38) with the nonlinear surrogate at each wheel (no guidance).
 
-    The scheme of :func:`roadcalc_ros.core.coupled.simulate_coupled` (classical RK4 with step
+    The scheme of :func:`roadcalc_ros.core.method.coupled.simulate_coupled` (classical RK4 with step
     ``h / substeps``, u between samples by the Lagrange stencil, eq. 46 solved with the spindle
     acceleration ``aR = a0 + G V`` exactly per stage), with the road force of eq. 45 from
     :meth:`NonlinearSurrogateParams.road_force` (``phi`` in z: lift-off, progressive).
 
-    Parameters and result as :func:`roadcalc_ros.core.coupled.simulate_coupled` (``params``:
+    Parameters and result as :func:`roadcalc_ros.core.method.coupled.simulate_coupled` (``params``:
     wheel -> NonlinearSurrogateParams).
     """
     params = _nl_arrays(params)
@@ -344,7 +344,7 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
     k : float
         Basquin exponent of the pseudo-damage.
     guide : mapping, optional
-        Step-1 guidance gains (:class:`roadcalc_ros.core.step1.Guide` keywords).
+        Step-1 guidance gains (:class:`roadcalc_ros.core.method.step1.Guide` keywords).
     coupled_substeps : int
         RK4 steps per sample of system AB.
     align : {"position", "time"}
@@ -573,7 +573,7 @@ def report_markdown(result: StudyResult, figures=()) -> str:
         lines.append("- The variants' measurements are compared at the reference's wheel "
                      "positions (their speed controllers do not follow the reference's speed "
                      "history exactly; var1 lags ~9 cm): see the module docstring of "
-                     "roadcalc_ros.core.study.")
+                     "roadcalc_ros.core.study.invariance.")
     fz_ref = result.measured["ref"][0, :, 2]
     spec = np.abs(np.fft.rfft(fz_ref - fz_ref.mean())) ** 2
     freq = np.fft.rfftfreq(fz_ref.size, result.info["sample_period"])

@@ -231,7 +231,7 @@ class SurrogateParams:
         """Eqs. 45-46 as ``x' = A x + B u``, ``V = C x + D u + (spindle terms)``.
 
         ``x = (qB, vB)`` (12,), ``u`` (6,). Returns ``A (12, 12), B (12, 6),
-        C (6, 12), D (6, 6)`` for :func:`roadcalc_ros.core.analysis.constraint_index`
+        C (6, 12), D (6, 6)`` for :func:`roadcalc_ros.core.numerics.analysis.constraint_index`
         (index 2; 3 for a DoF without damper).
         """
         z, eye = np.zeros((6, 6)), np.eye(6)

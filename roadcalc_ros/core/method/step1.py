@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .vehicle import VehicleModel
+from roadcalc_ros.core.models.vehicle import VehicleModel
 
 __all__ = ["Guide", "Step1Stream", "simulate_step1", "Step1Result", "state_from_truth"]
 
@@ -306,7 +306,7 @@ class Step1Stream:
         if self.guide.reference is None and self._gf.active:
             warnings.warn("step 1 without a reference chassis motion: the car is guided to its "
                           "initial pose and the spindle motion is only approximate (see "
-                          "roadcalc_ros.core.step1, Guide.reference)", RuntimeWarning,
+                          "roadcalc_ros.core.method.step1, Guide.reference)", RuntimeWarning,
                           stacklevel=3)
         self._w = np.empty((0, 4, 6))         # received samples still needed (sample-major)
         self._off = 0                         # drive index of self._w[0]

@@ -1,8 +1,8 @@
 """Virtual measurement (paper §3.2): vehicle model (system A) + four detailed tires on a road.
 
-The vehicle (``roadcalc_ros.core.vehicle.VehicleModel``) drives straight along +x; its speed
+The vehicle (``roadcalc_ros.core.models.vehicle.VehicleModel``) drives straight along +x; its speed
 controller puts torque on the rear wheels and accelerates from ``start_speed_kmh`` to the target
-speed, then holds it. Each spindle is loaded by a :class:`~roadcalc_ros.core.tire.DetailedTire`
+speed, then holds it. Each spindle is loaded by a :class:`~roadcalc_ros.core.models.tire.DetailedTire`
 rolling on the road. The coupled ODE
 
     x_A' = f_A(t, x_A, v),   s' = g(t, q_R(x_A), v_R(x_A), s),   v = V_tire(q_R, v_R, s, road)
@@ -42,16 +42,16 @@ import time
 
 import numpy as np
 
-from .road import Road
-from . import tire as _tire
-from .tire import DetailedTire, TireParams
+from roadcalc_ros.core.models.road import Road
+from roadcalc_ros.core.models import tire as _tire
+from roadcalc_ros.core.models.tire import DetailedTire, TireParams
 
 __all__ = ["virtual_measurement", "MeasurementResult", "WHEELS", "antialias_filter",
            "ANTIALIAS_WIDTH", "ANTIALIAS_ATTENUATION_DB"]
 
 WHEELS = ("fl", "fr", "rl", "rr")
 
-# State layout of VehicleModel (see roadcalc_ros/core/vehicle.py, module docstring):
+# State layout of VehicleModel (see roadcalc_ros/core/models/vehicle.py, module docstring):
 # P (5,3) x[0:15], eta (5,3) x[15:30], V (5,3) x[30:45], W (5,3) x[45:60] (chassis first),
 # wheel spin angle x[60:64] and rate x[64:68] relative to the carrier, driver integrator x[68].
 _P, _ETA, _V, _W = slice(3, 15), slice(18, 30), slice(33, 45), slice(48, 60)
@@ -240,7 +240,7 @@ def virtual_measurement(vehicle_params, tire_params, road, *, speed_kmh, duratio
     tire_params : dict or TireParams
         Detailed tire parameters (``config/tire.yaml``), the same tire on all four wheels.
     road : Road
-        The road (e.g. from :func:`~roadcalc_ros.core.road.parse_road_spec`).
+        The road (e.g. from :func:`~roadcalc_ros.core.models.road.parse_road_spec`).
     speed_kmh : float
         Target speed of the controller [km/h], > 0.
     duration : float
@@ -273,7 +273,8 @@ def virtual_measurement(vehicle_params, tire_params, road, *, speed_kmh, duratio
     -------
     MeasurementResult
     """
-    from .vehicle import VehicleModel, euler_accelerations, euler_rates   # system A
+    # system A
+    from roadcalc_ros.core.models.vehicle import VehicleModel, euler_accelerations, euler_rates
 
     speed = _positive("speed_kmh", speed_kmh) / 3.6
     duration = _positive("duration", duration)

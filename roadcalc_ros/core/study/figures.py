@@ -131,7 +131,7 @@ def plot_forces(path, t, curves, *, t_show=None, title=""):
 
 
 def study_figures(result, out_dir, *, t_show=None) -> list:
-    """All figures of a :class:`roadcalc_ros.core.study.StudyResult` into ``out_dir``.
+    """All figures of a :class:`roadcalc_ros.core.study.invariance.StudyResult` into ``out_dir``.
 
     ``t_show``: time window (default: 1.5 s from the end of the skipped start, clipped).
     Returns the file names written.

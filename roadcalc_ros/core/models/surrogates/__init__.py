@@ -1,0 +1,1 @@
+"""Tire surrogates (system B): the protocol and one module per model."""

@@ -1,0 +1,1 @@
+"""Virtual measurement: the detailed model that stands in for a test drive."""
