@@ -39,11 +39,11 @@ def main():
     wall = time.perf_counter() - t0
     print(f"two_step (step 1 + 4 inversions): {wall:.2f} s wall, {dur / wall:.1f} x real time")
     m = make_model(cfg, ref)
-    qb0, vb0 = surrogate_start(cfg.surrogate_params, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
+    qb0, vb0 = surrogate_start(cfg.surrogate_model, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
                                wrench0=W[:, 0])
     for guided in (True, False):
         t0 = time.perf_counter()
-        ab = simulate_coupled(m, cfg.surrogate_params, d.t, r.u, r.x0, qb0, vb0,
+        ab = simulate_coupled(m, cfg.surrogate_model, d.t, r.u, r.x0, qb0, vb0,
                               guide=make_guide(cfg, ref) if guided else None)
         wall = time.perf_counter() - t0
         e = np.array([[rms_error(W[j, :, c], ab.wrench[j, :, c]) for c in range(6)]
@@ -53,12 +53,12 @@ def main():
               f"{e[:, :3].max():.2e} (per channel x,y,z: {np.array2string(e[:, :3].max(0), precision=4)}), "
               f"torques {e[:, 3:].max():.2e} ({np.array2string(e[:, 3:].max(0), precision=4)})")
     mv = VehicleModel(load_vehicle("var1"), target_speed=m.target_speed)
-    x0 = variant_initial_state(mv, cfg.surrogate_params, r.pos[:, 0], r.vel[:, 0], r.u[:, 0],
+    x0 = variant_initial_state(mv, cfg.surrogate_model, r.pos[:, 0], r.vel[:, 0], r.u[:, 0],
                                -float(W[2, 0, 4] + W[3, 0, 4]))
-    q0, v0 = surrogate_start(cfg.surrogate_params, *_spindle_pos_vel(x0), np.zeros((4, 6)),
+    q0, v0 = surrogate_start(cfg.surrogate_model, *_spindle_pos_vel(x0), np.zeros((4, 6)),
                              u0=r.u[:, 0])
     t0 = time.perf_counter()
-    simulate_coupled(mv, cfg.surrogate_params, d.t, r.u, x0, q0, v0)
+    simulate_coupled(mv, cfg.surrogate_model, d.t, r.u, x0, q0, v0)
     wall = time.perf_counter() - t0
     print(f"system AB var1 (unguided): {wall:.2f} s wall, {dur / wall:.2f} x real time")
 

@@ -31,6 +31,8 @@
 #   wheel mass; eq. 46's + M~ aR removes it from the load on the spindle so that
 #   it is not counted twice. Set it to 0 if the vehicle model's wheel excludes the
 #   tire belt.
+# The model: without a top-level `model:` key the paper's diagonal surrogate (`model: diagonal`);
+# `model: nonlinear` (config/surrogate_nl.yaml) or any registered model reads its own blocks.
 surrogate:
   #          x        y        z        rx       ry       rz
   mass:     [8.0,     8.0,     1.0,     0.35,    0.7,     0.35]     # M_j  [kg, kg m^2]

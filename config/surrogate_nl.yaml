@@ -38,6 +38,8 @@
 # 13 Hz (7 % at 20 Hz), damping within 5 % (tangent k_U at 3.3-3.9 kN). This is what makes
 # the variants' Fz damage invariant (report of `roadcalc study`). Belt mode
 # sqrt((K_B + k_U) / M) ~ 150 Hz, damped: stable for RK4 at 1 ms in system AB.
+# The model: this file's `nonlinear:` block selects the nonlinear surrogate (an explicit
+# top-level `model: nonlinear` says the same; roadcalc_ros/core/models/surrogates/__init__.py).
 surrogate:
   #          x        y        z        rx       ry       rz
   mass:     [8.0,     8.0,     1.0,     0.35,    0.7,     0.35]     # M_j  [kg, kg m^2]; z: see above

@@ -98,7 +98,7 @@ def test_validation(setup, at_rest):
     bad[3, 2, 1] = np.inf
     with pytest.raises(ValueError, match="wheel rr, sample 2, channel 1"):
         simulate_coupled(m, params, t, bad, x0, z, z)
-    with pytest.raises(ValueError, match="SurrogateParams"):
+    with pytest.raises(ValueError, match="a Surrogate or a mapping of each of fl, fr"):
         simulate_coupled(m, {"fl": params["fl"]}, t, u, x0, z, z)
     with pytest.raises(ValueError, match="stencil"):
         simulate_coupled(m, params, t, u, x0, z, z, stencil=3)

@@ -18,7 +18,7 @@ from scipy.integrate import solve_ivp
 from roadcalc_ros.core.models.surrogates.diagonal import (
     SurrogateInverter,
     body_acceleration,
-    invert_drive,
+    DiagonalSurrogate,
     SurrogateParams,
     invert_surrogate,
     simulate_surrogate,
@@ -265,16 +265,18 @@ def test_invert_drive_four_wheels_and_eq45_helper(drive):
     t, q, v, a, w, qb, vb = drive
     cfg = {"surrogate": PARAMS, "wheels": {"rr": {"k_road": [4e5] * 6}}}
     stack = [np.stack([x] * 4) for x in (q, v, a, w)]
-    res = invert_drive(cfg, t, *stack)
-    assert list(res) == ["fl", "fr", "rl", "rr"]
-    assert np.array_equal(res["fl"].u, invert_surrogate(P, t, q, v, a, w).u)
-    assert not np.allclose(res["rr"].u, res["fl"].u)
+    sur = DiagonalSurrogate.from_config(cfg)          # the Surrogate protocol's invert
+    res = sur.invert(t, *stack)
+    one = invert_surrogate(P, t, q, v, a, w)
+    assert np.array_equal(res.u[0], one.u) and np.array_equal(res.q_b[0], one.q_b)
+    assert np.array_equal(res.residual[0], one.residual) and not res.unmatched.any()
+    assert not np.allclose(res.u[3], res.u[0])
     with pytest.raises(ValueError, match=r"wheel rl: wrench\[3, 1\]"):
         bad = stack[3].copy()
         bad[2, 3, 1] = np.nan
-        invert_drive(cfg, t, *stack[:3], bad)
-    with pytest.raises(ValueError, match=r"q_r: expected shape \(4, n, 6\)"):
-        invert_drive(cfg, t, q, v, a, w)
+        sur.invert(t, *stack[:3], bad)
+    with pytest.raises(ValueError, match=r"'q_r' must have shape \(4, \d+, 6\)"):
+        sur.invert(t, q, v, a, w)
     # eq. 45 helper against the reference trajectory: 5-point difference of vB, O(h^4)
     acc = body_acceleration(P, q, v, qb, vb, u_true(t))
     h = t[1] - t[0]

@@ -16,7 +16,7 @@ from roadcalc_ros.core.numerics.inversion import solve_control_constraint
 from roadcalc_ros.core.models.surrogates.nonlinear import (
     NonlinearSurrogateInverter,
     NonlinearSurrogateParams,
-    invert_drive_nl,
+    NonlinearSurrogate,
     invert_surrogate_nl,
     nl_dae_functions,
     simulate_surrogate_nl,
@@ -207,8 +207,11 @@ def test_phi_inverse_and_drive(drive):
     p2 = params(lift_off=False)
     np.testing.assert_allclose(p2.phi_inverse(p2.phi(d)), d, atol=1e-15)
     arr = [np.stack([x] * 4) for x in (q_r, v_r, a_r, wrench)]
-    out = invert_drive_nl({"surrogate": BASE, "nonlinear": {"progressive": 33.0}}, t, *arr)
-    np.testing.assert_allclose(out["rr"].u, invert_surrogate_nl(p, t, q_r, v_r, a_r, wrench).u)
+    sur = NonlinearSurrogate.from_config({"surrogate": BASE, "nonlinear": {"progressive": 33.0}})
+    out = sur.invert(t, *arr)                  # the Surrogate protocol's invert
+    one = invert_surrogate_nl(p, t, q_r, v_r, a_r, wrench)
+    np.testing.assert_allclose(out.u[3], one.u)
+    np.testing.assert_array_equal(out.unmatched[3], one.lift_off)
 
 
 @pytest.mark.parametrize("cfg, match", [

@@ -64,10 +64,10 @@ def test_theorem2_core(measured):
                          target_speed=50.0 / 3.6)
     r = two_step(cfg, res.t, res.wrench, reference=ref)
     m = make_model(cfg, ref)
-    qb0, vb0 = surrogate_start(cfg.surrogate_params, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
+    qb0, vb0 = surrogate_start(cfg.surrogate_model, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
                                wrench0=res.wrench[:, 0])
     # the same system A as step 1 (its drift guidance included), from step 1's start state
-    ab = simulate_coupled(m, cfg.surrogate_params, res.t, r.u, r.x0, qb0, vb0,
+    ab = simulate_coupled(m, cfg.surrogate_model, res.t, r.u, r.x0, qb0, vb0,
                           guide=make_guide(cfg, ref))
     e = _errors(res.wrench, ab.wrench)
     assert e[:, :3].max() <= F_TOL, e
@@ -158,9 +158,9 @@ def test_theorem2_on_shipped_reference(shipped_two_step):
     bag, d, ref, cfg, r = shipped_two_step
     W = d.wrench_array()
     m = make_model(cfg, ref)
-    qb0, vb0 = surrogate_start(cfg.surrogate_params, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
+    qb0, vb0 = surrogate_start(cfg.surrogate_model, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
                                wrench0=W[:, 0])
-    ab = simulate_coupled(m, cfg.surrogate_params, d.t, r.u, r.x0, qb0, vb0,
+    ab = simulate_coupled(m, cfg.surrogate_model, d.t, r.u, r.x0, qb0, vb0,
                           guide=make_guide(cfg, ref))
     e = _errors(W, ab.wrench)
     assert e[:, :3].max() <= F_TOL, e

@@ -104,7 +104,7 @@ def test_states_given_skips_step1(drive):
     again = two_step(cfg, res.t, res.wrench, states=(r.pos, r.vel, r.acc))
     assert again.step1_skipped and again.x0 is None
     np.testing.assert_array_equal(again.u, r.u)
-    one = invert_surrogate(cfg.surrogate_params["rl"], res.t, r.pos[2], r.vel[2], r.acc[2],
+    one = invert_surrogate(cfg.surrogate_model.params["rl"], res.t, r.pos[2], r.vel[2], r.acc[2],
                            res.wrench[2])
     np.testing.assert_allclose(one.u, r.u[2], rtol=0, atol=1e-12 * np.abs(r.u[2]).max())
 

@@ -53,7 +53,7 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     import numpy as np
 
     from roadcalc_ros.core.method.coupled import (_spindle_pos_vel, simulate_coupled,
-                                                  surrogate_start, variant_initial_state)
+                                                  variant_initial_state)
     from roadcalc_ros.core.method.twostep import TwoStepConfig, initial_state, make_guide
     from roadcalc_ros.core.models.vehicle import VehicleModel
     from roadcalc_ros.io.bags import BagWriter, read_drive
@@ -78,12 +78,12 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     meta = read_meta(profile_bag)
     veh = load_vehicle(str(vehicle))
     if surrogate is not None:
-        sur = dict(load_surrogate(surrogate))
+        sur_cfg = dict(load_surrogate(surrogate))
     elif meta is not None and isinstance(meta.get("surrogate"), dict):
-        sur = meta["surrogate"]
+        sur_cfg = meta["surrogate"]
     else:
-        sur = dict(load_surrogate(None))
-    sur.pop("_source", None)
+        sur_cfg = dict(load_surrogate(None))
+    sur_cfg.pop("_source", None)
     reference = load_reference(reference_bag if reference_bag is not None else profile_bag)
     if reference is not None:
         reference = reference.window(float(drive.t[0]), drive.sample_period, drive.n)
@@ -107,9 +107,9 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
         speed = float(reference.target_speed)
     else:
         speed = float(np.mean(vel[:, 0, 0]))          # assumed: the drive's start speed
-    cfg = TwoStepConfig(vehicle=veh, surrogate=sur, target_speed=speed,
+    cfg = TwoStepConfig(vehicle=veh, surrogate=sur_cfg, target_speed=speed,
                         vehicle_name=str(vehicle))
-    params = cfg.surrogate_params
+    sur = cfg.surrogate_model                     # any surrogate model (its YAML's model:)
     model = VehicleModel(veh, target_speed=speed)
     guide = None
     if same:
@@ -123,9 +123,9 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
         if reference is not None:
             guide = make_guide(cfg, reference)
         if W is not None:
-            qb0, vb0 = surrogate_start(params, pos[:, 0], vel[:, 0], acc[:, 0], wrench0=W[:, 0])
+            qb0, vb0 = sur.start_state(pos[:, 0], vel[:, 0], acc[:, 0], W[:, 0])
         else:
-            qb0, vb0 = surrogate_start(params, pos[:, 0], vel[:, 0], acc[:, 0], u0=u[:, 0])
+            qb0, vb0 = sur.rest_state(pos[:, 0], vel[:, 0], acc[:, 0], u[:, 0])
     else:
         T0 = 0.0 if W is None else -float(W[2, 0, 4] + W[3, 0, 4])   # rear spindle torque
         template = None
@@ -134,21 +134,20 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
             # posture of step 1's start (roll, pitch, bumps) + the static sag difference
             template = (np.asarray(meta["x0"], dtype=float),
                         VehicleModel(meta["vehicle_params"], target_speed=speed))
-        x0 = variant_initial_state(model, params, pos[:, 0], vel[:, 0], u[:, 0], T0,
+        x0 = variant_initial_state(model, sur, pos[:, 0], vel[:, 0], u[:, 0], T0,
                                    template=template)
         qr0, vr0 = _spindle_pos_vel(x0)
         if template is not None and W is not None:
             # the inversion's start moved with the spindles, its springs carrying this
             # vehicle's extra static load: V0 = v_REF(t0) + dFz e_z
-            qb_r, vb0 = surrogate_start(params, pos[:, 0], vel[:, 0], acc[:, 0],
-                                        wrench0=W[:, 0])
+            qb_r, vb0 = sur.start_state(pos[:, 0], vel[:, 0], acc[:, 0], W[:, 0])
             d_fz = model.static_wheel_loads()[:, 2] - template[1].static_wheel_loads()[:, 2]
             qb0 = qb_r + (qr0 - pos[:, 0])
-            qb0[:, 2] += d_fz / np.array([params[w].k_body[2] for w in wheels])
+            qb0[:, 2] += d_fz / np.array([sur.params[w].k_body[2] for w in wheels])
             vb0 = vb0 + (vr0 - vel[:, 0])
         else:
-            qb0, vb0 = surrogate_start(params, qr0, vr0, np.zeros((4, 6)), u0=u[:, 0])
-    res = simulate_coupled(model, params, drive.t, u, x0, qb0, vb0, guide=guide, substeps=1)
+            qb0, vb0 = sur.rest_state(qr0, vr0, np.zeros((4, 6)), u[:, 0])
+    res = simulate_coupled(model, sur, drive.t, u, x0, qb0, vb0, guide=guide, substeps=1)
     if out is not None:
         tmp = tmp_dir(out)
         try:

@@ -48,7 +48,8 @@ def register(sub) -> None:
     p.add_argument("--surrogate", default=None, metavar="FILE",
                    help="linear surrogate YAML (default config/surrogate.yaml)")
     p.add_argument("--surrogate-nl", default=None, metavar="FILE",
-                   help="nonlinear surrogate YAML (default config/surrogate_nl.yaml)")
+                   help="nonlinear surrogate YAML (default config/surrogate_nl.yaml; any "
+                        "surrogate model, by the file's model: key)")
     p.set_defaults(func=run)
 
 
@@ -143,9 +144,13 @@ def run(args) -> int:
     nl = load_yaml(args.surrogate_nl or (config_dir() / "surrogate_nl.yaml"))
     for d in (lin, nl):
         d.pop("_source", None)
-    if "nonlinear" not in nl:
-        raise UsageError(f"{args.surrogate_nl or 'config/surrogate_nl.yaml'}: missing block "
-                         "'nonlinear' (progressive, lift_off)")
+    from roadcalc_ros.core.models.surrogates import from_config
+    for path, d in ((args.surrogate or "config/surrogate.yaml", lin),
+                    (args.surrogate_nl or "config/surrogate_nl.yaml", nl)):
+        try:
+            from_config(d)                      # any registered model (its model: key)
+        except ValueError as exc:
+            raise UsageError(f"{path}: {exc}") from None
     if args.measure:
         drives = _measure(vehicles, args.duration or 10.0)
     else:

@@ -130,7 +130,9 @@ def load_vehicle(name_or_path: str, _seen: tuple[Path, ...] = ()) -> dict[str, A
 
 
 def load_surrogate(path: str | os.PathLike | None = None) -> dict[str, Any]:
-    """The tire-surrogate configuration (DESIGN.md ``surrogate:`` block, optional ``wheels:``)."""
+    """The tire-surrogate configuration (DESIGN.md ``surrogate:`` block, optional ``wheels:``,
+    optional ``model:``: ``diagonal`` (default), ``nonlinear`` or any registered model, and
+    that model's blocks), checked by building the model (errors name the file and key)."""
     p = Path(path) if path is not None else config_dir() / "surrogate.yaml"
     data = load_yaml(p)
     if "surrogate" not in data or not isinstance(data["surrogate"], dict):
@@ -141,6 +143,12 @@ def load_surrogate(path: str | os.PathLike | None = None) -> dict[str, Any]:
     for w in wheels:
         if w not in ("fl", "fr", "rl", "rr"):
             raise ConfigError(f"{p}: wheels.{w}: unknown wheel (expected fl, fr, rl, rr)")
+    # the model (optional top-level `model:`, core.models.surrogates) and its parameters
+    from roadcalc_ros.core.models.surrogates import from_config
+    try:
+        from_config(data)
+    except ValueError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
     data["_source"] = str(p)
     return data
 

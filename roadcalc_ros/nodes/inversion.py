@@ -2,17 +2,18 @@
 
 Subscribes to ``spindle/<wheel>/wrench_window`` (v_REF) and ``spindle/<wheel>/state_window``
 (q_R, v_R, q''_R from step 1), joins them sample by sample, solves the index-2 DAE of the tire
-surrogate window by window with the :class:`~roadcalc_ros.core.models.surrogates.diagonal.SurrogateInverter` that
-``roadcalc invert`` uses (:func:`roadcalc_ros.core.method.twostep.make_inverter`; fixed-step Radau IIA,
-state carried between windows) and publishes the virtual road u_j on
-``road/<wheel>/profile_window``. The inverter lags a few samples (interpolation look-ahead);
+surrogate window by window with the streaming inverter that ``roadcalc invert`` uses (any
+surrogate model, by the YAML's ``model:`` key:
+:func:`roadcalc_ros.core.method.twostep.make_inverter`,
+:class:`~roadcalc_ros.core.models.surrogates.base.Inverter`; fixed-step Radau IIA, state
+carried between windows) and publishes the virtual road u_j on ``road/<wheel>/profile_window``. The inverter lags a few samples (interpolation look-ahead);
 the final window flushes them, then the node idles, ready for the next drive.
 
 Reported, never bridged: gaps and duplicates (with sample indices), malformed windows (wrong
 length, NaN, wrong wheel: rejected with the reason, nothing downstream is touched). Statistics
 (samples, windows, solve time per window, latency from a wrench window's arrival to the
-publication of the profile that completes it: p50/p99) go to the log and to
-``/diagnostics`` (diagnostic_msgs/DiagnosticArray) at the end of every drive.
+publication of the profile that completes it: p50/p99, samples the surrogate cannot reproduce)
+go to the log and to ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) at the end of every drive.
 """
 from __future__ import annotations
 
@@ -80,6 +81,7 @@ class InversionNode(Node):
         self.solve_times: list[float] = []
         self.samples_out = 0
         self.windows_out = 0
+        self.unmatched = 0          # samples the surrogate cannot reproduce (lift-off)
         self.aligner.reset()
 
     def _problem(self, text: str) -> None:
@@ -144,6 +146,7 @@ class InversionNode(Node):
                 self._problem(f"inversion could not flush the drive: {exc}")
                 out = (0, np.empty((0, 6)))
             self._publish(out, final=final)
+            self.unmatched = int(np.count_nonzero(self.inverter.unmatched()))
             self._report(final)
         self._new_drive()
 
@@ -156,6 +159,7 @@ class InversionNode(Node):
             "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else float("nan"),
             "solve_ms_per_window": float(st.mean()) if st.size else float("nan"),
             "problems": float(len(self.problems)),
+            "unmatched_samples": float(self.unmatched),
         }
 
     def _report(self, final: bool) -> None:
@@ -164,7 +168,9 @@ class InversionNode(Node):
         self.get_logger().info(
             f"inversion {self.wheel} {'finished' if final else 'interrupted'}: {int(s['samples'])} "
             f"samples in {int(s['windows'])} windows, solve {s['solve_ms_per_window']:.3f} ms/window, "
-            f"latency p50 {s['latency_p50_ms']:.1f} ms p99 {s['latency_p99_ms']:.1f} ms")
+            f"latency p50 {s['latency_p50_ms']:.1f} ms p99 {s['latency_p99_ms']:.1f} ms"
+            + (f", {self.unmatched} samples the {self.cfg.surrogate_model.name} surrogate cannot "
+               f"reproduce (lift-off)" if self.unmatched else ""))
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [DiagnosticStatus(

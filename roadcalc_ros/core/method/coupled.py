@@ -1,9 +1,11 @@
 """System AB (paper eq. 38): the vehicle model with a tire surrogate at each wheel, driven by
 the virtual road profiles u_j.
 
-Per wheel j (diagonal per DoF, the same :class:`SurrogateParams` as the inversion):
+Per wheel j, any tire surrogate (:class:`~roadcalc_ros.core.models.surrogates.base.Surrogate`,
+the same model and parameters as the inversion; :meth:`Surrogate.coupled_terms`):
 
-* eq. 45: ``M qB'' = K_B (qR - qB) + D_B (vR - vB) - K_U (qB - u)``
+* eq. 45: ``M qB'' = K_B (qR - qB) + D_B (vR - vB) + F_U(qB, u)`` (the paper's diagonal
+  surrogate: ``F_U = -K_U (qB - u)``; the nonlinear one: progressive with lift-off in z)
 * eq. 46: ``V = -K_B (qR - qB) - D_B (vR - vB) + M~ aR``, the wrench input of system A.
 
 Algebraic loop.  ``aR`` (the spindle acceleration) depends on the wrench ``V``.  System A has no
@@ -28,9 +30,10 @@ through ``stencil`` samples (default 8: ``k-3 .. k+4``, shifted at the ends), th
 the inversion uses for its inputs; at the sample times it is the sample.  The error of the
 coupled run is then that of RK4, O(h^4), plus O(h^8) of the interpolation.
 
-Speed: the stage function runs on Python floats (a scalar twin of :func:`load_gain` /
-``_apply_load``, equal to the numpy path to rounding, tested); ``_impl="numpy"`` selects the
-numpy path.
+Speed: for a linear road force (``CoupledTerms.k_road``, the diagonal surrogate) the stage
+function runs on Python floats (a scalar twin of :func:`load_gain` / ``_apply_load``, equal to
+the numpy path to rounding, tested); ``_impl="numpy"`` selects the numpy path, which every other
+surrogate takes (with its ``road_force``).
 
 Guidance: the paper's system AB needs no stabilisation (the surrogates tie the car to the
 virtual road).  Optionally (``guide``) the same drift guidance as step 1 is added; then AB
@@ -42,12 +45,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 
 from roadcalc_ros.core.method.step1 import Guide, Step1Stream
-from roadcalc_ros.core.models.surrogates.diagonal import WHEELS, SurrogateParams, steady_state
+from roadcalc_ros.core.models.surrogates import WHEELS, as_surrogate
 from roadcalc_ros.core.models.vehicle import VehicleModel, euler_accelerations, rotation_zyx
 
 __all__ = ["CoupledResult", "simulate_coupled", "load_gain", "surrogate_start",
@@ -159,47 +161,42 @@ def _spindle_acc(x, xd):
     return acc
 
 
-def surrogate_start(params: Mapping, q_r0, v_r0, a_r0, *, wrench0=None, u0=None):
-    """Initial surrogate state (q_b0, v_b0), each (4, 6).
+def surrogate_start(surrogate, q_r0, v_r0, a_r0, *, wrench0=None, u0=None):
+    """Initial surrogate state (q_b0, v_b0), each (4, 6), of a Surrogate (or its per-wheel
+    parameters, :func:`~roadcalc_ros.core.models.surrogates.as_surrogate`).
 
     With ``wrench0`` (the measured first sample): the inversion's start, the steady state that
-    sample implies, ``vB = vR``, ``qB = qR + (v_REF - M~ aR) / K_B``
-    (:func:`roadcalc_ros.core.models.surrogates.diagonal.steady_state`), so AB starts where step 2 started.
-    With ``u0`` instead (a vehicle whose loads are unknown): ``vB = vR`` and eq. 45 at rest
-    relative to the spindle, ``qB = (K_B qR + K_U u - M aR) / (K_B + K_U)``.
+    sample implies (:meth:`Surrogate.start_state`: ``vB = vR``, ``qB = qR + (v_REF - M~ aR) /
+    K_B``), so AB starts where step 2 started. With ``u0`` instead (a vehicle whose loads are
+    unknown): ``vB = vR`` and eq. 45 at rest relative to the spindle
+    (:meth:`Surrogate.rest_state`).
     """
-    q_r0, v_r0, a_r0 = (np.asarray(a, dtype=float) for a in (q_r0, v_r0, a_r0))
-    qb = np.empty((4, 6))
-    vb = np.empty((4, 6))
-    for j, wh in enumerate(WHEELS):
-        p = params[wh]
-        if wrench0 is not None:
-            qb[j], vb[j], _ = steady_state(p, q_r0[j], v_r0[j], a_r0[j], np.asarray(wrench0)[j])
-        elif u0 is not None:
-            u = np.asarray(u0, dtype=float)[j]
-            qb[j] = (p.k_body * q_r0[j] + p.k_road * u - p.mass * a_r0[j]) / (p.k_body + p.k_road)
-            vb[j] = v_r0[j]
-        else:
-            raise ValueError("surrogate_start: give 'wrench0' or 'u0'")
-    return qb, vb
+    sur = as_surrogate(surrogate)
+    if wrench0 is not None:
+        return sur.start_state(q_r0, v_r0, a_r0, wrench0)
+    if u0 is not None:
+        return sur.rest_state(q_r0, v_r0, a_r0, u0)
+    raise ValueError("surrogate_start: give 'wrench0' or 'u0'")
 
 
-def variant_initial_state(model: VehicleModel, params: Mapping, ref_pos0, ref_vel0, u0,
+def variant_initial_state(model: VehicleModel, surrogate, ref_pos0, ref_vel0, u0,
                           drive_torque0: float = 0.0, *, template=None) -> np.ndarray:
     """Start state of system A for a vehicle that did not make the reference drive.
 
     Static equilibrium of ``model`` (:meth:`VehicleModel.initial_state`, level) at the forward
     speed of the reference spindles, moved horizontally onto the reference spindles (mean x, y)
     and vertically so that the mean spindle height is the static one over the virtual road,
-    ``qR_z = u_z - Fz (1/K_B + 1/K_U)`` (zero rest-length springs, eqs. 45-46) with this
-    vehicle's static loads; spin angles and rates from the reference spindles (the surrogate's
-    ry spring holds them), driver integrator set to the reference drive torque.  The remaining
+    ``qR_z = u_z - sag(Fz)`` with this vehicle's static loads (``sag(Fz) = Fz c + excess``,
+    :meth:`Surrogate.static_compliance` c, :meth:`Surrogate.static_sag_excess`; the diagonal
+    surrogate: ``Fz (1/K_B + 1/K_U)``, zero rest-length springs, eqs. 45-46);
+    spin angles and rates from the reference spindles (the surrogate's ry spring holds them),
+    driver integrator set to the reference drive torque.  The remaining
     mismatch (pitch/roll, bushing preloads) is a start transient.
 
     Parameters
     ----------
     model : VehicleModel
-    params : mapping wheel -> SurrogateParams
+    surrogate : Surrogate (or its per-wheel parameters)
     ref_pos0, ref_vel0, u0 : array (4, 6)
         Reference spindle position, velocity and profile at the first sample.
     drive_torque0 : float
@@ -211,6 +208,7 @@ def variant_initial_state(model: VehicleModel, params: Mapping, ref_pos0, ref_ve
         sag), moved down by the extra tire-surrogate compression of the changed static loads
         (mean over the wheels); the rest as above.  Both models must have the same state layout.
     """
+    sur = as_surrogate(surrogate)
     ref_pos0, ref_vel0, u0 = (np.asarray(a, dtype=float) for a in (ref_pos0, ref_vel0, u0))
     for name, a in (("ref_pos0", ref_pos0), ("ref_vel0", ref_vel0), ("u0", u0)):
         if a.shape != (4, 6) or not np.all(np.isfinite(a)):
@@ -219,7 +217,8 @@ def variant_initial_state(model: VehicleModel, params: Mapping, ref_pos0, ref_ve
     v0 = float(np.mean(ref_vel0[:, 0]))
     x = model.initial_state(v0)
     fz = model.static_wheel_loads()[:, 2]                                   # N
-    comp = np.array([1.0 / params[w].k_body[2] + 1.0 / params[w].k_road[2] for w in WHEELS])
+    comp = sur.static_compliance()                                          # m/N
+    excess = sur.static_sag_excess(fz)                                      # m (nonlinear)
     if template is not None:
         x_ref0, ref_model = template
         x_ref0 = np.asarray(x_ref0, dtype=float)
@@ -227,16 +226,20 @@ def variant_initial_state(model: VehicleModel, params: Mapping, ref_pos0, ref_ve
             raise ValueError("variant_initial_state: 'template' must be (x_ref0 of shape "
                              f"({model.n_state},), VehicleModel)")
         xs_ref = ref_model.initial_state(v0)
-        d_fz = fz - ref_model.static_wheel_loads()[:, 2]                    # N
+        fz_ref = ref_model.static_wheel_loads()[:, 2]                       # N
         xt = x_ref0.copy()
         xt[0:60] += x[0:60] - xs_ref[0:60]          # sag difference (positions, angles, rates)
-        xt[2:15:3] -= float(np.mean(d_fz * comp))   # extra surrogate compression [m]
+        xt[2:15:3] -= float(np.mean((fz - fz_ref) * comp))   # extra surrogate compression [m]
+        if np.any(excess) or np.any(sur.static_sag_excess(fz_ref)):
+            xt[2:15:3] -= float(np.mean(excess - sur.static_sag_excess(fz_ref)))
         x = xt
     else:
         pos, _ = _spindle_pos_vel(x)
         d = np.array([np.mean(ref_pos0[:, 0] - pos[:, 0]), np.mean(ref_pos0[:, 1] - pos[:, 1]),
                       np.mean(u0[:, 2] - fz * comp - pos[:, 2])])
         x[0:15] += np.tile(d, 5)
+        if np.any(excess):
+            x[2:15:3] -= np.mean(excess)    # z of chassis and carriers [m]
     pitch_c = x[_ETA_C].reshape(4, 3)[:, 1]
     x[60:64] = ref_pos0[:, 4] - pitch_c                                     # spin angle
     x[64:68] = ref_vel0[:, 4] - x[_W_C].reshape(4, 3)[:, 1]                 # spin rate
@@ -268,15 +271,7 @@ class CoupledResult:
     x_final: np.ndarray
 
 
-def _check_params(params):
-    if not isinstance(params, Mapping) or any(not isinstance(params.get(w), SurrogateParams)
-                                              for w in WHEELS):
-        raise ValueError("simulate_coupled: 'params' must map each of fl, fr, rl, rr to "
-                         "SurrogateParams")
-    return params
-
-
-def simulate_coupled(model: VehicleModel, params: Mapping, t, u, x0, q_b0, v_b0, *,
+def simulate_coupled(model: VehicleModel, surrogate, t, u, x0, q_b0, v_b0, *,
                      guide: Guide | None = None, stencil: int = 8, substeps: int = 1,
                      progress=None, _impl: str = "scalar") -> CoupledResult:
     """System AB (eq. 38): vehicle + four surrogates driven by the profiles u.
@@ -285,7 +280,9 @@ def simulate_coupled(model: VehicleModel, params: Mapping, t, u, x0, q_b0, v_b0,
     ----------
     model : VehicleModel
         System A (any vehicle variant).
-    params : mapping wheel -> SurrogateParams
+    surrogate : Surrogate
+        The tire surrogate of all four wheels (or its per-wheel parameters,
+        :func:`~roadcalc_ros.core.models.surrogates.as_surrogate`).
     t : ndarray (n,)
         Uniform sample times of the profiles [s], n >= 2.
     u : ndarray (4, n, 6)
@@ -308,7 +305,10 @@ def simulate_coupled(model: VehicleModel, params: Mapping, t, u, x0, q_b0, v_b0,
     if not isinstance(model, VehicleModel):
         raise ValueError(f"simulate_coupled: 'model' must be a VehicleModel, got "
                          f"{type(model).__name__}")
-    params = _check_params(params)
+    try:
+        sur = as_surrogate(surrogate)
+    except ValueError as exc:
+        raise ValueError(f"simulate_coupled: 'surrogate': {exc}") from None
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)):
         raise ValueError(f"simulate_coupled: 't' must be finite of shape (n,), n >= 2, "
@@ -342,11 +342,10 @@ def simulate_coupled(model: VehicleModel, params: Mapping, t, u, x0, q_b0, v_b0,
         if a.shape != (4, 6) or not np.all(np.isfinite(a)):
             raise ValueError(f"simulate_coupled: '{name}' must be finite of shape (4, 6), "
                              f"got shape {a.shape}")
-    KB = np.stack([params[w].k_body for w in WHEELS])      # N/m, N m/rad
-    DB = np.stack([params[w].d_body for w in WHEELS])      # N s/m, N m s/rad
-    KU = np.stack([params[w].k_road for w in WHEELS])
-    MB = np.stack([params[w].mass for w in WHEELS])        # kg, kg m^2
-    Mt = np.stack([params[w].hub_mass for w in WHEELS])    # M~ of eq. 46
+    terms = sur.coupled_terms()
+    KB, DB, MB, Mt = terms.k_body, terms.d_body, terms.mass, terms.hub_mass  # eqs. 45-46
+    KU = terms.k_road                      # linear road spring, or None: terms.road_force
+    road_force = terms.road_force
     eye6 = np.eye(6)
     zero_w = np.zeros((4, 6))
 
@@ -385,12 +384,18 @@ def simulate_coupled(model: VehicleModel, params: Mapping, t, u, x0, q_b0, v_b0,
         zd[:na] = xd0
         zd[:_N_A] = _apply_load(model, x, xd0[:_N_A], w)
         zd[na:na + 24] = vb.ravel()
-        # eq. 45: M qB'' = K_B (qR - qB) + D_B (vR - vB) - K_U (qB - u)
-        zd[na + 24:] = ((KB * (qr - qb) + DB * (vr - vb) - KU * (qb - uk)) / MB).ravel()
+        # eq. 45: M qB'' = K_B (qR - qB) + D_B (vR - vB) + F_U(qB, u)
+        if KU is not None:
+            zd[na + 24:] = ((KB * (qr - qb) + DB * (vr - vb) - KU * (qb - uk)) / MB).ravel()
+        else:
+            zd[na + 24:] = ((KB * (qr - qb) + DB * (vr - vb) + road_force(qb, uk)) / MB).ravel()
         return zd, w, qr, vr, a0 + np.einsum("jab,jb->ja", G, w)
 
     # scalar twin of f (same equations on floats: several times faster for 4 small wheels)
-    KBl, DBl, KUl, MBl, Mtl = (a.tolist() for a in (KB, DB, KU, MB, Mt))
+    if KU is None:                         # a nonlinear road force: the numpy path
+        _impl = "numpy"
+    KBl, DBl, KUl, MBl, Mtl = (a.tolist() for a in (KB, DB, np.zeros((4, 6)) if KU is None
+                                                     else KU, MB, Mt))
     mul = model.m_u.tolist()
     Icl = model.I[1:].tolist()
     Isl = model.I_s.tolist()

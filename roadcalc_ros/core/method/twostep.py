@@ -4,7 +4,9 @@
   measured spindle loads ``v_REF`` gives the spindle motion ``q_R, v_R, q''_R`` of each wheel
   (:class:`roadcalc_ros.core.method.step1.Step1Stream`, RK4 at the sample period, drift guidance).
 * Step 2 (eqs. 45-47): per wheel, the control-constraint DAE of the tire surrogate driven by
-  that motion is solved for the virtual road ``u_j`` (:class:`SurrogateInverter`, Radau IIA).
+  that motion is solved for the virtual road ``u_j`` (the surrogate's streaming
+  :class:`~roadcalc_ros.core.models.surrogates.base.Inverter`; any model of the protocol, chosen
+  by the configuration's ``model:`` key, :func:`roadcalc_ros.core.models.surrogates.from_config`).
 
 The streaming node suite builds its pieces with the same functions as :func:`two_step`
 (:func:`make_step1_stream`, :func:`make_inverter`), and both pieces give the same samples for
@@ -40,9 +42,8 @@ from typing import Mapping
 import numpy as np
 
 from roadcalc_ros.core.method.step1 import Guide, Step1Stream, state_from_truth
-from roadcalc_ros.core.models.surrogates.diagonal import (DEFAULT_STENCIL, DEFAULT_SUBSTEPS, WHEELS,
-                                                        SurrogateInverter, SurrogateParams,
-                                                        spindle_load)
+from roadcalc_ros.core.models.surrogates import WHEELS, Inverter, Surrogate, from_config
+from roadcalc_ros.core.models.surrogates.diagonal import DEFAULT_STENCIL, DEFAULT_SUBSTEPS
 from roadcalc_ros.core.models.vehicle import VehicleModel
 
 __all__ = ["TwoStepConfig", "Step1Reference", "TwoStepResult", "make_model", "make_guide",
@@ -58,7 +59,9 @@ class TwoStepConfig:
     vehicle : dict
         Merged vehicle parameters (``roadcalc_ros.io.config.load_vehicle``).
     surrogate : dict
-        Surrogate configuration (DESIGN.md ``surrogate:`` block, optional ``wheels:``).
+        Surrogate configuration (DESIGN.md ``surrogate:`` block, optional ``wheels:``, optional
+        ``model:`` and the model's blocks); :attr:`surrogate_model` is the Surrogate built from
+        it.
     target_speed : float or None
         Driver target speed [m/s]; None: from the reference (module docstring).
     initial_speed : float or None
@@ -105,8 +108,8 @@ class TwoStepConfig:
                 raise ValueError(f"TwoStepConfig: guide[{k!r}] comes from the Step1Reference, "
                                  f"not the configuration")
         Guide(**self.guide)                                 # validates the values
-        # per-wheel surrogate parameters (validates the surrogate block, names the key)
-        self.surrogate_params = {w: SurrogateParams.from_dict(self.surrogate, w) for w in WHEELS}
+        # the tire surrogate (validates the configuration, names the key)
+        self.surrogate_model: Surrogate = from_config(self.surrogate)
         if not self.vehicle_name:
             self.vehicle_name = str(self.vehicle.get("name", ""))
 
@@ -284,12 +287,13 @@ def make_step1_stream(cfg: TwoStepConfig, t0: float, sample_period: float, wrenc
     return Step1Stream(m, h, x0, guide=make_guide(cfg, reference), t0=float(t0))
 
 
-def make_inverter(cfg: TwoStepConfig, wheel: str, sample_period: float) -> SurrogateInverter:
-    """Step 2 of one wheel as a stream (what each ``inversion_node`` runs)."""
+def make_inverter(cfg: TwoStepConfig, wheel: str, sample_period: float) -> Inverter:
+    """Step 2 of one wheel as a stream (what each ``inversion_node`` runs): the configured
+    surrogate's :meth:`~roadcalc_ros.core.models.surrogates.base.Surrogate.inverter`."""
     if wheel not in WHEELS:
         raise ValueError(f"make_inverter: 'wheel' must be one of {WHEELS}, got {wheel!r}")
-    return SurrogateInverter(cfg.surrogate_params[wheel], sample_period,
-                             substeps=cfg.substeps, stencil=cfg.stencil)
+    return cfg.surrogate_model.inverter(wheel, sample_period, substeps=cfg.substeps,
+                                        stencil=cfg.stencil)
 
 
 @dataclass
@@ -308,6 +312,9 @@ class TwoStepResult:
     target_speed : float or None
         Driver target speed of the step-1 model [m/s].
     step1_skipped : bool
+    unmatched : (4, n) bool or None
+        Samples whose load the surrogate cannot reproduce by any road (lift-off of the
+        nonlinear surrogate; :meth:`Inverter.unmatched`).
     """
     t: np.ndarray
     pos: np.ndarray
@@ -320,6 +327,7 @@ class TwoStepResult:
     x0: np.ndarray | None = None
     target_speed: float | None = None
     step1_skipped: bool = False
+    unmatched: np.ndarray | None = None
 
 
 def _check_drive(t, wrench):
@@ -394,6 +402,7 @@ def two_step(cfg: TwoStepConfig, t, wrench, *, states=None,
     u = np.empty((4, n, 6))
     q_b = np.empty((4, n, 6))
     v_b = np.empty((4, n, 6))
+    unmatched = np.zeros((4, n), dtype=bool)
     for j, wh in enumerate(WHEELS):
         inv = make_inverter(cfg, wh, h)
         try:
@@ -403,7 +412,10 @@ def two_step(cfg: TwoStepConfig, t, wrench, *, states=None,
             raise ValueError(f"two_step: wheel {wh}: {exc}") from None
         u[j] = np.concatenate([u_head, u_tail])
         q_b[j], v_b[j] = inv.state()
-    res = np.stack([spindle_load(cfg.surrogate_params[wh], pos[j], vel[j], acc[j], q_b[j],
-                                 v_b[j]) for j, wh in enumerate(WHEELS)]) - w
+        unmatched[j] = inv.unmatched()
+    sur = cfg.surrogate_model
+    res = np.stack([sur.spindle_load(wh, pos[j], vel[j], acc[j], q_b[j], v_b[j])
+                    for j, wh in enumerate(WHEELS)]) - w
     return TwoStepResult(t=t, pos=pos, vel=vel, acc=acc, u=u, q_b=q_b, v_b=v_b, residual=res,
-                         x0=x0, target_speed=speed, step1_skipped=states is not None)
+                         x0=x0, target_speed=speed, step1_skipped=states is not None,
+                         unmatched=unmatched)

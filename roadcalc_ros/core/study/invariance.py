@@ -2,15 +2,13 @@
 
 1. Inversion of the reference drive (two-step, paper SS 3.1): step 1 (system A driven by the
    measured loads v_REF, drift guidance towards the recorded chassis pose) gives the spindle
-   motion, step 2 the virtual road profiles u_j (eqs. 45-47) -- once with the linear surrogate
-   (:mod:`roadcalc_ros.core.models.surrogates.diagonal`), once with the nonlinear one
-   (:mod:`roadcalc_ros.core.models.surrogates.nonlinear`: radial lift-off, progressive vertical spring). Step 1
-   does not depend on the surrogate, so both inversions share it.
+   motion, step 2 the virtual road profiles u_j (eqs. 45-47) -- once per surrogate
+   configuration (any model of :mod:`roadcalc_ros.core.models.surrogates`; the CLI runs the
+   paper's diagonal one and the nonlinear one: radial lift-off, progressive vertical spring).
+   Step 1 does not depend on the surrogate, so all inversions share it.
 2. System AB (eq. 38) of every variant (and of the reference, the check of Theorem 2, paper
-   Fig. 5) driven by the reference's profiles: :func:`roadcalc_ros.core.method.coupled.simulate_coupled`
-   for the linear surrogate; :func:`simulate_coupled_nl` here for the nonlinear one (coupled.py is
-   written for the linear road spring ``-K_U (qB - u)``; this is the same RK4 scheme and the same
-   algebraic-loop solution with the road force of the nonlinear surrogate).
+   Fig. 5) driven by the reference's profiles, with the surrogate that made them:
+   :func:`roadcalc_ros.core.method.coupled.simulate_coupled`.
 3. Comparison with the variants' virtual measurements
    (:func:`roadcalc_ros.core.metrics.compare_channels`: RMS error relative to the measurement's
    RMS, correlation, rainflow pseudo-damage ratio, Basquin k = 5) and, side by side, the
@@ -44,16 +42,13 @@ from typing import Callable, Mapping
 import numpy as np
 
 from roadcalc_ros.core.method import coupled as _cp
-from roadcalc_ros.core.metrics import compare_channels
-from roadcalc_ros.core.models.surrogates.diagonal import WHEELS, SurrogateParams
-from roadcalc_ros.core.models.surrogates.nonlinear import NonlinearSurrogateParams, invert_drive_nl
 from roadcalc_ros.core.method.twostep import Step1Reference, TwoStepConfig, two_step
+from roadcalc_ros.core.metrics import compare_channels
+from roadcalc_ros.core.models.surrogates import WHEELS, Surrogate, from_config
 from roadcalc_ros.core.models.vehicle import VehicleModel
 
-__all__ = ["StudyDrive", "StudyResult", "run_study", "align_to_reference", "simulate_coupled_nl",
-           "surrogate_start_nl", "variant_initial_state_nl", "ordering_check", "report_markdown",
-           "metrics_json",
-           "CHANNELS", "METHODS"]
+__all__ = ["StudyDrive", "StudyResult", "run_study", "align_to_reference", "ordering_check",
+           "report_markdown", "metrics_json", "CHANNELS", "METHODS"]
 
 CHANNELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 #: the two predictions compared per variant
@@ -136,122 +131,6 @@ class StudyDrive:
 
 
 # --------------------------------------------------------------------------
-# system AB with the nonlinear surrogate
-# --------------------------------------------------------------------------
-def _nl_arrays(params):
-    if not isinstance(params, Mapping) or any(
-            not isinstance(params.get(w), NonlinearSurrogateParams) for w in WHEELS):
-        raise ValueError("params: must map each of fl, fr, rl, rr to NonlinearSurrogateParams")
-    return params
-
-
-def surrogate_start_nl(params: Mapping, q_r0, v_r0, a_r0, u0):
-    """Initial nonlinear-surrogate state (q_b0, v_b0), (4, 6) each: ``vB = vR`` and eq. 45 at
-    rest relative to the spindle, ``K_B (qR - qB) + F_U(qB, u) = M aR`` (z by Newton)."""
-    params = _nl_arrays(params)
-    q_r0, v_r0, a_r0, u0 = (np.asarray(a, dtype=float) for a in (q_r0, v_r0, a_r0, u0))
-    qb = np.empty((4, 6))
-    for j, w in enumerate(WHEELS):
-        p = params[w]
-        qb[j] = (p.k_body * q_r0[j] + p.k_road * u0[j] - p.mass * a_r0[j]) / (p.k_body + p.k_road)
-        q = qb[j, 2]
-        for _ in range(60):
-            r = p.k_body[2] * (q_r0[j, 2] - q) + float(p.phi(u0[j, 2] - q)) - p.mass[2] * a_r0[j, 2]
-            dq = r / (p.k_body[2] + float(p.dphi(u0[j, 2] - q)))
-            q += dq
-            if abs(dq) < 1e-15 * (1.0 + abs(q)):
-                break
-        qb[j, 2] = q
-    return qb, v_r0.copy()
-
-
-def variant_initial_state_nl(model: VehicleModel, params: Mapping, ref_pos0, ref_vel0, u0,
-                             drive_torque0: float = 0.0) -> np.ndarray:
-    """:func:`roadcalc_ros.core.method.coupled.variant_initial_state` for the nonlinear surrogate: the
-    car stands at ``qR_z = u_z - Fz / K_B - phi^-1(Fz)`` instead of ``u_z - Fz (1/K_B + 1/K_U)``."""
-    params = _nl_arrays(params)
-    x = _cp.variant_initial_state(model, {w: params[w].linear for w in WHEELS}, ref_pos0,
-                                  ref_vel0, u0, drive_torque0)
-    fz = model.static_wheel_loads()[:, 2]
-    corr = np.mean([fz[j] / params[w].k0 - float(params[w].phi_inverse(fz[j]))
-                    for j, w in enumerate(WHEELS)])
-    x[2:15:3] += corr  # z of chassis and carriers [m]
-    return x
-
-
-def simulate_coupled_nl(model: VehicleModel, params: Mapping, t, u, x0, q_b0, v_b0, *,
-                        stencil: int = 8, substeps: int = 4, progress=None) -> _cp.CoupledResult:
-    """System AB (eq. 38) with the nonlinear surrogate at each wheel (no guidance).
-
-    The scheme of :func:`roadcalc_ros.core.method.coupled.simulate_coupled` (classical RK4 with step
-    ``h / substeps``, u between samples by the Lagrange stencil, eq. 46 solved with the spindle
-    acceleration ``aR = a0 + G V`` exactly per stage), with the road force of eq. 45 from
-    :meth:`NonlinearSurrogateParams.road_force` (``phi`` in z: lift-off, progressive).
-
-    Parameters and result as :func:`roadcalc_ros.core.method.coupled.simulate_coupled` (``params``:
-    wheel -> NonlinearSurrogateParams).
-    """
-    params = _nl_arrays(params)
-    if not isinstance(model, VehicleModel):
-        raise ValueError(f"model: must be a VehicleModel, got {type(model).__name__}")
-    t = np.asarray(t, dtype=float)
-    n = t.size
-    u = np.asarray(u, dtype=float)
-    if t.ndim != 1 or n < 2 or u.shape != (4, n, 6):
-        raise ValueError(f"t, u: expected shapes (n,), (4, n, 6), got {t.shape}, {u.shape}")
-    if not np.all(np.isfinite(u)):
-        j, i, c = np.argwhere(~np.isfinite(u))[0]
-        raise ValueError(f"u: not finite at wheel {WHEELS[j]}, sample {i}, channel {c}")
-    h = (t[-1] - t[0]) / (n - 1)
-    S = int(substeps)
-    if S < 1 or S != substeps:
-        raise ValueError(f"substeps: must be an integer >= 1, got {substeps!r}")
-    KB = np.stack([params[w].k_body for w in WHEELS])  # N/m, N m/rad
-    DB = np.stack([params[w].d_body for w in WHEELS])  # N s/m, N m s/rad
-    KU = np.stack([params[w].k_road for w in WHEELS])
-    MB = np.stack([params[w].mass for w in WHEELS])  # kg, kg m^2
-    Mt = np.stack([params[w].hub_mass for w in WHEELS])  # M~ of eq. 46
-    k0 = KU[:, 2].copy()
-    cc = np.array([params[w].progressive for w in WHEELS])  # 1/m
-    lift = np.array([params[w].lift_off for w in WHEELS])
-    eye6 = np.eye(6)
-    zero_w = np.zeros((4, 6))
-    xa0 = np.asarray(x0, dtype=float).copy()
-    na = xa0.size
-    nz = na + 48
-
-    def road_force(qb, uk):
-        fu = KU * (uk - qb)
-        d = uk[:, 2] - qb[:, 2]  # compression of the vertical road spring [m]
-        dp = np.where(lift, np.maximum(d, 0.0), d)
-        fu[:, 2] = k0 * dp * (1.0 + cc * np.abs(dp))  # phi (lift-off: 0 for d <= 0)
-        return fu
-
-    def f(k2, z, uk):
-        xa = z[:na]
-        qb = z[na:na + 24].reshape(4, 6)
-        vb = z[na + 24:].reshape(4, 6)
-        qr, vr = _cp._spindle_pos_vel(xa)
-        xd0 = model.rhs(t[0] + 0.5 * k2 * h / S, xa, zero_w)  # zero spindle load
-        a0 = _cp._spindle_acc(xa, xd0)
-        G = _cp.load_gain(model, xa)
-        # eq. 46 with aR = a0 + G V: (I - M~ G) V = -K_B (qR - qB) - D_B (vR - vB) + M~ a0
-        c = -KB * (qr - qb) - DB * (vr - vb) + Mt * a0
-        w = np.linalg.solve(eye6[None] - Mt[:, :, None] * G, c[:, :, None])[:, :, 0]
-        zd = np.empty(nz)
-        zd[:na] = _cp._apply_load(model, xa, xd0, w)
-        zd[na:na + 24] = vb.ravel()
-        # eq. 45: M qB'' = K_B (qR - qB) + D_B (vR - vB) + F_U(qB, u)
-        zd[na + 24:] = ((KB * (qr - qb) + DB * (vr - vb) + road_force(qb, uk)) / MB).ravel()
-        return zd, w, qr, vr, a0 + np.einsum("jab,jb->ja", G, w)
-
-    z0 = np.concatenate((xa0, np.asarray(q_b0, float).ravel(), np.asarray(v_b0, float).ravel()))
-    return _cp.integrate_ab(f, lambda k2, z, uk: f(k2, z, uk)[0], t, h, u, z0, n_a=na,
-                            n_state=model.n_state, substeps=S, stencil=stencil, progress=progress,
-                            name="simulate_coupled_nl")
-
-
-# --------------------------------------------------------------------------
 # the study
 # --------------------------------------------------------------------------
 @dataclass
@@ -264,7 +143,8 @@ class StudyResult:
     skip : float, seconds excluded from the metrics
     surrogates : tuple of labels (``linear``, ``nonlinear``)
     profiles : {label: (4, n, 6)} virtual road profiles of the reference drive
-    lift_off : {label: (4, n) bool} lift-off flags of the inversion (all False for linear)
+    lift_off : {label: (4, n) bool} samples the surrogate cannot reproduce (lift-off of the
+        nonlinear one; :meth:`Inverter.unmatched`, all False for a linear surrogate)
     road_height : (4, n) or None, true road under the reference's wheel centres
     measured : {vehicle: (4, n, 6)} virtual measurements (``ref`` and the variants)
     simulated : {label: {vehicle: (4, n, 6)}} system AB loads (``ref``: Theorem 2 check)
@@ -336,9 +216,10 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
         sample times.
     vehicles : mapping name -> dict
         Merged vehicle parameters of every drive's vehicle (``io.config.load_vehicle``).
-    surrogates : mapping label -> dict
-        Surrogate configurations; a dict with a ``nonlinear`` block gives the nonlinear
-        surrogate (:class:`NonlinearSurrogateParams`), otherwise the linear one.
+    surrogates : mapping label -> dict or Surrogate
+        Surrogate configurations (the YAML content: the model by its ``model:`` key or block,
+        :func:`roadcalc_ros.core.models.surrogates.from_config`) or Surrogate objects. Step 1
+        runs inside the two-step inversion with the first one.
     skip : float
         Seconds at the start excluded from the metrics (>= 0).
     k : float
@@ -382,43 +263,40 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
     i0 = int(round(skip / h))
     timings = {}
 
-    # 1. two-step inversion of the reference drive
+    # 1. two-step inversion of the reference drive (step 1 with the first surrogate)
     labels = tuple(surrogates)
-    lin_label = next((s for s in labels if "nonlinear" not in surrogates[s]), None)
-    base_cfg = surrogates[lin_label] if lin_label else \
-        {kk: v for kk, v in surrogates[labels[0]].items() if kk != "nonlinear"}
-    cfg = TwoStepConfig(vehicle=dict(vehicles["ref"]), surrogate=dict(base_cfg),
+    models, configs = {}, {}
+    for s in labels:
+        c = surrogates[s]
+        try:
+            models[s] = c if isinstance(c, Surrogate) else from_config(c)
+        except ValueError as exc:
+            raise ValueError(f"surrogates[{s!r}]: {exc}") from None
+        configs[s] = c.to_config() if isinstance(c, Surrogate) else dict(c)
+    cfg = TwoStepConfig(vehicle=dict(vehicles["ref"]), surrogate=configs[labels[0]],
                         guide=dict(guide or {}), vehicle_name="ref")
+    cfg.surrogate_model = models[labels[0]]
     say(f"step 1 + 2: inverting the reference drive ({n} samples, {t[-1] - t[0]:.1f} s) ...")
     t_wall = time.perf_counter()
     ts = two_step(cfg, t, ref.wrench, reference=ref.reference())
     timings["two_step"] = time.perf_counter() - t_wall
-    say(f"  step 1 + linear step 2: {timings['two_step']:.1f} s")
-    profiles, lift, params = {}, {}, {}
+    say(f"  step 1 + step 2 ({labels[0]}): {timings['two_step']:.1f} s")
+    profiles, lift, starts = {}, {}, {}
     for s in labels:
-        c = surrogates[s]
-        if "nonlinear" in c:
-            params[s] = {w: NonlinearSurrogateParams.from_dict(c, w) for w in WHEELS}
-            t_wall = time.perf_counter()
-            inv = invert_drive_nl(params[s], t, ts.pos, ts.vel, ts.acc, ref.wrench,
-                                  substeps=cfg.substeps, stencil=cfg.stencil)
-            profiles[s] = np.stack([inv[w].u for w in WHEELS])
-            lift[s] = np.stack([inv[w].lift_off for w in WHEELS])
-            start = (np.stack([inv[w].q_b[0] for w in WHEELS]),
-                     np.stack([inv[w].v_b[0] for w in WHEELS]))
-            timings[f"invert_{s}"] = time.perf_counter() - t_wall
-            say(f"  step 2 ({s}): {timings[f'invert_{s}']:.1f} s, lift-off samples "
-                f"{int(lift[s].sum())}")
+        if s == labels[0]:
+            inv = ts
         else:
-            params[s] = {w: SurrogateParams.from_dict(c, w) for w in WHEELS}
-            if s == lin_label:
-                profiles[s], start = ts.u, (ts.q_b[:, 0], ts.v_b[:, 0])
-            else:
-                tsx = two_step(TwoStepConfig(vehicle=dict(vehicles["ref"]), surrogate=dict(c)),
-                               t, ref.wrench, states=(ts.pos, ts.vel, ts.acc))
-                profiles[s], start = tsx.u, (tsx.q_b[:, 0], tsx.v_b[:, 0])
-            lift[s] = np.zeros((4, n), dtype=bool)
-        params[s] = (params[s], start)
+            t_wall = time.perf_counter()
+            inv = models[s].invert(t, ts.pos, ts.vel, ts.acc, ref.wrench, substeps=cfg.substeps,
+                                   stencil=cfg.stencil)
+            timings[f"invert_{s}"] = time.perf_counter() - t_wall
+            say(f"  step 2 ({s}): {timings[f'invert_{s}']:.1f} s")
+        profiles[s] = inv.u
+        lift[s] = inv.unmatched
+        starts[s] = (inv.q_b[:, 0], inv.v_b[:, 0])
+        if lift[s].any():
+            say(f"  {s}: samples the surrogate cannot reproduce (lift-off): "
+                f"{int(lift[s].sum())}")
 
     # 2. system AB: reference (Theorem 2 check) and variants
     measured = {name: d.wrench for name, d in drives.items()}
@@ -426,26 +304,18 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
     speed = ts.target_speed
     torque0 = 0.0 if ref.drive_torque is None else float(ref.drive_torque[0])
     for s in labels:
-        par, (qb0, vb0) = params[s]
-        nl = isinstance(par["fl"], NonlinearSurrogateParams)
+        sur, (qb0, vb0) = models[s], starts[s]
         u = profiles[s]
         for name in drives:
             model = VehicleModel(vehicles[name], target_speed=speed)
             if name == "ref":
                 x0, q0, v0 = ts.x0[:model.n_state], qb0, vb0
-            elif nl:
-                x0 = variant_initial_state_nl(model, par, ts.pos[:, 0], ts.vel[:, 0], u[:, 0],
-                                              torque0)
-                q0, v0 = surrogate_start_nl(par, *_cp._spindle_pos_vel(x0), np.zeros((4, 6)),
-                                            u[:, 0])
             else:
-                x0 = _cp.variant_initial_state(model, par, ts.pos[:, 0], ts.vel[:, 0], u[:, 0],
+                x0 = _cp.variant_initial_state(model, sur, ts.pos[:, 0], ts.vel[:, 0], u[:, 0],
                                                torque0)
-                q0, v0 = _cp.surrogate_start(par, *_cp._spindle_pos_vel(x0), np.zeros((4, 6)),
-                                             u0=u[:, 0])
+                q0, v0 = sur.rest_state(*_cp._spindle_pos_vel(x0), np.zeros((4, 6)), u[:, 0])
             t_wall = time.perf_counter()
-            sim = (simulate_coupled_nl if nl else _cp.simulate_coupled)(
-                model, par, t, u, x0, q0, v0, substeps=coupled_substeps)
+            sim = _cp.simulate_coupled(model, sur, t, u, x0, q0, v0, substeps=coupled_substeps)
             simulated[s][name] = sim.wrench
             timings[f"ab_{s}_{name}"] = time.perf_counter() - t_wall
             say(f"  system AB ({s} surrogate) with {name}: {timings[f'ab_{s}_{name}']:.1f} s")
@@ -476,7 +346,7 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
             metrics[s][name] = m
     info = {"skip": skip, "k": k, "align": align, "metric_samples": [i0, int(n_end)], "sample_period": h, "n_samples": int(n),
             "target_speed": speed, "coupled_substeps": int(coupled_substeps),
-            "surrogates": {s: dict(surrogates[s]) for s in labels}}
+            "surrogates": configs}
     return StudyResult(t=t, skip=skip, surrogates=labels, profiles=profiles, lift_off=lift,
                        road_height=ref.road_height, measured=measured, simulated=simulated,
                        metrics=metrics, timings=timings, info=info)

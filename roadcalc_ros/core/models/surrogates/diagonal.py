@@ -61,6 +61,8 @@ from typing import Mapping
 import numpy as np
 from scipy.signal import lfilter
 
+from roadcalc_ros.core.models.surrogates.base import CoupledTerms, Inverter, Surrogate, register
+
 __all__ = [
     "WHEELS",
     "DOF_NAMES",
@@ -69,12 +71,12 @@ __all__ = [
     "spindle_load",
     "body_acceleration",
     "steady_state",
-    "invert_drive",
     "simulate_surrogate",
     "SimulationResult",
     "invert_surrogate",
     "InversionResult",
     "SurrogateInverter",
+    "DiagonalSurrogate",
     "RADAU_A",
     "RADAU_C",
 ]
@@ -568,8 +570,9 @@ class SimulationResult:
     v_b: np.ndarray
 
 
-class SurrogateInverter:
-    """Streaming inversion of one wheel's surrogate (eqs. 45-47).
+class SurrogateInverter(Inverter):
+    """Streaming inversion of one wheel's surrogate (eqs. 45-47): the
+    :class:`~roadcalc_ros.core.models.surrogates.base.Inverter` of the diagonal model.
 
     Parameters
     ----------
@@ -614,6 +617,11 @@ class SurrogateInverter:
     def samples_received(self):
         """Number of samples pushed so far."""
         return self._n
+
+    @property
+    def lag(self):
+        """Samples the output lags behind the input: ``stencil/2 - 1`` (the look-ahead)."""
+        return self._map.L // 2 - 1
 
     @property
     def min_samples(self):
@@ -787,47 +795,68 @@ def simulate_surrogate(params, t, q_r, v_r, a_r, u, x0=None, *, substeps=DEFAULT
     return SimulationResult(t=t, wrench=spindle_load(p, q_r, v_r, a_r, q_b, v_b), q_b=q_b, v_b=v_b)
 
 
-def invert_drive(params, t, q_r, v_r, a_r, wrench, **kw):
-    """All four wheels: :func:`invert_surrogate` per wheel.
-
-    Parameters
-    ----------
-    params : mapping
-        ``{wheel: SurrogateParams}`` for fl, fr, rl, rr, or a ``surrogate:``
-        configuration dict (per-wheel overrides under ``wheels:`` applied).
-    t : (n,) ; q_r, v_r, a_r, wrench : (4, n, 6) in the wheel order fl, fr, rl, rr
-    **kw : substeps, stencil
-
-    Returns
-    -------
-    dict ``{wheel: InversionResult}``
-    """
-    return per_wheel_inversion(SurrogateParams, invert_surrogate, params, t, q_r, v_r, a_r, wrench, **kw)
-
-
-def per_wheel_inversion(params_type, invert, params, t, q_r, v_r, a_r, wrench, **kw):
-    """Run ``invert(params_j, t, q_r[j], v_r[j], a_r[j], wrench[j], **kw)`` for the four wheels.
-
-    ``params`` is ``{wheel: params_type}`` or a configuration dict (``params_type.from_dict``);
-    the arrays have shape (4, n, 6). Returns ``{wheel: result}``; errors name the wheel.
-    """
-    if isinstance(params, Mapping) and all(isinstance(params.get(w), params_type) for w in WHEELS):
-        per = {w: params[w] for w in WHEELS}
-    elif isinstance(params, Mapping):
-        per = {w: params_type.from_dict(params, w) for w in WHEELS}
-    else:
-        raise ValueError(f"params: expected {{wheel: {params_type.__name__}}} or a surrogate "
-                         f"configuration dict")
-    arrs = []
-    for name, a in (("q_r", q_r), ("v_r", v_r), ("a_r", a_r), ("wrench", wrench)):
-        a = np.asarray(a, dtype=float)
-        if a.ndim != 3 or a.shape[0] != 4 or a.shape[2] != 6:
-            raise ValueError(f"{name}: expected shape (4, n, 6) (wheels fl, fr, rl, rr), got {a.shape}")
-        arrs.append(a)
+# --------------------------------------------------------------------------
+# the Surrogate protocol (base.py)
+# --------------------------------------------------------------------------
+def _wheel_overrides(per_wheel: Mapping, base: dict) -> dict:
+    """``wheels:`` entries: each wheel's values that differ from ``base``."""
     out = {}
-    for i, w in enumerate(WHEELS):
-        try:
-            out[w] = invert(per[w], t, *(a[i] for a in arrs), **kw)
-        except ValueError as exc:
-            raise ValueError(f"wheel {w}: {exc}") from None
+    for w in WHEELS:
+        d = {k: v for k, v in per_wheel[w].items() if v != base[k]}
+        if d:
+            out[w] = d
     return out
+
+
+@register
+class DiagonalSurrogate(Surrogate):
+    """The paper's surrogate (eqs. 45-47), diagonal per DoF: ``F_U = -K_U (qB - u)``.
+
+    ``model: diagonal`` (the default) in the surrogate YAML; parameters
+    :class:`SurrogateParams` per wheel. The inversion is the fast path of this module
+    (:class:`SurrogateInverter`), the forward model :func:`simulate_surrogate`.
+    """
+
+    name = "diagonal"
+    params_type = SurrogateParams
+
+    @classmethod
+    def from_config(cls, config: Mapping) -> "DiagonalSurrogate":
+        return cls({w: SurrogateParams.from_dict(config, w) for w in WHEELS})
+
+    def to_config(self) -> dict:
+        per = {w: self.params[w].to_dict() for w in WHEELS}
+        return {"model": self.name, "surrogate": per["fl"],
+                "wheels": _wheel_overrides(per, per["fl"])}
+
+    def rest_state(self, q_r0, v_r0, a_r0, u0):
+        q_r0, v_r0, a_r0, u0 = (np.asarray(a, dtype=float) for a in (q_r0, v_r0, a_r0, u0))
+        kb, ku, m = self._stack("k_body"), self._stack("k_road"), self._stack("mass")
+        return (kb * q_r0 + ku * u0 - m * a_r0) / (kb + ku), v_r0.copy()
+
+    def static_compliance(self):
+        # zero rest-length springs K_B and K_U in series
+        return 1.0 / self._stack("k_body")[:, 2] + 1.0 / self._stack("k_road")[:, 2]
+
+    def road_force(self, q_b, u):
+        return self._stack("k_road") * (np.asarray(u, dtype=float) - q_b)
+
+    def coupled_terms(self) -> CoupledTerms:
+        terms = super().coupled_terms()
+        return CoupledTerms(k_body=terms.k_body, d_body=terms.d_body, hub_mass=terms.hub_mass,
+                            mass=terms.mass, road_force=terms.road_force,
+                            k_road=self._stack("k_road"))
+
+    def index(self) -> int:
+        from roadcalc_ros.core.numerics.analysis import constraint_index
+        return max(constraint_index(*self.params[w].state_space()) for w in WHEELS)
+
+    def inverter(self, wheel, sample_period, *, substeps=DEFAULT_SUBSTEPS,
+                 stencil=DEFAULT_STENCIL) -> "SurrogateInverter":
+        return SurrogateInverter(self.params[wheel], sample_period, substeps=substeps,
+                                 stencil=stencil)
+
+    def simulate(self, wheel, t, q_r, v_r, a_r, u, x0=None, *, substeps=DEFAULT_SUBSTEPS,
+                 stencil=DEFAULT_STENCIL) -> SimulationResult:
+        return simulate_surrogate(self.params[wheel], t, q_r, v_r, a_r, u, x0,
+                                  substeps=substeps, stencil=stencil)

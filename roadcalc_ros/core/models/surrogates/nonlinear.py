@@ -66,12 +66,14 @@ from typing import Mapping
 
 import numpy as np
 
+from roadcalc_ros.core.models.surrogates.base import Inverter, Surrogate, register
 from roadcalc_ros.core.models.surrogates.diagonal import (
     DEFAULT_STENCIL,
     DEFAULT_SUBSTEPS,
     RADAU_A,
     RADAU_C,
     WHEELS,
+    DiagonalSurrogate,
     SurrogateInverter,
     SurrogateParams,
     _check_series,
@@ -87,8 +89,8 @@ __all__ = [
     "NonlinearInversionResult",
     "NonlinearSimulationResult",
     "NonlinearSurrogateInverter",
+    "NonlinearSurrogate",
     "invert_surrogate_nl",
-    "invert_drive_nl",
     "simulate_surrogate_nl",
     "spindle_load",
     "body_acceleration",
@@ -370,7 +372,7 @@ def invert_surrogate_nl(params, t, q_r, v_r, a_r, wrench, *, substeps=DEFAULT_SU
                                     residual=lin.residual)
 
 
-class NonlinearSurrogateInverter:
+class NonlinearSurrogateInverter(Inverter):
     """Streaming inversion of the nonlinear surrogate (same interface as
     :class:`roadcalc_ros.core.models.surrogates.diagonal.SurrogateInverter`).
 
@@ -397,9 +399,18 @@ class NonlinearSurrogateInverter:
         return self._inv.min_samples
 
     @property
+    def lag(self):
+        """Samples the output lags behind the input (as the linear inverter)."""
+        return self._inv.lag
+
+    @property
     def lift_off(self):
         """(j,) bool lift-off flags of the samples returned so far."""
         return np.concatenate(self._lift) if self._lift else np.zeros(0, dtype=bool)
+
+    def unmatched(self):
+        """The lift-off flags (:meth:`Inverter.unmatched`): there eq. 47 needs a pulling road."""
+        return self.lift_off
 
     def _convert(self, first, u_lin):
         if u_lin.shape[0] == 0:
@@ -422,23 +433,6 @@ class NonlinearSurrogateInverter:
     def state(self):
         """Surrogate state ``(q_b, v_b)`` (j, 6) of the samples done so far."""
         return self._inv.state()
-
-
-def invert_drive_nl(params, t, q_r, v_r, a_r, wrench, **kw):
-    """All four wheels: :func:`invert_surrogate_nl` per wheel.
-
-    Parameters
-    ----------
-    params : mapping ``{wheel: NonlinearSurrogateParams}`` or a configuration dict
-        (``surrogate``, ``nonlinear``, ``wheels``)
-    t : (n,) ; q_r, v_r, a_r, wrench : (4, n, 6) in the wheel order fl, fr, rl, rr
-
-    Returns
-    -------
-    dict ``{wheel: NonlinearInversionResult}``
-    """
-    return _lin.per_wheel_inversion(NonlinearSurrogateParams, invert_surrogate_nl, params, t,
-                                    q_r, v_r, a_r, wrench, **kw)
 
 
 # --------------------------------------------------------------------------
@@ -583,3 +577,88 @@ def simulate_surrogate_nl(params, t, q_r, v_r, a_r, u, x0=None, *, substeps=DEFA
     lift = (u[:, 2] - q_b[:, 2] <= 0.0) if p.lift_off else np.zeros(n, dtype=bool)
     return NonlinearSimulationResult(t=t, wrench=wrench, q_b=q_b, v_b=v_b, lift_off=lift,
                                      newton_iterations=iters)
+
+
+# --------------------------------------------------------------------------
+# the Surrogate protocol (base.py)
+# --------------------------------------------------------------------------
+@register
+class NonlinearSurrogate(Surrogate):
+    """The surrogate with the progressive vertical road spring and lift-off (module docstring).
+
+    ``model: nonlinear`` in the surrogate YAML (a file with a ``nonlinear:`` block and no
+    ``model:`` key selects it too, as config/surrogate_nl.yaml); parameters
+    :class:`NonlinearSurrogateParams` per wheel.
+    """
+
+    name = "nonlinear"
+    params_type = NonlinearSurrogateParams
+    config_blocks = ("nonlinear",)
+
+    @classmethod
+    def from_config(cls, config: Mapping) -> "NonlinearSurrogate":
+        return cls({w: NonlinearSurrogateParams.from_dict(config, w) for w in WHEELS})
+
+    def to_config(self) -> dict:
+        per = {}
+        for w in WHEELS:
+            d = self.params[w].to_dict()
+            per[w] = {**d["surrogate"], **d["nonlinear"]}
+        base = per["fl"]
+        return {"model": self.name,
+                "surrogate": {k: v for k, v in base.items() if k not in NL_KEYS},
+                "nonlinear": {k: base[k] for k in NL_KEYS},
+                "wheels": _lin._wheel_overrides(per, base)}
+
+    def rest_state(self, q_r0, v_r0, a_r0, u0):
+        # eq. 45 at rest: K_B (qR - qB) + F_U(qB, u) = M aR, vB = vR; z by Newton on phi
+        q_r0, v_r0, a_r0, u0 = (np.asarray(a, dtype=float) for a in (q_r0, v_r0, a_r0, u0))
+        qb = np.empty((4, 6))
+        for j, w in enumerate(WHEELS):
+            p = self.params[w]
+            qb[j] = (p.k_body * q_r0[j] + p.k_road * u0[j] - p.mass * a_r0[j]) / (p.k_body
+                                                                                 + p.k_road)
+            q = qb[j, 2]
+            for _ in range(60):
+                r = p.k_body[2] * (q_r0[j, 2] - q) + float(p.phi(u0[j, 2] - q)) \
+                    - p.mass[2] * a_r0[j, 2]
+                dq = r / (p.k_body[2] + float(p.dphi(u0[j, 2] - q)))
+                q += dq
+                if abs(dq) < 1e-15 * (1.0 + abs(q)):
+                    break
+            qb[j, 2] = q
+        return qb, v_r0.copy()
+
+    def static_compliance(self):
+        # at zero load: K_B in series with the road spring's k0 (= k_road z)
+        return DiagonalSurrogate({w: self.params[w].linear for w in WHEELS}).static_compliance()
+
+    def static_sag_excess(self, fz):
+        # K_B in series with phi: Fz / K_B + phi^-1(Fz) = Fz (1/K_B + 1/k0) + this
+        fz = np.asarray(fz, dtype=float)
+        return np.array([float(self.params[w].phi_inverse(fz[j])) - fz[j] / self.params[w].k0
+                         for j, w in enumerate(WHEELS)])
+
+    def road_force(self, q_b, u):
+        ku = self._stack("k_road")
+        fu = ku * (u - q_b)
+        d = u[:, 2] - q_b[:, 2]  # compression of the vertical road spring [m]
+        lift = np.array([self.params[w].lift_off for w in WHEELS])
+        c = np.array([self.params[w].progressive for w in WHEELS])  # 1/m
+        dp = np.where(lift, np.maximum(d, 0.0), d)
+        fu[:, 2] = ku[:, 2] * dp * (1.0 + c * np.abs(dp))  # phi (lift-off: 0 for d <= 0)
+        return fu
+
+    def index(self) -> int:
+        # in contact (phi' > 0) the index of the linear surrogate (module docstring)
+        return DiagonalSurrogate({w: self.params[w].linear for w in WHEELS}).index()
+
+    def inverter(self, wheel, sample_period, *, substeps=DEFAULT_SUBSTEPS,
+                 stencil=DEFAULT_STENCIL) -> "NonlinearSurrogateInverter":
+        return NonlinearSurrogateInverter(self.params[wheel], sample_period, substeps=substeps,
+                                          stencil=stencil)
+
+    def simulate(self, wheel, t, q_r, v_r, a_r, u, x0=None, *, substeps=DEFAULT_SUBSTEPS,
+                 stencil=DEFAULT_STENCIL) -> NonlinearSimulationResult:
+        return simulate_surrogate_nl(self.params[wheel], t, q_r, v_r, a_r, u, x0,
+                                     substeps=substeps, stencil=stencil)
