@@ -149,7 +149,7 @@ def test_rk4_limit_of_step_1_matches_the_nonlinear_model():
     nonlinear system A integrated with the same RK4: 125 and 135 Hz diverge, 140 Hz works."""
     from roadcalc_ros.core.numerics.stability import (IMAG_AXIS, REAL_AXIS, rk4_amplification,
                                                       rk4_max_step, step1_limit)
-    from roadcalc_ros.core.vehicle import VehicleModel, rk4_step
+    from roadcalc_ros.core.models.vehicle import VehicleModel, rk4_step
     from roadcalc_ros.io.config import load_vehicle
 
     # the region's axis crossings (Hairer-Wanner): |R| = 1 there

@@ -95,7 +95,7 @@ def run(args) -> int:
     W_ref = ref.wrench_array()[:, i_ref:i_ref + n]
     W_sim = sim.wrench_array()[:, i_sim:i_sim + n]
     if align == "position":
-        from roadcalc_ros.core.study import align_to_reference
+        from roadcalc_ros.core.study.invariance import align_to_reference
 
         t = h * np.arange(n)
         W_ref, n = align_to_reference(t, x_sim[:, :n], x_ref[:, :n], W_ref)

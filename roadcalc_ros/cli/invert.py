@@ -14,15 +14,11 @@ complete: an interrupted run leaves no half-written output.
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 from roadcalc_ros.cli.common import PROG, UsageError
-
-#: topic of the run's settings in the output bag
-META_TOPIC = "/roadcalc/invert"
-META_TYPE = "std_msgs/msg/String"
+from roadcalc_ros.io.meta import META_TOPIC, write_meta
 
 
 def register(sub) -> None:
@@ -40,33 +36,12 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def write_meta(writer, t0: float, meta: dict) -> None:
-    """``/roadcalc/invert``: one JSON message at the first sample time."""
-    writer.write_samples(META_TOPIC, META_TYPE, [t0], {"data": json.dumps(meta, sort_keys=True)})
-
-
-def read_meta(path) -> dict | None:
-    """The JSON of ``/roadcalc/invert`` (None when the bag has none)."""
-    from roadcalc_ros.io.bags import BagError, read_topic_arrays
-    from roadcalc_ros.io.truth import bag_topics
-    if META_TOPIC not in bag_topics(path):
-        return None
-    _, f = read_topic_arrays(path, META_TOPIC, msgtype=META_TYPE)
-    try:
-        meta = json.loads(str(f["data"][0]))
-    except (ValueError, IndexError) as err:
-        raise BagError(f"{path}: topic {META_TOPIC}: not one JSON object: {err}") from None
-    if not isinstance(meta, dict):
-        raise BagError(f"{path}: topic {META_TOPIC}: expected a JSON object")
-    return meta
-
-
 def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
                overwrite=False) -> dict:
     """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
     import numpy as np
 
-    from roadcalc_ros.core.twostep import two_step
+    from roadcalc_ros.core.method.twostep import two_step
     from roadcalc_ros.io.bags import BagWriter, read_drive
     from roadcalc_ros.io.inputs import load_two_step_config, reference_from_truth
     from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics, read_truth, write_truth

@@ -1,1 +1,1 @@
-"""Numerical methods (DAE solver, control constraints, index analysis, stability limits)."""
+"""Numerical methods: the RADAU5-class DAE solver, control constraints, index analysis, RK4 stability limits."""

@@ -72,7 +72,7 @@ def step1_limit(vehicle_params: dict, speed: float = 13.9) -> dict:
     """RK4 step limit of step 1: system A at ``speed`` [m/s] in static equilibrium, spindle loads
     held at the static wheel loads. Returns ``h_max`` [s], ``min_rate`` [Hz] and the limiting
     eigenvalue."""
-    from roadcalc_ros.core.vehicle import VehicleModel
+    from roadcalc_ros.core.models.vehicle import VehicleModel
 
     model = VehicleModel(vehicle_params, target_speed=speed)
     x0 = model.initial_state(speed)
