@@ -147,8 +147,9 @@ def test_vehicle_yaml_is_validated_at_start_up_by_both_nodes(tmp_path, capsys, r
 def test_rk4_limit_of_step_1_matches_the_nonlinear_model():
     """The linearised limit (136.5 Hz for ref) separates diverging from working rates of the
     nonlinear system A integrated with the same RK4: 125 and 135 Hz diverge, 140 Hz works."""
+    from roadcalc_ros.core.method.rates import step1_limit
     from roadcalc_ros.core.numerics.stability import (IMAG_AXIS, REAL_AXIS, rk4_amplification,
-                                                      rk4_max_step, step1_limit)
+                                                      rk4_max_step)
     from roadcalc_ros.core.models.vehicle import VehicleModel, rk4_step
     from roadcalc_ros.io.config import load_vehicle
 

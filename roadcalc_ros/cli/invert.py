@@ -66,7 +66,7 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
         states = tuple(np.stack([drive.states[w][i] for w in ("fl", "fr", "rl", "rr")])
                        for i in range(3))
     else:
-        from roadcalc_ros.core.numerics.stability import check_step1_rate
+        from roadcalc_ros.core.method.rates import check_step1_rate
 
         check_step1_rate(cfg.vehicle, 1.0 / drive.sample_period, where=str(bag))
         reference = None if truth is None else reference_from_truth(*truth)

@@ -277,7 +277,7 @@ def run(args) -> int:
     tire = load_yaml(args.tire) if args.tire else load_config_file("tire.yaml")
     road = parse_road_spec(args.road, seed=args.seed)
     model = VehicleModel(vehicle, target_speed=args.speed / 3.6)   # checks the parameters early
-    from roadcalc_ros.core.numerics.stability import check_step1_rate
+    from roadcalc_ros.core.method.rates import check_step1_rate
     try:   # system A with tires is at least as stiff as system A alone (measured: see README)
         check_step1_rate(vehicle, args.rate * args.substeps, where="--rate x --substeps",
                          what="integration rate")

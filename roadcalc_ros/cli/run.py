@@ -58,7 +58,7 @@ def preflight(args):
     if CHASSIS_TOPIC not in bag_topics(args.bag) and cfg.target_speed is None:
         raise UsageError(f"{args.bag}: no /truth topics (chassis motion unknown) and no --speed: "
                          f"give the driver's target speed")
-    from roadcalc_ros.core.numerics.stability import check_step1_rate
+    from roadcalc_ros.core.method.rates import check_step1_rate
 
     if drive.states is None:                  # step 1 runs (vehicle_node): RK4 at the sample rate
         check_step1_rate(cfg.vehicle, 1.0 / drive.sample_period, where=str(args.bag))

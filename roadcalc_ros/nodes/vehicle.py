@@ -103,7 +103,7 @@ class VehicleNode(Node):
                 self.t_first = self.aligner.t0 - W.shape[1] * self.dt
                 self.drive_first = first
                 try:
-                    from roadcalc_ros.core.numerics.stability import check_step1_rate
+                    from roadcalc_ros.core.method.rates import check_step1_rate
 
                     check_step1_rate(self.cfg.vehicle, 1.0 / self.dt, where="spindle/<w>/wrench_window")
                     self.stream = make_step1_stream(self.cfg, self.t_first, self.dt, W[:, 0],

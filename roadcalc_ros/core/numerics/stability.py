@@ -10,15 +10,13 @@ smallest over its eigenvalues. Eigenvalues with a positive real part are physica
 (e.g. the roll/pitch drift step 1 guides away, or the driver's integrator), not a step-size
 limit, and are skipped.
 
-Step 1 (system A force-excited by the measured spindle loads) runs one RK4 step per sample, so
-its minimum sample rate is 1 / h_max of system A linearised at its static equilibrium; the
-virtual measurement runs ``substeps`` RK4 steps per sample.
+:mod:`roadcalc_ros.core.method.rates` applies it to step 1.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rk4_amplification", "rk4_max_step", "jacobian", "step1_limit", "REAL_AXIS",
+__all__ = ["rk4_amplification", "rk4_max_step", "jacobian", "rk4_limit", "REAL_AXIS",
            "IMAG_AXIS"]
 
 #: where the RK4 stability region meets the negative real axis and the imaginary axis
@@ -68,47 +66,11 @@ def jacobian(f, x0, *, rel: float = 1e-6) -> np.ndarray:
     return J
 
 
-def step1_limit(vehicle_params: dict, speed: float = 13.9) -> dict:
-    """RK4 step limit of step 1: system A at ``speed`` [m/s] in static equilibrium, spindle loads
-    held at the static wheel loads. Returns ``h_max`` [s], ``min_rate`` [Hz] and the limiting
-    eigenvalue."""
-    from roadcalc_ros.core.models.vehicle import VehicleModel
-
-    model = VehicleModel(vehicle_params, target_speed=speed)
-    x0 = model.initial_state(speed)
-    W = np.asarray(model.static_wheel_loads(), dtype=float)
-    J = jacobian(lambda x: model.rhs(0.0, x, W), x0)
-    lam = np.linalg.eigvals(J)
+def rk4_limit(f, x0) -> dict:
+    """RK4 step limit of ``x' = f(x)`` linearised at ``x0``: ``h_max`` [s], ``min_rate``
+    [Hz] = 1 / h_max, the limiting eigenvalue and all eigenvalues."""
+    lam = np.linalg.eigvals(jacobian(f, x0))
     steps = np.array([rk4_max_step(v) for v in lam])
     k = int(np.argmin(steps))
     return {"h_max": float(steps[k]), "min_rate": float(1.0 / steps[k]), "eigenvalue": complex(lam[k]),
             "eigenvalues": lam}
-
-
-_CACHE: dict = {}
-
-
-def step1_min_rate(vehicle_params: dict) -> dict:
-    """:func:`step1_limit`, cached per parameter set (a Jacobian costs ~0.2 s)."""
-    import json
-
-    key = json.dumps(vehicle_params, sort_keys=True, default=str)
-    if key not in _CACHE:
-        _CACHE[key] = step1_limit(vehicle_params)
-    return _CACHE[key]
-
-
-def check_step1_rate(vehicle_params: dict, rate: float, *, where: str, what: str = "sample rate",
-                     margin: float = 1.0) -> None:
-    """ValueError (one line, ``where`` first) when ``rate`` [Hz] is below the lowest rate at
-    which RK4 integrates system A stably (``margin`` > 1 demands more)."""
-    lim = step1_min_rate(vehicle_params)
-    need = lim["min_rate"] * margin
-    if rate < need:
-        lam = lim["eigenvalue"]
-        name = vehicle_params.get("name", "the vehicle")
-        raise ValueError(
-            f"{where}: {what} {rate:g} Hz is below the minimum {need:.1f} Hz of {name}: RK4 of "
-            f"system A is stable only for steps up to "
-            f"{lim['h_max'] * 1e3:.3f} ms (stiffest mode {abs(lam) / (2 * np.pi):.0f} Hz, damping "
-            f"ratio {-lam.real / abs(lam):.2f}); resample the drive to >= {np.ceil(need):.0f} Hz")
