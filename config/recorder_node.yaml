@@ -15,3 +15,6 @@ recorder_node:
     exit_on_final: true      # finalise the bag and exit once every stream delivered its final
                              # window. Default true. (SIGINT/SIGTERM always finalise; the bag is
                              # then marked partial in metadata.yaml custom_data.)
+    stall_timeout: 30.0      # [s] after the first window: no window for this long (a publisher
+                             # died) -> finalise the bag, marked partial, and exit 1. 0 = wait
+                             # forever. Default 30. A vanished publisher is logged at once.
