@@ -34,6 +34,11 @@ expects):
 * ``ROADCALC_T0`` (written by :func:`write_rpc3` when the first stamp is not 0): time of the
   first point [s], so that stamps survive a round trip; real files start at 0.
 
+A header that lies is found where it contradicts the file's size or itself (CHANNELS against
+the channel keywords, PTS_PER_GROUP against PTS_PER_FRAME and the size, SAMPLES against the
+stored points). A lie that keeps both consistent cannot be seen in the file: e.g. PTS_PER_GROUP
+doubled with an even number of groups stores the same number of bytes.
+
 Every failure raises :class:`Rpc3Error` (a ``ValueError``) naming the file and the keyword or
 the place in the data.
 """
@@ -487,17 +492,10 @@ class Rpc3Writer:
         return bytes(out.ljust(nblocks * BLOCK, b"\0"))
 
     def _encode(self, values: np.ndarray) -> np.ndarray:
-        """(m, channels) physical -> stored numbers (checked against the 16-bit range)."""
+        """(m, channels) physical -> stored numbers (range checked in :meth:`write`)."""
         if self.float:
             return values.astype(self.dtype)
-        q = np.rint(values / self.scales)
-        over = np.abs(q) > self.int_full_scale
-        if over.any():
-            i, j = np.argwhere(over)[0]
-            raise Rpc3Error(f"{self.path}: channel {self.names[j]}: value {values[i, j]!r} at sample "
-                            f"{self.samples + i} exceeds {self.int_full_scale} counts of SCALE "
-                            f"{self.scales[j]!r}")
-        return q.astype(self.dtype)
+        return np.rint(values / self.scales).astype(self.dtype)
 
     def _write_groups(self, values: np.ndarray) -> None:
         ng = values.shape[0] // self.ppg
@@ -520,6 +518,13 @@ class Rpc3Writer:
                             f"{self.samples + int(i)}")
         if block.shape[0] == 0:
             return
+        if not self.float:
+            over = np.abs(np.rint(block / self.scales)) > self.int_full_scale
+            if over.any():
+                i, j = np.argwhere(over)[0]
+                raise Rpc3Error(f"{self.path}: channel {self.names[j]}: value {float(block[i, j])!r} at "
+                                f"sample {self.samples + int(i)} exceeds {self.int_full_scale} counts "
+                                f"of SCALE {float(self.scales[j])!r}")
         self._lo = np.minimum(self._lo, block.min(axis=0))
         self._hi = np.maximum(self._hi, block.max(axis=0))
         data = np.concatenate([self._pending, block]) if self._pending.size else block
