@@ -297,8 +297,10 @@ class Source:
             raise ExchangeError(f"{self.path}: {key}: no channel {name!r} in the file (channels: {shown})")
         return self.channels[name]
 
-    def blocks(self, names: list[str], block: int = BLOCK) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+    def blocks(self, names: list[str], block: int | None = None
+               ) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
         """Stream ``names`` (all on one time base): ``(first sample, {name: values})``."""
+        block = block or BLOCK
         data = self.read(names)
         n = next(iter(data.values())).shape[0] if data else 0
         for start in range(0, n, block):
@@ -327,8 +329,9 @@ class Rpc3Source(Source):
     def _where(self, ch):
         return f"channel {ch.locator + 1}"
 
-    def blocks(self, names, block=BLOCK):
+    def blocks(self, names, block=None):
         from roadcalc_ros.io.rpc3 import Rpc3Error, iter_blocks
+        block = block or BLOCK
         cols = [self.channels[n].locator for n in names]
         try:
             for start, values in iter_blocks(self.header, target_points=block):
@@ -594,14 +597,23 @@ class _AngleRate:
 
     def __init__(self, period: float):
         self.h = period
-        self.last = None        # unwrapped angle of the last sample received
+        self.raw = None         # the file's (wrapped) angle of the last sample received
+        self.turns = None       # whole turns added to it
         self.held = None        # (t, angle) received, not yet emitted
         self.prev = None        # angle of the last emitted sample
 
+    def _unwrap(self, raw):
+        """raw + 2 pi K, K the integer turns (a step over pi is a wrap): the same numbers
+        whatever the blocks (np.unwrap's running sum of corrections is not)."""
+        ext = np.vstack([(raw[0] if self.raw is None else self.raw)[None, :], raw])
+        d = np.diff(ext, axis=0)
+        k = np.where(np.abs(d) > np.pi, -np.round(d / (2 * np.pi)), 0.0)
+        turns = np.cumsum(k, axis=0) + (0.0 if self.turns is None else self.turns)
+        self.raw, self.turns = raw[-1].copy(), turns[-1].copy()
+        return raw + 2 * np.pi * turns
+
     def push(self, t, angle, omega):
-        ext = angle if self.last is None else np.vstack([self.last[None, :], angle])
-        angle = np.unwrap(ext, axis=0)[0 if self.last is None else 1:]
-        self.last = angle[-1].copy()
+        angle = self._unwrap(angle)
         if omega is not None:                       # measured rate: nothing to wait for
             return t, angle, omega
         if self.held is not None:
