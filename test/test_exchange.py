@@ -177,6 +177,36 @@ def test_lab_drive_imports_to_its_ground_truth(tmp_path, fmt):
         assert custom["mdf4.group0.comment"] == "lab drive"
 
 
+def test_mdf4_direct_block_reading_equals_asammdf(tmp_path, monkeypatch):
+    """Sorted uncompressed groups are read block by block with numpy: the same values as
+    asammdf's own reading (used for every other layout), for several data types."""
+    from asammdf import MDF, Signal
+    lab = Lab(n=5000)
+    names, units, X = lab.channels()
+    mdf = MDF(version="4.10")
+    sig = []
+    for k, (n, u) in enumerate(zip(names, units)):
+        x = X[:, k].astype(np.float32) if k % 3 == 1 else X[:, k]
+        sig.append(Signal(x, lab.t, name=n, unit=u))
+    sig.append(Signal(np.arange(lab.n, dtype=np.int16), lab.t, name="COUNTER", unit=""))
+    mdf.append(sig)
+    mdf.save(str(tmp_path / "d.mf4"), overwrite=True)
+    mdf.close()
+    src = exchange.Mdf4Source(tmp_path / "d.mf4")
+    chans = names + ["COUNTER"]
+    assert src._direct(0, [src.channels[c].locator[1] for c in chans]) is not None
+    direct = {c: np.concatenate([b[c] for _, b in src.blocks(chans, 777)]) for c in chans}
+    t_direct = src.base("group0")
+    monkeypatch.setattr(exchange.Mdf4Source, "_direct", lambda *a: None)
+    src2 = exchange.Mdf4Source(tmp_path / "d.mf4")
+    ref = src2.read(chans)
+    for c in chans:
+        np.testing.assert_array_equal(direct[c], ref[c])
+    np.testing.assert_array_equal(direct["COUNTER"], np.arange(lab.n))
+    b2 = src2.base("group0")
+    assert (t_direct.t0, t_direct.period, t_direct.n) == (b2.t0, b2.period, b2.n)
+
+
 def test_streamed_blocks_equal_one_block(tmp_path, monkeypatch):
     lab = Lab(n=5000)
     src = tmp_path / "d.rsp"
@@ -450,6 +480,12 @@ def test_batched_messages_are_byte_identical_to_rosbags(tmp_path, monkeypatch):
             counts[ch.topic] = counts.get(ch.topic, 0) + 1
     assert counts == {**{f"/spindle/{w}/wrench": lab.n for w in WHEELS}, exchange.JOINT_TOPIC: lab.n,
                       exchange.IMU_TOPIC: lab.n}
+    # the numpy message index: same file as rosbags' own close_chunk
+    from roadcalc_ros.io.msgbatch import fast_index
+    with BagWriter(tmp_path / "ref2" / "ref") as bw:
+        fast_index(bw)
+        bw.write_wrenches(lab.t, lab.W)
+    assert (tmp_path / "ref2/ref/ref.mcap").read_bytes() == (tmp_path / "ref/ref.mcap").read_bytes()
     a, b = read_drive(tmp_path / "fast/bag"), read_drive(tmp_path / "ref")
     np.testing.assert_array_equal(a.wrench_array(), b.wrench_array())
     _, pos, vel = read_joints(tmp_path / "fast/bag")

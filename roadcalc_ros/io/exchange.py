@@ -379,13 +379,97 @@ class Mdf4Source(Source):
     def _where(self, ch):
         return f"group {ch.locator[0]} channel {ch.locator[1]}"
 
+    # direct reading of sorted, uncompressed data blocks (DT) of plain numeric channels: the
+    # records are read once, block by block, with numpy (asammdf's get reads a group's records
+    # again for every channel; select holds all of them and their copies at once)
+    _DTYPES = {(0, 8): "u1", (0, 16): "<u2", (0, 32): "<u4", (0, 64): "<u8",
+               (1, 16): ">u2", (1, 32): ">u4", (1, 64): ">u8",
+               (2, 8): "i1", (2, 16): "<i2", (2, 32): "<i4", (2, 64): "<i8",
+               (3, 16): ">i2", (3, 32): ">i4", (3, 64): ">i8",
+               (4, 32): "<f4", (4, 64): "<f8", (5, 32): ">f4", (5, 64): ">f8"}
+
+    def _direct(self, gi: int, cis: list[int]):
+        """[(byte offset, dtype)] of the channels, or None when asammdf must read them."""
+        g = self.mdf.groups[gi]
+        cg = g.channel_group
+        if not getattr(g, "sorted", False) or getattr(g.data_group, "record_id_len", 1):
+            return None
+        blocks = list(getattr(g, "data_blocks", []) or [])
+        stored = sum(int(b.original_size) for b in blocks)
+        rs = int(cg.samples_byte_nr) + int(cg.invalidation_bytes_nr)
+        if not blocks or rs <= 0 or stored != rs * int(cg.cycles_nr):
+            return None
+        if any(b.block_type != 0 or b.original_size != b.compressed_size for b in blocks):
+            return None
+        out = []
+        for ci in cis:
+            ch = g.channels[ci]
+            dt = self._DTYPES.get((int(ch.data_type), int(ch.bit_count)))
+            if (dt is None or ch.conversion is not None or ch.bit_offset or ch.flags & 0x2
+                    or ch.channel_type not in (0, 2)
+                    or ch.byte_offset + int(ch.bit_count) // 8 > cg.samples_byte_nr):
+                return None
+            out.append((int(ch.byte_offset), np.dtype(dt)))
+        return out
+
+    def _iter_direct(self, gi: int, layout, target: int):
+        """Yield (m, k) float64 arrays of the channels in ``layout``, about ``target`` records each."""
+        g = self.mdf.groups[gi]
+        rs = int(g.channel_group.samples_byte_nr) + int(g.channel_group.invalidation_bytes_nr)
+        left = b""
+        pending: list[bytes] = []
+        have = 0
+
+        def emit(buf: bytes):
+            rec = np.frombuffer(buf, dtype=np.uint8).reshape(-1, rs)
+            out = np.empty((rec.shape[0], len(layout)))
+            for j, (off, dt) in enumerate(layout):
+                out[:, j] = np.ascontiguousarray(rec[:, off:off + dt.itemsize]).view(dt).ravel()
+            return out
+
+        with open(self.path, "rb") as f:
+            for b in g.data_blocks:
+                f.seek(int(b.address))
+                data = f.read(int(b.original_size))
+                if len(data) != int(b.original_size):
+                    raise ExchangeError(f"{self.path}: channel group {gi}: data block at byte "
+                                        f"{int(b.address)} ends early (file truncated)")
+                data = left + data
+                whole = len(data) - len(data) % rs
+                left = data[whole:]
+                pending.append(data[:whole])
+                have += whole // rs
+                if have >= target:
+                    yield emit(b"".join(pending))
+                    pending, have = [], 0
+        if pending and have:
+            yield emit(b"".join(pending))
+
+    def blocks(self, names, block=None):
+        block = block or BLOCK
+        groups = {self.channels[n].locator[0] for n in names}
+        if len(groups) == 1:
+            gi = groups.pop()
+            layout = self._direct(gi, [self.channels[n].locator[1] for n in names])
+            if layout is not None:
+                start = 0
+                for values in self._iter_direct(gi, layout, block):
+                    yield start, {n: values[:, j] for j, n in enumerate(names)}
+                    start += values.shape[0]
+                return
+        yield from super().blocks(names, block)
+
     def base(self, key: str) -> TimeBase:
         if key not in self.bases:
             gi = int(key[5:])
             master = self._masters.get(gi)
             if master is None:
                 raise ExchangeError(f"{self.path}: channel group {gi} has no master (time) channel")
-            t = np.asarray(self.mdf.get_master(gi), dtype=np.float64)
+            layout = self._direct(gi, [master])
+            if layout is not None:
+                t = np.concatenate([v[:, 0] for v in self._iter_direct(gi, layout, 1 << 20)])
+            else:
+                t = np.asarray(self.mdf.get_master(gi), dtype=np.float64)
             name = self.mdf.groups[gi].channels[master].name
             self.bases[key] = uniform_base(self.path, key, f"master channel {name!r} of channel group {gi}", t)
         return self.bases[key]
@@ -460,7 +544,7 @@ class CsvSource(Source):
             import pandas as pd
             try:
                 frame = pd.read_csv(self.path, sep=self.delimiter, header=None, skiprows=1,
-                                    dtype=str, engine="c", skipinitialspace=True,
+                                    engine="c", skipinitialspace=True, float_precision="round_trip",
                                     keep_default_na=False, encoding_errors="replace")
             except Exception as err:
                 raise ExchangeError(f"{self.path}: cannot parse as CSV: {' '.join(str(err).split())}") from None
@@ -473,7 +557,10 @@ class CsvSource(Source):
     def column(self, i: int) -> np.ndarray:
         import pandas as pd
         raw = self._load()[i]
-        x = pd.to_numeric(raw.str.strip(), errors="coerce").to_numpy(dtype=np.float64)
+        if raw.dtype.kind in "iuf":        # parsed as numbers by the C parser (exact: round_trip)
+            x = raw.to_numpy(dtype=np.float64)
+        else:                              # some cell is not a number: find it
+            x = pd.to_numeric(raw.astype(str).str.strip(), errors="coerce").to_numpy(dtype=np.float64)
         bad = np.flatnonzero(~np.isfinite(x))
         if bad.size:
             k = int(bad[0])
