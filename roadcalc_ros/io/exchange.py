@@ -467,7 +467,7 @@ class Mdf4Source(Source):
                 raise ExchangeError(f"{self.path}: channel group {gi} has no master (time) channel")
             layout = self._direct(gi, [master])
             if layout is not None:
-                t = np.concatenate([v[:, 0] for v in self._iter_direct(gi, layout, 1 << 20)])
+                t = np.concatenate([v[:, 0] for v in self._iter_direct(gi, layout, BLOCK)])
             else:
                 t = np.asarray(self.mdf.get_master(gi), dtype=np.float64)
             name = self.mdf.groups[gi].channels[master].name
@@ -539,24 +539,36 @@ class CsvSource(Source):
     def _where(self, ch):
         return f"column {ch.locator + 1}"
 
-    def _load(self):
+    def _load(self) -> dict[int, np.ndarray]:
+        """The time column and every column the map names, read in one chunked pass (memory:
+        8 bytes per sample of those columns only)."""
         if self._data is None:
             import pandas as pd
+            refs = [v for comps in self._imap.wheels.values() for v in comps.values()]
+            refs += list(self._imap.imu.values()) + [self.time_column]
+            cols = sorted({self.channels[r].locator for r in refs
+                           if isinstance(r, str) and r in self.channels and r not in self.duplicates})
+            parts: dict[int, list[np.ndarray]] = {i: [] for i in cols}
+            row = 0
             try:
-                frame = pd.read_csv(self.path, sep=self.delimiter, header=None, skiprows=1,
-                                    engine="c", skipinitialspace=True, float_precision="round_trip",
-                                    keep_default_na=False, encoding_errors="replace")
+                reader = pd.read_csv(self.path, sep=self.delimiter, header=None, skiprows=1,
+                                     usecols=cols or [0], engine="c", skipinitialspace=True,
+                                     float_precision="round_trip", keep_default_na=False,
+                                     encoding_errors="replace", chunksize=1 << 18)
+                for chunk in reader:
+                    for i in cols:
+                        parts[i].append(self._numbers(chunk[i], i, row))
+                    row += len(chunk)
+            except ExchangeError:
+                raise
             except Exception as err:
                 raise ExchangeError(f"{self.path}: cannot parse as CSV: {' '.join(str(err).split())}") from None
-            if frame.shape[1] != len(self.columns):
-                raise ExchangeError(f"{self.path}: {frame.shape[1]} columns of data, the header names "
-                                    f"{len(self.columns)}")
-            self._data = frame
+            self._rows = row
+            self._data = {i: (np.concatenate(v) if v else np.empty(0)) for i, v in parts.items()}
         return self._data
 
-    def column(self, i: int) -> np.ndarray:
+    def _numbers(self, raw, i: int, row0: int) -> np.ndarray:
         import pandas as pd
-        raw = self._load()[i]
         if raw.dtype.kind in "iuf":        # parsed as numbers by the C parser (exact: round_trip)
             x = raw.to_numpy(dtype=np.float64)
         else:                              # some cell is not a number: find it
@@ -564,9 +576,12 @@ class CsvSource(Source):
         bad = np.flatnonzero(~np.isfinite(x))
         if bad.size:
             k = int(bad[0])
-            raise ExchangeError(f"{self.path}: line {k + 2}, column {self.columns[i]!r}: "
+            raise ExchangeError(f"{self.path}: line {row0 + k + 2}, column {self.columns[i]!r}: "
                                 f"{raw.iloc[k]!r} is not a finite number")
         return x
+
+    def column(self, i: int) -> np.ndarray:
+        return self._load()[i]
 
     def base(self, key: str) -> TimeBase:
         if key not in self.bases:
@@ -584,7 +599,8 @@ class CsvSource(Source):
                 t = self.column(ch.locator) * f
                 self.bases[key] = uniform_base(self.path, key, f"time column {ch.name!r}", t)
             elif imap.rate is not None:
-                n = self._load().shape[0]
+                self._load()
+                n = self._rows
                 self.bases[key] = TimeBase(key, 0.0, 1.0 / imap.rate, n, f"rate {imap.rate:g} Hz of the map")
             else:
                 raise ExchangeError(f"{self.path}: no time column (named 'time' or given as time: in "
