@@ -564,7 +564,11 @@ class CsvSource(Source):
             except Exception as err:
                 raise ExchangeError(f"{self.path}: cannot parse as CSV: {' '.join(str(err).split())}") from None
             self._rows = row
-            self._data = {i: (np.concatenate(v) if v else np.empty(0)) for i, v in parts.items()}
+            self._data = {}
+            for i in cols:            # one column's pieces at a time: no second copy of all
+                v = parts.pop(i)
+                self._data[i] = np.concatenate(v) if v else np.empty(0)
+                del v
         return self._data
 
     def _numbers(self, raw, i: int, row0: int) -> np.ndarray:
