@@ -606,3 +606,24 @@ def test_import_map_errors_are_exchange_errors(tmp_path):
     (tmp_path / "m.yaml").write_text("wheels: [fl]\n")
     with pytest.raises(ExchangeError, match="'wheels' must map wheels"):
         exchange.load_map(tmp_path / "m.yaml")
+
+
+def test_export_states_to_csv_with_their_units(tmp_path):
+    lab = Lab(n=300)
+    rng = np.random.default_rng(2)
+    P, V, A = (rng.standard_normal((4, lab.n, 6)) for _ in range(3))
+    bag = tmp_path / "states"
+    with BagWriter(bag) as bw:
+        bw.write_wrenches(lab.t, lab.W)
+        bw.write_states(lab.t, P, V, A)
+    out = tmp_path / "s.csv"
+    s = export_bag(bag, out, topics=["/spindle/rl/state"])
+    assert s["channels"] == 18
+    cols, t = exported_columns(out)
+    assert list(cols)[:7] == ["rl_x", "rl_y", "rl_z", "rl_rx", "rl_ry", "rl_rz", "rl_vx"]
+    assert [cols[k][0] for k in ("rl_z", "rl_ry", "rl_vz", "rl_vry", "rl_az", "rl_ary")] == \
+        ["m", "rad", "m/s", "rad/s", "m/s^2", "rad/s^2"]
+    np.testing.assert_array_equal(cols["rl_ary"][1], A[2, :, 4])
+    np.testing.assert_array_equal(cols["rl_vx"][1], V[2, :, 0])
+    one_error_line(roadcalc("export", bag, "-o", tmp_path / "f.csv", "--float"), "--float: only for RPC III")
+    assert not (tmp_path / "f.csv").exists()
