@@ -627,3 +627,24 @@ def test_export_states_to_csv_with_their_units(tmp_path):
     np.testing.assert_array_equal(cols["rl_vx"][1], V[2, :, 0])
     one_error_line(roadcalc("export", bag, "-o", tmp_path / "f.csv", "--float"), "--float: only for RPC III")
     assert not (tmp_path / "f.csv").exists()
+
+
+@pytest.mark.parametrize("sig, status", [("SIGTERM", 143), ("SIGINT", 130)])
+def test_interrupted_import_writes_nothing(tmp_path, sig, status):
+    import signal
+    import time
+    lab = Lab(n=200000, rate=2000.0)          # 100 s at 2 kHz: a few seconds of writing
+    lab.write(tmp_path / "d.rsp", "rsp")
+    m = lab.map(tmp_path / "m.yaml")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "roadcalc_ros.cli", "import", tmp_path / "d.rsp", "-o", out,
+                             "--map", m], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not any(p.name.startswith(".out.") for p in tmp_path.iterdir()):   # writing has begun
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.01)
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == status, err
+    assert "Traceback" not in err and len([ln for ln in err.splitlines() if ln.strip()]) == 1
+    assert not out.exists() and [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []

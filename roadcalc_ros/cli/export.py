@@ -22,9 +22,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from roadcalc_ros.cli.import_ import terminated_cleanly
     from roadcalc_ros.io.exchange import export_bag
-    s = export_bag(args.bag, args.output, topics=args.topics, float32=args.float,
-                   overwrite=args.overwrite)
+    with terminated_cleanly("export"):
+        s = export_bag(args.bag, args.output, topics=args.topics, float32=args.float,
+                       overwrite=args.overwrite)
     print(f"{PROG} export: {s['input']} -> {s['output']} ({s['format']}): {s['channels']} channels "
           f"x {s['samples']} samples from {len(s['topics'])} topic(s) in {s['wall']:.2f} s wall")
     return 0

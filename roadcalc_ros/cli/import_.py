@@ -2,7 +2,41 @@
 (RPC III, ASAM MDF4, CSV) into a bag of the DESIGN.md contract (:mod:`roadcalc_ros.io.exchange`)."""
 from __future__ import annotations
 
+import contextlib
+import signal
+import sys
+
 from roadcalc_ros.cli.common import PROG
+
+
+@contextlib.contextmanager
+def terminated_cleanly(command: str):
+    """SIGTERM and SIGINT leave through the ``finally`` blocks that delete the hidden temporary
+    output, so nothing appears at ``-o``; exit status 143 / 130 and one line."""
+    def on_signal(signum, frame):
+        raise _Terminated(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    except _Terminated as exc:
+        for s, h in old.items():
+            signal.signal(s, signal.SIG_IGN)      # a second signal may not interrupt the exit
+        name = "terminated" if exc.signum == signal.SIGTERM else "interrupted"
+        print(f"{PROG} {command}: {name}, nothing written", file=sys.stderr)
+        sys.exit(128 + exc.signum)
+    finally:
+        for s, h in old.items():
+            if signal.getsignal(s) is on_signal:
+                signal.signal(s, h)
+
+
+class _Terminated(BaseException):
+    """A signal as an exception (not an Exception: no handler on the way swallows it)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
 
 
 def register(sub) -> None:
@@ -21,8 +55,9 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from roadcalc_ros.io.exchange import import_file
-    s = import_file(args.file, args.output, args.map, resample=args.resample,
-                    overwrite=args.overwrite)
+    with terminated_cleanly("import"):
+        s = import_file(args.file, args.output, args.map, resample=args.resample,
+                        overwrite=args.overwrite)
     m = s["messages"]
     parts = [f"{len(s['wheels'])} wheel(s) x {m['wrench']} wrenches"]
     if m["joint_states"]:
