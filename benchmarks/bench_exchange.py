@@ -122,8 +122,9 @@ def write_map(d: Path) -> Path:
     return d / "map.yaml"
 
 
-def peak_rss_of(cmd) -> tuple[float, float, int]:
-    """(wall [s], peak RSS [MB], exit status) of the command in a child process (wait4)."""
+def peak_rss_of(cmd) -> tuple[float, float, int, float]:
+    """(wall [s], peak RSS [MB], exit status, CPU user+sys [s]) of the command in a child
+    process (wait4)."""
     t0 = time.perf_counter()
     pid = os.fork()
     if pid == 0:  # child: exec the command, stdout discarded (stderr shows errors)
@@ -134,7 +135,7 @@ def peak_rss_of(cmd) -> tuple[float, float, int]:
         os.execve(cmd[0], cmd, env)
     _, status, ru = os.wait4(pid, 0)
     wall = time.perf_counter() - t0
-    return wall, ru.ru_maxrss / 1024.0, os.waitstatus_to_exitcode(status)
+    return wall, ru.ru_maxrss / 1024.0, os.waitstatus_to_exitcode(status), ru.ru_utime + ru.ru_stime
 
 
 def main(argv=None) -> int:
@@ -158,26 +159,32 @@ def main(argv=None) -> int:
         print(f"drive: {args.minutes:g} min at {args.rate:g} Hz, 34 channels "
               f"({int(duration * args.rate)} samples each); files written in {time.perf_counter() - t0:.1f} s: "
               + ", ".join(f"{k} {p.stat().st_size / 1e6:.0f} MB" for k, p in files.items()))
-        print(f"{'job':<28}{'wall [s]':>10}{'x real time':>13}{'peak RSS [MB]':>15}")
+        print(f"load average before: {os.getloadavg()[0]:.1f} (2 cores shared: wall time depends on it; "
+              f"CPU time much less)")
+        print(f"{'job':<28}{'wall [s]':>10}{'x real time':>13}{'CPU [s]':>10}{'x real time/CPU':>17}"
+              f"{'peak RSS [MB]':>15}")
         for fmt, path in files.items():
             bag = work / f"bag_{fmt}"
             shutil.rmtree(bag, ignore_errors=True)
             cmd = [sys.executable, "-m", "roadcalc_ros.cli", "import", str(path), "-o", str(bag), "--map", str(mp)]
-            wall, rss, status = peak_rss_of(cmd)
+            wall, rss, status, cpu = peak_rss_of(cmd)
             if status != 0:
                 print(f"import {fmt}: exit status {status}")
                 return 1
-            results.append({"job": f"import {fmt}", "wall_s": wall, "x_real_time": duration / wall, "peak_rss_mb": rss})
-            print(f"{'import ' + fmt:<28}{wall:>10.1f}{duration / wall:>13.1f}{rss:>15.0f}")
+            results.append({"job": f"import {fmt}", "wall_s": wall, "x_real_time": duration / wall,
+                            "cpu_s": cpu, "peak_rss_mb": rss})
+            print(f"{'import ' + fmt:<28}{wall:>10.1f}{duration / wall:>13.1f}{cpu:>10.1f}"
+                  f"{duration / cpu:>17.1f}{rss:>15.0f}")
         if args.invert:
             bag = work / f"bag_{next(iter(files))}"
             out = work / "inverted"
             shutil.rmtree(out, ignore_errors=True)
             cmd = [sys.executable, "-m", "roadcalc_ros.cli", "invert", str(bag), "-o", str(out), "--speed", "50"]
-            wall, rss, status = peak_rss_of(cmd)
+            wall, rss, status, cpu = peak_rss_of(cmd)
             results.append({"job": "invert", "wall_s": wall, "x_real_time": duration / wall,
-                            "peak_rss_mb": rss, "exit_status": status})
-            print(f"{'invert (--speed 50)':<28}{wall:>10.1f}{duration / wall:>13.1f}{rss:>15.0f}"
+                            "cpu_s": cpu, "peak_rss_mb": rss, "exit_status": status})
+            print(f"{'invert (--speed 50)':<28}{wall:>10.1f}{duration / wall:>13.1f}{cpu:>10.1f}"
+                  f"{duration / cpu:>17.1f}{rss:>15.0f}"
                   + ("" if status == 0 else f"   exit status {status}"))
         if args.json:
             Path(args.json).write_text(json.dumps({"minutes": args.minutes, "rate": args.rate,
