@@ -15,10 +15,10 @@ import pytest
 import yaml
 from scipy.integrate import solve_ivp
 
-from roadcalc_ros.core.surrogate import (
+from roadcalc_ros.core.models.surrogates.diagonal import (
     SurrogateInverter,
     body_acceleration,
-    invert_drive,
+    DiagonalSurrogate,
     SurrogateParams,
     invert_surrogate,
     simulate_surrogate,
@@ -135,7 +135,7 @@ def test_radau_tableau_is_the_collocation_matrix():
     polynomial, a_ij = int_0^{c_i} l_j(x) dx with the Lagrange basis l_j on c."""
     from numpy.polynomial import polynomial as npp
 
-    from roadcalc_ros.core.surrogate import RADAU_A, RADAU_C
+    from roadcalc_ros.core.models.surrogates.diagonal import RADAU_A, RADAU_C
 
     # Radau IIA nodes: zeros of d^(s-1)/dx^(s-1) [x^(s-1) (x - 1)^s], s = 3
     roots = np.sort(npp.polyroots(npp.polyder(npp.polymul([0, 0, 1], [-1, 3, -3, 1]), 2)).real)
@@ -248,7 +248,7 @@ def test_streaming_windows_equal_batch(drive, window):
 def test_loop_fallback_equals_modal_recursion(drive):
     """The per-sample recursion without the modal decomposition (used when Phi is
     nearly defective) gives the same road to rounding."""
-    from roadcalc_ros.core import surrogate as sg
+    from roadcalc_ros.core.models.surrogates import diagonal as sg
 
     t, q, v, a, w, _, _ = drive
     modal = invert_surrogate(P, t[:300], q[:300], v[:300], a[:300], w[:300])
@@ -265,16 +265,18 @@ def test_invert_drive_four_wheels_and_eq45_helper(drive):
     t, q, v, a, w, qb, vb = drive
     cfg = {"surrogate": PARAMS, "wheels": {"rr": {"k_road": [4e5] * 6}}}
     stack = [np.stack([x] * 4) for x in (q, v, a, w)]
-    res = invert_drive(cfg, t, *stack)
-    assert list(res) == ["fl", "fr", "rl", "rr"]
-    assert np.array_equal(res["fl"].u, invert_surrogate(P, t, q, v, a, w).u)
-    assert not np.allclose(res["rr"].u, res["fl"].u)
+    sur = DiagonalSurrogate.from_config(cfg)          # the Surrogate protocol's invert
+    res = sur.invert(t, *stack)
+    one = invert_surrogate(P, t, q, v, a, w)
+    assert np.array_equal(res.u[0], one.u) and np.array_equal(res.q_b[0], one.q_b)
+    assert np.array_equal(res.residual[0], one.residual) and not res.unmatched.any()
+    assert not np.allclose(res.u[3], res.u[0])
     with pytest.raises(ValueError, match=r"wheel rl: wrench\[3, 1\]"):
         bad = stack[3].copy()
         bad[2, 3, 1] = np.nan
-        invert_drive(cfg, t, *stack[:3], bad)
-    with pytest.raises(ValueError, match=r"q_r: expected shape \(4, n, 6\)"):
-        invert_drive(cfg, t, q, v, a, w)
+        sur.invert(t, *stack[:3], bad)
+    with pytest.raises(ValueError, match=r"'q_r' must have shape \(4, \d+, 6\)"):
+        sur.invert(t, q, v, a, w)
     # eq. 45 helper against the reference trajectory: 5-point difference of vB, O(h^4)
     acc = body_acceleration(P, q, v, qb, vb, u_true(t))
     h = t[1] - t[0]

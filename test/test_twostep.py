@@ -1,17 +1,17 @@
-"""The two-step procedure offline (core/twostep.py; paper §3.1, eqs. 36, 45-47).
+"""The two-step procedure offline (core/method/twostep.py; paper §3.1, eqs. 36, 45-47).
 
 References: the streaming pieces the node suite runs (Step1Stream, SurrogateInverter) must give
 the offline result to rounding for any window size (issue 5 §2: <= 1e-9 relative); eq. 47 holds
 at the samples to the inversion's accuracy (Radau IIA, Hairer & Wanner, Solving ODEs II, §VII.4);
-a virtual measurement (core.measure) is the drive, its /truth the step-1 reference.
+a virtual measurement (core.virtual.measure) is the drive, its /truth the step-1 reference.
 """
 import numpy as np
 import pytest
 
-from roadcalc_ros.core import measure
-from roadcalc_ros.core.road import parse_road_spec
-from roadcalc_ros.core.surrogate import invert_surrogate
-from roadcalc_ros.core.twostep import (Step1Reference, TwoStepConfig, make_inverter,
+from roadcalc_ros.core.virtual import measure
+from roadcalc_ros.core.models.road import parse_road_spec
+from roadcalc_ros.core.models.surrogates.diagonal import invert_surrogate
+from roadcalc_ros.core.method.twostep import (Step1Reference, TwoStepConfig, make_inverter,
                                        make_step1_stream, two_step, WHEELS)
 from roadcalc_ros.io.config import load_config_file, load_surrogate, load_vehicle
 
@@ -104,7 +104,7 @@ def test_states_given_skips_step1(drive):
     again = two_step(cfg, res.t, res.wrench, states=(r.pos, r.vel, r.acc))
     assert again.step1_skipped and again.x0 is None
     np.testing.assert_array_equal(again.u, r.u)
-    one = invert_surrogate(cfg.surrogate_params["rl"], res.t, r.pos[2], r.vel[2], r.acc[2],
+    one = invert_surrogate(cfg.surrogate_model.params["rl"], res.t, r.pos[2], r.vel[2], r.acc[2],
                            res.wrench[2])
     np.testing.assert_allclose(one.u, r.u[2], rtol=0, atol=1e-12 * np.abs(r.u[2]).max())
 

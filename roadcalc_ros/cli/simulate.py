@@ -1,7 +1,7 @@
 """``roadcalc simulate``: system AB (paper eq. 38), a vehicle with the tire surrogate at each
 wheel driven by the virtual road profiles of an inversion output (``roadcalc invert``).
 
-Start state and guidance (:mod:`roadcalc_ros.core.coupled`):
+Start state and guidance (:mod:`roadcalc_ros.core.method.coupled`):
 
 * the vehicle that made the inversion (``--vehicle`` equal to the one recorded in
   ``/roadcalc/invert``, or, without that record, the vehicle named in the drive's
@@ -12,7 +12,7 @@ Start state and guidance (:mod:`roadcalc_ros.core.coupled`):
   needed to follow the truth);
 * any other vehicle (a variant): step 1's start state (from ``/roadcalc/invert``) plus the
   difference of the two vehicles' static equilibria, or without that record its level static
-  equilibrium placed on the virtual road (:func:`roadcalc_ros.core.coupled.variant_initial_state`);
+  equilibrium placed on the virtual road (:func:`roadcalc_ros.core.method.coupled.variant_initial_state`);
   no guidance (the surrogates tie the car to the road; the paper's AB needs no stabilisation).
   The start mismatch decays as a transient of the first ~0.5 s.
 
@@ -26,7 +26,7 @@ import shutil
 import time
 from pathlib import Path
 
-from roadcalc_ros.cli.common import PROG, UsageError
+from roadcalc_ros.cli.common import PROG, UsageError, move_into_place, tmp_dir
 
 
 def register(sub) -> None:
@@ -52,14 +52,14 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     """
     import numpy as np
 
-    from roadcalc_ros.cli.invert import _move_into_place, _tmp_dir, read_meta
-    from roadcalc_ros.core.coupled import (_spindle_pos_vel, simulate_coupled, surrogate_start,
-                                           variant_initial_state)
-    from roadcalc_ros.core.twostep import TwoStepConfig, initial_state, make_guide
-    from roadcalc_ros.core.vehicle import VehicleModel
+    from roadcalc_ros.core.method.coupled import (_spindle_pos_vel, simulate_coupled,
+                                                  variant_initial_state)
+    from roadcalc_ros.core.method.twostep import TwoStepConfig, initial_state, make_guide
+    from roadcalc_ros.core.models.vehicle import VehicleModel
     from roadcalc_ros.io.bags import BagWriter, read_drive
     from roadcalc_ros.io.config import load_surrogate, load_vehicle
     from roadcalc_ros.io.inputs import load_reference
+    from roadcalc_ros.io.meta import read_meta
 
     out = None if output is None else Path(output)
     if out is not None and out.exists() and not overwrite:
@@ -78,12 +78,12 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     meta = read_meta(profile_bag)
     veh = load_vehicle(str(vehicle))
     if surrogate is not None:
-        sur = dict(load_surrogate(surrogate))
+        sur_cfg = dict(load_surrogate(surrogate))
     elif meta is not None and isinstance(meta.get("surrogate"), dict):
-        sur = meta["surrogate"]
+        sur_cfg = meta["surrogate"]
     else:
-        sur = dict(load_surrogate(None))
-    sur.pop("_source", None)
+        sur_cfg = dict(load_surrogate(None))
+    sur_cfg.pop("_source", None)
     reference = load_reference(reference_bag if reference_bag is not None else profile_bag)
     if reference is not None:
         reference = reference.window(float(drive.t[0]), drive.sample_period, drive.n)
@@ -107,9 +107,9 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
         speed = float(reference.target_speed)
     else:
         speed = float(np.mean(vel[:, 0, 0]))          # assumed: the drive's start speed
-    cfg = TwoStepConfig(vehicle=veh, surrogate=sur, target_speed=speed,
+    cfg = TwoStepConfig(vehicle=veh, surrogate=sur_cfg, target_speed=speed,
                         vehicle_name=str(vehicle))
-    params = cfg.surrogate_params
+    sur = cfg.surrogate_model                     # any surrogate model (its YAML's model:)
     model = VehicleModel(veh, target_speed=speed)
     guide = None
     if same:
@@ -123,9 +123,9 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
         if reference is not None:
             guide = make_guide(cfg, reference)
         if W is not None:
-            qb0, vb0 = surrogate_start(params, pos[:, 0], vel[:, 0], acc[:, 0], wrench0=W[:, 0])
+            qb0, vb0 = sur.start_state(pos[:, 0], vel[:, 0], acc[:, 0], W[:, 0])
         else:
-            qb0, vb0 = surrogate_start(params, pos[:, 0], vel[:, 0], acc[:, 0], u0=u[:, 0])
+            qb0, vb0 = sur.rest_state(pos[:, 0], vel[:, 0], acc[:, 0], u[:, 0])
     else:
         T0 = 0.0 if W is None else -float(W[2, 0, 4] + W[3, 0, 4])   # rear spindle torque
         template = None
@@ -134,29 +134,28 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
             # posture of step 1's start (roll, pitch, bumps) + the static sag difference
             template = (np.asarray(meta["x0"], dtype=float),
                         VehicleModel(meta["vehicle_params"], target_speed=speed))
-        x0 = variant_initial_state(model, params, pos[:, 0], vel[:, 0], u[:, 0], T0,
+        x0 = variant_initial_state(model, sur, pos[:, 0], vel[:, 0], u[:, 0], T0,
                                    template=template)
         qr0, vr0 = _spindle_pos_vel(x0)
         if template is not None and W is not None:
             # the inversion's start moved with the spindles, its springs carrying this
             # vehicle's extra static load: V0 = v_REF(t0) + dFz e_z
-            qb_r, vb0 = surrogate_start(params, pos[:, 0], vel[:, 0], acc[:, 0],
-                                        wrench0=W[:, 0])
+            qb_r, vb0 = sur.start_state(pos[:, 0], vel[:, 0], acc[:, 0], W[:, 0])
             d_fz = model.static_wheel_loads()[:, 2] - template[1].static_wheel_loads()[:, 2]
             qb0 = qb_r + (qr0 - pos[:, 0])
-            qb0[:, 2] += d_fz / np.array([params[w].k_body[2] for w in wheels])
+            qb0[:, 2] += d_fz / np.array([sur.params[w].k_body[2] for w in wheels])
             vb0 = vb0 + (vr0 - vel[:, 0])
         else:
-            qb0, vb0 = surrogate_start(params, qr0, vr0, np.zeros((4, 6)), u0=u[:, 0])
-    res = simulate_coupled(model, params, drive.t, u, x0, qb0, vb0, guide=guide, substeps=1)
+            qb0, vb0 = sur.rest_state(qr0, vr0, np.zeros((4, 6)), u[:, 0])
+    res = simulate_coupled(model, sur, drive.t, u, x0, qb0, vb0, guide=guide, substeps=1)
     if out is not None:
-        tmp = _tmp_dir(out)
+        tmp = tmp_dir(out)
         try:
             tmp_bag = tmp / out.name
             with BagWriter(tmp_bag) as wr:
                 wr.write_wrenches(drive.t, res.wrench)
                 wr.write_states(drive.t, res.pos, res.vel, res.acc)
-            _move_into_place(tmp_bag, out, overwrite)
+            move_into_place(tmp_bag, out, overwrite)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
     return {"t": drive.t, "wrench": res.wrench, "pos": res.pos, "vel": res.vel, "acc": res.acc,
