@@ -8,7 +8,9 @@ Targets and classes of input:
 - the window joiner (`nodes.common.JoinedInputs` + `io.stream.Aligner`, the inversion node's
   input side): drives cut into random windows per stream, then reordered, duplicated (final
   windows too), dropped, poisoned with NaN or a wrong wheel, interleaved at random;
-- the YAML loaders: vehicle overlays and surrogate files with one mutated key, and garbage text.
+- the YAML loaders: vehicle overlays and surrogate files with one mutated key, and garbage text;
+- the importers of `roadcalc import` (RPC III, MDF4, CSV): truncation, bit flips, 0xFF runs,
+  garbage bytes.
 
 Each case must end in a result or one line naming what and where (exit 2 from the CLI), never a
 traceback, within a time bound (SIGALRM) and a memory bound (RLIMIT_AS: the process's address
@@ -414,6 +416,68 @@ def test_fuzz_surrogate_yaml(which, value, garbage, text, tmp_path_factory):
             load_two_step_config("ref", str(path))
         except ConfigError as exc:
             assert str(path) in str(exc) and "\n" not in str(exc), str(exc)
+
+
+# -- importers (issue 10: roadcalc import of RPC III, MDF4, CSV) ---------------------------
+
+@pytest.fixture(scope="module")
+def lab_files(tmp_path_factory):
+    """A valid lab file of each format and its channel map (test_exchange.Lab)."""
+    from test_exchange import Lab
+
+    d = tmp_path_factory.mktemp("lab")
+    lab = Lab(n=600)
+    files = {}
+    for fmt in ("rsp", "mf4", "csv"):
+        files[fmt] = d / f"drive.{fmt}"
+        lab.write(files[fmt], fmt)
+    return files, lab.map(d / "map.yaml")
+
+
+IMPORT_DAMAGE = st.one_of(
+    st.tuples(st.just("truncate"), st.floats(0, 1, exclude_max=True)),
+    st.tuples(st.just("flip"), st.lists(st.tuples(st.floats(0, 1, exclude_max=True),
+                                                  st.integers(0, 7)), min_size=1, max_size=6)),
+    st.tuples(st.just("ff"), st.floats(0, 1, exclude_max=True)),
+    st.tuples(st.just("garbage"), st.binary(max_size=200)),
+)
+
+
+def _damage(data: bytes, how) -> bytes:
+    kind, arg = how
+    if kind == "truncate":
+        return data[: int(arg * len(data))]
+    if kind == "garbage":
+        return arg
+    b = bytearray(data)
+    if kind == "ff":
+        i = int(arg * len(b))
+        b[i:i + 8] = b"\xff" * len(b[i:i + 8])
+    else:
+        for pos, bit in arg:
+            b[int(pos * len(b))] ^= 1 << bit
+    return bytes(b)
+
+
+@pytest.mark.parametrize("fmt", ["rsp", "mf4", "csv"])
+def test_fuzz_importers(fmt, lab_files, tmp_path_factory, capsys):
+    files, imap = lab_files
+    data = files[fmt].read_bytes()
+
+    @fuzz(25)
+    @given(how=IMPORT_DAMAGE)
+    def case(how):
+        d = tmp_path_factory.getbasetemp() / f"imp_{fmt}"
+        if d.exists():
+            shutil.rmtree(d)
+        d.mkdir()
+        src = d / files[fmt].name
+        src.write_bytes(_damage(data, how))
+        CASES[f"importers: {dict(rsp='RPC III', mf4='MDF4', csv='CSV')[fmt]}"] += 1
+        cli_one_line(capsys, ["import", str(src), "-o", str(d / "bag"), "--map", str(imap)],
+                     where=str(src))
+
+    case()
 
 
 def test_zz_fuzz_case_counts(capsys):

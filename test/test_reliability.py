@@ -30,7 +30,11 @@ def inputs(tmp_path, synthetic_bag):
     shutil.copytree(synthetic_bag, bag)
     veh = tmp_path / "in" / "car.yaml"
     veh.write_text("base: ref\nname: car\n")
-    return {"bag": bag, "vehicle": veh, "folder": tmp_path / "in"}
+    csv = tmp_path / "in" / "drive.csv"
+    csv.write_text("time,fl_fz\n0.0,1.0\n0.001,2.0\n")
+    imap = tmp_path / "in" / "map.yaml"
+    imap.write_text("wheels:\n  fl:\n    Fz: fl_fz\n")
+    return {"bag": bag, "vehicle": veh, "folder": tmp_path / "in", "csv": csv, "map": imap}
 
 
 #: command line of each command that writes; {IN} is its protected input, {OUT} the output
@@ -43,8 +47,12 @@ COMMANDS = {
     "invert-vehicle": ["invert", "{BAG}", "--vehicle", "{IN}", "-o", "{OUT}"],
     "study": ["study", "--bags", "{IN}", "-o", "{OUT}"],
     "repair": ["repair", "{IN}", "-o", "{OUT}"],
+    "import": ["import", "{IN}", "-o", "{OUT}", "--map", "{MAP}"],
+    "import-map": ["import", "{CSV}", "-o", "{OUT}", "--map", "{IN}"],
+    "export": ["export", "{IN}", "-o", "{OUT}"],
 }
-INPUT_OF = {"measure": "vehicle", "invert-vehicle": "vehicle", "study": "folder"}
+INPUT_OF = {"measure": "vehicle", "invert-vehicle": "vehicle", "study": "folder", "import": "csv",
+            "import-map": "map"}
 
 
 def _relations(inp: Path, tmp: Path):
@@ -70,7 +78,8 @@ def test_no_command_overwrites_or_deletes_its_input(command, overwrite, inputs, 
     for relation, out in _relations(inp, tmp_path).items():
         if relation == "inside" and not inp.is_dir():
             continue
-        argv = [a.format(IN=inp, OUT=out, BAG=inputs["bag"]) for a in COMMANDS[command]]
+        argv = [a.format(IN=inp, OUT=out, BAG=inputs["bag"], MAP=inputs["map"], CSV=inputs["csv"])
+                for a in COMMANDS[command]]
         if overwrite:
             argv.append("--overwrite")
         status = main(argv)

@@ -913,17 +913,16 @@ def _tmp_dir(out: Path) -> Path:
     return Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
 
 
-def _check_output(inp: Path, out: Path, overwrite: bool, *, is_bag: bool) -> None:
-    ri, ro = inp.resolve(), out.resolve()
-    if ri == ro or ri in ro.parents:
-        raise ExchangeError(f"{out}: the output would be (inside) the input {inp}")
-    if out.exists() or out.is_symlink():
-        if not overwrite:
-            raise ExchangeError(f"{out}: output exists (use --overwrite to replace it)")
-        if is_bag and (not out.is_dir() or any(p.is_dir() for p in out.iterdir())):
-            raise ExchangeError(f"{out}: exists and is not a bag directory; not replaced")
-        if not is_bag and out.is_dir():
-            raise ExchangeError(f"{out}: exists and is a directory; not replaced")
+def _check_output(inp: Path, out: Path, overwrite: bool, *, is_bag: bool, extra=()) -> None:
+    """Input protection of io.outputs (equal / inside / containing, symlinks and .. resolved;
+    --overwrite replaces only a bag, a roadcalc output directory or a regular file)."""
+    from roadcalc_ros.io.outputs import OutputError, check_output
+    try:
+        check_output(out, [inp, *extra], overwrite=overwrite)
+    except OutputError as exc:
+        raise ExchangeError(str(exc)) from None
+    if not is_bag and out.is_dir():
+        raise ExchangeError(f"{out}: exists and is a directory; not replaced")
 
 
 def import_file(path, output, map_path, *, resample: float | None = None,
@@ -936,7 +935,7 @@ def import_file(path, output, map_path, *, resample: float | None = None,
         raise ExchangeError(f"{path}: input file not found" if not path.exists() else f"{path}: not a file")
     if resample is not None and not (math.isfinite(resample) and resample > 0):
         raise ExchangeError(f"--resample {resample!r}: must be a sample rate > 0 [Hz]")
-    _check_output(path, out, overwrite, is_bag=True)
+    _check_output(path, out, overwrite, is_bag=True, extra=(map_path,))
     imap = load_map(map_path)
     source = open_source(path, imap)
     targets = _resolve(source, imap)
@@ -1172,13 +1171,13 @@ def export_bag(bag, output, *, topics=None, float32: bool = False, overwrite: bo
     """``roadcalc export`` as a function; returns a summary dict."""
     wall0 = time.perf_counter()
     bag, out = Path(bag), Path(output)
+    _check_output(bag, out, overwrite, is_bag=False)
     suffix = out.suffix.lower()
     if suffix not in RPC_SUFFIXES + MDF_SUFFIXES + CSV_SUFFIXES:
         raise ExchangeError(f"{out}: unknown output type {suffix or '(none)'!r} (RPC III: "
                             f"{' '.join(RPC_SUFFIXES)}; MDF4: .mf4; CSV: .csv)")
     if float32 and suffix not in RPC_SUFFIXES:
         raise ExchangeError(f"--float: only for RPC III output ({out.suffix} is float64 anyway)")
-    _check_output(bag, out, overwrite, is_bag=False)
     series = _collect(bag, list(topics) if topics else None)
     names = [n for s in series for n in s.names]
     out.parent.mkdir(parents=True, exist_ok=True)
