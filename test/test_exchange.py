@@ -573,9 +573,9 @@ def test_duplicate_channel_names(tmp_path):
 
 def test_output_equal_to_or_inside_the_input_and_existing(tmp_path, lab_rsp, result_bag):
     f, m = lab_rsp
-    one_error_line(roadcalc("import", f, "-o", f, "--map", m), "output would be (inside) the input")
+    one_error_line(roadcalc("import", f, "-o", f, "--map", m), "the output is the input")
     bag = result_bag[0]
-    one_error_line(roadcalc("export", bag, "-o", bag / "x.rsp"), "output would be (inside) the input")
+    one_error_line(roadcalc("export", bag, "-o", bag / "x.rsp"), "the output lies inside the input")
     (tmp_path / "taken.csv").write_text("keep")
     one_error_line(roadcalc("export", bag, "-o", tmp_path / "taken.csv"), "taken.csv", "output exists")
     assert (tmp_path / "taken.csv").read_text() == "keep"
