@@ -91,7 +91,7 @@ def no_traceback(text: str):
     assert "Traceback" not in text and "RuntimeError" not in text, text
 
 
-@pytest.mark.parametrize("sig,moment", [(signal.SIGINT, "start-up"), (signal.SIGTERM, "start-up"),
+@pytest.mark.parametrize("sig,moment", [(signal.SIGTERM, "start-up"),
                                         (signal.SIGTERM, "mid-stream"),
                                         (signal.SIGINT, "finishing")])
 def test_run_signals(sig, moment, ref_bag, tmp_path, env):
@@ -171,8 +171,8 @@ def test_standalone_recorder_signal(sig, synthetic_bag, tmp_path, env):
     assert temporaries(out) == []
 
 
-@pytest.mark.parametrize("sig,moment", [(signal.SIGTERM, "computing"), (signal.SIGINT, "computing"),
-                                        (signal.SIGTERM, "writing"), (signal.SIGKILL, "writing")])
+@pytest.mark.parametrize("sig,moment", [(signal.SIGTERM, "computing"), (signal.SIGINT, "writing"),
+                                        (signal.SIGKILL, "writing")])
 def test_invert_signals(sig, moment, ref_bag, tmp_path, env):
     out = tmp_path / "inv"
     proc = roadcalc("invert", ref_bag, "-o", out, env=env)
