@@ -1,0 +1,1 @@
+"""Tire surrogates (system B of the paper): the interface of step 2 and system AB."""
