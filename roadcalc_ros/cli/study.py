@@ -49,6 +49,15 @@ def register(sub) -> None:
                    help="linear surrogate YAML (default config/surrogate.yaml)")
     p.add_argument("--surrogate-nl", default=None, metavar="FILE",
                    help="nonlinear surrogate YAML (default config/surrogate_nl.yaml)")
+    p.add_argument("--surrogate-contact", default=None, metavar="FILE",
+                   help="contact surrogate YAML (model: contact; default "
+                        "config/surrogate_contact.yaml, the output of roadcalc fit-surrogate)")
+    p.add_argument("--no-contact", action="store_true",
+                   help="study the diagonal and nonlinear surrogates only")
+    p.add_argument("--vehicles", default=",".join(VEHICLES), metavar="LIST",
+                   help="reference and variants, comma-separated names of config/vehicles "
+                        f"(default {','.join(VEHICLES)}; the first must be ref; variants "
+                        "without a shipped bag (var4-var7) need --measure)")
     p.set_defaults(func=run)
 
 
@@ -138,7 +147,11 @@ def run(args) -> int:
     if args.substeps < 1:
         raise UsageError(f"--substeps: must be >= 1, got {args.substeps}")
     t_start = time.perf_counter()
-    vehicles = {v: load_vehicle(v) for v in VEHICLES}
+    names = [v.strip() for v in str(args.vehicles).split(",") if v.strip()]
+    if not names or names[0] != "ref" or len(set(names)) != len(names) or len(names) < 2:
+        raise UsageError(f"--vehicles: expected ref followed by distinct variants, got "
+                         f"{args.vehicles!r}")
+    vehicles = {v: load_vehicle(v) for v in names}
     lin = load_surrogate(args.surrogate)
     nl = load_yaml(args.surrogate_nl or (config_dir() / "surrogate_nl.yaml"))
     for d in (lin, nl):
@@ -146,6 +159,14 @@ def run(args) -> int:
     if "nonlinear" not in nl:
         raise UsageError(f"{args.surrogate_nl or 'config/surrogate_nl.yaml'}: missing block "
                          "'nonlinear' (progressive, lift_off)")
+    sur = {"linear": lin, "nonlinear": nl}
+    if not args.no_contact:
+        ct = load_yaml(args.surrogate_contact or (config_dir() / "surrogate_contact.yaml"))
+        ct.pop("_source", None)
+        if ct.get("model") != "contact":
+            raise UsageError(f"{args.surrogate_contact or 'config/surrogate_contact.yaml'}: "
+                             "expected 'model: contact'")
+        sur["contact"] = ct
     if args.measure:
         drives = _measure(vehicles, args.duration or 10.0)
     else:
@@ -153,11 +174,11 @@ def run(args) -> int:
         if not folder.is_dir():
             raise UsageError(f"{folder}: no such directory (give --bags DIR or --measure)")
         drives = {}
-        for v in VEHICLES:
+        for v in names:
             p = _find_bag(folder, v)
             _say(f"reading {p} ...")
             drives[v] = drive_from_bag(p, v, args.duration)
-    result = run_study(drives, vehicles, {"linear": lin, "nonlinear": nl}, skip=args.skip,
+    result = run_study(drives, vehicles, sur, skip=args.skip,
                        k=args.k, coupled_substeps=args.substeps, align=args.align, progress=_say)
     names = write_study(result, args.output)
     _say(f"wrote {', '.join(names)} to {args.output} ({time.perf_counter() - t_start:.0f} s)")

@@ -48,11 +48,13 @@ from .metrics import compare_channels
 from .surrogate import WHEELS, SurrogateParams
 from .surrogate_nl import NonlinearSurrogateParams, invert_drive_nl
 from .twostep import Step1Reference, TwoStepConfig, two_step
+from .method.coupled_contact import contact_rest, simulate_coupled_contact
+from .models.surrogates.contact import ContactParams, invert_drive_contact
 from .vehicle import VehicleModel
 
 __all__ = ["StudyDrive", "StudyResult", "run_study", "align_to_reference", "simulate_coupled_nl",
            "surrogate_start_nl", "variant_initial_state_nl", "ordering_check", "report_markdown",
-           "metrics_json",
+           "metrics_json", "six_channels",
            "CHANNELS", "METHODS"]
 
 CHANNELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
@@ -286,6 +288,8 @@ class StudyResult:
     metrics: dict
     timings: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    #: {label: {vehicle: (pos, vel)}} spindle motion (4, n, 6) of the system AB runs
+    motion: dict = field(default_factory=dict)
 
     @property
     def variants(self) -> list:
@@ -384,9 +388,15 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
 
     # 1. two-step inversion of the reference drive
     labels = tuple(surrogates)
-    lin_label = next((s for s in labels if "nonlinear" not in surrogates[s]), None)
-    base_cfg = surrogates[lin_label] if lin_label else \
-        {kk: v for kk, v in surrogates[labels[0]].items() if kk != "nonlinear"}
+    lin_label = next((s for s in labels if "nonlinear" not in surrogates[s]
+                      and surrogates[s].get("model", "diagonal") == "diagonal"), None)
+    nl_label = next((s for s in labels if "nonlinear" in surrogates[s]), None)
+    if lin_label is not None:
+        base_cfg = surrogates[lin_label]
+    elif nl_label is not None:
+        base_cfg = {kk: v for kk, v in surrogates[nl_label].items() if kk not in ("nonlinear", "model")}
+    else:   # contact only: step 1 does not depend on the surrogate; any valid diagonal block
+        base_cfg = {"surrogate": ContactParams.from_dict(surrogates[labels[0]]).vertical.linear.to_dict()}
     cfg = TwoStepConfig(vehicle=dict(vehicles["ref"]), surrogate=dict(base_cfg),
                         guide=dict(guide or {}), vehicle_name="ref")
     say(f"step 1 + 2: inverting the reference drive ({n} samples, {t[-1] - t[0]:.1f} s) ...")
@@ -397,7 +407,19 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
     profiles, lift, params = {}, {}, {}
     for s in labels:
         c = surrogates[s]
-        if "nonlinear" in c:
+        if c.get("model") == "contact":
+            params[s] = {w: ContactParams.from_dict(c, w) for w in WHEELS}
+            t_wall = time.perf_counter()
+            inv = invert_drive_contact(params[s], t, ts.pos, ts.vel, ts.acc, ref.wrench,
+                                       substeps=cfg.substeps, stencil=cfg.stencil)
+            profiles[s] = np.stack([inv[w].u for w in WHEELS])
+            lift[s] = np.stack([inv[w].lift_off | inv[w].floor for w in WHEELS])
+            start = (np.stack([inv[w].q_b[0] for w in WHEELS]),
+                     np.stack([inv[w].v_b[0] for w in WHEELS]))
+            timings[f"invert_{s}"] = time.perf_counter() - t_wall
+            say(f"  step 2 ({s}): {timings[f'invert_{s}']:.1f} s, lift-off/floor samples "
+                f"{int(lift[s].sum())}")
+        elif "nonlinear" in c:
             params[s] = {w: NonlinearSurrogateParams.from_dict(c, w) for w in WHEELS}
             t_wall = time.perf_counter()
             inv = invert_drive_nl(params[s], t, ts.pos, ts.vel, ts.acc, ref.wrench,
@@ -423,16 +445,22 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
     # 2. system AB: reference (Theorem 2 check) and variants
     measured = {name: d.wrench for name, d in drives.items()}
     simulated = {s: {} for s in labels}
+    motion = {}
     speed = ts.target_speed
     torque0 = 0.0 if ref.drive_torque is None else float(ref.drive_torque[0])
     for s in labels:
         par, (qb0, vb0) = params[s]
         nl = isinstance(par["fl"], NonlinearSurrogateParams)
+        ct = isinstance(par["fl"], ContactParams)
         u = profiles[s]
         for name in drives:
             model = VehicleModel(vehicles[name], target_speed=speed)
             if name == "ref":
                 x0, q0, v0 = ts.x0[:model.n_state], qb0, vb0
+            elif ct:
+                x0 = variant_initial_state_nl(model, {w: par[w].vertical for w in WHEELS},
+                                              ts.pos[:, 0], ts.vel[:, 0], u[:, 0], torque0)
+                q0, v0 = contact_rest(par, *_cp._spindle_pos_vel(x0), np.zeros((4, 6)), u[:, 0])
             elif nl:
                 x0 = variant_initial_state_nl(model, par, ts.pos[:, 0], ts.vel[:, 0], u[:, 0],
                                               torque0)
@@ -444,9 +472,13 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
                 q0, v0 = _cp.surrogate_start(par, *_cp._spindle_pos_vel(x0), np.zeros((4, 6)),
                                              u0=u[:, 0])
             t_wall = time.perf_counter()
-            sim = (simulate_coupled_nl if nl else _cp.simulate_coupled)(
-                model, par, t, u, x0, q0, v0, substeps=coupled_substeps)
+            if ct:
+                sim = simulate_coupled_contact(model, par, t, u, x0, q0, v0)
+            else:
+                sim = (simulate_coupled_nl if nl else _cp.simulate_coupled)(
+                    model, par, t, u, x0, q0, v0, substeps=coupled_substeps)
             simulated[s][name] = sim.wrench
+            motion.setdefault(s, {})[name] = (sim.pos, sim.vel)
             timings[f"ab_{s}_{name}"] = time.perf_counter() - t_wall
             say(f"  system AB ({s} surrogate) with {name}: {timings[f'ab_{s}_{name}']:.1f} s")
 
@@ -479,7 +511,7 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
             "surrogates": {s: dict(surrogates[s]) for s in labels}}
     return StudyResult(t=t, skip=skip, surrogates=labels, profiles=profiles, lift_off=lift,
                        road_height=ref.road_height, measured=measured, simulated=simulated,
-                       metrics=metrics, timings=timings, info=info)
+                       metrics=metrics, timings=timings, info=info, motion=motion)
 
 
 def ordering_check(result: StudyResult, channel: str = "Fz") -> dict:
@@ -504,6 +536,60 @@ def ordering_check(result: StudyResult, channel: str = "Fz") -> dict:
     return out
 
 
+def six_channels(result: StudyResult) -> dict:
+    """Per surrogate and channel: wheel-variant pairs where the virtual road beats the baseline
+    by RMS error and by damage ratio (``|log D|``), mean RMS errors, damage-ratio ranges.
+
+    Returns ``{label: {channel: {"pairs", "rms_wins", "damage_wins", "rms_vr", "rms_bl",
+    "damage_vr": [min, max], "damage_bl": [min, max]}}}``.
+    """
+    out = {}
+    for s in result.surrogates:
+        out[s] = {}
+        for ch in CHANNELS:
+            a = [result.metrics[s][v]["virtual_road"][w][ch] for v in result.variants
+                 for w in WHEELS]
+            b = [result.metrics[s][v]["baseline"][w][ch] for v in result.variants for w in WHEELS]
+            la = [abs(math.log(x["damage_ratio"])) if x["damage_ratio"] > 0 else math.inf
+                  for x in a]
+            lb = [abs(math.log(x["damage_ratio"])) if x["damage_ratio"] > 0 else math.inf
+                  for x in b]
+            out[s][ch] = {
+                "pairs": len(a),
+                "rms_wins": int(sum(x["rms_error"] < y["rms_error"] for x, y in zip(a, b))),
+                "damage_wins": int(sum(x < y for x, y in zip(la, lb))),
+                "rms_vr": float(np.mean([x["rms_error"] for x in a])),
+                "rms_bl": float(np.mean([x["rms_error"] for x in b])),
+                "damage_vr": [float(min(x["damage_ratio"] for x in a)),
+                              float(max(x["damage_ratio"] for x in a))],
+                "damage_bl": [float(min(x["damage_ratio"] for x in b)),
+                              float(max(x["damage_ratio"] for x in b))],
+            }
+    return out
+
+
+def six_channels_markdown(result: StudyResult) -> list:
+    """Markdown lines of :func:`six_channels` (one row per channel, one column per surrogate)."""
+    tab = six_channels(result)
+    labels = result.surrogates
+    lines = ["## Six channels: wheel-variant pairs where the virtual road beats the baseline", "",
+             "Pairs won by RMS error / by damage ratio (|log D| smaller); mean RMS error of the "
+             "virtual road per surrogate and of the baseline; damage-ratio range.", "",
+             "| channel | " + " | ".join(f"{s} won" for s in labels) + " | mean rms "
+             + " / ".join(labels) + " / baseline | D " + " / ".join(labels) + " / baseline |",
+             "|---|" + "---|" * len(labels) + "---|---|"]
+    for ch in CHANNELS:
+        won = [f"{tab[s][ch]['rms_wins']}/{tab[s][ch]['damage_wins']} of {tab[s][ch]['pairs']}"
+               for s in labels]
+        rms = " / ".join(f"{tab[s][ch]['rms_vr']:.3f}" for s in labels) \
+            + f" / {tab[labels[0]][ch]['rms_bl']:.3f}"
+        dmg = " / ".join("{:.2f}-{:.2f}".format(*tab[s][ch]["damage_vr"]) for s in labels) \
+            + " / {:.2f}-{:.2f}".format(*tab[labels[0]][ch]["damage_bl"])
+        lines.append(f"| {ch} | " + " | ".join(won) + f" | {rms} | {dmg} |")
+    lines.append("")
+    return lines
+
+
 def _f(x, spec=".3f"):
     return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
 
@@ -521,6 +607,7 @@ def report_markdown(result: StudyResult, figures=()) -> str:
               "RMS of the measurement, r = correlation, D = pseudo-damage ratio (sim / meas).",
               ""]
     order = ordering_check(result)
+    lines += six_channels_markdown(result)
     lines += ["## Theorem 2 check (reference vehicle in system AB)", "",
               "| surrogate | wheel | Fz rms | Fz r | Fz D |", "|---|---|---|---|---|"]
     for s in result.surrogates:
@@ -653,6 +740,7 @@ def metrics_json(result: StudyResult) -> dict:
             return clean(o.tolist())
         return o
     return clean({"info": result.info, "metrics": result.metrics,
-                  "ordering_Fz": ordering_check(result), "timings": result.timings,
+                  "ordering_Fz": ordering_check(result), "six_channels": six_channels(result),
+                  "timings": result.timings,
                   "lift_off_samples": {s: int(np.asarray(v).sum())
                                        for s, v in result.lift_off.items()}})

@@ -81,6 +81,8 @@ def simulate_coupled_contact(model: VehicleModel, params: Mapping, t, u, x0, q_b
     na = xa0.size
     mt = np.array([p["vertical"]["hub_mass"] for p in plist])
     mu = np.asarray(model.m_u, dtype=float)
+    p0 = plist[0]
+    same = all(p == p0 for p in plist)
 
     def f_full(k2, z, uk):
         xa = z[:na]
@@ -90,16 +92,24 @@ def simulate_coupled_contact(model: VehicleModel, params: Mapping, t, u, x0, q_b
         qr, vr = _spindle_pos_vel(x)
         xd0 = f_a(k2, xa)
         a0 = _spindle_acc(x, xd0[:_N_A])
-        w = np.empty((4, 6))
-        dq = np.empty((4, 6))
-        dv = np.empty((4, 6))
-        for j, p in enumerate(plist):
-            k = _ct._kinematics(p, qr[j], vr[j], qb[j], vb[j])
-            fh = _ct._contact_load(p, k, qb[j])
+        if same:
+            # one parameter set: the wheels are the leading axis of every array
+            k = _ct._kinematics(p0, qr, vr, qb, vb)
+            fh = _ct._contact_load(p0, k, qb)
             # eq. 46's algebraic loop, z only: Fz = N + M~ (a0_z + Fz / m_u)
-            fh[2] = (fh[2] + mt[j] * a0[j, 2]) / (1.0 - mt[j] / mu[j])
-            w[j] = _ct._to_road(k["c"], k["s"], fh)
-            dq[j], dv[j] = _ct.state_derivative(p, qr[j], vr[j], qb[j], vb[j], uk[j])
+            fh[:, 2] = (fh[:, 2] + mt * a0[:, 2]) / (1.0 - mt / mu)
+            w = _ct._to_road(k["c"], k["s"], fh)
+            dq, dv = _ct._derivative(p0, k, qr, vr, qb, vb, uk)
+        else:
+            w = np.empty((4, 6))
+            dq = np.empty((4, 6))
+            dv = np.empty((4, 6))
+            for j, p in enumerate(plist):
+                k = _ct._kinematics(p, qr[j], vr[j], qb[j], vb[j])
+                fh = _ct._contact_load(p, k, qb[j])
+                fh[2] = (fh[2] + mt[j] * a0[j, 2]) / (1.0 - mt[j] / mu[j])
+                w[j] = _ct._to_road(k["c"], k["s"], fh)
+                dq[j], dv[j] = _ct._derivative(p, k, qr[j], vr[j], qb[j], vb[j], uk[j])
         zd = np.empty_like(z)
         zd[:na] = xd0
         zd[:_N_A] = _apply_load(model, x, xd0[:_N_A], w)

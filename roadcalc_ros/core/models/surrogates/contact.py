@@ -396,8 +396,11 @@ def state_derivative(params, q_r, v_r, q_b, v_b, u):
     """``(q_b', v_b')`` of the surrogate state for the road ``u`` (module docstring)."""
     p = _check_contact(params)
     q_r, v_r, q_b, v_b, u = (np.asarray(a, dtype=float) for a in (q_r, v_r, q_b, v_b, u))
+    return _derivative(p, _kinematics(p, q_r, v_r, q_b, v_b), q_r, v_r, q_b, v_b, u)
+
+
+def _derivative(p, k, q_r, v_r, q_b, v_b, u):
     v = p.values
-    k = _kinematics(p, q_r, v_r, q_b, v_b)
     T = v["road"]["filter"]
     vt = v["vertical"]
     dq = np.zeros(np.broadcast_shapes(q_b.shape, u.shape))
