@@ -40,7 +40,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=3.0)
     ap.add_argument("--variants", default=",".join(VARIANTS))
-    ap.add_argument("--skip", type=float, default=0.5)
+    ap.add_argument("--skip", type=float, default=1.0,
+                    help="start transient of the variants' system AB excluded [s] (default 1)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--sweep", default=None, metavar="DIR")
     ap.add_argument("--sweeps", default="spring,mass,unsprung")

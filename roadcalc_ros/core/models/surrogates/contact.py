@@ -53,7 +53,11 @@ State ``q_b = (kappa, alpha, z_B, s_y, s_x, tau)``, ``v_b = (0, 0, v_B, 0, 0, 0)
       Fz = N + M~ aR_z
       Mx = (r_l + m_xy N_c / N0) F_yc + m_xg N_c gamma            (+ overturning)
       My = -r_l F_xc - c_rr N_c tanh(omega / omega_eps)           (+ rolling resistance)
-      Mz = -t(N_c) F_yc + m_zg N_c gamma + K_psi tau,  t = t0 (1 + t1 dN)
+      Mz = -t(N_c) F_yc + m_zg N_c gamma + r_l (s_x F_yc - s_y F_xc) + K_psi (N_c/N0) tau,
+           t = t0 (1 + t1 dN)
+
+  (``r_l (s_x F_yc - s_y F_xc)``: the contact forces' lever on a tilted plane, ``-r_l n x F``;
+  the twist moment scales with the load as the tire's moments do)
 
 Index (as Theorem 1)
 --------------------
@@ -76,12 +80,14 @@ move with ``u`` directly; ``N`` does, through ``v_B'``. With rows ordered
     [   *        -r_l C_k V/sigma_k  0         0            0         0     ]
     [   *               0            0     C_a V/sigma_a  -N_c/T      0     ]
     [   *               0            0    a_m C_a V/sigma_a  0        0     ]
-    [   *               0            0     -t C_a V/sigma_a  0      K_psi/T ]
+    [   *               *            *            *            *     K_psi N_c/(N0 T) ]
 
-(``*``: the load dependence of the laws, ``D_B phi'/M`` times ``dF/dN``;
-``a_m = r_l + m_xy N_c/N0``), so::
+(``*`` in the u_z column: the load dependence of the laws, ``D_B phi'/M`` times ``dF/dN``;
+in the Mz row: the trail ``-t C_a V/sigma_a`` and the tilt lever; ``a_m = r_l + m_xy N_c/N0``),
+so::
 
-    det Sigma = (D_B phi'/M) (r_l C_k V N_c / (sigma_k T)) (a_m C_a V N_c / (sigma_a T)) (K_psi/T)
+    det Sigma = (D_B phi'/M) (r_l C_k V N_c / (sigma_k T)) (a_m C_a V N_c / (sigma_a T))
+                (K_psi N_c / (N0 T))
 
 (``det R = 1``). It is non-zero while the tire is in contact (``phi' > 0``): every other factor
 is positive by construction (``N_c >= n_min > 0``, ``C_k, C_a, r_l, a_m, K_psi > 0`` checked
@@ -378,7 +384,8 @@ def _contact_load(p, k, q_b):
     out[..., 3] = (r_l + m["mx_fy"] * n_c / p.fz0) * fyc + m["mx_camber"] * n_c * gam
     out[..., 4] = -r_l * fxc - m["rolling"] * n_c * np.tanh(k["om"] / m["omega_eps"])
     out[..., 5] = (-m["trail"] * (1.0 + m["trail_load"] * dn) * fyc + m["mz_camber"] * n_c * gam
-                   + m["twist"] * q_b[..., 5])
+                   + r_l * (q_b[..., 4] * fyc - q_b[..., 3] * fxc)
+                   + m["twist"] * (n_c / p.fz0) * q_b[..., 5])
     return out
 
 
@@ -460,8 +467,18 @@ def sigma_matrix(params, q_r, v_r, q_b, v_b, u):
     S[1, 3] = -n_c / T           # Fy = .. - N s_y, s_y' = (u_rx - s_y)/T
     S[3, 1] = a_m * ca * by
     S[5, 1] = -trail * ca * by
-    S[5, 5] = m["twist"] / T
+    S[5, 5] = m["twist"] * n_c / (p.fz0 * T)
+    # the tilt lever of the contact forces in Mz: r_l (s_x F_yc - s_y F_xc)
+    S[5, 4] = -r_l * fyc_of(p, k, q_b) / T
+    S[5, 3] = -r_l * ck * q_b[0] / T
+    S[5, 0] += -r_l * q_b[3] * ck * bx
+    S[5, 1] += r_l * q_b[4] * ca * by
     return _to_road(k["c"], k["s"], S.T).T
+
+
+def fyc_of(p, k, q_b):
+    """Lateral contact force F_yc of the state."""
+    return p.c_alpha(k["n_c"]) * q_b[..., 1] + p.values["lateral"]["camber"] * k["n_c"] * k["gam"]
 
 
 def sigma_determinant(params, q_r, v_r, q_b, v_b, u):
@@ -477,7 +494,7 @@ def sigma_determinant(params, q_r, v_r, q_b, v_b, u):
     return ((vt["d_body"] * float(p.vertical.dphi(u[2] - q_b[2])) / vt["mass"])
             * (r_l * float(p.c_kappa(n_c)) * V * n_c / (v["longitudinal"]["sigma"] * T))
             * (a_m * float(p.c_alpha(n_c)) * V * n_c / (v["lateral"]["sigma"] * T))
-            * (v["moments"]["twist"] / T))
+            * (v["moments"]["twist"] * n_c / (p.fz0 * T)))
 
 
 #: state slots of x = (q_b slots, v_B) in the first-order form of dae_functions
@@ -534,7 +551,8 @@ def _states_from_load(p, q_r, v_r, a_r, wrench, z_b, v_bz):
     q_b[:, 3] = (fyc - wh[:, 1]) / n_c
     # Mz -> tau
     q_b[:, 5] = (wh[:, 5] + m["trail"] * (1.0 + m["trail_load"] * dn) * fyc
-                 - m["mz_camber"] * n_c * gam) / m["twist"]
+                 - m["mz_camber"] * n_c * gam - r_l * (q_b[:, 4] * fyc - q_b[:, 3] * fxc)) \
+        / (m["twist"] * n_c / p.fz0)
     floor = k["n"] <= v["road"]["load_floor"]
     return q_b, v_b, floor
 
