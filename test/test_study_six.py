@@ -1,18 +1,16 @@
 """Six channels with the contact surrogate (issue 13): the study on short drives of the reference
-and two of the new variants (var4: dampers +50 %, var7: CG 0.15 m back, 50:50 loads), raw
-measurement chain (1 RK4 step per sample, no anti-alias filter: fast; as test_study.py), 3 s,
-metrics from 1 s on. The issue's aim, per channel: the virtual road with the contact surrogate
+and two of the new variants (var4: dampers +50 %, var7: CG 0.15 m back, 50:50 loads), through
+the shipped drives' measurement chain (4 RK4 substeps, 150 Hz anti-alias filter: the raw chain's
+aliased content above 500 Hz is what no profile at 1 kHz represents; with it the contact model's
+Fx error is 2.4 % instead of 0.8 % and 3 of 8 Fx damage pairs are lost), 3 s, metrics from 1 s on. The issue's aim, per channel: the virtual road with the contact surrogate
 beats the baseline (the reference's loads reused) on Fz at every wheel-variant pair and on each
 other channel at >= 3/4 of them, by RMS error and by damage ratio; the paper's diagonal surrogate
 does not (Fx: no pair), which is why the contact model exists. Theorem 2 of the reference in the
 unguided system AB: forces <= 1 %."""
 import pytest
 
-from roadcalc_ros.cli.study import STUDY_ROAD
-from roadcalc_ros.core.measure import virtual_measurement
-from roadcalc_ros.core.road import parse_road_spec
-from roadcalc_ros.core.study import (CHANNELS, StudyDrive, report_markdown, run_study,
-                                     six_channels)
+from roadcalc_ros.cli.study import _measure
+from roadcalc_ros.core.study import CHANNELS, report_markdown, run_study, six_channels
 from roadcalc_ros.core.surrogate import WHEELS
 from roadcalc_ros.io.config import load_config_file, load_surrogate, load_vehicle
 
@@ -21,12 +19,8 @@ VEHICLES = ("ref", "var4", "var7")
 
 @pytest.fixture(scope="module")
 def study():
-    road = parse_road_spec(STUDY_ROAD, seed=0)
-    tire = load_config_file("tire.yaml")
     vehicles = {v: load_vehicle(v) for v in VEHICLES}
-    drives = {v: StudyDrive.from_measurement(
-        v, virtual_measurement(vehicles[v], tire, road, speed_kmh=50.0, duration=3.0))
-        for v in VEHICLES}
+    drives = _measure(vehicles, 3.0)
     lin = dict(load_surrogate())
     lin.pop("_source", None)
     ct = load_config_file("surrogate_contact.yaml")
