@@ -5,7 +5,7 @@ ratio, for the diagonal (config/surrogate.yaml), nonlinear (config/surrogate_nl.
 mass +25 %, anti-roll bars x2.5, CG 0.15 m back / 50:50 loads).
 
 The drives are virtual measurements computed in memory with the road, speed and measurement chain
-of the shipped drives (``roadcalc study --measure``); the study is core.study.run_study.
+of the shipped drives (``roadcalc study --measure``); the study is core.study.invariance.run_study.
 
 With ``--sweep DIR``: the invariance score instead (core/sweep.py): sweeps of spring rate,
 chassis mass and unsprung mass, measured (study per step) and estimated from the profiles and the
@@ -26,7 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from roadcalc_ros.cli.study import _measure  # noqa: E402
-from roadcalc_ros.core.study import CHANNELS, metrics_json, run_study, six_channels  # noqa: E402
+from roadcalc_ros.core.study.invariance import CHANNELS, metrics_json, run_study, six_channels  # noqa: E402
 from roadcalc_ros.io.config import load_config_file, load_surrogate, load_vehicle  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -86,8 +86,8 @@ def main():
 
 def sweep_main(args):
     from roadcalc_ros.cli.study import STUDY_ROAD
-    from roadcalc_ros.core import sweep as sw
-    from roadcalc_ros.core.road import parse_road_spec
+    from roadcalc_ros.core.study import sweep as sw
+    from roadcalc_ros.core.models.road import parse_road_spec
 
     out = Path(args.sweep)
     out.mkdir(parents=True, exist_ok=True)

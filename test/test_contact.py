@@ -8,7 +8,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from roadcalc_ros.core.analysis import constraint_index_at, linearize
+from roadcalc_ros.core.numerics.analysis import constraint_index_at, linearize
 from roadcalc_ros.core.metrics import rms_error
 from roadcalc_ros.core.models.surrogates import contact as C
 
@@ -83,7 +83,8 @@ def test_streaming_equals_batch(drive, window):
         firsts.append((f, len(uu)))
         # lag: at most 6 samples behind the input once the stencils are full
         if inv.samples_received >= 16:
-            assert f + len(uu) >= inv.samples_received - C.ContactInverter.lag - window
+            assert f + len(uu) >= inv.samples_received - inv.lag - window
+    assert inv.lag == 6
     f, uu = inv.finish()
     parts.append(uu)
     out = np.concatenate(parts)
@@ -158,7 +159,7 @@ def test_bad_parameters_name_the_key():
 def shipped3():
     from roadcalc_ros.io.bags import read_drive
     from roadcalc_ros.io.inputs import load_reference, load_two_step_config
-    from roadcalc_ros.core.twostep import two_step
+    from roadcalc_ros.core.method.twostep import two_step
     bag = REPO / "bags" / "ref_isoC_50kmh_10s"
     d, ref, cfg = read_drive(bag), load_reference(bag), load_two_step_config("ref")
     n = 3000
@@ -167,20 +168,22 @@ def shipped3():
 
 
 def test_theorem2_contact_on_shipped_reference(shipped3):
-    """Theorem 2 with the contact surrogate (shipped config/surrogate_contact.yaml): step 1 as
-    for every surrogate, step 2 the contact inversion, system AB of the reference car with step
-    1's guidance: forces <= 1e-3, torques <= 1e-2 relative RMS (issue 5 §3 tolerances)."""
-    from roadcalc_ros.core.method.coupled_contact import contact_start, simulate_coupled_contact
-    from roadcalc_ros.core.twostep import WHEELS, make_guide, make_model
+    """Theorem 2 with the contact surrogate (shipped config/surrogate_contact.yaml) through the
+    Surrogate protocol: step 1 as for every surrogate, step 2 the contact inversion, system AB
+    (method.coupled.simulate_coupled) of the reference car with step 1's guidance: forces
+    <= 1e-3, torques <= 1e-2 relative RMS (issue 5 §3 tolerances)."""
+    from roadcalc_ros.core.method.coupled import simulate_coupled
+    from roadcalc_ros.core.method.twostep import make_guide, make_model
+    from roadcalc_ros.core.models.surrogates import from_config
     from roadcalc_ros.io.config import load_config_file
     t, W, ref, cfg, r = shipped3
-    conf = load_config_file("surrogate_contact.yaml")
-    P = {w: C.ContactParams.from_dict(conf, w) for w in WHEELS}
-    u = np.stack([C.invert_contact(P[w], t, r.pos[j], r.vel[j], r.acc[j], W[j]).u
-                  for j, w in enumerate(WHEELS)])
-    qb0, vb0 = contact_start(P, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0], W[:, 0])
-    ab = simulate_coupled_contact(make_model(cfg, ref), P, t, u, r.x0, qb0, vb0,
-                                  guide=make_guide(cfg, ref))
+    sur = from_config(load_config_file("surrogate_contact.yaml"))
+    assert isinstance(sur, C.ContactSurrogate) and sur.index() == 2
+    inv = sur.invert(t, r.pos, r.vel, r.acc, W)
+    assert not inv.unmatched.any() and abs(inv.residual).max() < 1e-6
+    qb0, vb0 = sur.start_state(r.pos[:, 0], r.vel[:, 0], r.acc[:, 0], W[:, 0])
+    ab = simulate_coupled(make_model(cfg, ref), sur, t, inv.u, r.x0, qb0, vb0,
+                          guide=make_guide(cfg, ref))
     e = np.array([[rms_error(W[j, :, c], ab.wrench[j, :, c]) for c in range(6)]
                   for j in range(4)])
     assert e[:, :3].max() <= 1e-3, e

@@ -10,8 +10,8 @@ unguided system AB: forces <= 1 %."""
 import pytest
 
 from roadcalc_ros.cli.study import _measure
-from roadcalc_ros.core.study import CHANNELS, report_markdown, run_study, six_channels
-from roadcalc_ros.core.surrogate import WHEELS
+from roadcalc_ros.core.study.invariance import CHANNELS, report_markdown, run_study, six_channels
+from roadcalc_ros.core.models.surrogates import WHEELS
 from roadcalc_ros.io.config import load_config_file, load_surrogate, load_vehicle
 
 VEHICLES = ("ref", "var4", "var7")

@@ -4,9 +4,10 @@ error curves, and the sweep overlays."""
 import numpy as np
 import pytest
 
-from roadcalc_ros.core import measure, sweep
+from roadcalc_ros.core.study import sweep
+from roadcalc_ros.core.virtual import measure
 from roadcalc_ros.core.metrics import rms_error
-from roadcalc_ros.core.road import parse_road_spec
+from roadcalc_ros.core.models.road import parse_road_spec
 from roadcalc_ros.io.config import load_config_file, load_vehicle
 
 
@@ -20,8 +21,8 @@ def test_rig_reproduces_the_measurement_from_its_spindle_motion():
     road = parse_road_spec("iso8608:C,nmax=5+cleat@6:0.01x0.1", seed=0)
     res = measure.virtual_measurement(load_vehicle("ref"), tire, road, speed_kmh=50.0,
                                       duration=0.6, rate=1000.0)
-    from roadcalc_ros.core.coupled import _spindle_pos_vel
-    from roadcalc_ros.core.vehicle import VehicleModel
+    from roadcalc_ros.core.method.coupled import _spindle_pos_vel
+    from roadcalc_ros.core.models.vehicle import VehicleModel
     vm = VehicleModel(load_vehicle("ref"), target_speed=50.0 / 3.6)
     y0 = _spindle_pos_vel(vm.initial_state(40.0 / 3.6))[0][:, 1]     # the measurement's tracks
     W = sweep.rig_loads(tire, road, res.t, res.spindle_pos, res.spindle_vel, res.spindle_acc,

@@ -47,7 +47,7 @@ def run(args) -> int:
         raise UsageError(f"--speed: must be a number > 3.6 km/h, got {args.speed}")
     tire = load_yaml(args.tire) if args.tire else load_config_file("tire.yaml")
     if args.load is None:
-        from roadcalc_ros.core.vehicle import VehicleModel
+        from roadcalc_ros.core.models.vehicle import VehicleModel
         load = float(VehicleModel(load_vehicle(args.vehicle), target_speed=args.speed / 3.6)
                      .static_wheel_loads()[:, 2].mean())
     else:

@@ -1,1 +1,1 @@
-"""The method of the paper: step 1 (system A), step 2 (surrogate inversion), system AB."""
+"""The two-step procedure (paper SS 3.1): step 1, step 2 and its use, system AB."""

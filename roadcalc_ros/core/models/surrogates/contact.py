@@ -12,7 +12,7 @@ the index nor the solution):
 State ``q_b = (kappa, alpha, z_B, s_y, s_x, tau)``, ``v_b = (0, 0, v_B, 0, 0, 0)``
 (the slots follow the channel each state mainly drives):
 
-* vertical chain (the nonlinear surrogate's, :mod:`roadcalc_ros.core.surrogate_nl`): belt of
+* vertical chain (the nonlinear surrogate's, :mod:`roadcalc_ros.core.models.surrogates.nonlinear`): belt of
   mass ``M`` at height ``z_B`` on the sidewall ``K_B || D_B`` to the rim and the road spring
   ``phi(u_z - z_B)`` (progressive, lift-off)::
 
@@ -93,8 +93,8 @@ so::
 is positive by construction (``N_c >= n_min > 0``, ``C_k, C_a, r_l, a_m, K_psi > 0`` checked
 on the parameters). Then eq. 47 differentiated once determines ``u``, a second differentiation
 ``u'``: **index 2**, as the diagonal surrogate's; :func:`sigma_matrix` gives the closed form
-and the tests compare it with ``C B`` of :func:`roadcalc_ros.core.analysis.linearize` and
-:func:`~roadcalc_ros.core.analysis.constraint_index_at` (= 2). In lift-off (``phi' = 0``)
+and the tests compare it with ``C B`` of :func:`roadcalc_ros.core.numerics.analysis.linearize` and
+:func:`~roadcalc_ros.core.numerics.analysis.constraint_index_at` (= 2). In lift-off (``phi' = 0``)
 ``u_z`` leaves the equations: no finite index; the vertical chain then keeps ``u_z`` at the
 contact boundary (as the nonlinear surrogate) and the other channels stay solvable (``N_c``).
 
@@ -111,7 +111,7 @@ the vertical chain's output, 6 behind its input; streaming equals batch to round
 
 Forward simulation (:func:`simulate_contact`): classical RK4 on the 7 states with the inputs
 between samples from the same Lagrange interpolant as system AB
-(:func:`roadcalc_ros.method.coupled_contact.simulate_coupled_contact`, system AB, uses the
+(:func:`roadcalc_ros.core.method.coupled.simulate_coupled`, system AB, uses the
 same right-hand side :func:`state_derivative`).
 
 .. [P12] H.B. Pacejka, Tire and Vehicle Dynamics, 3rd ed., Butterworth-Heinemann 2012.
@@ -127,11 +127,14 @@ from typing import Mapping
 
 import numpy as np
 
-from ...surrogate import DEFAULT_STENCIL, DEFAULT_SUBSTEPS, WHEELS, SurrogateParams, _check_series
-from ...surrogate import _check_time, _lagrange_weights
-from ...surrogate_nl import NonlinearSurrogateInverter, NonlinearSurrogateParams
+from roadcalc_ros.core.models.surrogates.diagonal import (DEFAULT_STENCIL, DEFAULT_SUBSTEPS, WHEELS,
+                                                          SurrogateParams, _check_series,
+                                                          _check_time, _lagrange_weights)
+from roadcalc_ros.core.models.surrogates.base import CoupledTerms, Inverter, Surrogate, register
+from roadcalc_ros.core.models.surrogates.nonlinear import (NonlinearSurrogateInverter,
+                                                           NonlinearSurrogateParams)
 
-__all__ = ["ContactParams", "ContactInverter", "ContactInversionResult", "ContactSimulation",
+__all__ = ["ContactSurrogate", "ContactParams", "ContactInverter", "ContactInversionResult", "ContactSimulation",
            "invert_contact", "invert_drive_contact", "simulate_contact", "spindle_load",
            "state_derivative", "start_state", "rest_state", "sigma_matrix", "dae_functions",
            "GROUPS", "MODEL"]
@@ -226,6 +229,13 @@ class ContactParams:
     # --- convenience --------------------------------------------------------------
     def __getitem__(self, group):
         return self.values[group]
+
+    # the protocol's eq.-46 vectors (Surrogate._stack): the vertical chain in z
+    mass = property(lambda self: self._vertical.mass)
+    k_body = property(lambda self: self._vertical.k_body)
+    d_body = property(lambda self: self._vertical.d_body)
+    hub_mass = property(lambda self: np.array([0.0, 0.0, self.values["vertical"]["hub_mass"],
+                                               0.0, 0.0, 0.0]))
 
     r0 = property(lambda self: self.values["radius"]["r0"])
     fz0 = property(lambda self: self.values["radius"]["fz0"])
@@ -502,7 +512,7 @@ _X_SLOTS = (0, 1, 2, 3, 4, 5)
 
 
 def dae_functions(params, q_r_fun, v_r_fun, a_r_fun):
-    """The inversion DAE in the form of :mod:`roadcalc_ros.core.inversion` / analysis.
+    """The inversion DAE in the form of :mod:`roadcalc_ros.core.numerics.inversion` / analysis.
 
     ``x = (kappa, alpha, z_B, s_y, s_x, tau, v_B)`` (7,), ``u`` (6,); returns
     ``f(t, x, u) -> (7,)`` and ``h(t, x, u) -> (6,)`` (the load, road axes).
@@ -620,7 +630,7 @@ class ContactInversionResult:
     residual: np.ndarray
 
 
-class ContactInverter:
+class ContactInverter(Inverter):
     """Streaming inversion of one wheel's contact surrogate.
 
     ``push(q_r, v_r, a_r, wrench)`` (arrays (m, 6)) returns ``(first_index, u (j, 6))``,
@@ -651,19 +661,29 @@ class ContactInverter:
     def min_samples(self):
         return max(self._z.min_samples, _DERIV_L)
 
-    lag = 2 * _DERIV_AHEAD
+    @property
+    def lag(self):
+        """Samples the output lags behind the input: the vertical chain's and the derivative
+        stencil's look-ahead (3 + 3)."""
+        return self._z.lag + _DERIV_AHEAD
 
     @property
     def lift_off(self):
         """(j,) lift-off flags of the vertical chain for the samples with states so far."""
         return self._z.lift_off
 
-    def unmatched(self) -> int:
-        """Samples so far where the load was below the floor or needed a pulling road."""
+    def unmatched(self) -> np.ndarray:
+        """(j,) bool for the samples returned so far: the load needed a pulling road (vertical
+        lift-off) or lay below the load floor (the other channels used the floor there)."""
         lo = self._z.lift_off
         fl = np.concatenate(self._fl) if self._fl else np.zeros(0, dtype=bool)
-        m = min(len(lo), len(fl))
-        return int(np.count_nonzero(lo[:m] | fl[:m]))
+        m = self._out
+        return lo[:m] | fl[:m]
+
+    def state(self):
+        """Surrogate state ``(q_b, v_b)`` (j, 6) of the j samples returned so far."""
+        q_b, v_b = self.states()
+        return q_b[:self._out], v_b[:self._out]
 
     def push(self, q_r, v_r, a_r, wrench):
         """Feed m samples (arrays (m, 6)); return ``(first_index, u (j, 6))``."""
@@ -754,7 +774,7 @@ class ContactInverter:
             self._win0 = keep
         return first, u
 
-    def state(self):
+    def states(self):
         """Surrogate state ``(q_b, v_b)`` (j, 6) of the samples with states so far."""
         if not self._qb:
             return np.empty((0, 6)), np.empty((0, 6))
@@ -777,7 +797,7 @@ def invert_contact(params, t, q_r, v_r, a_r, wrench, *, substeps=DEFAULT_SUBSTEP
     _, u1 = inv.push(*arrs)
     _, u2 = inv.finish()
     u = np.concatenate([u1, u2])
-    q_b, v_b = inv.state()
+    q_b, v_b = inv.states()
     res = spindle_load(p, arrs[0], arrs[1], arrs[2], q_b, v_b) - arrs[3]
     return ContactInversionResult(t=t, u=u, q_b=q_b, v_b=v_b, lift_off=inv.lift_off.copy(),
                                   floor=inv.floor(), residual=res)
@@ -905,3 +925,120 @@ def simulate_contact(params, t, q_r, v_r, a_r, u, x0=None, *, substeps=4,
             vb = vb + hs / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
     w = spindle_load(p, q_r, v_r, a_r, Q, Vb)
     return ContactSimulation(t=t, wrench=w, q_b=Q, v_b=Vb)
+
+
+# --------------------------------------------------------------------------
+# the Surrogate protocol (core/models/surrogates/base.py)
+# --------------------------------------------------------------------------
+def _wheelwise(params, fun, *arrays):
+    """``fun(p, *arrays)`` over the four wheels (one call when the wheels share parameters)."""
+    plist = [params[w] for w in WHEELS]
+    if all(p == plist[0] for p in plist[1:]):
+        return fun(plist[0], *arrays)
+    outs = [fun(p, *(a[j] for a in arrays)) for j, p in enumerate(plist)]
+    if isinstance(outs[0], tuple):
+        return tuple(np.stack([o[i] for o in outs]) for i in range(len(outs[0])))
+    return np.stack(outs)
+
+
+def _load_state(p, q_r, v_r, q_b, v_b):
+    k = _kinematics(p, q_r, v_r, q_b, v_b)
+    return _to_road(k["c"], k["s"], _contact_load(p, k, q_b))
+
+
+@register
+class ContactSurrogate(Surrogate):
+    """The contact surrogate (module docstring) under the Surrogate protocol: ``model: contact``
+    and a ``contact:`` block in the surrogate YAML (config/surrogate_contact.yaml, the output of
+    ``roadcalc fit-surrogate``); parameters :class:`ContactParams` per wheel.
+
+    Where it leaves eq. 46's form (``V = -K_B (qR - qB) - D_B (vR - vB) + M~ aR`` of the
+    protocol): the load is :func:`spindle_load` (contact laws; of the spindle acceleration only
+    ``M~ aR_z``), and system AB takes it and the state rate through
+    :class:`~roadcalc_ros.core.models.surrogates.base.CoupledTerms`' ``load_state`` and
+    ``body_rate``.
+    """
+
+    name = MODEL
+    params_type = ContactParams
+    config_blocks = ("contact",)
+
+    @classmethod
+    def from_config(cls, config: Mapping) -> "ContactSurrogate":
+        return cls({w: ContactParams.from_dict(config, w) for w in WHEELS})
+
+    def to_config(self) -> dict:
+        base = self.params["fl"].to_dict()
+        wheels = {}
+        for w in WHEELS:
+            d = self.params[w].values
+            over = {g: {k: v for k, v in kv.items() if base["contact"][g][k] != v}
+                    for g, kv in d.items()}
+            over = {g: kv for g, kv in over.items() if kv}
+            if over:
+                wheels[w] = over
+        return {**base, "wheels": wheels}
+
+    # --- eqs. 46 / 47 / 45 of this model ---------------------------------------------
+    def spindle_load(self, wheel, q_r, v_r, a_r, q_b, v_b):
+        return spindle_load(self.params[wheel], q_r, v_r, a_r, q_b, v_b)
+
+    def start_state(self, q_r0, v_r0, a_r0, wrench0):
+        out = [start_state(self.params[w], q_r0[j], v_r0[j], a_r0[j], wrench0[j])
+               for j, w in enumerate(WHEELS)]
+        return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
+
+    def rest_state(self, q_r0, v_r0, a_r0, u0):
+        out = [rest_state(self.params[w], q_r0[j], v_r0[j], a_r0[j], u0[j])
+               for j, w in enumerate(WHEELS)]
+        return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
+
+    def moved_state(self, q_b, v_b, dq_r, dv_r):
+        # only the vertical chain sits in spindle coordinates; slips and the road plane do not
+        q_b, v_b = np.array(q_b, dtype=float), np.array(v_b, dtype=float)
+        q_b[:, 2] += np.asarray(dq_r)[:, 2]
+        v_b[:, 2] += np.asarray(dv_r)[:, 2]
+        return q_b, v_b
+
+    def static_compliance(self):
+        return np.array([1.0 / self.params[w].k_body[2] + 1.0 / self.params[w].vertical.k0
+                         for w in WHEELS])
+
+    def static_sag_excess(self, fz):
+        fz = np.asarray(fz, dtype=float)
+        return np.array([float(self.params[w].vertical.phi_inverse(fz[j]))
+                         - fz[j] / self.params[w].vertical.k0 for j, w in enumerate(WHEELS)])
+
+    def road_force(self, q_b, u):
+        # the vertical chain's road spring; the other slots carry no body force
+        fu = np.zeros(np.shape(q_b))
+        for j, w in enumerate(WHEELS):
+            fu[j, 2] = float(self.params[w].vertical.phi(u[j, 2] - q_b[j, 2]))
+        return fu
+
+    def coupled_terms(self) -> CoupledTerms:
+        def load_state(q_r, v_r, q_b, v_b):
+            return _wheelwise(self.params, _load_state, q_r, v_r, q_b, v_b)
+
+        def body_rate(q_r, v_r, q_b, v_b, u):
+            return _wheelwise(self.params, state_derivative, q_r, v_r, q_b, v_b, u)
+
+        return CoupledTerms(k_body=self._stack("k_body"), d_body=self._stack("d_body"),
+                            hub_mass=self._stack("hub_mass"), mass=self._stack("mass"),
+                            road_force=self.road_force, load_state=load_state,
+                            body_rate=body_rate)
+
+    def index(self) -> int:
+        # module docstring: Sigma = h_x B non-singular in contact -> index 2
+        return 2
+
+    # --- inversion and forward simulation --------------------------------------------
+    def inverter(self, wheel, sample_period, *, substeps=DEFAULT_SUBSTEPS,
+                 stencil=DEFAULT_STENCIL) -> ContactInverter:
+        return ContactInverter(self.params[wheel], sample_period, substeps=substeps,
+                               stencil=stencil)
+
+    def simulate(self, wheel, t, q_r, v_r, a_r, u, x0=None, *, substeps=4,
+                 stencil=DEFAULT_STENCIL) -> ContactSimulation:
+        return simulate_contact(self.params[wheel], t, q_r, v_r, a_r, u, x0, substeps=substeps,
+                                stencil=stencil)

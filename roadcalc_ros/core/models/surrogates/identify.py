@@ -2,7 +2,7 @@
 
 ``roadcalc fit-surrogate`` (issue 13): the parameters of
 :mod:`roadcalc_ros.core.models.surrogates.contact` from tests of
-:class:`roadcalc_ros.core.tire.DetailedTire` at the drive's speed ``V`` and wheel load ``Fz``,
+:class:`roadcalc_ros.core.models.tire.DetailedTire` at the drive's speed ``V`` and wheel load ``Fz``,
 each a least-squares fit with its parameters' standard errors
 (``sqrt(diag(s^2 (J^T J)^-1))``, ``s^2`` the residual variance) and its residual (relative RMS
 of the fitted surrogate against the tire over the test):
@@ -41,9 +41,9 @@ import math
 import numpy as np
 from scipy.optimize import least_squares
 
-from ...road import Cleat, CompositeRoad, FlatRoad
-from ...tire import DetailedTire, TireParams
-from .contact import ContactParams, invert_contact
+from roadcalc_ros.core.models.road import Cleat, CompositeRoad, FlatRoad
+from roadcalc_ros.core.models.surrogates.contact import ContactParams, invert_contact
+from roadcalc_ros.core.models.tire import DetailedTire, TireParams
 
 __all__ = ["fit_contact", "FitReport", "yaml_text"]
 

@@ -5,7 +5,7 @@ surrogate, and measured against a sweep of variants.
 Sweep. One vehicle parameter is moved away from the reference in steps (spring rate x0.3..x3,
 chassis mass +150..+800 kg, unsprung mass x0.5..x2, ...; :data:`SWEEPS`), each step a variant
 overlay of ``config/vehicles/ref.yaml``. Per step and surrogate the study is run as
-:func:`roadcalc_ros.core.study.run_study` does (system AB of the variant driven by the reference's
+:func:`roadcalc_ros.core.study.invariance.run_study` does (system AB of the variant driven by the reference's
 profiles against the variant's virtual measurement, and the baseline).
 
 Estimate ("the study in miniature on the tire rig", :func:`rig_estimate`). For a variant it uses
@@ -31,8 +31,8 @@ import math
 
 import numpy as np
 
-from .metrics import rms_error
-from .tire import DetailedTire
+from roadcalc_ros.core.metrics import rms_error
+from roadcalc_ros.core.models.tire import DetailedTire
 
 __all__ = ["SWEEPS", "sweep_vehicle", "rig_loads", "rig_estimate", "crossing", "plot_sweep"]
 
@@ -70,7 +70,7 @@ def rig_loads(tire_params, road, t, pos, vel, acc=None, *, y=None, substeps=4):
     the cubic Hermite interpolant of (pos, vel) (and of (vel, acc) for the velocity when ``acc``
     is given, else linear), starting in the steady state of the first sample. The road is
     enveloped along the tracks ``y`` (4,) (default: the first sample's; a virtual measurement
-    uses the vehicle's static track, :func:`roadcalc_ros.core.measure.virtual_measurement`)."""
+    uses the vehicle's static track, :func:`roadcalc_ros.core.virtual.measure.virtual_measurement`)."""
     tire = DetailedTire(tire_params)
     n = t.size
     h = float((t[-1] - t[0]) / (n - 1))
