@@ -189,3 +189,36 @@ def test_theorem2_contact_on_shipped_reference(shipped3):
     assert e[:, :3].max() <= 1e-3, e
     assert e[:, 3:].max() <= 1e-2, e
     assert np.all(np.std(W[:, :, 0], axis=1) > 50.0)       # real Fx content
+
+
+def test_cli_invert_simulate_run_with_the_contact_surrogate(tmp_path, capsys):
+    """``--surrogate config/surrogate_contact.yaml`` through the command line with no special
+    case: measure (1.2 s, ISO class C up to 5 cycles/m) -> invert -> simulate --vehicle ref ->
+    compare: Theorem 2 (forces <= 1e-3, torques <= 1e-2); `roadcalc run` (the node suite:
+    vehicle node + four inversion nodes with the contact model) gives invert's profiles."""
+    import json
+
+    from roadcalc_ros.cli import main as roadcalc
+    from roadcalc_ros.io.bags import read_drive
+    from roadcalc_ros.io.config import config_dir
+    from roadcalc_ros.io.meta import read_meta
+    sur = str(config_dir() / "surrogate_contact.yaml")
+    bag, inv, sim, run = (tmp_path / n for n in ("m", "inv", "sim", "run"))
+    assert roadcalc(["measure", "-o", str(bag), "--duration", "1.2", "--road",
+                     "iso8608:C,nmax=5", "--no-progress"]) == 0
+    assert roadcalc(["invert", str(bag), "-o", str(inv), "--surrogate", sur]) == 0
+    assert read_meta(inv)["surrogate"]["model"] == "contact"
+    assert roadcalc(["simulate", str(inv), "-o", str(sim), "--vehicle", "ref"]) == 0
+    capsys.readouterr()
+    assert roadcalc(["compare", str(bag), str(sim), "--json"]) == 0
+    table = json.loads(capsys.readouterr().out)
+    for w in ("fl", "fr", "rl", "rr"):
+        for c in ("Fx", "Fy", "Fz"):
+            assert table[w][c]["rms_error"] <= 1e-3, (w, c, table[w][c])
+        for c in ("Mx", "My", "Mz"):
+            assert table[w][c]["rms_error"] <= 1e-2, (w, c, table[w][c])
+    assert roadcalc(["run", str(bag), "-o", str(run), "--surrogate", sur, "--no-check"]) == 0
+    a, b = read_drive(inv), read_drive(run)
+    for w in ("fl", "fr", "rl", "rr"):
+        np.testing.assert_allclose(b.profiles[w], a.profiles[w], rtol=0,
+                                   atol=1e-9 * np.abs(a.profiles[w]).max())

@@ -135,7 +135,12 @@ def load_surrogate(path: str | os.PathLike | None = None) -> dict[str, Any]:
     that model's blocks), checked by building the model (errors name the file and key)."""
     p = Path(path) if path is not None else config_dir() / "surrogate.yaml"
     data = load_yaml(p)
-    if "surrogate" not in data or not isinstance(data["surrogate"], dict):
+    from roadcalc_ros.core.models.surrogates import model_name, registered
+    try:
+        needs_block = registered()[model_name(data)].diagonal_block
+    except ValueError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
+    if needs_block and ("surrogate" not in data or not isinstance(data["surrogate"], dict)):
         raise ConfigError(f"{p}: missing mapping 'surrogate' (keys mass, k_body, d_body, k_road, hub_mass)")
     wheels = data.get("wheels", {}) or {}
     if not isinstance(wheels, dict):

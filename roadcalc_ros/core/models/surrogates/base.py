@@ -162,6 +162,8 @@ class Surrogate:
     #: top-level YAML blocks of this model besides ``surrogate`` / ``wheels`` (a file without
     #: ``model:`` that has one of them selects this model)
     config_blocks: ClassVar[tuple[str, ...]] = ()
+    #: the model's YAML has DESIGN's diagonal ``surrogate:`` block (False: only its own blocks)
+    diagonal_block: ClassVar[bool] = True
 
     def __init__(self, params: Mapping[str, Any]):
         if not isinstance(params, Mapping) or any(

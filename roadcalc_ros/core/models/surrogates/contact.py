@@ -962,6 +962,7 @@ class ContactSurrogate(Surrogate):
     name = MODEL
     params_type = ContactParams
     config_blocks = ("contact",)
+    diagonal_block = False          # its parameters are the named groups of `contact:`
 
     @classmethod
     def from_config(cls, config: Mapping) -> "ContactSurrogate":
