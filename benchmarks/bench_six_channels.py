@@ -111,8 +111,16 @@ def sweep_main(args):
     res = run_study(drives, vehicles, sur, skip=args.skip, coupled_substeps=1,
                     progress=lambda s: print(s, file=sys.stderr, flush=True))
     t_study = time.perf_counter() - t0
+    from roadcalc_ros.cli.measure import DEFAULT_ANTIALIAS_FRACTION
+    from roadcalc_ros.core.method.coupled import _spindle_pos_vel
+    from roadcalc_ros.core.models.vehicle import VehicleModel
+
     tire = load_config_file("tire.yaml")
     road = parse_road_spec(STUDY_ROAD, seed=0)
+    # the rig: the measurement's tracks (the static car's wheel y) and its anti-alias chain
+    vm = VehicleModel(ref, target_speed=50.0 / 3.6)
+    y0 = _spindle_pos_vel(vm.initial_state(0.8 * 50.0 / 3.6))[0][:, 1]
+    aa = DEFAULT_ANTIALIAS_FRACTION / res.info["sample_period"]
     i0, i1 = res.info["metric_samples"]
     t0 = time.perf_counter()
     report = {"duration": args.duration, "sweeps": {}}
@@ -138,7 +146,7 @@ def sweep_main(args):
                          for ch in CHANNELS}
                     pos, vel = res.motion[s][vname]
                     ee = sw.rig_estimate(tire, road, res.t, res.measured["ref"], pos, vel,
-                                         res.simulated[s][vname], i0, i1)
+                                         res.simulated[s][vname], i0, i1, y=y0, antialias=aa)
                     for ch in CHANNELS:
                         n_right[s] += (e[ch][0] < e[ch][1]) == (ee[ch][0] < ee[ch][1])
                         n_win[s] += e[ch][0] < e[ch][1]
@@ -156,7 +164,7 @@ def sweep_main(args):
                 cm = sw.crossing(vals, *meas[s][ch], ref_value)
                 ce = sw.crossing(vals, *est[s][ch], ref_value)
                 rep["score"][s][ch] = {"measured": cm, "estimated": ce}
-                f = lambda c: "-".join("n/a" if x is None else f"{x:g}" for x in c)  # noqa: E731
+                f = lambda c: "..".join("none" if x is None else f"{x:g}" for x in c)  # noqa: E731
                 cells.append(f"{ch} {f(cm)} (est. {f(ce)})")
             print(f"  {s}: " + "; ".join(cells))
         report["sweeps"][name] = rep

@@ -37,15 +37,16 @@ def test_rig_reproduces_the_measurement_from_its_spindle_motion():
 
 def test_crossing():
     vals = [0.3, 0.6, 1.0, 1.5, 3.0]
-    e_vr = [0.5, 0.05, 0.0, 0.02, 0.4]
+    e_vr = [0.5, 0.05, 0.01, 0.02, 0.4]
     e_bl = [0.3, 0.1, 0.0, 0.06, 0.2]
     lo, hi = sweep.crossing(vals, e_vr, e_bl, 1.0)
     # below: d = -0.05 at 0.6, +0.2 at 0.3 -> 0.6 + 0.05/0.25 (0.3 - 0.6) = 0.54
     assert lo == pytest.approx(0.54)
     # above: d = -0.04 at 1.5, +0.2 at 3 -> 1.5 + 0.04/0.24 * 1.5 = 1.75
     assert hi == pytest.approx(1.75)
-    # no crossing: the sweep's end
+    # never loses: the sweep's ends; loses at the first step: None
     assert sweep.crossing(vals, [0.0] * 5, [1.0] * 5, 1.0) == (0.3, 3.0)
+    assert sweep.crossing(vals, [1.0] * 5, [0.5] * 5, 1.0) == (None, None)
 
 
 def test_sweep_vehicle_changes_one_parameter():

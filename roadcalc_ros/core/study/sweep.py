@@ -64,60 +64,75 @@ def sweep_vehicle(ref: dict, sweep: str, value: float) -> dict:
     return v
 
 
-def rig_loads(tire_params, road, t, pos, vel, acc=None, *, y=None, substeps=4):
+def rig_loads(tire_params, road, t, pos, vel, acc=None, *, y=None, substeps=4, antialias=None):
     """Loads (4, n, 6) of the detailed tire on a rig that imposes the spindle motion
-    ``pos, vel`` (4, n, 6) over ``road``; slip states by RK4 with the motion between samples
-    the cubic Hermite interpolant of (pos, vel) (and of (vel, acc) for the velocity when ``acc``
-    is given, else linear), starting in the steady state of the first sample. The road is
-    enveloped along the tracks ``y`` (4,) (default: the first sample's; a virtual measurement
-    uses the vehicle's static track, :func:`roadcalc_ros.core.virtual.measure.virtual_measurement`)."""
+    ``pos, vel`` (4, n, 6) over ``road``; slip states by RK4 with ``substeps`` steps per sample,
+    the motion between samples the cubic Hermite interpolant of (pos, vel) (and of (vel, acc)
+    for the velocity when ``acc`` is given, else linear), starting in the steady state of the
+    first sample. The road is enveloped along the tracks ``y`` (4,) (default: the first
+    sample's; a virtual measurement uses the vehicle's static track). ``antialias`` [Hz]: the
+    loads are recorded at every RK4 step and go through the measurement chain of
+    :func:`roadcalc_ros.core.virtual.measure.virtual_measurement` (that zero-phase FIR,
+    decimated to the samples; the record is extended by its end values)."""
+    from roadcalc_ros.core.virtual.measure import _fir_decimate, antialias_filter
+
     tire = DetailedTire(tire_params)
     n = t.size
     h = float((t[-1] - t[0]) / (n - 1))
     x = pos[:, :, 0]
     y = pos[:, 0, 1] if y is None else np.asarray(y, dtype=float)
     cache = tire.envelope_cache(road, y, float(x.min()) - 1.0, float(x.max()) + 1.0)
-    W = np.empty((4, n, 6))
-    out = tire.evaluate(t[0], pos[:, 0], vel[:, 0], cache, tire.initial_state(4))
-    # steady slip of the first sample: sigma s' + |Vx| s = -Vs  ->  s = state_dot-free value
     st = tire.initial_state(4)
-    for _ in range(3):
+    for _ in range(3):                  # steady slip of the first sample
         d = tire.evaluate(t[0], pos[:, 0], vel[:, 0], cache, st).state_dot
         vx = np.abs(vel[:, 0, 0])
         st = st + d * np.array([tire.p.sigma_kappa, tire.p.sigma_alpha]) / vx[:, None]
     S = int(substeps)
     hs = h / S
-    for k in range(n):
-        out = tire.evaluate(t[k], pos[:, k], vel[:, k], cache, st, check=False)
-        W[:, k] = out.wrench
-        if k == n - 1:
-            break
+    rec = np.empty(((n - 1) * S + 1, 4, 6))
+
+    def at(k, th):
+        if th == 0.0:
+            return pos[:, k], vel[:, k]
+        h00, h10 = 2 * th ** 3 - 3 * th ** 2 + 1, th ** 3 - 2 * th ** 2 + th
+        h01, h11 = -2 * th ** 3 + 3 * th ** 2, th ** 3 - th ** 2
+        p = h00 * pos[:, k] + h10 * h * vel[:, k] + h01 * pos[:, k + 1] + h11 * h * vel[:, k + 1]
+        if acc is None:
+            v = vel[:, k] + th * (vel[:, k + 1] - vel[:, k])
+        else:
+            v = h00 * vel[:, k] + h10 * h * acc[:, k] + h01 * vel[:, k + 1] + h11 * h * acc[:, k + 1]
+        return p, v
+
+    def ev(pv, s_):
+        return tire.evaluate(0.0, pv[0], pv[1], cache, s_, check=False)
+
+    for k in range(n - 1):
         for i in range(S):
-            def at(th):
-                h00, h10 = 2 * th ** 3 - 3 * th ** 2 + 1, th ** 3 - 2 * th ** 2 + th
-                h01, h11 = -2 * th ** 3 + 3 * th ** 2, th ** 3 - th ** 2
-                p = h00 * pos[:, k] + h10 * h * vel[:, k] + h01 * pos[:, k + 1] + h11 * h * vel[:, k + 1]
-                if acc is None:
-                    v = vel[:, k] + th * (vel[:, k + 1] - vel[:, k])
-                else:
-                    v = (h00 * vel[:, k] + h10 * h * acc[:, k] + h01 * vel[:, k + 1]
-                         + h11 * h * acc[:, k + 1])
-                return p, v
-            a0, am, a1 = at(i / S), at((i + 0.5) / S), at((i + 1.0) / S)
-            f = lambda pv, s: tire.evaluate(0.0, pv[0], pv[1], cache, s, check=False).state_dot  # noqa: E731
-            k1 = f(a0, st)
-            k2 = f(am, st + 0.5 * hs * k1)
-            k3 = f(am, st + 0.5 * hs * k2)
-            k4 = f(a1, st + hs * k3)
+            a0, am = at(k, i / S), at(k, (i + 0.5) / S)
+            a1 = at(k, (i + 1.0) / S) if i < S - 1 else (pos[:, k + 1], vel[:, k + 1])
+            o = ev(a0, st)
+            rec[k * S + i] = o.wrench
+            k1 = o.state_dot
+            k2 = ev(am, st + 0.5 * hs * k1).state_dot
+            k3 = ev(am, st + 0.5 * hs * k2).state_dot
+            k4 = ev(a1, st + hs * k3).state_dot
             st = st + hs / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return W
+    rec[-1] = ev((pos[:, -1], vel[:, -1]), st).wrench
+    if antialias is None:
+        W = rec[::S]
+    else:
+        fir, _ = antialias_filter(float(antialias), S / h, rate=1.0 / h)
+        M = (len(fir) - 1) // 2
+        ext = np.concatenate([np.repeat(rec[:1], M, axis=0), rec, np.repeat(rec[-1:], M, axis=0)])
+        W = _fir_decimate(ext, fir, S)
+    return np.ascontiguousarray(W.transpose(1, 0, 2))
 
 
 def rig_estimate(tire_params, road, t, ref_wrench, ab_pos, ab_vel, ab_wrench, i0=0, i1=None,
-                 ab_acc=None, y=None):
+                 ab_acc=None, y=None, antialias=None):
     """``{channel: (e_VR, e_BL)}`` of one variant, wheel mean (module docstring), over samples
     i0..i1 (the variant's system AB run: ``ab_pos, ab_vel, ab_wrench`` (4, n, 6))."""
-    Wt = rig_loads(tire_params, road, t, ab_pos, ab_vel, ab_acc, y=y)
+    Wt = rig_loads(tire_params, road, t, ab_pos, ab_vel, ab_acc, y=y, antialias=antialias)
     sl = slice(i0, i1)
     out = {}
     for c, ch in enumerate(CHANNELS):
@@ -128,10 +143,13 @@ def rig_estimate(tire_params, road, t, ref_wrench, ab_pos, ab_vel, ab_wrench, i0
 
 
 def crossing(values, e_vr, e_bl, ref_value):
-    """First parameter value (moving away from ``ref_value`` on each side) where e_VR exceeds
-    e_BL, linearly interpolated in the error difference from the reference (difference < 0 there:
-    the method is exact at the reference, Theorem 2). Returns ``(low, high)``; a side without a
-    crossing gives its last value (the score is at least that)."""
+    """How far the parameter may move from ``ref_value`` on each side with the virtual road
+    still better than the baseline (``e_VR < e_BL``): walking away from the reference over the
+    sweep steps, the point where ``e_VR - e_BL`` changes sign, linearly interpolated between the
+    two steps around it. Returns ``(low, high)``: per side that point, ``None`` when the
+    virtual road loses already at the first step (no tolerance within the sweep's resolution),
+    or the last step when it never loses (the score is at least that). The reference value
+    itself is skipped (there the baseline is the measurement)."""
     vals = np.asarray(values, dtype=float)
     d = np.asarray(e_vr, dtype=float) - np.asarray(e_bl, dtype=float)
     res = []
@@ -141,13 +159,15 @@ def crossing(values, e_vr, e_bl, ref_value):
             res.append(None)
             continue
         order = idx[np.argsort(np.abs(vals[idx] - ref_value))]
-        prev_v, prev_d, hit = ref_value, -1e-12, None
-        for i in order:
+        if d[order[0]] >= 0:
+            res.append(None)
+            continue
+        hit = None
+        for i_prev, i in zip(order[:-1], order[1:]):
             if d[i] >= 0:
-                f = prev_d / (prev_d - d[i]) if prev_d != d[i] else 1.0
-                hit = prev_v + f * (vals[i] - prev_v)
+                f = d[i_prev] / (d[i_prev] - d[i])
+                hit = vals[i_prev] + f * (vals[i] - vals[i_prev])
                 break
-            prev_v, prev_d = vals[i], d[i]
         res.append(float(vals[order[-1]]) if hit is None else float(hit))
     return tuple(res)
 
