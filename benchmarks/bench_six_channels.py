@@ -146,7 +146,8 @@ def sweep_main(args):
                          for ch in CHANNELS}
                     pos, vel = res.motion[s][vname]
                     ee = sw.rig_estimate(tire, road, res.t, res.measured["ref"], pos, vel,
-                                         res.simulated[s][vname], i0, i1, y=y0, antialias=aa)
+                                         res.simulated[s][vname], i0, i1, y=y0, antialias=aa,
+                                         road_x=res.motion[s]["ref"][0][:, :, 0])
                     for ch in CHANNELS:
                         n_right[s] += (e[ch][0] < e[ch][1]) == (ee[ch][0] < ee[ch][1])
                         n_win[s] += e[ch][0] < e[ch][1]

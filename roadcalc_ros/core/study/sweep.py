@@ -17,10 +17,18 @@ road gives the load the variant would see at that motion, ``V_tire(x_AB)``. Then
     e_VR ~ rms(V_AB - V_tire(x_AB)) / rms(V_tire(x_AB))
     e_BL ~ rms(V_ref - V_tire(x_AB)) / rms(V_tire(x_AB))
 
-(``V_ref`` the reference's measured loads). This leaves out the feedback of the load error on the
-motion (second order). The score of a sweep is the parameter value at which ``e_VR`` first
-exceeds ``e_BL`` (linear interpolation between the steps; none within the sweep: the end), for
-the estimate and for the measurement; :func:`plot_sweep` draws both.
+(``V_ref`` the reference's measured loads). The rig passes the road where the reference's
+wheel was at each time (the profiles belong to those positions; the variant's own drift along
+the road is what the study's position alignment removes: without this the rig's Fx error is
+0.3-0.6 instead of ~0.01), records through the measurement chain (anti-alias FIR) and envelopes
+the road along the measurement's tracks (with the reference's true motion the rig reproduces
+its measurement to <= 7e-3 on every channel). It leaves out the feedback of the load error on
+the motion (second order). Measured on var1-var7 with the contact surrogate (3 s): Fx, Fz, My
+estimated at the measured magnitude (e.g. var1 Fz 0.001 vs 0.002, baseline 0.062 vs 0.062);
+Fy, Mx, Mz too pessimistic (~0.14 against ~0.01 measured; a lateral-kinematics floor of the
+rig not found yet), the winner still called right. The score of a sweep (:func:`crossing`): per
+side, how far the parameter may move before ``e_VR`` exceeds ``e_BL``, for the estimate and for
+the measurement; :func:`plot_sweep` draws both.
 
 Core: numpy only (matplotlib inside :func:`plot_sweep`).
 """
@@ -129,11 +137,34 @@ def rig_loads(tire_params, road, t, pos, vel, acc=None, *, y=None, substeps=4, a
 
 
 def rig_estimate(tire_params, road, t, ref_wrench, ab_pos, ab_vel, ab_wrench, i0=0, i1=None,
-                 ab_acc=None, y=None, antialias=None):
+                 ab_acc=None, y=None, antialias=None, road_x=None, match_means=False):
     """``{channel: (e_VR, e_BL)}`` of one variant, wheel mean (module docstring), over samples
     i0..i1 (the variant's system AB run: ``ab_pos, ab_vel, ab_wrench`` (4, n, 6))."""
-    Wt = rig_loads(tire_params, road, t, ab_pos, ab_vel, ab_acc, y=y, antialias=antialias)
     sl = slice(i0, i1)
+    if road_x is not None:
+        # the profiles belong to the reference's road positions at each time (the study
+        # compares there): the rig's wheel passes the road where the reference's did
+        ab_pos = np.array(ab_pos, copy=True)
+        ab_pos[:, :, 0] = road_x
+    Wt = rig_loads(tire_params, road, t, ab_pos, ab_vel, ab_acc, y=y, antialias=antialias)
+    if match_means:
+        # the AB motion's absolute height over the road and its spin carry start offsets that
+        # the surrogate (zero rest-length springs, its own rolling radius) does not feel but the
+        # tire does: one correction of the mean wheel height and spin rate per wheel so that the
+        # rig's mean Fz and Fx are the AB run's (tangent stiffness, slip stiffness at V)
+        tire = DetailedTire(tire_params)
+        p = ab_pos.copy()
+        v = ab_vel.copy()
+        fz = np.mean(ab_wrench[:, sl, 2], axis=1)
+        rho = tire.static_deflection(np.maximum(fz, 1.0))
+        kt = tire.p.cz1 + 2 * tire.p.cz2 * rho
+        p[:, :, 2] += ((np.mean(Wt[:, sl, 2], axis=1) - fz) / kt)[:, None]
+        V = np.mean(np.abs(ab_vel[:, sl, 0]), axis=1)
+        re = tire.effective_rolling_radius(rho)
+        ck = tire.p.pkx1 * fz                              # slip stiffness ~ pkx1 Fz [N]
+        dfx = np.mean(Wt[:, sl, 0], axis=1) - np.mean(ab_wrench[:, sl, 0], axis=1)
+        v[:, :, 4] -= (dfx / ck * V / re)[:, None]        # Fx = Ck (omega re - V) / V
+        Wt = rig_loads(tire_params, road, t, p, v, ab_acc, y=y, antialias=antialias)
     out = {}
     for c, ch in enumerate(CHANNELS):
         evr = np.mean([rms_error(Wt[j, sl, c], ab_wrench[j, sl, c]) for j in range(4)])
