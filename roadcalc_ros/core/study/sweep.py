@@ -26,7 +26,7 @@ its measurement to <= 7e-3 on every channel). It leaves out the feedback of the 
 the motion (second order). Measured on var1-var7 with the contact surrogate (3 s): Fx, Fz, My
 estimated at the measured magnitude (e.g. var1 Fz 0.001 vs 0.002, baseline 0.062 vs 0.062);
 Fy, Mx, Mz too pessimistic (~0.14 against ~0.01 measured; a lateral-kinematics floor of the
-rig not found yet), the winner still called right. The score of a sweep (:func:`crossing`): per
+rig not found yet), the winner called right on 42/42 channel-variants. The score of a sweep (:func:`crossing`): per
 side, how far the parameter may move before ``e_VR`` exceeds ``e_BL``, for the estimate and for
 the measurement; :func:`plot_sweep` draws both.
 
