@@ -120,7 +120,9 @@ def sweep_main(args):
     # the rig: the measurement's tracks (the static car's wheel y) and its anti-alias chain
     vm = VehicleModel(ref, target_speed=50.0 / 3.6)
     y0 = _spindle_pos_vel(vm.initial_state(0.8 * 50.0 / 3.6))[0][:, 1]
-    aa = DEFAULT_ANTIALIAS_FRACTION / res.info["sample_period"]
+    from roadcalc_ros.core.virtual.measure import antialias_filter
+    rate = 1.0 / res.info["sample_period"]
+    fir, _ = antialias_filter(DEFAULT_ANTIALIAS_FRACTION * rate, 4 * rate, rate=rate)
     i0, i1 = res.info["metric_samples"]
     t0 = time.perf_counter()
     report = {"duration": args.duration, "sweeps": {}}
@@ -146,7 +148,7 @@ def sweep_main(args):
                          for ch in CHANNELS}
                     pos, vel = res.motion[s][vname]
                     ee = sw.rig_estimate(tire, road, res.t, res.measured["ref"], pos, vel,
-                                         res.simulated[s][vname], i0, i1, y=y0, antialias=aa,
+                                         res.simulated[s][vname], i0, i1, y=y0, fir=fir,
                                          road_x=res.motion[s]["ref"][0][:, :, 0])
                     for ch in CHANNELS:
                         n_right[s] += (e[ch][0] < e[ch][1]) == (ee[ch][0] < ee[ch][1])

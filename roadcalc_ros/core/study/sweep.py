@@ -72,18 +72,17 @@ def sweep_vehicle(ref: dict, sweep: str, value: float) -> dict:
     return v
 
 
-def rig_loads(tire_params, road, t, pos, vel, acc=None, *, y=None, substeps=4, antialias=None):
+def rig_loads(tire_params, road, t, pos, vel, acc=None, *, y=None, substeps=4, fir=None):
     """Loads (4, n, 6) of the detailed tire on a rig that imposes the spindle motion
     ``pos, vel`` (4, n, 6) over ``road``; slip states by RK4 with ``substeps`` steps per sample,
     the motion between samples the cubic Hermite interpolant of (pos, vel) (and of (vel, acc)
     for the velocity when ``acc`` is given, else linear), starting in the steady state of the
     first sample. The road is enveloped along the tracks ``y`` (4,) (default: the first
-    sample's; a virtual measurement uses the vehicle's static track). ``antialias`` [Hz]: the
-    loads are recorded at every RK4 step and go through the measurement chain of
-    :func:`roadcalc_ros.core.virtual.measure.virtual_measurement` (that zero-phase FIR,
-    decimated to the samples; the record is extended by its end values)."""
-    from roadcalc_ros.core.virtual.measure import _fir_decimate, antialias_filter
-
+    sample's; a virtual measurement uses the vehicle's static track). ``fir``: the loads are
+    recorded at every RK4 step and go through that symmetric (zero-phase) FIR at the step rate,
+    decimated to the samples -- the measurement chain of
+    :func:`roadcalc_ros.core.virtual.measure.virtual_measurement` with its
+    ``antialias_filter(corner, rate * substeps)``; the record is extended by its end values."""
     tire = DetailedTire(tire_params)
     n = t.size
     h = float((t[-1] - t[0]) / (n - 1))
@@ -126,18 +125,20 @@ def rig_loads(tire_params, road, t, pos, vel, acc=None, *, y=None, substeps=4, a
             k4 = ev(a1, st + hs * k3).state_dot
             st = st + hs / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
     rec[-1] = ev((pos[:, -1], vel[:, -1]), st).wrench
-    if antialias is None:
+    if fir is None:
         W = rec[::S]
     else:
-        fir, _ = antialias_filter(float(antialias), S / h, rate=1.0 / h)
+        fir = np.asarray(fir, dtype=float)
         M = (len(fir) - 1) // 2
         ext = np.concatenate([np.repeat(rec[:1], M, axis=0), rec, np.repeat(rec[-1:], M, axis=0)])
-        W = _fir_decimate(ext, fir, S)
+        W = np.zeros((n,) + rec.shape[1:])
+        for m, hm in enumerate(fir):                  # y[i] = sum_m h[m] ext[S i + m]
+            W += hm * ext[m:m + (n - 1) * S + 1:S]
     return np.ascontiguousarray(W.transpose(1, 0, 2))
 
 
 def rig_estimate(tire_params, road, t, ref_wrench, ab_pos, ab_vel, ab_wrench, i0=0, i1=None,
-                 ab_acc=None, y=None, antialias=None, road_x=None, match_means=False):
+                 ab_acc=None, y=None, fir=None, road_x=None, match_means=False):
     """``{channel: (e_VR, e_BL)}`` of one variant, wheel mean (module docstring), over samples
     i0..i1 (the variant's system AB run: ``ab_pos, ab_vel, ab_wrench`` (4, n, 6))."""
     sl = slice(i0, i1)
@@ -146,7 +147,7 @@ def rig_estimate(tire_params, road, t, ref_wrench, ab_pos, ab_vel, ab_wrench, i0
         # compares there): the rig's wheel passes the road where the reference's did
         ab_pos = np.array(ab_pos, copy=True)
         ab_pos[:, :, 0] = road_x
-    Wt = rig_loads(tire_params, road, t, ab_pos, ab_vel, ab_acc, y=y, antialias=antialias)
+    Wt = rig_loads(tire_params, road, t, ab_pos, ab_vel, ab_acc, y=y, fir=fir)
     if match_means:
         # the AB motion's absolute height over the road and its spin carry start offsets that
         # the surrogate (zero rest-length springs, its own rolling radius) does not feel but the
@@ -164,7 +165,7 @@ def rig_estimate(tire_params, road, t, ref_wrench, ab_pos, ab_vel, ab_wrench, i0
         ck = tire.p.pkx1 * fz                              # slip stiffness ~ pkx1 Fz [N]
         dfx = np.mean(Wt[:, sl, 0], axis=1) - np.mean(ab_wrench[:, sl, 0], axis=1)
         v[:, :, 4] -= (dfx / ck * V / re)[:, None]        # Fx = Ck (omega re - V) / V
-        Wt = rig_loads(tire_params, road, t, p, v, ab_acc, y=y, antialias=antialias)
+        Wt = rig_loads(tire_params, road, t, p, v, ab_acc, y=y, fir=fir)
     out = {}
     for c, ch in enumerate(CHANNELS):
         evr = np.mean([rms_error(Wt[j, sl, c], ab_wrench[j, sl, c]) for j in range(4)])
