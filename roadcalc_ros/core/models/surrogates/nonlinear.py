@@ -61,6 +61,8 @@ Only numpy/scipy and the core.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from dataclasses import dataclass
 from typing import Mapping
 
@@ -639,15 +641,27 @@ class NonlinearSurrogate(Surrogate):
         return np.array([float(self.params[w].phi_inverse(fz[j])) - fz[j] / self.params[w].k0
                          for j, w in enumerate(WHEELS)])
 
-    def road_force(self, q_b, u):
+    @functools.cached_property
+    def _road_force(self):
+        # the four wheels' constants once (system AB calls this at every RK4 stage)
         ku = self._stack("k_road")
-        fu = ku * (u - q_b)
-        d = u[:, 2] - q_b[:, 2]  # compression of the vertical road spring [m]
+        k0 = ku[:, 2].copy()
         lift = np.array([self.params[w].lift_off for w in WHEELS])
         c = np.array([self.params[w].progressive for w in WHEELS])  # 1/m
-        dp = np.where(lift, np.maximum(d, 0.0), d)
-        fu[:, 2] = ku[:, 2] * dp * (1.0 + c * np.abs(dp))  # phi (lift-off: 0 for d <= 0)
-        return fu
+
+        def road_force(q_b, u):
+            fu = ku * (u - q_b)
+            d = u[:, 2] - q_b[:, 2]  # compression of the vertical road spring [m]
+            dp = np.where(lift, np.maximum(d, 0.0), d)
+            fu[:, 2] = k0 * dp * (1.0 + c * np.abs(dp))  # phi (lift-off: 0 for d <= 0)
+            return fu
+        return road_force
+
+    def road_force(self, q_b, u):
+        return self._road_force(np.asarray(q_b, dtype=float), np.asarray(u, dtype=float))
+
+    def coupled_terms(self):
+        return dataclasses.replace(super().coupled_terms(), road_force=self._road_force)
 
     def index(self) -> int:
         # in contact (phi' > 0) the index of the linear surrogate (module docstring)
