@@ -160,7 +160,9 @@ def test_constant_load_inverts_to_constant_road():
     assert np.allclose(res.u, u_exact, rtol=0, atol=1e-11)
     assert np.allclose(res.residual, 0, atol=1e-8)
     sim = simulate_surrogate(P, t, q, zero, zero, res.u)
-    assert np.allclose(sim.wrench, w, rtol=1e-10, atol=1e-8)  # rounding: K_B qB ~ 1e5 N
+    # forward from a road known to 1e-11 (asserted above): the load can only be exact to
+    # K_U * 1e-11 per DoF (the series spring K_B K_U / (K_B + K_U) < K_U), plus rounding of K_B qB
+    assert np.all(np.abs(sim.wrench - w) <= 1e-11 * P.k_road + 1e-10 * np.abs(w))
     q0, v0, u0 = steady_state(P, q[0], zero[0], zero[0], w[0])
     assert np.allclose(u0, u_exact, atol=1e-15) and np.array_equal(v0, zero[0])
 
