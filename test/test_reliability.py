@@ -50,9 +50,10 @@ COMMANDS = {
     "import": ["import", "{IN}", "-o", "{OUT}", "--map", "{MAP}"],
     "import-map": ["import", "{CSV}", "-o", "{OUT}", "--map", "{IN}"],
     "export": ["export", "{IN}", "-o", "{OUT}"],
+    "fit-surrogate": ["fit-surrogate", "--tire", "{IN}", "-o", "{OUT}"],
 }
 INPUT_OF = {"measure": "vehicle", "invert-vehicle": "vehicle", "study": "folder", "import": "csv",
-            "import-map": "map"}
+            "import-map": "map", "fit-surrogate": "vehicle"}
 
 
 def _relations(inp: Path, tmp: Path):

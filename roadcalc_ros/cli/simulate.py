@@ -144,9 +144,8 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
             # vehicle's extra static load: V0 = v_REF(t0) + dFz e_z
             qb_r, vb0 = sur.start_state(pos[:, 0], vel[:, 0], acc[:, 0], W[:, 0])
             d_fz = model.static_wheel_loads()[:, 2] - template[1].static_wheel_loads()[:, 2]
-            qb0 = qb_r + (qr0 - pos[:, 0])
+            qb0, vb0 = sur.moved_state(qb_r, vb0, qr0 - pos[:, 0], vr0 - vel[:, 0])
             qb0[:, 2] += d_fz / np.array([sur.params[w].k_body[2] for w in wheels])
-            vb0 = vb0 + (vr0 - vel[:, 0])
         else:
             qb0, vb0 = sur.rest_state(qr0, vr0, np.zeros((4, 6)), u[:, 0])
     try:

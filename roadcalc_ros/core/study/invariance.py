@@ -48,7 +48,8 @@ from roadcalc_ros.core.models.surrogates import WHEELS, Surrogate, from_config
 from roadcalc_ros.core.models.vehicle import VehicleModel
 
 __all__ = ["StudyDrive", "StudyResult", "run_study", "align_to_reference", "ordering_check",
-           "report_markdown", "metrics_json", "CHANNELS", "METHODS"]
+           "report_markdown", "metrics_json", "six_channels", "six_channels_markdown",
+           "CHANNELS", "METHODS"]
 
 CHANNELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 #: the two predictions compared per variant
@@ -166,6 +167,8 @@ class StudyResult:
     metrics: dict
     timings: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    #: {label: {vehicle: (pos, vel)}} spindle motion (4, n, 6) of the system AB runs
+    motion: dict = field(default_factory=dict)
 
     @property
     def variants(self) -> list:
@@ -301,6 +304,7 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
     # 2. system AB: reference (Theorem 2 check) and variants
     measured = {name: d.wrench for name, d in drives.items()}
     simulated = {s: {} for s in labels}
+    motion = {}
     speed = ts.target_speed
     torque0 = 0.0 if ref.drive_torque is None else float(ref.drive_torque[0])
     for s in labels:
@@ -317,6 +321,7 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
             t_wall = time.perf_counter()
             sim = _cp.simulate_coupled(model, sur, t, u, x0, q0, v0, substeps=coupled_substeps)
             simulated[s][name] = sim.wrench
+            motion.setdefault(s, {})[name] = (sim.pos, sim.vel)
             timings[f"ab_{s}_{name}"] = time.perf_counter() - t_wall
             say(f"  system AB ({s} surrogate) with {name}: {timings[f'ab_{s}_{name}']:.1f} s")
 
@@ -349,7 +354,7 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
             "surrogates": configs}
     return StudyResult(t=t, skip=skip, surrogates=labels, profiles=profiles, lift_off=lift,
                        road_height=ref.road_height, measured=measured, simulated=simulated,
-                       metrics=metrics, timings=timings, info=info)
+                       metrics=metrics, timings=timings, info=info, motion=motion)
 
 
 def ordering_check(result: StudyResult, channel: str = "Fz") -> dict:
@@ -374,6 +379,60 @@ def ordering_check(result: StudyResult, channel: str = "Fz") -> dict:
     return out
 
 
+def six_channels(result: StudyResult) -> dict:
+    """Per surrogate and channel: wheel-variant pairs where the virtual road beats the baseline
+    by RMS error and by damage ratio (``|log D|``), mean RMS errors, damage-ratio ranges.
+
+    Returns ``{label: {channel: {"pairs", "rms_wins", "damage_wins", "rms_vr", "rms_bl",
+    "damage_vr": [min, max], "damage_bl": [min, max]}}}``.
+    """
+    out = {}
+    for s in result.surrogates:
+        out[s] = {}
+        for ch in CHANNELS:
+            a = [result.metrics[s][v]["virtual_road"][w][ch] for v in result.variants
+                 for w in WHEELS]
+            b = [result.metrics[s][v]["baseline"][w][ch] for v in result.variants for w in WHEELS]
+            la = [abs(math.log(x["damage_ratio"])) if x["damage_ratio"] > 0 else math.inf
+                  for x in a]
+            lb = [abs(math.log(x["damage_ratio"])) if x["damage_ratio"] > 0 else math.inf
+                  for x in b]
+            out[s][ch] = {
+                "pairs": len(a),
+                "rms_wins": int(sum(x["rms_error"] < y["rms_error"] for x, y in zip(a, b))),
+                "damage_wins": int(sum(x < y for x, y in zip(la, lb))),
+                "rms_vr": float(np.mean([x["rms_error"] for x in a])),
+                "rms_bl": float(np.mean([x["rms_error"] for x in b])),
+                "damage_vr": [float(min(x["damage_ratio"] for x in a)),
+                              float(max(x["damage_ratio"] for x in a))],
+                "damage_bl": [float(min(x["damage_ratio"] for x in b)),
+                              float(max(x["damage_ratio"] for x in b))],
+            }
+    return out
+
+
+def six_channels_markdown(result: StudyResult) -> list:
+    """Markdown lines of :func:`six_channels` (one row per channel, one column per surrogate)."""
+    tab = six_channels(result)
+    labels = result.surrogates
+    lines = ["## Six channels: wheel-variant pairs where the virtual road beats the baseline", "",
+             "Pairs won by RMS error / by damage ratio (|log D| smaller); mean RMS error of the "
+             "virtual road per surrogate and of the baseline; damage-ratio range.", "",
+             "| channel | " + " | ".join(f"{s} won" for s in labels) + " | mean rms "
+             + " / ".join(labels) + " / baseline | D " + " / ".join(labels) + " / baseline |",
+             "|---|" + "---|" * len(labels) + "---|---|"]
+    for ch in CHANNELS:
+        won = [f"{tab[s][ch]['rms_wins']}/{tab[s][ch]['damage_wins']} of {tab[s][ch]['pairs']}"
+               for s in labels]
+        rms = " / ".join(f"{tab[s][ch]['rms_vr']:.3f}" for s in labels) \
+            + f" / {tab[labels[0]][ch]['rms_bl']:.3f}"
+        dmg = " / ".join("{:.2f}-{:.2f}".format(*tab[s][ch]["damage_vr"]) for s in labels) \
+            + " / {:.2f}-{:.2f}".format(*tab[labels[0]][ch]["damage_bl"])
+        lines.append(f"| {ch} | " + " | ".join(won) + f" | {rms} | {dmg} |")
+    lines.append("")
+    return lines
+
+
 def _f(x, spec=".3f"):
     return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
 
@@ -391,6 +450,7 @@ def report_markdown(result: StudyResult, figures=()) -> str:
               "RMS of the measurement, r = correlation, D = pseudo-damage ratio (sim / meas).",
               ""]
     order = ordering_check(result)
+    lines += six_channels_markdown(result)
     lines += ["## Theorem 2 check (reference vehicle in system AB)", "",
               "| surrogate | wheel | Fz rms | Fz r | Fz D |", "|---|---|---|---|---|"]
     for s in result.surrogates:
@@ -523,6 +583,7 @@ def metrics_json(result: StudyResult) -> dict:
             return clean(o.tolist())
         return o
     return clean({"info": result.info, "metrics": result.metrics,
-                  "ordering_Fz": ordering_check(result), "timings": result.timings,
+                  "ordering_Fz": ordering_check(result), "six_channels": six_channels(result),
+                  "timings": result.timings,
                   "lift_off_samples": {s: int(np.asarray(v).sum())
                                        for s, v in result.lift_off.items()}})
