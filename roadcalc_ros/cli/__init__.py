@@ -14,7 +14,8 @@ import sys
 from roadcalc_ros.cli.common import PROG, UsageError, user_errors  # noqa: F401
 
 #: order of the subcommands in the help text; every module here with a ``register`` is one
-ORDER = ("measure", "invert", "simulate", "compare", "study", "run", "replay")
+ORDER = ("measure", "invert", "simulate", "compare", "study", "run", "replay",
+         "campaign")
 
 
 def build_parser() -> argparse.ArgumentParser:

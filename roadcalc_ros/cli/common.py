@@ -3,9 +3,7 @@ from __future__ import annotations
 
 PROG = "roadcalc"
 
-
-class UsageError(ValueError):
-    """A user's mistake on the command line (reported in one line, exit status 2)."""
+from roadcalc_ros.io.errors import UsageError  # noqa: F401  (defined in io: shared with campaign)
 
 
 def user_errors() -> tuple[type[BaseException], ...]:

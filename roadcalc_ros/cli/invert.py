@@ -14,17 +14,10 @@ complete: an interrupted run leaves no half-written output.
 """
 from __future__ import annotations
 
-import json
-import shutil
-import tempfile
-import time
-from pathlib import Path
-
-from roadcalc_ros.cli.common import PROG, UsageError
-
-#: topic of the run's settings in the output bag
-META_TOPIC = "/roadcalc/invert"
-META_TYPE = "std_msgs/msg/String"
+from roadcalc_ros.cli.common import PROG
+# the functions live in io (shared with roadcalc_ros.campaign); names kept here for callers
+from roadcalc_ros.io.offline import (META_TOPIC, META_TYPE, _move_into_place,  # noqa: F401
+                                     _tmp_dir, invert_bag, read_meta, write_meta)
 
 
 def register(sub) -> None:
@@ -40,102 +33,6 @@ def register(sub) -> None:
                    help="driver target speed [km/h] (default: from the bag's /truth/info)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     p.set_defaults(func=run)
-
-
-def _tmp_dir(out: Path) -> Path:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-
-
-def _move_into_place(tmp_bag: Path, out: Path, overwrite: bool) -> None:
-    """Replace ``out`` by the finished bag (only bag directories are replaced)."""
-    if out.exists():
-        if not overwrite:
-            raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
-        if not out.is_dir() or any(p.is_dir() for p in out.iterdir()):
-            raise UsageError(f"{out}: exists and is not a bag directory; not replaced")
-        shutil.rmtree(out)
-    tmp_bag.rename(out)      # written as <tmp>/<out.name>: file names match the directory
-
-
-def write_meta(writer, t0: float, meta: dict) -> None:
-    """``/roadcalc/invert``: one JSON message at the first sample time."""
-    writer.write_samples(META_TOPIC, META_TYPE, [t0], {"data": json.dumps(meta, sort_keys=True)})
-
-
-def read_meta(path) -> dict | None:
-    """The JSON of ``/roadcalc/invert`` (None when the bag has none)."""
-    from roadcalc_ros.io.bags import BagError, read_topic_arrays
-    from roadcalc_ros.io.truth import bag_topics
-    if META_TOPIC not in bag_topics(path):
-        return None
-    _, f = read_topic_arrays(path, META_TOPIC, msgtype=META_TYPE)
-    try:
-        meta = json.loads(str(f["data"][0]))
-    except (ValueError, IndexError) as err:
-        raise BagError(f"{path}: topic {META_TOPIC}: not one JSON object: {err}") from None
-    if not isinstance(meta, dict):
-        raise BagError(f"{path}: topic {META_TOPIC}: expected a JSON object")
-    return meta
-
-
-def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
-               overwrite=False) -> dict:
-    """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
-    import numpy as np
-
-    from roadcalc_ros.core.twostep import two_step
-    from roadcalc_ros.io.bags import BagWriter, read_drive
-    from roadcalc_ros.io.inputs import load_two_step_config, reference_from_truth
-    from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics, read_truth, write_truth
-
-    out = Path(output)
-    if out.exists() and not overwrite:
-        raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
-    if speed_kmh is not None and not (np.isfinite(speed_kmh) and speed_kmh >= 0):
-        raise UsageError(f"--speed must be a finite number >= 0 [km/h], got {speed_kmh}")
-    wall0 = time.perf_counter()
-    drive = read_drive(bag)
-    if drive.n < 8:
-        raise UsageError(f"{bag}: {drive.n} samples, the inversion needs at least 8")
-    cfg = load_two_step_config(vehicle, surrogate,
-                               target_speed=None if speed_kmh is None else speed_kmh / 3.6)
-    W = drive.wrench_array()
-    states = None
-    reference = None
-    # the truth is read once: step 1's reference and the copy into the output
-    truth = read_truth(bag) if CHASSIS_TOPIC in bag_topics(bag) else None
-    if drive.states is not None:                      # step 1 already done: skip it
-        states = tuple(np.stack([drive.states[w][i] for w in ("fl", "fr", "rl", "rr")])
-                       for i in range(3))
-    else:
-        reference = None if truth is None else reference_from_truth(*truth)
-        if reference is None and cfg.target_speed is None:
-            raise UsageError(f"{bag}: no /truth topics (chassis motion unknown) and no --speed: "
-                             f"give the driver's target speed")
-    res = two_step(cfg, drive.t, W, states=states, reference=reference)
-    meta = {"vehicle": str(vehicle), "vehicle_params": cfg.vehicle,
-            "surrogate": {k: v for k, v in cfg.surrogate.items() if not str(k).startswith("_")},
-            "target_speed": res.target_speed, "step1_skipped": res.step1_skipped,
-            "x0": None if res.x0 is None else [float(v) for v in res.x0],
-            "input": str(bag)}
-    tmp = _tmp_dir(out)
-    try:
-        tmp_bag = tmp / out.name
-        with BagWriter(tmp_bag) as wr:
-            wr.write_wrenches(drive.t, W)
-            wr.write_states(drive.t, res.pos, res.vel, res.acc)
-            wr.write_profiles(drive.t, res.u)
-            if truth is not None:
-                write_truth(wr, truth[0], truth[1])
-            write_meta(wr, float(drive.t[0]), meta)
-        _move_into_place(tmp_bag, out, overwrite)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    wall = time.perf_counter() - wall0
-    return {"samples": drive.n, "duration": drive.n * drive.sample_period, "wall": wall,
-            "step1_skipped": res.step1_skipped, "output": str(out),
-            "residual_max": float(np.abs(res.residual).max())}
 
 
 def run(args) -> int:
@@ -154,7 +51,7 @@ def theorem2_check(profile_bag, *, vehicle="ref", surrogate=None, reference_bag=
     forces and the torques (:func:`roadcalc_ros.core.metrics.rms_error`)."""
     import numpy as np
 
-    from roadcalc_ros.cli.simulate import simulate_bag
+    from roadcalc_ros.io.offline import simulate_bag
     from roadcalc_ros.core.metrics import rms_error
     from roadcalc_ros.io.bags import read_drive
 

@@ -1,0 +1,238 @@
+"""The offline tools as functions: ``roadcalc invert`` (steps 1 and 2 of a drive's bag) and
+``roadcalc simulate`` (system AB driven by an inversion's profiles), with the bag record of the
+inversion's settings (``/roadcalc/invert``) and the write-then-move of a finished output bag.
+
+Used by the ``roadcalc`` subcommands (``cli/invert.py``, ``cli/simulate.py``) and by the campaign
+package (``roadcalc_ros.campaign``), which must not import the command line. The docstrings of
+``cli/invert.py`` and ``cli/simulate.py`` describe the output bags and the start state.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from roadcalc_ros.io.errors import UsageError
+
+#: topic of the run's settings in the output bag
+META_TOPIC = "/roadcalc/invert"
+META_TYPE = "std_msgs/msg/String"
+
+
+def _tmp_dir(out: Path) -> Path:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+
+
+def _move_into_place(tmp_bag: Path, out: Path, overwrite: bool) -> None:
+    """Replace ``out`` by the finished bag (only bag directories are replaced)."""
+    if out.exists():
+        if not overwrite:
+            raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
+        if not out.is_dir() or any(p.is_dir() for p in out.iterdir()):
+            raise UsageError(f"{out}: exists and is not a bag directory; not replaced")
+        shutil.rmtree(out)
+    tmp_bag.rename(out)      # written as <tmp>/<out.name>: file names match the directory
+
+
+def write_meta(writer, t0: float, meta: dict) -> None:
+    """``/roadcalc/invert``: one JSON message at the first sample time."""
+    writer.write_samples(META_TOPIC, META_TYPE, [t0], {"data": json.dumps(meta, sort_keys=True)})
+
+
+def read_meta(path) -> dict | None:
+    """The JSON of ``/roadcalc/invert`` (None when the bag has none)."""
+    from roadcalc_ros.io.bags import BagError, read_topic_arrays
+    from roadcalc_ros.io.truth import bag_topics
+    if META_TOPIC not in bag_topics(path):
+        return None
+    _, f = read_topic_arrays(path, META_TOPIC, msgtype=META_TYPE)
+    try:
+        meta = json.loads(str(f["data"][0]))
+    except (ValueError, IndexError) as err:
+        raise BagError(f"{path}: topic {META_TOPIC}: not one JSON object: {err}") from None
+    if not isinstance(meta, dict):
+        raise BagError(f"{path}: topic {META_TOPIC}: expected a JSON object")
+    return meta
+
+
+def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
+               overwrite=False) -> dict:
+    """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
+    import numpy as np
+
+    from roadcalc_ros.core.twostep import two_step
+    from roadcalc_ros.io.bags import BagWriter, read_drive
+    from roadcalc_ros.io.inputs import load_two_step_config, reference_from_truth
+    from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics, read_truth, write_truth
+
+    out = Path(output)
+    if out.exists() and not overwrite:
+        raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
+    if speed_kmh is not None and not (np.isfinite(speed_kmh) and speed_kmh >= 0):
+        raise UsageError(f"--speed must be a finite number >= 0 [km/h], got {speed_kmh}")
+    wall0 = time.perf_counter()
+    drive = read_drive(bag)
+    if drive.n < 8:
+        raise UsageError(f"{bag}: {drive.n} samples, the inversion needs at least 8")
+    cfg = load_two_step_config(vehicle, surrogate,
+                               target_speed=None if speed_kmh is None else speed_kmh / 3.6)
+    W = drive.wrench_array()
+    states = None
+    reference = None
+    # the truth is read once: step 1's reference and the copy into the output
+    truth = read_truth(bag) if CHASSIS_TOPIC in bag_topics(bag) else None
+    if drive.states is not None:                      # step 1 already done: skip it
+        states = tuple(np.stack([drive.states[w][i] for w in ("fl", "fr", "rl", "rr")])
+                       for i in range(3))
+    else:
+        reference = None if truth is None else reference_from_truth(*truth)
+        if reference is None and cfg.target_speed is None:
+            raise UsageError(f"{bag}: no /truth topics (chassis motion unknown) and no --speed: "
+                             f"give the driver's target speed")
+    res = two_step(cfg, drive.t, W, states=states, reference=reference)
+    meta = {"vehicle": str(vehicle), "vehicle_params": cfg.vehicle,
+            "surrogate": {k: v for k, v in cfg.surrogate.items() if not str(k).startswith("_")},
+            "target_speed": res.target_speed, "step1_skipped": res.step1_skipped,
+            "x0": None if res.x0 is None else [float(v) for v in res.x0],
+            "input": str(bag)}
+    tmp = _tmp_dir(out)
+    try:
+        tmp_bag = tmp / out.name
+        with BagWriter(tmp_bag) as wr:
+            wr.write_wrenches(drive.t, W)
+            wr.write_states(drive.t, res.pos, res.vel, res.acc)
+            wr.write_profiles(drive.t, res.u)
+            if truth is not None:
+                write_truth(wr, truth[0], truth[1])
+            write_meta(wr, float(drive.t[0]), meta)
+        _move_into_place(tmp_bag, out, overwrite)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    wall = time.perf_counter() - wall0
+    return {"samples": drive.n, "duration": drive.n * drive.sample_period, "wall": wall,
+            "step1_skipped": res.step1_skipped, "output": str(out),
+            "residual_max": float(np.abs(res.residual).max())}
+
+
+def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference_bag=None,
+                 overwrite=False) -> dict:
+    """``roadcalc simulate`` as a function.
+
+    Returns a dict with ``wrench``, ``pos``, ``vel``, ``acc`` (4, n, 6), ``t``, ``wall``,
+    ``same_vehicle``, ``guided``; writes ``output`` when given.
+    """
+    import numpy as np
+
+    from roadcalc_ros.core.coupled import (_spindle_pos_vel, simulate_coupled, surrogate_start,
+                                           variant_initial_state)
+    from roadcalc_ros.core.twostep import TwoStepConfig, initial_state, make_guide
+    from roadcalc_ros.core.vehicle import VehicleModel
+    from roadcalc_ros.io.bags import BagWriter, read_drive
+    from roadcalc_ros.io.config import load_surrogate, load_vehicle
+    from roadcalc_ros.io.inputs import load_reference
+
+    out = None if output is None else Path(output)
+    if out is not None and out.exists() and not overwrite:
+        raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
+    wall0 = time.perf_counter()
+    drive = read_drive(profile_bag, require_wrench=False)
+    if drive.profiles is None:
+        raise UsageError(f"{profile_bag}: no /road/<wheel>/profile topics (run roadcalc invert)")
+    if drive.states is None:
+        raise UsageError(f"{profile_bag}: no /spindle/<wheel>/state topics (the start state "
+                         f"needs the spindle motion of the inversion)")
+    wheels = ("fl", "fr", "rl", "rr")
+    u = np.stack([drive.profiles[w] for w in wheels])
+    pos, vel, acc = (np.stack([drive.states[w][i] for w in wheels]) for i in range(3))
+    W = None if drive.wrench is None else drive.wrench_array()
+    meta = read_meta(profile_bag)
+    veh = load_vehicle(str(vehicle))
+    if surrogate is not None:
+        sur = dict(load_surrogate(surrogate))
+    elif meta is not None and isinstance(meta.get("surrogate"), dict):
+        sur = meta["surrogate"]
+    else:
+        sur = dict(load_surrogate(None))
+    sur.pop("_source", None)
+    reference = load_reference(reference_bag if reference_bag is not None else profile_bag)
+    if reference is not None:
+        reference = reference.window(float(drive.t[0]), drive.sample_period, drive.n)
+    # the vehicle of the inversion?
+    canon = lambda d: json.dumps(d, sort_keys=True, default=str)  # noqa: E731
+    if meta is not None and isinstance(meta.get("vehicle_params"), dict):
+        same = canon(meta["vehicle_params"]) == canon(json.loads(canon(veh)))
+    elif reference is not None:
+        from roadcalc_ros.io.truth import read_truth_info
+        try:
+            info = read_truth_info(reference_bag if reference_bag is not None else profile_bag)
+        except ValueError:
+            info = {}
+        same = info.get("vehicle_name", None) == veh.get("name")
+    else:
+        same = False
+    speed = None
+    if meta is not None and meta.get("target_speed") is not None:
+        speed = float(meta["target_speed"])
+    elif reference is not None and reference.target_speed is not None:
+        speed = float(reference.target_speed)
+    else:
+        speed = float(np.mean(vel[:, 0, 0]))          # assumed: the drive's start speed
+    cfg = TwoStepConfig(vehicle=veh, surrogate=sur, target_speed=speed,
+                        vehicle_name=str(vehicle))
+    params = cfg.surrogate_params
+    model = VehicleModel(veh, target_speed=speed)
+    guide = None
+    if same:
+        if meta is not None and meta.get("x0") is not None:
+            x0 = np.asarray(meta["x0"], dtype=float)
+        elif W is not None:
+            x0 = initial_state(cfg, model, W[:, 0], reference)
+        else:
+            raise UsageError(f"{profile_bag}: neither a step-1 start state nor the measured "
+                             f"loads recorded")
+        if reference is not None:
+            guide = make_guide(cfg, reference)
+        if W is not None:
+            qb0, vb0 = surrogate_start(params, pos[:, 0], vel[:, 0], acc[:, 0], wrench0=W[:, 0])
+        else:
+            qb0, vb0 = surrogate_start(params, pos[:, 0], vel[:, 0], acc[:, 0], u0=u[:, 0])
+    else:
+        T0 = 0.0 if W is None else -float(W[2, 0, 4] + W[3, 0, 4])   # rear spindle torque
+        template = None
+        if meta is not None and meta.get("x0") is not None and \
+                isinstance(meta.get("vehicle_params"), dict):
+            # posture of step 1's start (roll, pitch, bumps) + the static sag difference
+            template = (np.asarray(meta["x0"], dtype=float),
+                        VehicleModel(meta["vehicle_params"], target_speed=speed))
+        x0 = variant_initial_state(model, params, pos[:, 0], vel[:, 0], u[:, 0], T0,
+                                   template=template)
+        qr0, vr0 = _spindle_pos_vel(x0)
+        if template is not None and W is not None:
+            # the inversion's start moved with the spindles, its springs carrying this
+            # vehicle's extra static load: V0 = v_REF(t0) + dFz e_z
+            qb_r, vb0 = surrogate_start(params, pos[:, 0], vel[:, 0], acc[:, 0],
+                                        wrench0=W[:, 0])
+            d_fz = model.static_wheel_loads()[:, 2] - template[1].static_wheel_loads()[:, 2]
+            qb0 = qb_r + (qr0 - pos[:, 0])
+            qb0[:, 2] += d_fz / np.array([params[w].k_body[2] for w in wheels])
+            vb0 = vb0 + (vr0 - vel[:, 0])
+        else:
+            qb0, vb0 = surrogate_start(params, qr0, vr0, np.zeros((4, 6)), u0=u[:, 0])
+    res = simulate_coupled(model, params, drive.t, u, x0, qb0, vb0, guide=guide, substeps=1)
+    if out is not None:
+        tmp = _tmp_dir(out)
+        try:
+            tmp_bag = tmp / out.name
+            with BagWriter(tmp_bag) as wr:
+                wr.write_wrenches(drive.t, res.wrench)
+                wr.write_states(drive.t, res.pos, res.vel, res.acc)
+            _move_into_place(tmp_bag, out, overwrite)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return {"t": drive.t, "wrench": res.wrench, "pos": res.pos, "vel": res.vel, "acc": res.acc,
+            "wall": time.perf_counter() - wall0, "same_vehicle": same, "guided": guide is not None,
+            "samples": drive.n, "duration": drive.n * drive.sample_period,
+            "output": None if out is None else str(out)}
