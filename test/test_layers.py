@@ -14,9 +14,9 @@ class Block:
             raise ImportError(f"blocked import of {name}")
         return None
 sys.meta_path.insert(0, Block())
-import roadcalc_ros.core, roadcalc_ros.io
+import roadcalc_ros.core, roadcalc_ros.io, roadcalc_ros.campaign
 names = []
-for pkg in (roadcalc_ros.core, roadcalc_ros.io):
+for pkg in (roadcalc_ros.core, roadcalc_ros.io, roadcalc_ros.campaign):
     for m in pkgutil.iter_modules(pkg.__path__, pkg.__name__ + "."):
         importlib.import_module(m.name)
         names.append(m.name)

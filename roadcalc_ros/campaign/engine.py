@@ -153,7 +153,7 @@ def connect(workers: int | None, scheduler: str | None, *, say=print):
         from distributed import Client
 
         try:
-            client = Client(scheduler, timeout="10s")
+            client = Client(scheduler, timeout="5s")
         except (OSError, TimeoutError, ValueError, TypeError) as err:
             raise UsageError(f"--scheduler {scheduler}: cannot connect ({_one_line(err)})") \
                 from None

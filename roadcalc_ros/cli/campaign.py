@@ -60,11 +60,11 @@ def run(args) -> int:
     cache = Path(args.cache) if args.cache else out / "cache"
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     t0 = time.perf_counter()
-    tasks = plan(spec, cache)
     client = cluster = None
     try:
         client, cluster, where = connect(None if args.scheduler else workers, args.scheduler,
                                          say=_say)
+        tasks = plan(spec, cache)
         wall = run_tasks(tasks, client, progress=not args.no_progress)
     finally:
         shutdown(client, cluster)
