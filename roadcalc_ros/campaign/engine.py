@@ -169,10 +169,30 @@ def connect(workers: int | None, scheduler: str | None, *, say=print):
                            host="127.0.0.1", dashboard_address="127.0.0.1:0",
                            silence_logs=logging.ERROR)
     client = Client(cluster)
+    client.register_plugin(_IgnoreSigint(), name="roadcalc-ignore-sigint")
     link = _dashboard(client)
     say(f"local Dask cluster: {workers} worker process(es)"
         + (f", dashboard {link}" if link else ""))
     return client, cluster, f"local cluster of {workers} worker(s)"
+
+
+try:
+    from distributed.diagnostics.plugin import WorkerPlugin as _WorkerPlugin
+except ImportError:                        # pragma: no cover - distributed is a dependency
+    _WorkerPlugin = object
+
+
+class _IgnoreSigint(_WorkerPlugin):
+    """Workers of our local cluster ignore SIGINT: a Ctrl-C in the terminal reaches the whole
+    process group, and the client alone decides (it closes the cluster); otherwise every worker
+    prints its own KeyboardInterrupt traceback."""
+
+    def setup(self, worker):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _dashboard(client) -> str | None:
