@@ -124,6 +124,7 @@ def main() -> int:
     # linearity in events x variants: CPU of the tasks, in-process
     import numpy as np
     rows, T = [], []
+    run(spec_for(work, bags[:1], 1, "warm_up"), work / "cache_grid", None)   # imports, caches
     for e, v in ((1, 1), (2, 1), (1, 2), (2, 2)):
         tasks, wall = run(spec_for(work, bags[:e], v, f"grid_{e}_{v}"), work / "cache_grid", None)
         cpu = sum(t.record["cpu"] for t in tasks)

@@ -95,7 +95,9 @@ def heat_map(campaign, tot, path: Path) -> bool:
     for i in range(len(variants)):
         for k in range(24):
             if np.isfinite(R[i, k]):
-                ax.text(k, i, f"{R[i, k]:.2f}", ha="center", va="center", fontsize=6)
+                dark = abs(L[i, k]) > 0.6 * lim
+                ax.text(k, i, f"{R[i, k]:.2f}", ha="center", va="center", fontsize=6,
+                        color="white" if dark else "black")
     for x in (5.5, 11.5, 17.5):
         ax.axvline(x, color="k", lw=0.8)
     cb = fig.colorbar(im, ax=ax, pad=0.01)
