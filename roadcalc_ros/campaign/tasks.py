@@ -166,7 +166,7 @@ def _aligned_measurement(event_bag, measured_bag, n: int, h: float):
     else sample by sample. Returns (wrench (4, n', 6), n', how)."""
     import numpy as np
 
-    from roadcalc_ros.core.study import align_to_reference
+    from roadcalc_ros.core.study.invariance import align_to_reference
     from roadcalc_ros.io.bags import BagError, read_drive
     from roadcalc_ros.io.truth import bag_topics, read_truth, truth_topic
 

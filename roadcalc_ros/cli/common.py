@@ -1,9 +1,11 @@
 """Shared pieces of the ``roadcalc`` subcommands."""
 from __future__ import annotations
 
-PROG = "roadcalc"
+# defined in io (shared with roadcalc_ros.campaign); the names are kept here for the subcommands
+from roadcalc_ros.io.errors import UsageError  # noqa: F401
+from roadcalc_ros.io.offline import move_into_place, tmp_dir  # noqa: F401
 
-from roadcalc_ros.io.errors import UsageError  # noqa: F401  (defined in io: shared with campaign)
+PROG = "roadcalc"
 
 
 def user_errors() -> tuple[type[BaseException], ...]:
@@ -12,3 +14,4 @@ def user_errors() -> tuple[type[BaseException], ...]:
     from roadcalc_ros.io.config import ConfigError
     return (UsageError, BagError, ConfigError, ValueError, FileNotFoundError, FileExistsError,
             NotADirectoryError, PermissionError)
+

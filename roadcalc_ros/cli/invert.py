@@ -15,9 +15,9 @@ complete: an interrupted run leaves no half-written output.
 from __future__ import annotations
 
 from roadcalc_ros.cli.common import PROG
-# the functions live in io (shared with roadcalc_ros.campaign); names kept here for callers
-from roadcalc_ros.io.offline import (META_TOPIC, META_TYPE, _move_into_place,  # noqa: F401
-                                     _tmp_dir, invert_bag, read_meta, write_meta)
+from roadcalc_ros.io.meta import META_TOPIC
+# the function lives in io (shared with roadcalc_ros.campaign); the name is kept here for callers
+from roadcalc_ros.io.offline import invert_bag
 
 
 def register(sub) -> None:

@@ -1,7 +1,7 @@
 """``roadcalc simulate``: system AB (paper eq. 38), a vehicle with the tire surrogate at each
 wheel driven by the virtual road profiles of an inversion output (``roadcalc invert``).
 
-Start state and guidance (:mod:`roadcalc_ros.core.coupled`):
+Start state and guidance (:mod:`roadcalc_ros.core.method.coupled`):
 
 * the vehicle that made the inversion (``--vehicle`` equal to the one recorded in
   ``/roadcalc/invert``, or, without that record, the vehicle named in the drive's
@@ -12,7 +12,7 @@ Start state and guidance (:mod:`roadcalc_ros.core.coupled`):
   needed to follow the truth);
 * any other vehicle (a variant): step 1's start state (from ``/roadcalc/invert``) plus the
   difference of the two vehicles' static equilibria, or without that record its level static
-  equilibrium placed on the virtual road (:func:`roadcalc_ros.core.coupled.variant_initial_state`);
+  equilibrium placed on the virtual road (:func:`roadcalc_ros.core.method.coupled.variant_initial_state`);
   no guidance (the surrogates tie the car to the road; the paper's AB needs no stabilisation).
   The start mismatch decays as a transient of the first ~0.5 s.
 

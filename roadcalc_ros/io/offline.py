@@ -1,6 +1,6 @@
 """The offline tools as functions: ``roadcalc invert`` (steps 1 and 2 of a drive's bag) and
-``roadcalc simulate`` (system AB driven by an inversion's profiles), with the bag record of the
-inversion's settings (``/roadcalc/invert``) and the write-then-move of a finished output bag.
+``roadcalc simulate`` (system AB driven by an inversion's profiles), and the write-then-move of a
+finished output bag.
 
 Used by the ``roadcalc`` subcommands (``cli/invert.py``, ``cli/simulate.py``) and by the campaign
 package (``roadcalc_ros.campaign``), which must not import the command line. The docstrings of
@@ -15,18 +15,19 @@ import time
 from pathlib import Path
 
 from roadcalc_ros.io.errors import UsageError
+from roadcalc_ros.io.meta import read_meta, write_meta
 
-#: topic of the run's settings in the output bag
-META_TOPIC = "/roadcalc/invert"
-META_TYPE = "std_msgs/msg/String"
+__all__ = ["invert_bag", "simulate_bag", "tmp_dir", "move_into_place"]
 
 
-def _tmp_dir(out: Path) -> Path:
+def tmp_dir(out: Path) -> Path:
+    """A hidden temporary directory next to ``out`` (same file system: the finished output is
+    moved into place by a rename)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     return Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
 
 
-def _move_into_place(tmp_bag: Path, out: Path, overwrite: bool) -> None:
+def move_into_place(tmp_bag: Path, out: Path, overwrite: bool) -> None:
     """Replace ``out`` by the finished bag (only bag directories are replaced)."""
     if out.exists():
         if not overwrite:
@@ -37,33 +38,12 @@ def _move_into_place(tmp_bag: Path, out: Path, overwrite: bool) -> None:
     tmp_bag.rename(out)      # written as <tmp>/<out.name>: file names match the directory
 
 
-def write_meta(writer, t0: float, meta: dict) -> None:
-    """``/roadcalc/invert``: one JSON message at the first sample time."""
-    writer.write_samples(META_TOPIC, META_TYPE, [t0], {"data": json.dumps(meta, sort_keys=True)})
-
-
-def read_meta(path) -> dict | None:
-    """The JSON of ``/roadcalc/invert`` (None when the bag has none)."""
-    from roadcalc_ros.io.bags import BagError, read_topic_arrays
-    from roadcalc_ros.io.truth import bag_topics
-    if META_TOPIC not in bag_topics(path):
-        return None
-    _, f = read_topic_arrays(path, META_TOPIC, msgtype=META_TYPE)
-    try:
-        meta = json.loads(str(f["data"][0]))
-    except (ValueError, IndexError) as err:
-        raise BagError(f"{path}: topic {META_TOPIC}: not one JSON object: {err}") from None
-    if not isinstance(meta, dict):
-        raise BagError(f"{path}: topic {META_TOPIC}: expected a JSON object")
-    return meta
-
-
 def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
                overwrite=False) -> dict:
     """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
     import numpy as np
 
-    from roadcalc_ros.core.twostep import two_step
+    from roadcalc_ros.core.method.twostep import two_step
     from roadcalc_ros.io.bags import BagWriter, read_drive
     from roadcalc_ros.io.inputs import load_two_step_config, reference_from_truth
     from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics, read_truth, write_truth
@@ -98,7 +78,7 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
             "target_speed": res.target_speed, "step1_skipped": res.step1_skipped,
             "x0": None if res.x0 is None else [float(v) for v in res.x0],
             "input": str(bag)}
-    tmp = _tmp_dir(out)
+    tmp = tmp_dir(out)
     try:
         tmp_bag = tmp / out.name
         with BagWriter(tmp_bag) as wr:
@@ -108,7 +88,7 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
             if truth is not None:
                 write_truth(wr, truth[0], truth[1])
             write_meta(wr, float(drive.t[0]), meta)
-        _move_into_place(tmp_bag, out, overwrite)
+        move_into_place(tmp_bag, out, overwrite)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     wall = time.perf_counter() - wall0
@@ -126,10 +106,10 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     """
     import numpy as np
 
-    from roadcalc_ros.core.coupled import (_spindle_pos_vel, simulate_coupled, surrogate_start,
-                                           variant_initial_state)
-    from roadcalc_ros.core.twostep import TwoStepConfig, initial_state, make_guide
-    from roadcalc_ros.core.vehicle import VehicleModel
+    from roadcalc_ros.core.method.coupled import (_spindle_pos_vel, simulate_coupled,
+                                                  surrogate_start, variant_initial_state)
+    from roadcalc_ros.core.method.twostep import TwoStepConfig, initial_state, make_guide
+    from roadcalc_ros.core.models.vehicle import VehicleModel
     from roadcalc_ros.io.bags import BagWriter, read_drive
     from roadcalc_ros.io.config import load_surrogate, load_vehicle
     from roadcalc_ros.io.inputs import load_reference
@@ -223,13 +203,13 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
             qb0, vb0 = surrogate_start(params, qr0, vr0, np.zeros((4, 6)), u0=u[:, 0])
     res = simulate_coupled(model, params, drive.t, u, x0, qb0, vb0, guide=guide, substeps=1)
     if out is not None:
-        tmp = _tmp_dir(out)
+        tmp = tmp_dir(out)
         try:
             tmp_bag = tmp / out.name
             with BagWriter(tmp_bag) as wr:
                 wr.write_wrenches(drive.t, res.wrench)
                 wr.write_states(drive.t, res.pos, res.vel, res.acc)
-            _move_into_place(tmp_bag, out, overwrite)
+            move_into_place(tmp_bag, out, overwrite)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
     return {"t": drive.t, "wrench": res.wrench, "pos": res.pos, "vel": res.vel, "acc": res.acc,
