@@ -317,3 +317,38 @@ def test_unreachable_scheduler_is_exit_2(base, tmp_path):
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "--scheduler tcp://127.0.0.1:9: cannot connect" in lines[0]
+
+
+def test_cache_writes_are_atomic_and_a_second_writer_keeps_the_first(tmp_path):
+    from roadcalc_ros.campaign.cache import (bag_digest, publish_dir, read_record, scratch_path,
+                                             write_json_atomic)
+
+    rec = tmp_path / "invert" / "k.json"
+    write_json_atomic(rec, {"a": 1.5})
+    assert read_record(rec) == {"a": 1.5}
+    assert [p.name for p in rec.parent.iterdir()] == ["k.json"]      # no temporary left
+    rec.write_text('{"a": ')                  # a torn file (not by us) counts as missing
+    assert read_record(rec) is None
+    final = tmp_path / "invert" / "k"
+    for content in ("first", "second"):
+        part = scratch_path(final)
+        part.mkdir()
+        (part / "x.mcap").write_text(content)
+        publish_dir(part, final)
+        assert not part.exists()
+    assert (final / "x.mcap").read_text() == "first"
+    # the bag digest follows the content, not the path or the time stamps
+    other = tmp_path / "copy"
+    shutil.copytree(final, other)
+    assert bag_digest(other, tmp_path / "c") == bag_digest(final, tmp_path / "c") == \
+        bag_digest(final)
+    (other / "x.mcap").write_text("changed")
+    assert bag_digest(other, tmp_path / "c") != bag_digest(final)
+
+
+def test_a_worker_with_other_code_refuses_the_task(tmp_path):
+    from roadcalc_ros.campaign.tasks import CodeMismatch, invert_task
+
+    with pytest.raises(CodeMismatch, match="install the same version on every worker"):
+        invert_task({"code": "0" * 64, "cache": str(tmp_path), "bag": str(tmp_path)})
+    assert not any(tmp_path.iterdir())
