@@ -95,6 +95,7 @@ def write_text_atomic(path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o644)            # readable by every worker's user (mkstemp gives 0600)
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
             fh.flush()
