@@ -1,6 +1,6 @@
 """The functions a campaign's workers run. Each takes a small job dict (paths, digests,
-settings) and the records of the tasks it consumes, and returns a small record (~1-2 kB): large
-arrays never pass through the scheduler, they stay in bag files on the shared cache
+settings) and the records of the tasks it consumes, and returns a small record (2-3 kB of
+JSON): large arrays never pass through the scheduler, they stay in bag files on the shared cache
 (:mod:`roadcalc_ros.campaign.cache`).
 
 * :func:`invert_task` -- one per event: steps 1 and 2 (:func:`roadcalc_ros.io.offline.invert_bag`)
