@@ -32,17 +32,18 @@ from pathlib import Path
 __all__ = ["code_digest", "digest", "bag_digest", "write_json_atomic", "read_record",
            "write_input_yaml", "publish_dir"]
 
-#: packages whose source decides the numbers (the command line and the nodes do not)
-CODE_PACKAGES = ("core", "io", "campaign")
+#: the sources that decide a task's numbers (package-relative globs): core, io and the campaign's
+#: task and cache modules -- not the command line, the nodes, or the campaign's planning and report
+CODE_SOURCES = ("core/**/*.py", "io/**/*.py", "campaign/tasks.py", "campaign/cache.py")
 
 
 @functools.lru_cache(maxsize=None)
 def code_digest() -> str:
-    """SHA-256 of the ``.py`` files of :data:`CODE_PACKAGES` (names and contents)."""
+    """SHA-256 of the files of :data:`CODE_SOURCES` (names and contents)."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
-    for pkg in CODE_PACKAGES:
-        for p in sorted((root / pkg).rglob("*.py")):
+    for pattern in CODE_SOURCES:
+        for p in sorted(root.glob(pattern)):
             h.update(str(p.relative_to(root)).encode() + b"\0")
             h.update(p.read_bytes() + b"\0")
     return h.hexdigest()

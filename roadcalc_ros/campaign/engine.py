@@ -167,7 +167,7 @@ def connect(workers: int | None, scheduler: str | None, *, say=print):
 
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                           silence_logs=logging.ERROR)
+                           silence_logs=logging.CRITICAL)  # failures: our one line
     client = Client(cluster)
     client.register_plugin(_IgnoreSigint(), name="roadcalc-ignore-sigint")
     link = _dashboard(client)
