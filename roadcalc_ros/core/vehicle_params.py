@@ -170,7 +170,8 @@ class VehicleParams:
     def from_dict(cls, d: dict) -> "VehicleParams":
         """Validate a merged vehicle dict; raise ``ValueError`` naming the bad key."""
         _check_keys(d, {"name", "base", "description", "chassis", "gravity", "aero", "axles",
-                        "driver", "sources"}, "")
+                        "driver", "sources",
+                        "imu", "odom"}, "")   # imu/odom: sensor mounting (core.models.sensors)
         for k in ("chassis", "axles", "driver"):
             if k not in d:
                 raise ValueError(f"vehicle parameters: missing key '{k}'")
