@@ -659,3 +659,26 @@ def format_table(result):
             widths = (9, 7, 7, 8, 10, 7)
             lines.append(f"{w:<5} {ch:<3} " + " ".join(c.rjust(wd) for c, wd in zip(cells, widths)))
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------ band-limited errors (issue 9)
+def band_filter(x, sample_period, band=(0.5, 50.0), order=4):
+    """Zero-phase Butterworth band-pass (second-order sections, forward-backward) along the last
+    axis: the load-relevant band of a signal, without the road's long wavelengths."""
+    from scipy.signal import butter, sosfiltfilt
+    lo, hi = (float(b) for b in band)
+    fs = 1.0 / _positive(sample_period, "sample_period")
+    if not 0.0 < lo < hi < 0.5 * fs:
+        raise ValueError(f"band_filter: band must satisfy 0 < low < high < fs/2, got {band!r}")
+    sos = butter(order, [lo, hi], btype="bandpass", fs=fs, output="sos")
+    return sosfiltfilt(sos, np.asarray(x, dtype=float), axis=-1)
+
+
+def band_error(ref, sim, sample_period, band=(0.5, 50.0), order=4):
+    """Relative RMS error in a frequency band: RMS(bp(sim - ref)) / RMS(bp(ref)) (last axis)."""
+    ref, sim = np.asarray(ref, dtype=float), np.asarray(sim, dtype=float)
+    if ref.shape != sim.shape:
+        raise ValueError(f"band_error: shapes differ: {ref.shape} vs {sim.shape}")
+    e = band_filter(sim - ref, sample_period, band, order)
+    r = band_filter(ref, sample_period, band, order)
+    return np.sqrt(np.mean(e * e, axis=-1)) / np.sqrt(np.mean(r * r, axis=-1))

@@ -1,0 +1,794 @@
+"""Step 1's guidance from a real drive's recorded sensors (issue 9): what a test vehicle records
+(INS, IMU, the transducers' wheel encoders) turned into the chassis-pose and spin references of
+:class:`roadcalc_ros.core.step1.Guide` - no ground truth, no ``--speed``.
+
+Why guidance, and what it may distort.  Step 1 drives system A with the measured spindle loads;
+without tires the car's rigid-body motion is neutral (x, y, yaw, heave) or unstable (roll,
+pitch: an inverted pendulum, see ``core.step1``).  The Guide adds a spring-damper on the chassis
+CG towards a reference pose (0.2 Hz x/y/yaw, 0.3 Hz heave/roll/pitch, damping ratio 1) and a PID
+on each wheel's spin towards a spin reference (0.6 Hz for the sensor set-ups).  Along the true
+motion these wrenches are ~0; a reference error e moves the rigid car by about
+G(s) e, G = (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2) (|G| = 0.92 at 0.5 Hz, 0.3 at 2 Hz,
+0.06 at 10 Hz for w = 2 pi 0.3 Hz): the spindle motion is undistorted above the guide band only
+if the reference is right there too.  So every reference channel is a complementary filter
+F_L(s) [low-band signal] + F_H(s) [high-band signal], F_L + F_H = 1 exactly, with the high band
+from the inertial sensors (or, where there is none, the car's own load-driven motion: a
+reference held constant, i.e. a weak drift controller only).
+
+Filters.  All filters are chains of first-order lags L = 1/(1 + tau s) discretised by the
+trapezoidal rule (Tustin; no half-sample lag, unlike backward Euler), tau = 1/(2 pi f_c); never
+expanded polynomials (their coefficients lose all digits for f_c << sample rate: 0.05 Hz at
+1 kHz).  With tau s L = 1 - L:
+
+* second order, position p + rate v:  y = (2L - L^2) p + tau (L - L^2) v
+  (F_L = (1 + 2 tau s)/(1 + tau s)^2, F_H = (tau s)^2/(1 + tau s)^2; ramps pass exactly);
+* third order, position p + acceleration a:  y = (3L - 3L^2 + L^3) p + tau^2 (L^2 - L^3) a
+  (F_H = (tau s)^3/(1 + tau s)^3: a constant accelerometer bias has no steady effect; it is the
+  accelerometer-bias estimate built into the filter - the bias against Newton on the loads,
+  mean(a_imu) - mean(sum Fz / m - g), is reported in ``info["summary"]`` as a check);
+* ramp-preserving smoother (spin angles):  y = (2L - L^2) x.
+Each chain starts on the first sample in the steady state of a ramp with the measured rate
+(a Tustin lag of a ramp lags by exactly tau * slope), so the output starts at the measurement
+with no transient.
+
+What is estimated from which signal, per set-up (chassis CG, road frame; cut-offs in
+:data:`ESTIMATOR_DEFAULTS`):
+
+=================  ===========================================  =====================================
+channel            ins (odometry + IMU)                         imu (IMU only)            / wheels
+=================  ===========================================  =====================================
+roll, pitch        odometry attitude < 0.5 Hz, gyro             accelerometer gravity reference (specific
+                   (Cardan rates) above                          force minus [v', v psi', 0], v from the
+                                                                 front encoders) < 0.02 Hz, gyro above
+                                                                 / held at 0 (no estimate without IMU)
+yaw                odometry < 0.5 Hz, gyro above                integrated gyro / integrated left-right
+                                                                 front wheel speed difference
+x, y               odometry position < 0.5 Hz, odometry         wheel odometry: front (non-driven)
+                   velocity above                                wheels' angle + carrier pitch times the
+                                                                 rolling radius, along the yaw estimate
+heave z            odometry height < 0.2 Hz, IMU vertical       held at its start value below 0.05 Hz,
+                   acceleration above (third order, at the      IMU vertical acceleration above
+                   IMU point, lever arm with the estimated      / held at its start value (the
+                   attitude)                                     load-driven model alone)
+spin (spindle ry)  encoder angle + carrier pitch (estimated chassis pitch + bushing wind-up under the
+                   drive torque -(My_rl + My_rr)), ramp-preserving smoother at 10 Hz (encoder counts)
+=================  ===========================================  =====================================
+
+Assumed: a straight-ish drive on a road without a lasting grade (imu/wheels: no absolute
+height or attitude reference exists); free-rolling front wheels (traction slip of the rear,
+driven wheels would enter the wheel odometry); the rolling radius (default: the shipped
+detailed tire's effective rolling radius at the static front load, MF 6.1); sensors on the
+wrenches' clock (checked by the io layer).  Above the cut-offs the spindle motion is not
+distorted because there the reference is the inertial sensors' (= the true) motion, so the
+guidance wrench stays ~0, and where no sensor exists (wheels: heave, roll, pitch) the guidance
+acts only through G(s) on the car's own load-driven motion, which is why that set-up loses the
+low band (0.5-2 Hz) of the heave and pitch.
+
+Target speed of the driver (part of system A; Theorem 2 needs the same value in system AB):
+fitted by least squares to the PI law T = kp (v_t - v) + ki (z_i0 + int (v_t - v)) with the
+drive torque T = -(My_rl + My_rr) of the measured loads and the estimated forward speed v
+(samples near the torque limit excluded, the integral frozen there).
+
+Streaming (:class:`SensorGuideStream`): windows of wrench samples and sensor messages in,
+guidance rows out; batch :func:`guidance_from_sensors` is the stream fed in one window, and every
+operation is either elementwise or a sequential recursion with carried state
+(``scipy.signal.lfilter`` with ``zi``), so both agree bit for bit for any window sizes.  A grid
+sample is emitted once every sensor in use has a stamp at or after it (linear interpolation
+between the two bracketing samples); :meth:`SensorGuideStream.finish` holds the last values.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.signal import lfilter
+
+from roadcalc_ros.core.models.sensors import (ImuRecord, JointRecord, OdomRecord, SensorMount,
+                                              SensorRecords)
+from roadcalc_ros.core.step1 import Guide
+from roadcalc_ros.core.vehicle import VehicleModel, euler_rates, rotation_zyx
+
+__all__ = ["ESTIMATOR_DEFAULTS", "SETUPS", "Lag", "Integrator", "Comp2", "Comp3", "Smooth2",
+           "SensorGuideStream", "guidance_from_sensors", "fit_target_speed",
+           "default_rolling_radius", "estimator_config", "initial_state_from_guidance"]
+
+SETUPS = ("ins", "imu", "wheels")
+
+#: estimator settings (cut-offs [Hz]; Guide bandwidths per set-up)
+ESTIMATOR_DEFAULTS = {
+    "ins": {"attitude_cutoff": 0.5, "horizontal_cutoff": 0.5, "heave_cutoff": 0.2},
+    "imu": {"attitude_cutoff": 0.02, "heave_cutoff": 0.05, "speed_smoothing": 1.0},
+    "wheels": {},
+    "spin_smoothing": 0.0,         # Hz, ramp-preserving smoother of the spin reference (0: off)
+    "drive_torque_cutoff": 0.5,    # Hz, drive torque for the carriers' wind-up
+    "rolling_radius": None,        # m; None: default_rolling_radius(model)
+    "horizontal_bandwidth": 0.2,   # Guide, Hz
+    "vertical_bandwidth": 0.3,     # Guide, Hz
+    "spin_bandwidth": 0.6,         # Guide, Hz (sensor set-ups)
+}
+
+
+def estimator_config(config=None) -> dict:
+    """:data:`ESTIMATOR_DEFAULTS` overlaid with ``config`` (validated; ValueError names the key)."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in ESTIMATOR_DEFAULTS.items()}
+    for k, v in (config or {}).items():
+        if k not in out:
+            raise ValueError(f"estimator config: unknown key '{k}' (allowed: "
+                             f"{', '.join(sorted(out))})")
+        if isinstance(out[k], dict):
+            if not isinstance(v, dict):
+                raise ValueError(f"estimator config: '{k}' must be a mapping")
+            for kk, vv in v.items():
+                if kk not in out[k]:
+                    raise ValueError(f"estimator config: unknown key '{k}.{kk}'")
+                _pos(f"{k}.{kk}", vv)
+                out[k][kk] = float(vv)
+        else:
+            if k == "rolling_radius" and v is None:
+                continue
+            if k == "spin_smoothing" and v == 0:
+                out[k] = 0.0
+                continue
+            _pos(k, v)
+            out[k] = float(v)
+    return out
+
+
+def _pos(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise ValueError(f"estimator config: '{name}' must be a finite number > 0, got {v!r}")
+
+
+# =============================================================================== filters
+class Lag:
+    """First-order lag 1/(1 + tau s), trapezoidal (Tustin), on (m, c) arrays with carried state.
+
+    y_k = a y_{k-1} + b (x_k + x_{k-1}),  b = h/(2 tau + h),  a = (2 tau - h)/(2 tau + h).
+    :meth:`start` puts it in the steady state of a ramp x0 + slope t (output x0 - tau slope).
+    """
+
+    def __init__(self, tau: float, h: float):
+        if not (tau > 0 and h > 0):
+            raise ValueError(f"Lag: tau and h must be > 0, got {tau!r}, {h!r}")
+        self.tau, self.h = float(tau), float(h)
+        self.b0 = h / (2.0 * tau + h)
+        self.a1 = (2.0 * tau - h) / (2.0 * tau + h)
+        self._b = np.array([self.b0, self.b0])
+        self._a = np.array([1.0, -self.a1])
+        self.z = None
+
+    @classmethod
+    def at(cls, cutoff_hz: float, h: float) -> "Lag":
+        return cls(1.0 / (2.0 * math.pi * cutoff_hz), h)
+
+    def start(self, x0, slope=0.0):
+        x0 = np.asarray(x0, dtype=float)
+        self.z = (x0 - self.tau * np.asarray(slope, dtype=float)) - self.b0 * x0
+
+    def __call__(self, x):
+        x = np.asarray(x, dtype=float)
+        if self.z is None:
+            self.start(x[0])
+        y, zf = lfilter(self._b, self._a, x, axis=0, zi=self.z[None])
+        self.z = zf[0]
+        return y
+
+    def response(self, f_hz):
+        """Discrete frequency response at f [Hz] (for tests)."""
+        z = np.exp(1j * 2.0 * math.pi * np.asarray(f_hz) * self.h)
+        return self.b0 * (1.0 + 1.0 / z) / (1.0 - self.a1 / z)
+
+
+class Integrator:
+    """Trapezoidal integral y_k = y_{k-1} + h/2 (x_k + x_{k-1}), starting at y0 (carried state)."""
+
+    def __init__(self, h: float):
+        self.h = float(h)
+        self._b = np.array([0.5 * h, 0.5 * h])
+        self._a = np.array([1.0, -1.0])
+        self.z = None
+
+    def start(self, y0, x0):
+        self.z = np.asarray(y0, dtype=float) - 0.5 * self.h * np.asarray(x0, dtype=float)
+
+    def __call__(self, x):
+        y, zf = lfilter(self._b, self._a, np.asarray(x, dtype=float), axis=0, zi=self.z[None])
+        self.z = zf[0]
+        return y
+
+
+class Accumulator:
+    """Running sum y_k = y_{k-1} + x_k, starting at y_{-1} = y0 (carried state)."""
+
+    def __init__(self):
+        self.z = None
+
+    def start(self, y0):
+        self.z = np.asarray(y0, dtype=float)
+
+    def __call__(self, x):
+        y, zf = lfilter([1.0], [1.0, -1.0], np.asarray(x, dtype=float), axis=0, zi=self.z[None])
+        self.z = zf[0]
+        return y
+
+
+class Comp2:
+    """Second-order complementary filter y = (2L - L^2) p + tau (L - L^2) v (module text)."""
+
+    def __init__(self, cutoff_hz: float, h: float):
+        self.l1, self.l2, self.l3, self.l4 = (Lag.at(cutoff_hz, h) for _ in range(4))
+        self.tau = self.l1.tau
+
+    def start(self, p0, v0):
+        p0, v0 = np.asarray(p0, dtype=float), np.asarray(v0, dtype=float)
+        self.l1.start(p0, v0)
+        self.l2.start(p0 - self.tau * v0, v0)
+        self.l3.start(v0)
+        self.l4.start(v0)
+
+    def __call__(self, p, v):
+        a = self.l1(p)
+        b = self.l2(a)
+        c = self.l3(v)
+        d = self.l4(c)
+        return (2.0 * a - b) + self.tau * (c - d)
+
+
+class Comp3:
+    """Third-order complementary filter y = (3L - 3L^2 + L^3) p + tau^2 (L^2 - L^3) a;
+    ``p`` None: the position part is the constant given to :meth:`start`."""
+
+    def __init__(self, cutoff_hz: float, h: float, with_position: bool = True):
+        self.tau = 1.0 / (2.0 * math.pi * cutoff_hz)
+        self.lp = [Lag.at(cutoff_hz, h) for _ in range(3)] if with_position else None
+        self.la = [Lag.at(cutoff_hz, h) for _ in range(3)]
+        self.p_const = None
+
+    def start(self, p0, v0, a0):
+        p0, v0 = np.asarray(p0, dtype=float), np.asarray(v0, dtype=float)
+        if self.lp is None:
+            self.p_const = p0
+        else:
+            for i, lag in enumerate(self.lp):
+                lag.start(p0 - i * self.tau * v0, v0)
+        for lag in self.la:
+            lag.start(a0)
+
+    def __call__(self, p, a):
+        m1 = self.la[0](a)
+        m2 = self.la[1](m1)
+        m3 = self.la[2](m2)
+        acc = (self.tau * self.tau) * (m2 - m3)
+        if self.lp is None:
+            return self.p_const + acc
+        q1 = self.lp[0](p)
+        q2 = self.lp[1](q1)
+        q3 = self.lp[2](q2)
+        return ((3.0 * q1 - 3.0 * q2) + q3) + acc
+
+
+class Smooth2:
+    """Ramp-preserving second-order smoother y = (2L - L^2) x."""
+
+    def __init__(self, cutoff_hz: float, h: float):
+        self.l1, self.l2 = Lag.at(cutoff_hz, h), Lag.at(cutoff_hz, h)
+
+    def start(self, x0, slope):
+        x0, slope = np.asarray(x0, dtype=float), np.asarray(slope, dtype=float)
+        self.l1.start(x0, slope)
+        self.l2.start(x0 - self.l1.tau * slope, slope)
+
+    def __call__(self, x):
+        a = self.l1(x)
+        return 2.0 * a - self.l2(a)
+
+
+# =============================================================================== helpers
+def default_rolling_radius(model: VehicleModel, tire_params=None) -> float:
+    """Effective rolling radius [m] of the front tire at its static load (MF 6.1 form of the
+    detailed tire, ``tire_params`` dict or the shipped defaults)."""
+    from roadcalc_ros.core.tire import DetailedTire, TireParams
+    tp = TireParams.from_dict(tire_params or {})
+    tire = DetailedTire(tp)
+    fz = float(model.static_wheel_loads()[0, 2])
+    return float(tire.effective_rolling_radius(tire.static_deflection(fz)))
+
+
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+class _Buffer:
+    """Stamps + columns of one sensor still needed for interpolation."""
+
+    def __init__(self, name, width):
+        self.name, self.width = name, width
+        self.t = np.empty(0)
+        self.v = np.empty((0, width))
+        self.done = False
+
+    def add(self, t, v):
+        if t.size == 0:
+            return
+        if self.t.size and t[0] <= self.t[-1]:
+            raise ValueError(f"SensorGuideStream: {self.name} stamps not increasing across "
+                             f"windows ({self.t[-1]!r} -> {t[0]!r} s)")
+        self.t = np.concatenate((self.t, t))
+        self.v = np.concatenate((self.v, v), axis=0)
+
+    @property
+    def last(self):
+        return self.t[-1] if self.t.size else -math.inf
+
+    def at(self, tk):
+        """Linear interpolation at times tk (held constant outside the buffer)."""
+        ts, vs = self.t, self.v
+        j = np.searchsorted(ts, tk, side="right") - 1
+        out = np.empty((tk.size, self.width))
+        lo = j < 0
+        hi = j >= ts.size - 1
+        mid = ~(lo | hi)
+        out[lo] = vs[0]
+        out[hi] = vs[-1]
+        jm = j[mid]
+        w = (tk[mid] - ts[jm]) / (ts[jm + 1] - ts[jm])
+        out[mid] = vs[jm] + (vs[jm + 1] - vs[jm]) * w[:, None]
+        return out
+
+    def drop_before(self, tk):
+        """Forget samples not needed for times >= tk (keep the bracketing one)."""
+        j = int(np.searchsorted(self.t, tk, side="right")) - 1
+        if j > 0:
+            self.t = self.t[j:]
+            self.v = self.v[j:]
+
+
+def _rows(a, m):
+    return np.ascontiguousarray(np.broadcast_to(a, (m,) + np.shape(a)))
+
+
+# =============================================================================== stream
+class SensorGuideStream:
+    """Guidance rows from windows of wrenches and sensor messages (module text).
+
+    Parameters
+    ----------
+    model : VehicleModel
+        System A (geometry, masses, bushings; its target speed is not used here).
+    t0, h : float
+        Time of the first wrench sample and the sample period [s] (grid t0 + k h).
+    setup : "ins" | "imu" | "wheels"
+    config : dict, optional
+        Estimator settings (:func:`estimator_config`).
+    mount : SensorMount, optional
+        IMU / INS mounting (default: at the CG).
+
+    Attributes
+    ----------
+    n_received, n_emitted : int
+        Wrench samples pushed / guidance rows returned.
+    speed : list of float
+        Estimated forward speed per emitted row (target-speed fit).
+    """
+
+    def __init__(self, model: VehicleModel, t0: float, h: float, setup: str, *, config=None,
+                 mount: SensorMount | None = None, with_imu: bool = True):
+        if not isinstance(model, VehicleModel):
+            raise ValueError(f"SensorGuideStream: 'model' must be a VehicleModel, got "
+                             f"{type(model).__name__}")
+        if setup not in SETUPS:
+            raise ValueError(f"SensorGuideStream: setup must be one of {', '.join(SETUPS)}, "
+                             f"got {setup!r}")
+        if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
+            raise ValueError(f"SensorGuideStream: 'h' must be > 0, got {h!r}")
+        self.model, self.t0, self.h, self.setup = model, float(t0), float(h), setup
+        self.cfg = estimator_config(config)
+        self.mount = mount or SensorMount()
+        rr = self.cfg["rolling_radius"]
+        self.rolling_radius = float(rr) if rr is not None else default_rolling_radius(model)
+        self.g = model.g
+        self.Rm = rotation_zyx(np.asarray(self.mount.imu_rpy, dtype=float))
+        self.r_imu = np.asarray(self.mount.imu_position, dtype=float)
+        self.r_odom = np.asarray(self.mount.odom_position, dtype=float)
+        self.track = float(abs(model.r0[0, 1] - model.r0[1, 1]))
+        self.share = model.drive_share.copy()
+        self.k_ry = model.k_rot[:, 1].copy()
+        self.with_imu = setup == "imu" or (setup == "ins" and bool(with_imu))
+        self.uses = {"ins": ("odom", "imu", "joints") if self.with_imu else ("odom", "joints"),
+                     "imu": ("imu", "joints"), "wheels": ("joints",)}[setup]
+        self._buf = {"odom": _Buffer("odometry", 12), "imu": _Buffer("imu", 6),
+                     "joints": _Buffer("joint states", 8)}
+        self._yaw_unwrap = Accumulator()       # odometry yaw unwrapped on arrival
+        self._yaw_last = None
+        self._wr = np.empty((0,))              # drive torque -(My_rl + My_rr) per wrench sample
+        self.n_received = 0
+        self.n_emitted = 0
+        self.speed = []
+        self.first = None                      # dict of row-0 quantities (initial state)
+        self._finished = False
+        self._started = False
+
+    # ------------------------------------------------------------------ input
+    def _add_odom(self, rec: OdomRecord):
+        yaw = rec.rpy[:, 2]
+        if self._yaw_last is None:
+            self._yaw_unwrap.start(np.array([0.0]))
+            d = np.concatenate(([yaw[0]], _wrap(np.diff(yaw))))
+        else:
+            d = _wrap(np.diff(np.concatenate(([self._yaw_last], yaw))))
+        self._yaw_last = float(yaw[-1])
+        yu = self._yaw_unwrap(d[:, None])[:, 0]
+        rpy = np.column_stack((rec.rpy[:, :2], yu))
+        self._buf["odom"].add(rec.t, np.hstack((rec.position, rpy, rec.linear, rec.angular)))
+
+    def push(self, wrench_window, odom: OdomRecord | None = None, imu: ImuRecord | None = None,
+             joints: JointRecord | None = None):
+        """Add wrench samples (4, m, 6) and sensor messages (any may be None or empty); returns
+        ``(first_index, reference (k, 6), spin_reference (k, 4))`` for the rows now ready."""
+        if self._finished:
+            raise ValueError("SensorGuideStream.push: stream already finished")
+        w = np.asarray(wrench_window, dtype=float)
+        if w.ndim != 3 or w.shape[0] != 4 or w.shape[2] != 6:
+            raise ValueError(f"SensorGuideStream.push: 'wrench_window' must have shape (4, m, 6),"
+                             f" got {w.shape}")
+        self._wr = np.concatenate((self._wr, -(w[2, :, 4] + w[3, :, 4])))
+        self.n_received += w.shape[1]
+        if odom is not None and odom.t.size:
+            self._add_odom(odom)
+        if imu is not None and imu.t.size and self.with_imu:
+            self._buf["imu"].add(imu.t, np.hstack((imu.gyro, imu.accel)))
+        if joints is not None and joints.t.size:
+            self._buf["joints"].add(joints.t, np.hstack((joints.angle, joints.rate)))
+        return self._advance(final=False)
+
+    def finish(self):
+        """Rows of the remaining wrench samples (sensor values held past their last stamp)."""
+        if self._finished:
+            return self.n_emitted, np.empty((0, 6)), np.empty((0, 4))
+        self._finished = True
+        return self._advance(final=True)
+
+    # ------------------------------------------------------------------ processing
+    def _ready(self, final):
+        n = self.n_received
+        if final:
+            return n
+        lim = math.inf
+        for s in self.uses:
+            lim = min(lim, self._buf[s].last)
+        if lim == -math.inf:
+            return self.n_emitted
+        k = int(math.floor((lim - self.t0) / self.h + 1e-9)) + 1
+        return max(self.n_emitted, min(n, k))
+
+    def _advance(self, final):
+        k1 = self._ready(final)
+        k0 = self.n_emitted
+        if k1 <= k0:
+            return k0, np.empty((0, 6)), np.empty((0, 4))
+        for s in self.uses:
+            if self._buf[s].t.size == 0:
+                raise ValueError(f"SensorGuideStream: no {self._buf[s].name} received "
+                                 f"(set-up {self.setup!r} needs them)")
+        tk = self.t0 + np.arange(k0, k1) * self.h
+        T = self._wr[:k1 - k0]
+        self._wr = self._wr[k1 - k0:]
+        ref, spin, speed = self._compute(tk, T)
+        self.n_emitted = k1
+        self.speed.extend(speed.tolist())
+        if not final:
+            tn = self.t0 + k1 * self.h
+            for b in self._buf.values():
+                b.drop_before(tn)
+        return k0, ref, spin
+
+    def _compute(self, tk, T):
+        m = tk.size
+        h, cfg, setup = self.h, self.cfg, self.setup
+        J = self._buf["joints"].at(tk)
+        ang, rate = J[:, :4], J[:, 4:]
+        use_imu = self.with_imu
+        if use_imu:
+            I = self._buf["imu"].at(tk)
+            om = I[:, :3] @ self.Rm.T            # chassis axes
+            fb = I[:, 3:] @ self.Rm.T
+        Re = self.rolling_radius
+        first = not self._started
+        if setup == "ins":
+            O = self._buf["odom"].at(tk)
+            pos, rpy, lin, angv = O[:, 0:3], O[:, 3:6], O[:, 6:9], O[:, 9:12]
+            Ro = rotation_zyx(rpy)
+            pcg = pos - Ro @ self.r_odom
+            v_cg_b = lin - np.cross(angv, self.r_odom)
+            v_road = np.einsum("nij,nj->ni", Ro, v_cg_b)
+            w = om if use_imu else angv
+            rates = euler_rates(rpy, w)
+            if first:
+                c = cfg["ins"]
+                self._att = Comp2(c["attitude_cutoff"], h)
+                self._xy = Comp2(c["horizontal_cutoff"], h)
+                self._att.start(rpy[0], rates[0])
+                self._xy.start(pcg[0, :2], v_road[0, :2])
+                if use_imu:
+                    self._z = Comp3(c["heave_cutoff"], h)
+                    zp0 = pcg[0, 2] + (Ro[0] @ self.r_imu)[2]
+                    self._z.start(np.array([zp0]), v_road[0, 2:3], np.zeros(1))
+                else:
+                    self._z = Comp2(c["heave_cutoff"], h)
+                    self._z.start(pcg[0, 2:3], v_road[0, 2:3])
+            att = self._att(rpy, rates)
+            xy = self._xy(pcg[:, :2], v_road[:, :2])
+            if use_imu:
+                Re_ = rotation_zyx(att)
+                zp_o = pcg[:, 2] + np.einsum("nj,j->n", Ro[:, 2, :], self.r_imu)
+                az = np.einsum("nj,nj->n", Re_[:, 2, :], fb) - self.g
+                zp = self._z(zp_o[:, None], az[:, None])[:, 0]
+                z = zp - np.einsum("nj,j->n", Re_[:, 2, :], self.r_imu)
+            else:
+                z = self._z(pcg[:, 2:3], v_road[:, 2:3])[:, 0]
+            ref = np.column_stack((xy, z, att))
+            psi = att[:, 2]
+            speed = v_road[:, 0] * np.cos(psi) + v_road[:, 1] * np.sin(psi)
+            rate0 = np.concatenate((v_road[0], rates[0]))
+        elif setup == "imu":
+            c = cfg["imu"]
+            vw = Re * (0.5 * (rate[:, 0] + rate[:, 1]) + om[:, 1])
+            if first:
+                self._vlag = Lag.at(c["speed_smoothing"], h)
+                # level start (no attitude reference): the forward acceleration at the first
+                # sample is the forward specific force, so the lag starts on that ramp
+                self._vlag.start(vw[0:1], fb[0:1, 0])
+            vs = self._vlag(vw[:, None])[:, 0]
+            vdot = (vw - vs) / self._vlag.tau
+            gb = fb - np.column_stack((vdot, vs * om[:, 2], np.zeros(m)))
+            tilt = np.column_stack((np.arctan2(gb[:, 1], gb[:, 2]),
+                                    np.arctan2(-gb[:, 0], np.hypot(gb[:, 1], gb[:, 2])),
+                                    np.zeros(m)))
+            rates = euler_rates(tilt, om)
+            if first:
+                self._att = Comp2(c["attitude_cutoff"], h)
+                self._att.start(tilt[0, :2], rates[0, :2])
+                self._yaw = Integrator(h)
+                self._yaw.start(np.zeros(1), rates[0, 2:3])
+            rp = self._att(tilt[:, :2], rates[:, :2])
+            psi = self._yaw(rates[:, 2:3])[:, 0]
+            att = np.column_stack((rp, psi))
+            Ra = rotation_zyx(att)
+            lever = np.einsum("nj,j->n", Ra[:, 2, :], self.r_imu)
+            az = np.einsum("nj,nj->n", Ra[:, 2, :], fb) - self.g
+            S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + rp[:, 1])
+            if first:
+                self._init_level(tk[0], vw[0], T[0])
+                self._z = Comp3(c["heave_cutoff"], h, with_position=False)
+                self._z.start(np.array([self._z0 + lever[0]]), np.zeros(1), np.zeros(1))
+            z = self._z(None, az[:, None])[:, 0] - lever
+            xy = self._odometry(S, psi, first)
+            ref = np.column_stack((xy, z, att))
+            speed = vw
+            rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), 0.0,
+                              rates[0, 0], rates[0, 1], rates[0, 2]])
+        else:   # wheels
+            vw = Re * 0.5 * (rate[:, 0] + rate[:, 1])
+            yaw_rate = Re * (rate[:, 1] - rate[:, 0]) / self.track
+            if first:
+                self._yaw = Integrator(h)
+                self._yaw.start(np.zeros(1), yaw_rate[0:1])
+                self._init_level(tk[0], vw[0], T[0])
+            psi = self._yaw(yaw_rate[:, None])[:, 0]
+            S = Re * 0.5 * (ang[:, 0] + ang[:, 1])
+            xy = self._odometry(S, psi, first)
+            ref = np.column_stack((xy, np.full(m, self._z0), np.zeros(m), np.zeros(m), psi))
+            speed = vw
+            rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), 0.0, 0.0, 0.0,
+                              yaw_rate[0]])
+        # spin reference: encoder + carrier pitch (chassis pitch + wind-up under the drive torque)
+        # (the wind-up follows the driver's smooth torque, not the tire's torque fluctuations
+        # in My, which spin the wheel: low-passed at drive_torque_cutoff)
+        if first:
+            self._tlag = Lag.at(cfg["drive_torque_cutoff"], h)
+            self._tlag.start(T[0:1])
+        Td = self._tlag(T[:, None])
+        cp = ref[:, 4:5] - (self.share / self.k_ry)[None, :] * Td
+        ry = ang + cp
+        if first:
+            pitch_rate = rate0[4]
+            if cfg["spin_smoothing"] > 0:
+                self._spin = Smooth2(cfg["spin_smoothing"], h)
+                self._spin.start(ry[0], rate[0] + pitch_rate)
+            self.first = {"t": float(tk[0]), "reference": ref[0].copy(), "rate": rate0.copy(),
+                          "spin": ry[0].copy(), "spin_rate": (rate[0] + pitch_rate).copy(),
+                          "speed": float(speed[0]), "drive_torque": float(T[0])}
+            self._started = True
+        spin = self._spin(ry) if cfg["spin_smoothing"] > 0 else ry
+        if first:
+            self.first["spin"] = spin[0].copy()
+        return ref, spin, speed
+
+    def _init_level(self, t0, v0, T0):
+        """Start height of the CG for set-ups without a height sensor: that of system A's
+        equilibrium start (the car's absolute height is free without tires)."""
+        self._z0 = float(self.model.params.cg_height)
+
+    def _odometry(self, S, psi, first):
+        """Wheel odometry: x, y = sum over samples of (cos psi, sin psi) dS from 0."""
+        if first:
+            self._S_last = S[0]
+            self._xacc = Accumulator()
+            self._xacc.start(np.zeros(2))
+        dS = np.diff(np.concatenate(([self._S_last], S)))
+        self._S_last = S[-1]
+        return self._xacc(np.column_stack((np.cos(psi) * dS, np.sin(psi) * dS)))
+
+    # ------------------------------------------------------------------ outputs
+    def guide(self, reference, spin_reference) -> Guide:
+        """The set-up's :class:`Guide` with given reference arrays."""
+        c = self.cfg
+        return Guide(horizontal_bandwidth=c["horizontal_bandwidth"],
+                     vertical_bandwidth=c["vertical_bandwidth"], reference=reference,
+                     spin_reference=spin_reference, spin_bandwidth=c["spin_bandwidth"])
+
+
+def initial_state_from_guidance(model: VehicleModel, wrench0, first: dict) -> np.ndarray:
+    """System-A start state consistent with the guidance's first row: the equilibrium start
+    with the first measured loads (``VehicleModel.initial_state``) at the estimated speed,
+    rotated to the reference attitude and moved to the reference position; the wheels' spin
+    angle such that the spindle ry equals the spin reference, spin rates from the encoders."""
+    x = model.initial_state(float(first["speed"]), np.asarray(wrench0, dtype=float))
+    ref = np.asarray(first["reference"], dtype=float)
+    P = x[0:15].reshape(5, 3).copy()
+    eta = x[15:30].reshape(5, 3).copy()
+    Rr = rotation_zyx(ref[3:])
+    from roadcalc_ros.core.models.sensors import cardan_from_matrix
+    P = ref[:3] + (P - P[0]) @ Rr.T
+    eta = cardan_from_matrix(Rr[None] @ rotation_zyx(eta))
+    x[0:15] = P.ravel()
+    x[15:30] = eta.ravel()
+    # all bodies move rigidly with the chassis at the estimated velocity and body rates (the
+    # suspension's own velocities are not observable from the sensors)
+    rate = np.asarray(first["rate"], dtype=float)
+    from roadcalc_ros.core.models.sensors import body_rates
+    wb = body_rates(ref[3:], rate[3:])
+    w_road = Rr @ wb
+    x[30:45] = (rate[:3] + np.cross(w_road, P - P[0])).ravel()
+    Rb = rotation_zyx(eta)
+    x[45:60] = np.einsum("nji,j->ni", Rb, w_road).ravel()
+    x[60:64] = np.asarray(first["spin"]) - eta[1:, 1]
+    x[64:68] = np.asarray(first["spin_rate"])
+    return x
+
+
+def fit_target_speed(t, speed, torque, model: VehicleModel) -> float:
+    """Driver target speed [m/s] by least squares on the PI law (module text).
+
+    Parameters
+    ----------
+    t, speed, torque : (n,) sample times [s], forward speed [m/s], total drive torque [N m]
+    model : VehicleModel (kp, ki, torque limit)
+    """
+    p = model.params
+    t, v, T = (np.asarray(a, dtype=float) for a in (t, speed, torque))
+    ok = np.abs(T) < 0.98 * p.torque_limit
+    if ok.sum() < 10:
+        raise ValueError("fit_target_speed: the drive torque is at its limit on nearly every "
+                         "sample; the driver's target speed cannot be fitted")
+    dt = np.diff(t, prepend=t[0])
+    # integral of (v_t - v) over the unsaturated samples only (conditional integration)
+    tau = np.cumsum(np.where(ok, dt, 0.0))
+    Iv = np.cumsum(np.where(ok, 0.5 * (v + np.concatenate(([v[0]], v[:-1]))) * dt, 0.0))
+    if p.ki > 0:
+        A = np.column_stack((p.kp + p.ki * tau, np.full(t.size, p.ki)))
+        b = T + p.kp * v + p.ki * Iv
+    else:
+        A = np.column_stack((np.full(t.size, p.kp), np.zeros(t.size)))
+        b = T + p.kp * v
+    sol, *_ = np.linalg.lstsq(A[ok], b[ok], rcond=None)
+    vt = float(sol[0])
+    if not math.isfinite(vt) or vt < 0:
+        raise ValueError(f"fit_target_speed: fitted target speed {vt!r} m/s is not plausible")
+    return vt
+
+
+def _records_for(setup, records):
+    need = {"ins": ("odom",), "imu": ("imu",), "wheels": ()}[setup]
+    for n in need + ("joints",):
+        if getattr(records, n) is None:
+            what = {"odom": "odometry (/chassis/odom)", "imu": "IMU (/chassis/imu)",
+                    "joints": "wheel angles (/spindle/joint_states)"}[n]
+            raise ValueError(f"guidance from sensors: set-up {setup!r} needs the {what}, "
+                             f"the drive has none")
+
+
+def guidance_from_sensors(records: SensorRecords, t, wrench, model, setup: str = "auto", *,
+                          config=None, mount: SensorMount | None = None):
+    """Step 1's guidance from recorded sensors (module text): ``(Guide, info)``.
+
+    Parameters
+    ----------
+    records : SensorRecords
+    t : (n,) uniform wrench sample times [s]
+    wrench : (4, n, 6) spindle loads [N, N m]
+    model : VehicleModel or merged vehicle dict
+        Its target speed is not used (fitted from the drive).
+    setup : "auto" | "ins" | "imu" | "wheels"
+        "auto": the richest present (odometry > IMU > wheel angles).
+    config : dict, optional
+        Estimator settings (:data:`ESTIMATOR_DEFAULTS`).
+    mount : SensorMount, optional
+        Default: from the vehicle dict (``imu`` / ``odom`` keys), else at the CG.
+
+    Returns
+    -------
+    guide : Guide
+        With ``reference`` (n, 6), ``spin_reference`` (n, 4) and the set-up's bandwidths.
+    info : dict
+        ``setup``, ``target_speed`` [m/s], ``model`` (VehicleModel with that speed: use it for
+        step 1 and system AB), ``x0`` (start state), ``reference``, ``spin_reference``,
+        ``speed`` (n,) estimated forward speed, ``summary`` (JSON-able numbers).
+    """
+    if not isinstance(records, SensorRecords):
+        raise ValueError(f"guidance_from_sensors: 'records' must be SensorRecords, got "
+                         f"{type(records).__name__}")
+    if isinstance(model, dict):
+        vdict = model
+        if mount is None:
+            mount = SensorMount.from_vehicle(vdict)
+        model = VehicleModel({k: v for k, v in vdict.items() if k not in ("imu", "odom")},
+                             target_speed=0.0)
+    elif not isinstance(model, VehicleModel):
+        raise ValueError(f"guidance_from_sensors: 'model' must be a VehicleModel or a vehicle "
+                         f"dict, got {type(model).__name__}")
+    if setup == "auto":
+        setup = records.setup
+        if setup == "none":
+            raise ValueError("guidance from sensors: the drive has no chassis odometry, IMU or "
+                             "wheel angles")
+    if setup not in SETUPS:
+        raise ValueError(f"guidance from sensors: set-up must be auto, ins, imu or wheels, "
+                         f"got {setup!r}")
+    _records_for(setup, records)
+    t = np.asarray(t, dtype=float)
+    n = t.size
+    if t.ndim != 1 or n < 4:
+        raise ValueError(f"guidance_from_sensors: 't' must have shape (n,), n >= 4, got {t.shape}")
+    h = (t[-1] - t[0]) / (n - 1)
+    w = np.asarray(wrench, dtype=float)
+    if w.shape != (4, n, 6):
+        raise ValueError(f"guidance_from_sensors: 'wrench' must have shape (4, {n}, 6), "
+                         f"got {w.shape}")
+    s = SensorGuideStream(model, float(t[0]), float(h), setup, config=config, mount=mount,
+                          with_imu=records.imu is not None)
+    parts = [s.push(w, odom=records.odom if setup == "ins" else None,
+                    imu=records.imu if setup in ("ins", "imu") else None, joints=records.joints),
+             s.finish()]
+    ref = np.concatenate([p[1] for p in parts])
+    spin = np.concatenate([p[2] for p in parts])
+    speed = np.asarray(s.speed)
+    vt = fit_target_speed(t, speed, -(w[2, :, 4] + w[3, :, 4]), model)
+    m2 = VehicleModel(model.params, target_speed=vt)
+    x0 = initial_state_from_guidance(m2, w[:, 0], s.first)
+    guide = s.guide(ref, spin)
+    summary = {"setup": setup, "target_speed": vt, "target_speed_kmh": vt * 3.6,
+               "rolling_radius": s.rolling_radius, "samples": int(n),
+               "mean_speed": float(speed.mean()),
+               "cutoffs": {k: v for k, v in s.cfg.get(setup, {}).items()},
+               "guide": {"horizontal_bandwidth": guide.horizontal_bandwidth,
+                         "vertical_bandwidth": guide.vertical_bandwidth,
+                         "spin_bandwidth": guide.spin_bandwidth}}
+    if records.imu is not None and setup in ("ins", "imu"):
+        summary["accel_bias_z_vs_loads"] = _accel_bias_vs_loads(records.imu, t, w, model, ref,
+                                                                s.Rm)
+    info = {"setup": setup, "target_speed": vt, "model": m2, "x0": x0, "reference": ref,
+            "spin_reference": spin, "speed": speed, "summary": summary}
+    return guide, info
+
+
+def _accel_bias_vs_loads(imu: ImuRecord, t, w, model, ref, Rm) -> float:
+    """Mean vertical specific force minus Newton on the loads (whole car) [m/s^2]: an
+    accelerometer-bias check (reported, not used: the third-order filter rejects a bias)."""
+    m_tot = float(model.params.total_mass)
+    an = np.sum(w[:, :, 2], axis=0) / m_tot - model.g
+    fb = imu.accel @ Rm.T
+    att = np.column_stack([np.interp(imu.t, t, ref[:, 3 + i]) for i in range(3)])
+    R = rotation_zyx(att)
+    az = np.einsum("nj,nj->n", R[:, 2, :], fb) - model.g
+    return float(np.mean(az) - np.mean(an))
