@@ -97,10 +97,13 @@ SETUPS = ("ins", "imu", "wheels")
 #: estimator settings (cut-offs [Hz]; Guide bandwidths per set-up)
 ESTIMATOR_DEFAULTS = {
     "ins": {"attitude_cutoff": 0.5, "horizontal_cutoff": 0.5, "heave_cutoff": 0.2},
-    "imu": {"attitude_cutoff": 0.02, "heave_cutoff": 0.05, "speed_smoothing": 1.0},
-    "wheels": {},
-    "spin_smoothing": 0.0,         # Hz, ramp-preserving smoother of the spin reference (0: off)
-    "drive_torque_cutoff": 0.5,    # Hz, drive torque for the carriers' wind-up
+    "imu": {"attitude_cutoff": 0.02, "heave_cutoff": 0.1, "speed_smoothing": 1.0,
+            "bias_cutoff": 0.01},
+    "wheels": {"load_cutoff": 0.1, "load_attitude": 1.0, "load_attitude_cutoff": 3.0},
+    "spin_cutoff": 2.0,            # Hz, spin: encoder below, load-driven wheel above
+    "speed_cutoff": 0.1,           # Hz, forward speed: sensors below, loads (Newton) above
+    "start_window": 1.0,           # s, imu/wheels: initial heave (roll, pitch) rates from it
+    "drive_torque_cutoff": 0.5,    # Hz, the driver's torque from the rear My (ramp-preserving)
     "rolling_radius": None,        # m; None: default_rolling_radius(model)
     "horizontal_bandwidth": 0.2,   # Guide, Hz
     "vertical_bandwidth": 0.3,     # Guide, Hz
@@ -109,7 +112,9 @@ ESTIMATOR_DEFAULTS = {
 
 
 def estimator_config(config=None) -> dict:
-    """:data:`ESTIMATOR_DEFAULTS` overlaid with ``config`` (validated; ValueError names the key)."""
+    """:data:`ESTIMATOR_DEFAULTS` overlaid with ``config`` (validated; ValueError names the key).
+    Every value is a number > 0, except ``rolling_radius`` (None: default) and
+    ``wheels.load_attitude`` (0/1 or bool: roll/pitch of the wheels set-up from the loads)."""
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in ESTIMATOR_DEFAULTS.items()}
     for k, v in (config or {}).items():
         if k not in out:
@@ -120,15 +125,18 @@ def estimator_config(config=None) -> dict:
                 raise ValueError(f"estimator config: '{k}' must be a mapping")
             for kk, vv in v.items():
                 if kk not in out[k]:
-                    raise ValueError(f"estimator config: unknown key '{k}.{kk}'")
+                    raise ValueError(f"estimator config: unknown key '{k}.{kk}' (allowed: "
+                                     f"{', '.join(sorted(out[k]))})")
+                if kk == "load_attitude":
+                    if vv not in (0, 1, True, False):
+                        raise ValueError(f"estimator config: '{k}.{kk}' must be 0 or 1")
+                    out[k][kk] = float(vv)
+                    continue
                 _pos(f"{k}.{kk}", vv)
                 out[k][kk] = float(vv)
+        elif k == "rolling_radius" and v is None:
+            out[k] = None
         else:
-            if k == "rolling_radius" and v is None:
-                continue
-            if k == "spin_smoothing" and v == 0:
-                out[k] = 0.0
-                continue
             _pos(k, v)
             out[k] = float(v)
     return out
@@ -267,6 +275,57 @@ class Comp3:
         return ((3.0 * q1 - 3.0 * q2) + q3) + acc
 
 
+class Comp2Steep:
+    """Second-order complementary filter with a 1/f^2 tail of the position path:
+    y = L^2 p + tau (L + L^2) v  (F_L = 1/(1 + tau s)^2, F_H = 1 - F_L; a rate bias b gives a
+    constant error 2 tau b).  For a noisy low-band signal (the accelerometers' gravity
+    reference)."""
+
+    def __init__(self, cutoff_hz: float, h: float):
+        self.l1, self.l2, self.l3, self.l4 = (Lag.at(cutoff_hz, h) for _ in range(4))
+        self.tau = self.l1.tau
+
+    def start(self, p0, v0):
+        p0, v0 = np.asarray(p0, dtype=float), np.asarray(v0, dtype=float)
+        self.l1.start(p0, v0)
+        self.l2.start(p0 - self.tau * v0, v0)
+        self.l3.start(v0)
+        self.l4.start(v0)
+
+    def __call__(self, p, v):
+        a = self.l2(self.l1(p))
+        c = self.l3(v)
+        d = self.l4(c)
+        return a + self.tau * (c + d)
+
+
+class Comp3Steep:
+    """Third-order complementary filter with a 1/f^2 tail of the position path:
+    y = (3L^2 - 2L^3) p + tau^2 (L^2 + 2 L^3) a  (F_L = (1 + 3 tau s)/(1 + tau s)^3); an
+    acceleration bias b gives a constant error 3 tau^2 b (hence the bias estimate)."""
+
+    def __init__(self, cutoff_hz: float, h: float):
+        self.tau = 1.0 / (2.0 * math.pi * cutoff_hz)
+        self.lp = [Lag.at(cutoff_hz, h) for _ in range(3)]
+        self.la = [Lag.at(cutoff_hz, h) for _ in range(3)]
+
+    def start(self, p0, v0, a0):
+        p0, v0 = np.asarray(p0, dtype=float), np.asarray(v0, dtype=float)
+        for i, lag in enumerate(self.lp):
+            lag.start(p0 - i * self.tau * v0, v0)
+        for lag in self.la:
+            lag.start(a0)
+
+    def __call__(self, p, a):
+        m1 = self.la[0](a)
+        m2 = self.la[1](m1)
+        m3 = self.la[2](m2)
+        q1 = self.lp[0](p)
+        q2 = self.lp[1](q1)
+        q3 = self.lp[2](q2)
+        return (3.0 * q2 - 2.0 * q3) + (self.tau * self.tau) * (m2 + 2.0 * m3)
+
+
 class Smooth2:
     """Ramp-preserving second-order smoother y = (2L - L^2) x."""
 
@@ -400,7 +459,16 @@ class SensorGuideStream:
                      "joints": _Buffer("joint states", 8)}
         self._yaw_unwrap = Accumulator()       # odometry yaw unwrapped on arrival
         self._yaw_last = None
-        self._wr = np.empty((0,))              # drive torque -(My_rl + My_rr) per wrench sample
+        self._wr = np.empty((0, 4, 6))         # wrench samples not yet processed (sample-major)
+        p = model.params
+        mu, r0 = model.m_u, model.r0
+        Ich = p.chassis_inertia
+        self.m_tot = float(p.total_mass)
+        # rigid-car inertias about the chassis CG (as step1's guidance)
+        self.I_car = np.array([Ich[0] + float(np.sum(mu * (r0[:, 1] ** 2 + r0[:, 2] ** 2))),
+                               Ich[1] + float(np.sum(mu * (r0[:, 0] ** 2 + r0[:, 2] ** 2)))])
+        self.I_s = model.I_s.copy()
+        self.start_window = self.cfg["start_window"] if setup in ("imu", "wheels") else 0.0
         self.n_received = 0
         self.n_emitted = 0
         self.speed = []
@@ -431,7 +499,7 @@ class SensorGuideStream:
         if w.ndim != 3 or w.shape[0] != 4 or w.shape[2] != 6:
             raise ValueError(f"SensorGuideStream.push: 'wrench_window' must have shape (4, m, 6),"
                              f" got {w.shape}")
-        self._wr = np.concatenate((self._wr, -(w[2, :, 4] + w[3, :, 4])))
+        self._wr = np.concatenate((self._wr, w.transpose(1, 0, 2)), axis=0)
         self.n_received += w.shape[1]
         if odom is not None and odom.t.size:
             self._add_odom(odom)
@@ -459,7 +527,10 @@ class SensorGuideStream:
         if lim == -math.inf:
             return self.n_emitted
         k = int(math.floor((lim - self.t0) / self.h + 1e-9)) + 1
-        return max(self.n_emitted, min(n, k))
+        k = min(n, k)
+        if not self._started and (k - 1) * self.h < self.start_window:
+            return self.n_emitted           # the start estimates need the whole start window
+        return max(self.n_emitted, k)
 
     def _advance(self, final):
         k1 = self._ready(final)
@@ -471,9 +542,9 @@ class SensorGuideStream:
                 raise ValueError(f"SensorGuideStream: no {self._buf[s].name} received "
                                  f"(set-up {self.setup!r} needs them)")
         tk = self.t0 + np.arange(k0, k1) * self.h
-        T = self._wr[:k1 - k0]
+        W = self._wr[:k1 - k0]
         self._wr = self._wr[k1 - k0:]
-        ref, spin, speed = self._compute(tk, T)
+        ref, spin, speed = self._compute(tk, W)
         self.n_emitted = k1
         self.speed.extend(speed.tolist())
         if not final:
@@ -482,9 +553,12 @@ class SensorGuideStream:
                 b.drop_before(tn)
         return k0, ref, spin
 
-    def _compute(self, tk, T):
+    def _compute(self, tk, W):
         m = tk.size
         h, cfg, setup = self.h, self.cfg, self.setup
+        T = -(W[:, 2, 4] + W[:, 3, 4])           # drive torque from the rear spindles' My
+        self._ax = None                          # IMU forward acceleration (set below)
+        self._v_est = None                       # speed estimate of this chunk (once)
         J = self._buf["joints"].at(tk)
         ang, rate = J[:, :4], J[:, 4:]
         use_imu = self.with_imu
@@ -520,6 +594,8 @@ class SensorGuideStream:
             xy = self._xy(pcg[:, :2], v_road[:, :2])
             if use_imu:
                 Re_ = rotation_zyx(att)
+                a_r = np.einsum("nij,nj->ni", Re_, fb)
+                self._ax = a_r[:, 0] * np.cos(att[:, 2]) + a_r[:, 1] * np.sin(att[:, 2])
                 zp_o = pcg[:, 2] + np.einsum("nj,j->n", Ro[:, 2, :], self.r_imu)
                 az = np.einsum("nj,nj->n", Re_[:, 2, :], fb) - self.g
                 zp = self._z(zp_o[:, None], az[:, None])[:, 0]
@@ -534,10 +610,19 @@ class SensorGuideStream:
             c = cfg["imu"]
             vw = Re * (0.5 * (rate[:, 0] + rate[:, 1]) + om[:, 1])
             if first:
+                # start window: mean forward acceleration from a quadratic fit of the front
+                # wheels' rolled distance (encoder counts average out), gravity reference of
+                # the start attitude from the mean specific force minus that acceleration
+                nw = min(m, int(round(self.start_window / h)) + 1)
+                tt = (tk[:nw] - tk[0])
+                Sw = Re * 0.5 * (ang[:nw, 0] + ang[:nw, 1])
+                a_mean = 2.0 * np.polyfit(tt, Sw, 2)[0] if nw > 3 else 0.0
+                fm = np.mean(fb[:nw], axis=0)
+                gm = fm - np.array([a_mean, np.mean(vw[:nw] * om[:nw, 2]), 0.0])
+                self._tilt0 = np.array([math.atan2(gm[1], gm[2]),
+                                        math.atan2(-gm[0], math.hypot(gm[1], gm[2]))])
                 self._vlag = Lag.at(c["speed_smoothing"], h)
-                # level start (no attitude reference): the forward acceleration at the first
-                # sample is the forward specific force, so the lag starts on that ramp
-                self._vlag.start(vw[0:1], fb[0:1, 0])
+                self._vlag.start(vw[0:1], np.array([a_mean]))
             vs = self._vlag(vw[:, None])[:, 0]
             vdot = (vw - vs) / self._vlag.tau
             gb = fb - np.column_stack((vdot, vs * om[:, 2], np.zeros(m)))
@@ -546,8 +631,8 @@ class SensorGuideStream:
                                     np.zeros(m)))
             rates = euler_rates(tilt, om)
             if first:
-                self._att = Comp2(c["attitude_cutoff"], h)
-                self._att.start(tilt[0, :2], rates[0, :2])
+                self._att = Comp2Steep(c["attitude_cutoff"], h)
+                self._att.start(self._tilt0, rates[0, :2])
                 self._yaw = Integrator(h)
                 self._yaw.start(np.zeros(1), rates[0, 2:3])
             rp = self._att(tilt[:, :2], rates[:, :2])
@@ -556,16 +641,28 @@ class SensorGuideStream:
             Ra = rotation_zyx(att)
             lever = np.einsum("nj,j->n", Ra[:, 2, :], self.r_imu)
             az = np.einsum("nj,nj->n", Ra[:, 2, :], fb) - self.g
+            a_r = np.einsum("nij,nj->ni", Ra, fb)
+            self._ax = a_r[:, 0] * np.cos(psi) + a_r[:, 1] * np.sin(psi)
             S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + rp[:, 1])
+            # accelerometer bias against Newton on the loads (whole car): low-passed difference
+            an = np.sum(W[:, :, 2], axis=1) / self.m_tot - self.g
             if first:
                 self._init_level(tk[0], vw[0], T[0])
-                self._z = Comp3(c["heave_cutoff"], h, with_position=False)
-                self._z.start(np.array([self._z0 + lever[0]]), np.zeros(1), np.zeros(1))
-            z = self._z(None, az[:, None])[:, 0] - lever
-            xy = self._odometry(S, psi, first)
+                nw = min(m, int(round(self.start_window / h)) + 1)
+                self._blag = Lag.at(c["bias_cutoff"], h)
+                self._blag.start(np.array([np.mean(az[:nw] - an[:nw])]))
+            bias = self._blag((az - an)[:, None])[:, 0]
+            az = az - bias
+            if first:
+                self._vz0 = self._start_velocity(az[:, None])[0]
+                self._z = Comp3Steep(c["heave_cutoff"], h)
+                self._zp = np.array([self._z0 + lever[0]])
+                self._z.start(self._zp, np.array([self._vz0]), np.zeros(1))
+            z = self._z(_rows(self._zp, m), az[:, None])[:, 0] - lever
+            xy = self._odometry_xy(S, psi, vw, W, first)
             ref = np.column_stack((xy, z, att))
             speed = vw
-            rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), 0.0,
+            rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), self._vz0,
                               rates[0, 0], rates[0, 1], rates[0, 2]])
         else:   # wheels
             vw = Re * 0.5 * (rate[:, 0] + rate[:, 1])
@@ -575,34 +672,120 @@ class SensorGuideStream:
                 self._yaw.start(np.zeros(1), yaw_rate[0:1])
                 self._init_level(tk[0], vw[0], T[0])
             psi = self._yaw(yaw_rate[:, None])[:, 0]
-            S = Re * 0.5 * (ang[:, 0] + ang[:, 1])
-            xy = self._odometry(S, psi, first)
-            ref = np.column_stack((xy, np.full(m, self._z0), np.zeros(m), np.zeros(m), psi))
+            # heave, roll, pitch of the rigid car from Newton-Euler on the loads (above the cut-off)
+            Td = self._drive_torque(T, W, first, vw)
+            acc = self._load_accelerations(W, Td[:, 0])
+            if not cfg["wheels"]["load_attitude"]:
+                acc[:, 1:] = 0.0      # roll / pitch held at 0 (module text)
+            else:                     # rigid-car roll / pitch only below load_attitude_cutoff
+                if first:
+                    self._att_lp = Lag.at(cfg["wheels"]["load_attitude_cutoff"], h)
+                    self._att_lp.start(acc[0, 1:])
+                acc[:, 1:] = self._att_lp(acc[:, 1:])
+            if first:
+                v0 = self._start_velocity(acc)
+                self._hrp = Comp3Steep(cfg["wheels"]["load_cutoff"], h)
+                self._hrp_p = np.array([self._z0, 0.0, 0.0])
+                self._hrp.start(self._hrp_p, v0, np.zeros(3))
+                self._v0_hrp = v0
+            hrp = self._hrp(_rows(self._hrp_p, m), acc)
+            S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + hrp[:, 2])
+            xy = self._odometry_xy(S, psi, vw, W, first)
+            ref = np.column_stack((xy, hrp, psi))
             speed = vw
-            rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), 0.0, 0.0, 0.0,
-                              yaw_rate[0]])
+            v0 = self._v0_hrp
+            rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), v0[0], v0[1],
+                              v0[2], yaw_rate[0]])
         # spin reference: encoder + carrier pitch (chassis pitch + wind-up under the drive torque)
         # (the wind-up follows the driver's smooth torque, not the tire's torque fluctuations
         # in My, which spin the wheel: low-passed at drive_torque_cutoff)
-        if first:
-            self._tlag = Lag.at(cfg["drive_torque_cutoff"], h)
-            self._tlag.start(T[0:1])
-        Td = self._tlag(T[:, None])
+        if setup != "wheels":
+            Td = self._drive_torque(T, W, first, speed)
         cp = ref[:, 4:5] - (self.share / self.k_ry)[None, :] * Td
         ry = ang + cp
+        # spindle ry acceleration of the load-driven wheel: (My + share T) / I_s (system A's
+        # wheel equation), the high band of the spin reference above spin_cutoff
+        ry_acc = (W[:, :, 4] + self.share[None, :] * Td) / self.I_s[None, :]
         if first:
             pitch_rate = rate0[4]
-            if cfg["spin_smoothing"] > 0:
-                self._spin = Smooth2(cfg["spin_smoothing"], h)
-                self._spin.start(ry[0], rate[0] + pitch_rate)
+            self._spin = Comp3(cfg["spin_cutoff"], h)
+            self._spin.start(ry[0], rate[0] + pitch_rate, np.zeros(4))
             self.first = {"t": float(tk[0]), "reference": ref[0].copy(), "rate": rate0.copy(),
                           "spin": ry[0].copy(), "spin_rate": (rate[0] + pitch_rate).copy(),
                           "speed": float(speed[0]), "drive_torque": float(T[0])}
             self._started = True
-        spin = self._spin(ry) if cfg["spin_smoothing"] > 0 else ry
+        spin = self._spin(ry, ry_acc)
         if first:
             self.first["spin"] = spin[0].copy()
         return ref, spin, speed
+
+    def _speed(self, speed, W, first):
+        """Forward speed: the speed sensor below speed_cutoff, above it the integrated IMU
+        forward acceleration (without an IMU: Newton on the loads, rigid car, x); once per chunk."""
+        ax = self._ax if self._ax is not None else np.sum(W[:, :, 0], axis=1) / self.m_tot
+        if first:
+            self._v_comp = Comp2(self.cfg["speed_cutoff"], self.h)
+            self._v_comp.start(speed[0:1], ax[0:1])
+        self._v_est = self._v_comp(speed[:, None], ax[:, None])[:, 0]
+        return self._v_est
+
+    def _odometry_xy(self, S, psi, speed, W, first):
+        """x, y of the wheel odometry (below speed_cutoff) with the fast part from the speed
+        estimate :meth:`_speed` along the yaw estimate."""
+        xy_w = self._odometry(S, psi, first)
+        v = self._speed(speed, W, first)
+        vxy = np.column_stack((v * np.cos(psi), v * np.sin(psi)))
+        if first:
+            self._xy = Comp2(self.cfg["speed_cutoff"], self.h)
+            self._xy.start(xy_w[0], vxy[0])
+        return self._xy(xy_w, vxy)
+
+    def _drive_torque(self, T, W, first, speed):
+        """The driver's torque, estimated from T = -(My_rl + My_rr) and the forward speed v:
+        F[T] - kp (v - F[v]), F = ramp-preserving smoother at drive_torque_cutoff followed by a
+        lag at 4x that.  The low band is the measured torque balance of the rear wheels; above
+        it the tire's torque fluctuations in My spin the wheels (they are not the driver's), and
+        the driver's own fast part is its proportional action on the speed fluctuations.
+        Computed once per chunk (first call with the speed)."""
+        # forward speed with its fast part from the IMU's forward acceleration (without an IMU:
+        # Newton on the loads, rigid car): the speed sensors' noise (INS twist, encoder counts)
+        # stays below speed_cutoff
+        if self._v_est is None:
+            speed = self._speed(speed, W, first)
+        else:
+            speed = self._v_est
+        if first:
+            c = self.cfg["drive_torque_cutoff"]
+            self._t_f = [Smooth2(c, self.h), Lag.at(4.0 * c, self.h)]
+            self._t_f[0].start(np.array([T[0], speed[0]]), np.zeros(2))
+            self._t_f[1].start(np.array([T[0], speed[0]]))
+        x = np.column_stack((T, speed))
+        y = self._t_f[1](self._t_f[0](x))
+        Td = y[:, 0:1] - self.model.params.kp * (speed - y[:, 1])[:, None]
+        return Td
+
+    def _load_accelerations(self, W, Td):
+        """Heave, roll and pitch accelerations (m, 3) of the rigid car from the spindle loads:
+        sum Fz / m - g, (sum y Fz - z Fy + Mx) / I_x, (sum z Fx - x Fz - T) / I_y (the drive
+        torque is internal between carrier and wheel; the chassis feels -T)."""
+        # moment arms from the whole car's CG (the chassis CG offset by the carriers' masses)
+        r0 = self.model.r0 - np.sum(self.model.m_u[:, None] * self.model.r0, axis=0) / self.m_tot
+        az = np.sum(W[:, :, 2], axis=1) / self.m_tot - self.g
+        mx = np.sum(r0[None, :, 1] * W[:, :, 2] - r0[None, :, 2] * W[:, :, 1] + W[:, :, 3],
+                    axis=1)
+        my = np.sum(r0[None, :, 2] * W[:, :, 0] - r0[None, :, 0] * W[:, :, 2], axis=1)
+        return np.column_stack((az, mx / self.I_car[0], (my - Td) / self.I_car[1]))
+
+    def _start_velocity(self, acc):
+        """Initial rates (c,) such that the mean rate over the start window is zero (the car
+        stays on the road): -mean of the trapezoidal integral of acc (m, c) over the window."""
+        nw = min(acc.shape[0], int(round(self.start_window / self.h)) + 1)
+        if nw < 2:
+            return np.zeros(acc.shape[1])
+        a = acc[:nw]
+        dv = np.concatenate((np.zeros((1, a.shape[1])),
+                             np.cumsum(0.5 * self.h * (a[1:] + a[:-1]), axis=0)))
+        return -np.mean(dv, axis=0)
 
     def _init_level(self, t0, v0, T0):
         """Start height of the CG for set-ups without a height sensor: that of system A's
