@@ -406,6 +406,34 @@ def _rows(a, m):
     return np.ascontiguousarray(np.broadcast_to(a, (m,) + np.shape(a)))
 
 
+# Row-wise products written out elementwise: BLAS / einsum kernels may sum in a different order
+# for different numbers of rows, which would break streaming == batch bit for bit.
+def _mat_vec(R, v):
+    """R (n, 3, 3) times v (n, 3) or (3,) -> (n, 3)."""
+    v = np.asarray(v, dtype=float)
+    if v.ndim == 1:
+        return R[:, :, 0] * v[0] + R[:, :, 1] * v[1] + R[:, :, 2] * v[2]
+    return R[:, :, 0] * v[:, 0:1] + R[:, :, 1] * v[:, 1:2] + R[:, :, 2] * v[:, 2:3]
+
+
+def _row3(R, i, v):
+    """Row i of R (n, 3, 3) dotted with v (n, 3) or (3,) -> (n,)."""
+    v = np.asarray(v, dtype=float)
+    if v.ndim == 1:
+        return R[:, i, 0] * v[0] + R[:, i, 1] * v[1] + R[:, i, 2] * v[2]
+    return R[:, i, 0] * v[:, 0] + R[:, i, 1] * v[:, 1] + R[:, i, 2] * v[:, 2]
+
+
+def _times_const(x, M):
+    """Rows x (n, 3) mapped by a constant 3x3 M: (M x_k)_k -> (n, 3)."""
+    return x[:, 0:1] * M[:, 0] + x[:, 1:2] * M[:, 1] + x[:, 2:3] * M[:, 2]
+
+
+def _sum4(a):
+    """Sum over the wheel axis of (n, 4), left to right."""
+    return ((a[:, 0] + a[:, 1]) + a[:, 2]) + a[:, 3]
+
+
 # =============================================================================== stream
 class SensorGuideStream:
     """Guidance rows from windows of wrenches and sensor messages (module text).
@@ -526,7 +554,13 @@ class SensorGuideStream:
             lim = min(lim, self._buf[s].last)
         if lim == -math.inf:
             return self.n_emitted
-        k = int(math.floor((lim - self.t0) / self.h + 1e-9)) + 1
+        # rows k with t0 + k h <= lim, with the same arithmetic as the row times (no tolerance:
+        # a row exactly at a sensor stamp must see the same bracket as in one batch)
+        k = max(0, int(math.floor((lim - self.t0) / self.h)) + 1)
+        while k > 0 and self.t0 + (k - 1) * self.h > lim:
+            k -= 1
+        while self.t0 + k * self.h <= lim:
+            k += 1
         k = min(n, k)
         if not self._started and (k - 1) * self.h < self.start_window:
             return self.n_emitted           # the start estimates need the whole start window
@@ -541,7 +575,7 @@ class SensorGuideStream:
             if self._buf[s].t.size == 0:
                 raise ValueError(f"SensorGuideStream: no {self._buf[s].name} received "
                                  f"(set-up {self.setup!r} needs them)")
-        tk = self.t0 + np.arange(k0, k1) * self.h
+        tk = self.t0 + np.arange(k0, k1) * self.h        # (the same formula as in _ready)
         W = self._wr[:k1 - k0]
         self._wr = self._wr[k1 - k0:]
         ref, spin, speed = self._compute(tk, W)
@@ -564,17 +598,17 @@ class SensorGuideStream:
         use_imu = self.with_imu
         if use_imu:
             I = self._buf["imu"].at(tk)
-            om = I[:, :3] @ self.Rm.T            # chassis axes
-            fb = I[:, 3:] @ self.Rm.T
+            om = _times_const(I[:, :3], self.Rm)            # chassis axes
+            fb = _times_const(I[:, 3:], self.Rm)
         Re = self.rolling_radius
         first = not self._started
         if setup == "ins":
             O = self._buf["odom"].at(tk)
             pos, rpy, lin, angv = O[:, 0:3], O[:, 3:6], O[:, 6:9], O[:, 9:12]
             Ro = rotation_zyx(rpy)
-            pcg = pos - Ro @ self.r_odom
+            pcg = pos - _mat_vec(Ro, self.r_odom)
             v_cg_b = lin - np.cross(angv, self.r_odom)
-            v_road = np.einsum("nij,nj->ni", Ro, v_cg_b)
+            v_road = _mat_vec(Ro, v_cg_b)
             w = om if use_imu else angv
             rates = euler_rates(rpy, w)
             if first:
@@ -594,12 +628,12 @@ class SensorGuideStream:
             xy = self._xy(pcg[:, :2], v_road[:, :2])
             if use_imu:
                 Re_ = rotation_zyx(att)
-                a_r = np.einsum("nij,nj->ni", Re_, fb)
+                a_r = _mat_vec(Re_, fb)
                 self._ax = a_r[:, 0] * np.cos(att[:, 2]) + a_r[:, 1] * np.sin(att[:, 2])
-                zp_o = pcg[:, 2] + np.einsum("nj,j->n", Ro[:, 2, :], self.r_imu)
-                az = np.einsum("nj,nj->n", Re_[:, 2, :], fb) - self.g
+                zp_o = pcg[:, 2] + _row3(Ro, 2, self.r_imu)
+                az = _row3(Re_, 2, fb) - self.g
                 zp = self._z(zp_o[:, None], az[:, None])[:, 0]
-                z = zp - np.einsum("nj,j->n", Re_[:, 2, :], self.r_imu)
+                z = zp - _row3(Re_, 2, self.r_imu)
             else:
                 z = self._z(pcg[:, 2:3], v_road[:, 2:3])[:, 0]
             ref = np.column_stack((xy, z, att))
@@ -639,13 +673,13 @@ class SensorGuideStream:
             psi = self._yaw(rates[:, 2:3])[:, 0]
             att = np.column_stack((rp, psi))
             Ra = rotation_zyx(att)
-            lever = np.einsum("nj,j->n", Ra[:, 2, :], self.r_imu)
-            az = np.einsum("nj,nj->n", Ra[:, 2, :], fb) - self.g
-            a_r = np.einsum("nij,nj->ni", Ra, fb)
+            lever = _row3(Ra, 2, self.r_imu)
+            az = _row3(Ra, 2, fb) - self.g
+            a_r = _mat_vec(Ra, fb)
             self._ax = a_r[:, 0] * np.cos(psi) + a_r[:, 1] * np.sin(psi)
             S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + rp[:, 1])
             # accelerometer bias against Newton on the loads (whole car): low-passed difference
-            an = np.sum(W[:, :, 2], axis=1) / self.m_tot - self.g
+            an = _sum4(W[:, :, 2]) / self.m_tot - self.g
             if first:
                 self._init_level(tk[0], vw[0], T[0])
                 nw = min(m, int(round(self.start_window / h)) + 1)
@@ -722,7 +756,9 @@ class SensorGuideStream:
     def _speed(self, speed, W, first):
         """Forward speed: the speed sensor below speed_cutoff, above it the integrated IMU
         forward acceleration (without an IMU: Newton on the loads, rigid car, x); once per chunk."""
-        ax = self._ax if self._ax is not None else np.sum(W[:, :, 0], axis=1) / self.m_tot
+        if self._v_est is not None:
+            return self._v_est
+        ax = self._ax if self._ax is not None else _sum4(W[:, :, 0]) / self.m_tot
         if first:
             self._v_comp = Comp2(self.cfg["speed_cutoff"], self.h)
             self._v_comp.start(speed[0:1], ax[0:1])
@@ -770,10 +806,9 @@ class SensorGuideStream:
         torque is internal between carrier and wheel; the chassis feels -T)."""
         # moment arms from the whole car's CG (the chassis CG offset by the carriers' masses)
         r0 = self.model.r0 - np.sum(self.model.m_u[:, None] * self.model.r0, axis=0) / self.m_tot
-        az = np.sum(W[:, :, 2], axis=1) / self.m_tot - self.g
-        mx = np.sum(r0[None, :, 1] * W[:, :, 2] - r0[None, :, 2] * W[:, :, 1] + W[:, :, 3],
-                    axis=1)
-        my = np.sum(r0[None, :, 2] * W[:, :, 0] - r0[None, :, 0] * W[:, :, 2], axis=1)
+        az = _sum4(W[:, :, 2]) / self.m_tot - self.g
+        mx = _sum4(r0[None, :, 1] * W[:, :, 2] - r0[None, :, 2] * W[:, :, 1] + W[:, :, 3])
+        my = _sum4(r0[None, :, 2] * W[:, :, 0] - r0[None, :, 0] * W[:, :, 2])
         return np.column_stack((az, mx / self.I_car[0], (my - Td) / self.I_car[1]))
 
     def _start_velocity(self, acc):
