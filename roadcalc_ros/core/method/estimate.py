@@ -99,7 +99,8 @@ ESTIMATOR_DEFAULTS = {
     "ins": {"attitude_cutoff": 0.5, "horizontal_cutoff": 0.5, "heave_cutoff": 0.2},
     "imu": {"attitude_cutoff": 0.02, "heave_cutoff": 0.1, "speed_smoothing": 1.0,
             "bias_cutoff": 0.01},
-    "wheels": {"load_cutoff": 0.1, "load_attitude": 1.0, "load_attitude_cutoff": 3.0},
+    "wheels": {"load_cutoff": 0.1, "load_attitude": 1.0, "load_attitude_cutoff": 3.0,
+               "yaw_cutoff": 0.5},
     "spin_cutoff": 2.0,            # Hz, spin: encoder below, load-driven wheel above
     "speed_cutoff": 0.1,           # Hz, forward speed: sensors below, loads (Newton) above
     "start_window": 1.0,           # s, imu/wheels: initial heave (roll, pitch) rates from it
@@ -701,11 +702,15 @@ class SensorGuideStream:
         else:   # wheels
             vw = Re * 0.5 * (rate[:, 0] + rate[:, 1])
             yaw_rate = Re * (rate[:, 1] - rate[:, 0]) / self.track
+            # yaw from the front wheels' rolled-distance difference (angles, not the noisy
+            # differenced rates), smoothed (ramp-preserving) at yaw_cutoff
+            yaw_raw = Re * (ang[:, 1] - ang[:, 0]) / self.track
             if first:
-                self._yaw = Integrator(h)
-                self._yaw.start(np.zeros(1), yaw_rate[0:1])
+                self._yaw0 = yaw_raw[0]
+                self._yaw = Smooth2(cfg["wheels"]["yaw_cutoff"], h)
+                self._yaw.start(np.zeros(1), np.zeros(1))
                 self._init_level(tk[0], vw[0], T[0])
-            psi = self._yaw(yaw_rate[:, None])[:, 0]
+            psi = self._yaw((yaw_raw - self._yaw0)[:, None])[:, 0]
             # heave, roll, pitch of the rigid car from Newton-Euler on the loads (above the cut-off)
             Td = self._drive_torque(T, W, first, vw)
             acc = self._load_accelerations(W, Td[:, 0])
@@ -729,7 +734,7 @@ class SensorGuideStream:
             speed = vw
             v0 = self._v0_hrp
             rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), v0[0], v0[1],
-                              v0[2], yaw_rate[0]])
+                              v0[2], 0.0])
         # spin reference: encoder + carrier pitch (chassis pitch + wind-up under the drive torque)
         # (the wind-up follows the driver's smooth torque, not the tire's torque fluctuations
         # in My, which spin the wheel: low-passed at drive_torque_cutoff)
