@@ -90,7 +90,8 @@ from roadcalc_ros.core.vehicle import VehicleModel, euler_rates, rotation_zyx
 
 __all__ = ["ESTIMATOR_DEFAULTS", "SETUPS", "Lag", "Integrator", "Comp2", "Comp3", "Smooth2",
            "SensorGuideStream", "guidance_from_sensors", "fit_target_speed",
-           "default_rolling_radius", "estimator_config", "initial_state_from_guidance"]
+           "default_rolling_radius", "estimator_config", "initial_state_from_guidance",
+           "step1_reference"]
 
 SETUPS = ("ins", "imu", "wheels")
 
@@ -1001,7 +1002,11 @@ def guidance_from_sensors(records: SensorRecords, t, wrench, model, setup: str =
         summary["accel_bias_z_vs_loads"] = _accel_bias_vs_loads(records.imu, t, w, model, ref,
                                                                 s.Rm)
     info = {"setup": setup, "target_speed": vt, "model": m2, "x0": x0, "reference": ref,
-            "spin_reference": spin, "speed": speed, "summary": summary}
+            "spin_reference": spin, "speed": speed, "summary": summary,
+            "drive_torque0": float(-(w[2, 0, 4] + w[3, 0, 4])),
+            "guide_kwargs": {"horizontal_bandwidth": guide.horizontal_bandwidth,
+                             "vertical_bandwidth": guide.vertical_bandwidth,
+                             "spin_bandwidth": guide.spin_bandwidth}}
     return guide, info
 
 
@@ -1015,3 +1020,40 @@ def _accel_bias_vs_loads(imu: ImuRecord, t, w, model, ref, Rm) -> float:
     R = rotation_zyx(att)
     az = np.einsum("nj,nj->n", R[:, 2, :], fb) - model.g
     return float(np.mean(az) - np.mean(an))
+
+
+def step1_reference(info: dict, t, truth_spindle_pos=None):
+    """The guidance as a :class:`roadcalc_ros.core.twostep.Step1Reference`, so that
+    ``two_step(cfg, t, wrench, reference=...)`` (and everything built on it: ``roadcalc
+    invert``, the study) runs step 1 guided by the sensors, with ``cfg.guide =
+    info["guide_kwargs"]`` for the set-up's bandwidths.
+
+    Only what step 1 reads is meaningful: the chassis pose (the reference), the chassis
+    velocity and spindle motion of the first sample (rebuilt from ``info["x0"]`` so that
+    ``state_from_truth`` returns that start state, up to the carriers' wind-up), the spindle
+    ``ry`` columns (the spin reference), the drive torque (start of the driver integrator) and
+    the fitted target speed.  ``truth_spindle_pos`` (4, n, 6), when given, fills the other
+    spindle columns after the first sample (e.g. for a study that aligns variants on the
+    reference's true wheel positions; it is not read by step 1).
+    """
+    from roadcalc_ros.core.twostep import Step1Reference
+    t = np.asarray(t, dtype=float)
+    n = t.size
+    model = info["model"]
+    x0 = info["x0"]
+    ref = info["reference"]
+    p0, v0, _ = model.spindle_state(x0)
+    sp = np.repeat(p0[:, None, :], n, axis=1) if truth_spindle_pos is None else \
+        np.array(truth_spindle_pos, dtype=float, copy=True)
+    sv = np.repeat(v0[:, None, :], n, axis=1)
+    sp[:, 0] = p0
+    sp[:, :, 4] = info["spin_reference"].T
+    sv[:, 0] = v0
+    vel = np.empty((n, 6))
+    vel[:] = np.gradient(ref, t, axis=0)
+    vel[0, :3] = x0[30:33]
+    from roadcalc_ros.core.vehicle import euler_rates as _er
+    vel[0, 3:] = _er(x0[15:18], x0[45:48])
+    T = np.full(n, float(info["drive_torque0"]))
+    return Step1Reference(t=t, chassis_pose=ref, chassis_velocity=vel, spindle_pos=sp,
+                          spindle_vel=sv, drive_torque=T, target_speed=info["target_speed"])
