@@ -17,52 +17,69 @@ reference held constant, i.e. a weak drift controller only).
 
 Filters.  All filters are chains of first-order lags L = 1/(1 + tau s) discretised by the
 trapezoidal rule (Tustin; no half-sample lag, unlike backward Euler), tau = 1/(2 pi f_c); never
-expanded polynomials (their coefficients lose all digits for f_c << sample rate: 0.05 Hz at
-1 kHz).  With tau s L = 1 - L:
+expanded polynomials (their coefficients lose all digits for f_c << sample rate: 0.01 Hz at
+1 kHz).  With tau s L = 1 - L (exact also for the trapezoidal derivative), F_L + F_H = 1
+exactly:
 
-* second order, position p + rate v:  y = (2L - L^2) p + tau (L - L^2) v
-  (F_L = (1 + 2 tau s)/(1 + tau s)^2, F_H = (tau s)^2/(1 + tau s)^2; ramps pass exactly);
-* third order, position p + acceleration a:  y = (3L - 3L^2 + L^3) p + tau^2 (L^2 - L^3) a
-  (F_H = (tau s)^3/(1 + tau s)^3: a constant accelerometer bias has no steady effect; it is the
-  accelerometer-bias estimate built into the filter - the bias against Newton on the loads,
-  mean(a_imu) - mean(sum Fz / m - g), is reported in ``info["summary"]`` as a check);
-* ramp-preserving smoother (spin angles):  y = (2L - L^2) x.
-Each chain starts on the first sample in the steady state of a ramp with the measured rate
-(a Tustin lag of a ramp lags by exactly tau * slope), so the output starts at the measurement
-with no transient.
+* :class:`Comp2`, position p + rate v:  y = (2L - L^2) p + tau (L - L^2) v;
+* :class:`Comp2Steep`:  y = L^2 p + tau (L + L^2) v  (F_L falls as 1/f^2 instead of 1/f: for a
+  noisy low-band signal such as the accelerometers' gravity reference; a rate bias b leaves
+  2 tau b);
+* :class:`Comp3`, position p + acceleration a:  y = (3L - 3L^2 + L^3) p + tau^2 (L^2 - L^3) a
+  (a constant acceleration bias has no steady effect);
+* :class:`Comp3Steep`:  y = (3L^2 - 2L^3) p + tau^2 (L^2 + 2L^3) a  (1/f^2 tail of F_L; a bias
+  b leaves 3 tau^2 b, hence the accelerometer-bias estimate below);
+* :class:`Smooth2`, ramp-preserving smoother:  y = (2L - L^2) x.
+Each chain starts on the first sample in the steady state of a ramp with the measured (or
+start-window) rate - a Tustin lag of a ramp lags by exactly tau * slope - so the output starts
+at the measurement without a transient.
 
 What is estimated from which signal, per set-up (chassis CG, road frame; cut-offs in
 :data:`ESTIMATOR_DEFAULTS`):
 
-=================  ===========================================  =====================================
-channel            ins (odometry + IMU)                         imu (IMU only)            / wheels
-=================  ===========================================  =====================================
-roll, pitch        odometry attitude < 0.5 Hz, gyro             accelerometer gravity reference (specific
-                   (Cardan rates) above                          force minus [v', v psi', 0], v from the
-                                                                 front encoders) < 0.02 Hz, gyro above
-                                                                 / held at 0 (no estimate without IMU)
-yaw                odometry < 0.5 Hz, gyro above                integrated gyro / integrated left-right
-                                                                 front wheel speed difference
-x, y               odometry position < 0.5 Hz, odometry         wheel odometry: front (non-driven)
-                   velocity above                                wheels' angle + carrier pitch times the
-                                                                 rolling radius, along the yaw estimate
-heave z            odometry height < 0.2 Hz, IMU vertical       held at its start value below 0.05 Hz,
-                   acceleration above (third order, at the      IMU vertical acceleration above
-                   IMU point, lever arm with the estimated      / held at its start value (the
-                   attitude)                                     load-driven model alone)
-spin (spindle ry)  encoder angle + carrier pitch (estimated chassis pitch + bushing wind-up under the
-                   drive torque -(My_rl + My_rr)), ramp-preserving smoother at 10 Hz (encoder counts)
-=================  ===========================================  =====================================
+* **ins** (odometry + IMU): roll, pitch, yaw = odometry attitude below 0.5 Hz, gyro (Cardan
+  rates) above (:class:`Comp2`); x, y = odometry position below 0.5 Hz, odometry velocity
+  above; heave = odometry height below 0.2 Hz, the IMU's vertical acceleration above
+  (:class:`Comp3`, at the IMU point, lever arm with the estimated attitude).  Without an IMU
+  the odometry twist replaces the gyro and the heave uses the odometry's vertical velocity.
+* **imu** (IMU only): roll, pitch = accelerometer gravity reference (specific force minus the
+  forward acceleration from the front wheels' speed and the centripetal v psi') below 0.02 Hz,
+  gyro above (:class:`Comp2Steep`), started from the start window's mean specific force and
+  mean forward acceleration (quadratic fit of the rolled distance); yaw = integrated gyro;
+  heave = the start height below 0.1 Hz (no height sensor: a weak drift controller only), the
+  IMU's vertical acceleration above (:class:`Comp3Steep`), its bias estimated against Newton
+  on the loads (low-passed at 0.01 Hz difference of the IMU's and the whole car's vertical
+  acceleration, sum Fz / m - g), its start velocity such that the mean vertical velocity over
+  the start window (1 s) is zero (the car stays on the road).
+* **wheels** (encoders only): heave, roll, pitch = start values below 0.1 Hz, the rigid car's
+  Newton-Euler on the spindle loads above (sum Fz / m - g, moments about the car's CG over the
+  rigid-car inertias; roll/pitch low-passed at 3 Hz, where the rigid-car picture holds); yaw =
+  front wheels' rolled-distance difference over the track, smoothed at 0.5 Hz.
+* **x, y of imu and wheels**: wheel odometry (front, non-driven wheels' encoder angle + the
+  carrier pitch, times the rolling radius, along the yaw) below 0.1 Hz, the forward speed
+  estimate above.
+* **forward speed** (drive torque, target-speed fit): the speed sensor (odometry twist or front
+  encoders) below 0.1 Hz, the integrated forward acceleration above (IMU, else the loads).
+* **spin** (spindle ry of each wheel): encoder angle + carrier pitch (estimated chassis pitch +
+  bushing wind-up under the driver's torque) below 2 Hz (:class:`Comp3`), above it the
+  load-driven wheel, ry'' = (My + share T) / I_s (system A's wheel equation): the encoder's
+  counts stay out of the band where the spin guidance's derivative action would feed them in.
+  The driver's torque T is F[-(My_rl + My_rr)] - kp (v - F[v]) (F: ramp-preserving smoother at
+  0.5 Hz and a lag at 2 Hz): the measured torque balance of the rear wheels in the low band, the
+  PI's proportional action on the speed fluctuations above (the tire's own torque fluctuations
+  in My spin the wheels, they are not the driver's).
 
 Assumed: a straight-ish drive on a road without a lasting grade (imu/wheels: no absolute
-height or attitude reference exists); free-rolling front wheels (traction slip of the rear,
-driven wheels would enter the wheel odometry); the rolling radius (default: the shipped
-detailed tire's effective rolling radius at the static front load, MF 6.1); sensors on the
-wrenches' clock (checked by the io layer).  Above the cut-offs the spindle motion is not
-distorted because there the reference is the inertial sensors' (= the true) motion, so the
-guidance wrench stays ~0, and where no sensor exists (wheels: heave, roll, pitch) the guidance
-acts only through G(s) on the car's own load-driven motion, which is why that set-up loses the
-low band (0.5-2 Hz) of the heave and pitch.
+height or attitude reference exists; the start window is assumed to average the road's heave
+motion out); free-rolling front wheels (traction slip of the rear, driven wheels would enter
+the wheel odometry); the rolling radius (default: the shipped detailed tire's effective
+rolling radius at the static front load, MF 6.1); sensors on the wrenches' clock (checked by
+the io layer).  Above the cut-offs the spindle motion is not distorted because there the
+reference is the inertial sensors' (ins, imu), or the load-driven rigid car's (wheels), motion,
+which is the car's true motion, so the guidance wrench stays ~0 in the band; what the set-ups
+lose is the band where that does not hold: imu and wheels the low band of the heave (no height
+sensor, u_z correlation with the raw road drops; in the 0.5-50 Hz band it stays), wheels also
+the rigid-car error of roll/pitch (carriers' relative motion) and the yaw/pitch fast parts.
 
 Target speed of the driver (part of system A; Theorem 2 needs the same value in system AB):
 fitted by least squares to the PI law T = kp (v_t - v) + ki (z_i0 + int (v_t - v)) with the
@@ -88,7 +105,8 @@ from roadcalc_ros.core.models.sensors import (ImuRecord, JointRecord, OdomRecord
 from roadcalc_ros.core.step1 import Guide
 from roadcalc_ros.core.vehicle import VehicleModel, euler_rates, rotation_zyx
 
-__all__ = ["ESTIMATOR_DEFAULTS", "SETUPS", "Lag", "Integrator", "Comp2", "Comp3", "Smooth2",
+__all__ = ["ESTIMATOR_DEFAULTS", "SETUPS", "Lag", "Integrator", "Accumulator", "Comp2",
+           "Comp2Steep", "Comp3", "Comp3Steep", "Smooth2",
            "SensorGuideStream", "guidance_from_sensors", "fit_target_speed",
            "default_rolling_radius", "estimator_config", "initial_state_from_guidance",
            "step1_reference"]

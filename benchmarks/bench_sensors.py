@@ -1,0 +1,202 @@
+"""Issue 9, point 4: step 1 guided by the recorded sensors instead of the ground truth.
+
+For each set-up (truth, INS, IMU, wheels only) on the shipped reference drive: the sensors are
+generated in memory from the drive's truth (core.models.sensors.simulate_sensors, shipped error
+model config/sensors.yaml, seed 0; the bags are not rewritten), then only the loads and the
+sensors are used (core.method.estimate.guidance_from_sensors).  Printed, one row per set-up:
+
+* spindle-motion error against the truth in the load band: z position 0.5-50 Hz (relative RMS of
+  the band-passed error), x acceleration and ry (pitch + spin) acceleration 2-50 Hz, after 1.5 s;
+* u_z correlation with the true road under the wheel: raw (mean removed) and band 0.5-50 Hz;
+* Theorem 2: system AB of the reference with the same guidance, relative RMS error of Fz, Fx
+  (worst wheel);
+* the invariance study (core.study.run_study, the paper's diagonal surrogate): Fz RMS error of
+  var1-3 with the reference's virtual road, mean / max over the 12 wheel-variant pairs, its
+  worst ratio to the truth-guided study, and how many pairs beat the baseline (the reference's
+  loads reused; its mean Fz error is printed too);
+* step-1 cost: estimator + guided step 1 CPU time (process time: the machine is shared), and
+  its ratio to truth-guided step 1.
+
+    .venv/bin/python benchmarks/bench_sensors.py [--duration 10] [--setups truth,ins,imu,wheels]
+                                                 [--json out/bench_sensors.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from roadcalc_ros.core.coupled import simulate_coupled, surrogate_start  # noqa: E402
+from roadcalc_ros.core.method import estimate as E  # noqa: E402
+from roadcalc_ros.core.metrics import band_error, band_filter, correlation, rms_error  # noqa
+from roadcalc_ros.core.models import sensors as S  # noqa: E402
+from roadcalc_ros.core.step1 import Guide, Step1Stream, state_from_truth  # noqa: E402
+from roadcalc_ros.core.study import StudyDrive, run_study  # noqa: E402
+from roadcalc_ros.core.twostep import TwoStepConfig, two_step, WHEELS  # noqa: E402
+from roadcalc_ros.core.vehicle import VehicleModel  # noqa: E402
+from roadcalc_ros.io.bags import read_drive  # noqa: E402
+from roadcalc_ros.io.config import load_surrogate, load_vehicle  # noqa: E402
+from roadcalc_ros.io.truth import read_truth  # noqa: E402
+
+BAGS = {"ref": "ref_isoC_50kmh_10s", "var1": "var1_isoC_50kmh_10s",
+        "var2": "var2_isoC_50kmh_10s", "var3": "var3_isoC_50kmh_10s"}
+
+
+def load(n):
+    drives, truths = {}, {}
+    for name, bag in BAGS.items():
+        path = REPO / "bags" / bag
+        d = read_drive(path)
+        t, tr = read_truth(path, parts=["chassis", "state", "drive_torque", "road"])
+        truths[name] = (t[:n], tr)
+        drives[name] = StudyDrive(
+            name=name, t=t[:n], wrench=d.wrench_array()[:, :n],
+            chassis_pose=tr.chassis_pose[:n], chassis_velocity=tr.chassis_velocity[:n],
+            spindle_pos=tr.spindle_pos[:, :n], spindle_vel=tr.spindle_vel[:, :n],
+            drive_torque=np.sum(tr.drive_torque[:, :n], axis=0),
+            road_height=tr.road_height[:, :n], target_speed=50.0 / 3.6)
+    return drives, truths
+
+
+def run_step1(model, h, x0, guide, w):
+    s = Step1Stream(model, h, x0, guide=guide, t0=0.0)
+    parts = [s.push(w), s.finish()]
+    return [np.concatenate([p[i] for p in parts], axis=1) for i in (1, 2, 3)]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--duration", type=float, default=10.0, help="seconds of the drives")
+    ap.add_argument("--setups", default="truth,ins,imu,wheels")
+    ap.add_argument("--no-study", action="store_true", help="skip the invariance study")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", help="write the figures as JSON")
+    a = ap.parse_args(argv)
+    setups = a.setups.split(",")
+    n = int(round(a.duration * 1000)) + 1
+    drives, truths = load(n)
+    ref = drives["ref"]
+    t, w, h = ref.t, ref.wrench, ref.sample_period
+    tr = truths["ref"][1]
+    vehicles = {k: load_vehicle(k) for k in BAGS}
+    veh = vehicles["ref"]
+    sur = dict(load_surrogate())
+    sur.pop("_source", None)
+    rec = S.simulate_sensors(t, tr.chassis_pose[:n], tr.chassis_velocity[:n],
+                             tr.chassis_acceleration[:n], tr.spindle_pos[:, :n],
+                             tr.spindle_vel[:, :n], tr.drive_torque[:, :n], vehicle=veh,
+                             seed=a.seed)
+    sp_true, sa_true = tr.spindle_pos[:, :n], tr.spindle_acc[:, :n]
+    road = tr.road_height[:, :n]
+    k15, k05 = int(round(1.5 / h)), int(round(0.5 / h))
+    rows = {}
+    study_truth = None
+    for setup in setups:
+        row = {}
+        wall0 = time.perf_counter()
+        if setup == "truth":
+            model = VehicleModel(veh, target_speed=50.0 / 3.6)
+            x0 = state_from_truth(model, ref.chassis_pose[0], ref.chassis_velocity[0],
+                                  ref.spindle_pos[:, 0], ref.spindle_vel[:, 0],
+                                  ref.drive_torque[0])
+            guide = Guide(reference=ref.chassis_pose, spin_reference=ref.spindle_pos[:, :, 4].T)
+            study_ref, gkw = ref, {}
+            t_est = 0.0
+        else:
+            t_e = time.process_time()
+            guide, info = E.guidance_from_sensors(rec, t, w, veh, setup)
+            t_est = time.process_time() - t_e
+            model, x0, gkw = info["model"], info["x0"], info["guide_kwargs"]
+            r1 = E.step1_reference(info, t, truth_spindle_pos=ref.spindle_pos)
+            study_ref = StudyDrive(name="ref", t=t, wrench=w, chassis_pose=r1.chassis_pose,
+                                   chassis_velocity=r1.chassis_velocity,
+                                   spindle_pos=r1.spindle_pos, spindle_vel=r1.spindle_vel,
+                                   drive_torque=r1.drive_torque, road_height=ref.road_height,
+                                   target_speed=r1.target_speed)
+            row["target_speed_kmh"] = info["target_speed"] * 3.6
+        t_s = time.process_time()
+        pos, vel, acc = run_step1(model, h, x0, guide, w)
+        t_step1 = time.process_time() - t_s
+        row["step1_s"], row["estimator_s"] = t_step1, t_est
+        row["z_band"] = float(band_error(sp_true[:, k15:, 2], pos[:, k15:, 2], h).mean())
+        row["xacc_band"] = float(band_error(sa_true[:, k15:, 0], acc[:, k15:, 0], h,
+                                            (2.0, 50.0)).mean())
+        row["ryacc_band"] = float(band_error(sa_true[:, k15:, 4], acc[:, k15:, 4], h,
+                                             (2.0, 50.0)).mean())
+        # step 2 and Theorem 2 through system AB with the same guidance
+        cfg = TwoStepConfig(vehicle=veh, surrogate=sur, target_speed=model.target_speed)
+        r2 = two_step(cfg, t, w, states=(pos, vel, acc))
+        uz = r2.u[:, k05:, 2]
+        rz = road[:, k05:]
+        row["uz_corr_raw"] = float(np.mean([correlation(rz[j] - rz[j].mean(),
+                                                        uz[j] - uz[j].mean())
+                                            for j in range(4)]))
+        row["uz_corr_band"] = float(np.mean([correlation(band_filter(rz[j], h),
+                                                         band_filter(uz[j], h))
+                                             for j in range(4)]))
+        qb0, vb0 = surrogate_start(cfg.surrogate_params, pos[:, 0], vel[:, 0], acc[:, 0],
+                                   wrench0=w[:, 0])
+        ab = simulate_coupled(model, cfg.surrogate_params, t, r2.u, x0, qb0, vb0, guide=guide)
+        row["thm2_Fz"] = max(rms_error(w[j, :, 2], ab.wrench[j, :, 2]) for j in range(4))
+        row["thm2_Fx"] = max(rms_error(w[j, :, 0], ab.wrench[j, :, 0]) for j in range(4))
+        if not a.no_study:
+            ds = dict(drives)
+            ds["ref"] = study_ref
+            st = run_study(ds, vehicles, {"diagonal": sur}, guide=gkw)
+            m = st.metrics["diagonal"]
+            vr = np.array([[m[v]["virtual_road"][wh]["Fz"]["rms_error"] for wh in WHEELS]
+                           for v in ("var1", "var2", "var3")])
+            bl = np.array([[m[v]["baseline"][wh]["Fz"]["rms_error"] for wh in WHEELS]
+                           for v in ("var1", "var2", "var3")])
+            row["var_Fz_mean"], row["var_Fz_max"] = float(vr.mean()), float(vr.max())
+            row["pairs_won"] = int(np.sum(vr < bl))
+            row["baseline_Fz_mean"] = float(bl.mean())
+            if setup == "truth":
+                study_truth = vr
+            if study_truth is not None:
+                row["worst_ratio_to_truth"] = float(np.max(vr / study_truth))
+            row["_var_Fz"] = vr.tolist()
+        row["wall_s"] = time.perf_counter() - wall0
+        rows[setup] = row
+        print(f"[{setup}] done in {row['wall_s']:.1f} s", file=sys.stderr, flush=True)
+    tr1 = rows.get("truth", {}).get("step1_s")
+    print(f"\nreference drive, {a.duration:g} s; sensors from its truth (seed {a.seed}, "
+          f"config/sensors.yaml); band errors after 1.5 s; diagonal surrogate\n")
+    print("| set-up | z 0.5-50 Hz | x acc 2-50 Hz | ry acc 2-50 Hz | u_z r raw / band | "
+          "Thm 2 Fz / Fx | var1-3 Fz mean / max | worst ratio to truth | pairs won | "
+          "step 1 + estimator CPU [s] (x truth) | target speed |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for s, r in rows.items():
+        cost = r["step1_s"] + r["estimator_s"]
+        ratio = f" ({cost / tr1:.2f}x)" if tr1 else ""
+        study = (f"{100 * r['var_Fz_mean']:.2f} / {100 * r['var_Fz_max']:.2f} %"
+                 if "var_Fz_mean" in r else "-")
+        worst = f"{r['worst_ratio_to_truth']:.2f}" if "worst_ratio_to_truth" in r and \
+            s != "truth" else "-"
+        won = f"{r['pairs_won']}/12" if "pairs_won" in r else "-"
+        vt = f"{r['target_speed_kmh']:.3f} km/h" if "target_speed_kmh" in r else "50 (truth)"
+        print(f"| {s} | {100 * r['z_band']:.2f} % | {100 * r['xacc_band']:.2f} % | "
+              f"{100 * r['ryacc_band']:.2f} % | {r['uz_corr_raw']:.3f} / "
+              f"{r['uz_corr_band']:.3f} | {r['thm2_Fz']:.1e} / {r['thm2_Fx']:.1e} | {study} | "
+              f"{worst} | {won} | {cost:.2f}{ratio} | {vt} |")
+    if rows and "baseline_Fz_mean" in next(iter(rows.values())):
+        print(f"\nbaseline (reference loads reused): mean Fz error "
+              f"{100 * next(iter(rows.values()))['baseline_Fz_mean']:.2f} %")
+    if a.json:
+        pathlib.Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+        pathlib.Path(a.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
