@@ -273,3 +273,39 @@ def test_truth_stripped_drive_inverts_and_theorem2_holds(drive, setup):
                   for j in range(4)])
     assert e[:, :3].max() <= 1e-3, (setup, e)
     assert e[:, 3:].max() <= 1e-2, (setup, e)
+
+
+def test_live_step1_with_guidance_table_equals_offline(drive):
+    """Guidance rows streamed into a GuidanceTable (Guide callables) give the same step 1 as
+    the offline arrays, bit for bit (a live vehicle node's path)."""
+    from roadcalc_ros.core.step1 import Guide, Step1Stream
+    t, w, c, veh = drive
+    n = 1300
+    t, w = t[:n], w[:, :n]
+    rec = _sensors(drive)
+    guide, info = E.guidance_from_sensors(rec, t, w, veh, "ins")
+    model, x0 = info["model"], info["x0"]
+    s_off = Step1Stream(model, H, x0, guide=guide, t0=float(t[0]))
+    off = [s_off.push(w), s_off.finish()]
+    pos_off = np.concatenate([p[1] for p in off], axis=1)
+    acc_off = np.concatenate([p[3] for p in off], axis=1)
+    table = E.GuidanceTable(float(t[0]), H)
+    g2 = Guide(horizontal_bandwidth=guide.horizontal_bandwidth,
+               vertical_bandwidth=guide.vertical_bandwidth, spin_bandwidth=guide.spin_bandwidth,
+               reference=table.pose, spin_reference=table.spin)
+    s_live = Step1Stream(model, H, x0, guide=g2, t0=float(t[0]))
+    out, fed = [], 0
+    for k0 in range(0, n, 37):
+        table.extend(info["reference"][k0:k0 + 37], info["spin_reference"][k0:k0 + 37])
+        k1 = table.n_rows                     # wrench samples with guidance rows
+        out.append(s_live.push(w[:, fed:k1]))
+        fed = k1
+        table.release(s_live.n_emitted)
+    table.close()
+    out.append(s_live.finish())
+    pos = np.concatenate([p[1] for p in out], axis=1)
+    acc = np.concatenate([p[3] for p in out], axis=1)
+    np.testing.assert_array_equal(pos, pos_off)
+    np.testing.assert_array_equal(acc, acc_off)
+    with pytest.raises(ValueError, match="guidance row"):
+        E.GuidanceTable(0.0, H).pose(0.0)

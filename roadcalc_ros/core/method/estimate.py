@@ -109,7 +109,7 @@ __all__ = ["ESTIMATOR_DEFAULTS", "SETUPS", "Lag", "Integrator", "Accumulator", "
            "Comp2Steep", "Comp3", "Comp3Steep", "Smooth2",
            "SensorGuideStream", "guidance_from_sensors", "fit_target_speed",
            "default_rolling_radius", "estimator_config", "initial_state_from_guidance",
-           "step1_reference"]
+           "step1_reference", "GuidanceTable"]
 
 SETUPS = ("ins", "imu", "wheels")
 
@@ -1075,3 +1075,76 @@ def step1_reference(info: dict, t, truth_spindle_pos=None):
     T = np.full(n, float(info["drive_torque0"]))
     return Step1Reference(t=t, chassis_pose=ref, chassis_velocity=vel, spindle_pos=sp,
                           spindle_vel=sv, drive_torque=T, target_speed=info["target_speed"])
+
+
+class GuidanceTable:
+    """Guidance rows arriving window by window as the callables ``core.step1.Guide`` accepts
+    (``reference=table.pose``, ``spin_reference=table.spin``), with exactly the arithmetic of
+    Guide's array path (values and central-difference rates at the half steps), so that a live
+    step 1 fed this way equals the offline one bit for bit.
+
+    Feed order: step 1's RK4 step k -> k + 1 needs the rows up to k + 2; push to
+    ``Step1Stream`` only wrench samples whose guidance rows are in the table (``n_rows``), and
+    :meth:`close` the table before ``Step1Stream.finish`` (the last row's rate is one-sided).
+    """
+
+    def __init__(self, t0: float, h: float):
+        self.t0, self.h = float(t0), float(h)
+        self._pose = np.empty((0, 6))
+        self._spin = np.empty((0, 4))
+        self._off = 0
+        self.closed = False
+
+    @property
+    def n_rows(self) -> int:
+        return self._off + self._pose.shape[0]
+
+    def extend(self, reference, spin_reference):
+        r, q = np.asarray(reference, dtype=float), np.asarray(spin_reference, dtype=float)
+        if r.ndim != 2 or r.shape[1] != 6 or q.shape != (r.shape[0], 4):
+            raise ValueError(f"GuidanceTable.extend: shapes (k, 6) and (k, 4) expected, got "
+                             f"{r.shape} and {q.shape}")
+        if self.closed:
+            raise ValueError("GuidanceTable.extend: table already closed")
+        self._pose = np.concatenate((self._pose, r))
+        self._spin = np.concatenate((self._spin, q))
+
+    def close(self):
+        """No more rows: the last row's rate becomes the one-sided difference."""
+        self.closed = True
+
+    def release(self, before: int):
+        """Forget rows before index ``before - 1`` (step 1 has passed them)."""
+        drop = max(0, before - 1 - self._off)
+        if drop:
+            self._pose = self._pose[drop:]
+            self._spin = self._spin[drop:]
+            self._off += drop
+
+    def _at(self, a, t):
+        k2 = int(round((t - self.t0) / (0.5 * self.h)))
+        k, odd = divmod(k2, 2)
+        n = self.n_rows
+        j = k - self._off
+        h = self.h
+        need = k + 1 if (odd or not (self.closed and k == n - 1)) else k
+        if j < 0 or need >= n:
+            raise ValueError(f"GuidanceTable: guidance row {need} needed at t = {t!r} s, the "
+                             f"table holds rows {self._off}..{n - 1}")
+        if odd:
+            return np.concatenate((0.5 * (a[j] + a[j + 1]), (a[j + 1] - a[j]) / h))
+        if k == 0:
+            rate = (a[j + 1] - a[j]) / h
+        elif self.closed and k == n - 1:
+            rate = (a[j] - a[j - 1]) / h
+        else:
+            rate = (a[j + 1] - a[j - 1]) / (2.0 * h)
+        return np.concatenate((a[j], rate))
+
+    def pose(self, t):
+        """Chassis pose reference and rate (12,) at time t (a Guide ``reference`` callable)."""
+        return self._at(self._pose, t)
+
+    def spin(self, t):
+        """Spin reference and rate (8,) at time t (a Guide ``spin_reference`` callable)."""
+        return self._at(self._spin, t)
