@@ -167,6 +167,18 @@ def test_ins_reference_on_ideal_sensors(drive):
     assert guide.spin_bandwidth == pytest.approx(0.6)
 
 
+def test_imu_attitude_on_ideal_sensors(drive):
+    """IMU only, ideal sensors: roll and pitch in the load band from the gyro within 3e-3
+    (measured 1.1e-3, 1.3e-3; the 200 Hz gyro's interpolation), with no height sensor the heave
+    keeps its band content above its 0.1 Hz cut-off within 0.25 (F_L(0.5 Hz) ~ 0.13)."""
+    t, w, c, veh = drive
+    guide, info = E.guidance_from_sensors(_sensors(drive, IDEAL), t, w, veh, "imu")
+    k = 1500
+    err = band_error(c["pose"][k:].T, info["reference"][k:].T, H)
+    assert err[3] <= 3e-3 and err[4] <= 3e-3, err
+    assert err[2] <= 0.25, err
+
+
 def _split(rec: S.SensorRecords, edges):
     """Sensor records cut at the times ``edges`` (list of windows of each sensor)."""
     out = []
