@@ -57,8 +57,7 @@ def test_chain_equals_product_of_sections(fc):
     """Chains at very low cut-offs (0.01 Hz at 1 kHz) keep their transfer function: the
     product of the sections' responses (the expanded polynomial would lose all digits)."""
     h = H
-    n = int(20.0 / (fc * h)) if fc < 1 else 20000
-    n = min(n, 2_000_000)
+    n = max(20000, int(30.0 / (2 * math.pi * fc) / h))      # 30 time constants
     l1, l2, l3 = (E.Lag.at(fc, h) for _ in range(3))
     for lag in (l1, l2, l3):
         lag.start(np.zeros(1))
