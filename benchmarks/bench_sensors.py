@@ -36,14 +36,14 @@ import numpy as np
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from roadcalc_ros.core.coupled import simulate_coupled, surrogate_start  # noqa: E402
+from roadcalc_ros.core.method.coupled import simulate_coupled, surrogate_start  # noqa: E402
 from roadcalc_ros.core.method import estimate as E  # noqa: E402
 from roadcalc_ros.core.metrics import band_error, band_filter, correlation, rms_error  # noqa
 from roadcalc_ros.core.models import sensors as S  # noqa: E402
-from roadcalc_ros.core.step1 import Guide, Step1Stream, state_from_truth  # noqa: E402
-from roadcalc_ros.core.study import StudyDrive, run_study  # noqa: E402
-from roadcalc_ros.core.twostep import TwoStepConfig, two_step, WHEELS  # noqa: E402
-from roadcalc_ros.core.vehicle import VehicleModel  # noqa: E402
+from roadcalc_ros.core.method.step1 import Guide, Step1Stream, state_from_truth  # noqa: E402
+from roadcalc_ros.core.study.invariance import StudyDrive, run_study  # noqa: E402
+from roadcalc_ros.core.method.twostep import TwoStepConfig, two_step, WHEELS  # noqa: E402
+from roadcalc_ros.core.models.vehicle import VehicleModel  # noqa: E402
 from roadcalc_ros.io.bags import read_drive  # noqa: E402
 from roadcalc_ros.io.config import load_surrogate, load_vehicle  # noqa: E402
 from roadcalc_ros.io.truth import read_truth  # noqa: E402
@@ -144,9 +144,9 @@ def main(argv=None):
         row["uz_corr_band"] = float(np.mean([correlation(band_filter(rz[j], h),
                                                          band_filter(uz[j], h))
                                              for j in range(4)]))
-        qb0, vb0 = surrogate_start(cfg.surrogate_params, pos[:, 0], vel[:, 0], acc[:, 0],
+        qb0, vb0 = surrogate_start(cfg.surrogate_model, pos[:, 0], vel[:, 0], acc[:, 0],
                                    wrench0=w[:, 0])
-        ab = simulate_coupled(model, cfg.surrogate_params, t, r2.u, x0, qb0, vb0, guide=guide)
+        ab = simulate_coupled(model, cfg.surrogate_model, t, r2.u, x0, qb0, vb0, guide=guide)
         row["thm2_Fz"] = max(rms_error(w[j, :, 2], ab.wrench[j, :, 2]) for j in range(4))
         row["thm2_Fx"] = max(rms_error(w[j, :, 0], ab.wrench[j, :, 0]) for j in range(4))
         if not a.no_study:

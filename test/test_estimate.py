@@ -258,9 +258,9 @@ Z_BAND_BOUND = {"ins": 0.04, "imu": 0.2, "wheels": 0.3}
 
 @pytest.mark.parametrize("setup", ["ins", "imu", "wheels"])
 def test_truth_stripped_drive_inverts_and_theorem2_holds(drive, setup):
-    from roadcalc_ros.core.coupled import simulate_coupled, surrogate_start
-    from roadcalc_ros.core.step1 import Step1Stream
-    from roadcalc_ros.core.twostep import TwoStepConfig, two_step, WHEELS
+    from roadcalc_ros.core.method.coupled import simulate_coupled, surrogate_start
+    from roadcalc_ros.core.method.step1 import Step1Stream
+    from roadcalc_ros.core.method.twostep import TwoStepConfig, two_step, WHEELS
     from roadcalc_ros.io.config import load_surrogate
     t, w, c, veh = drive
     rec = _sensors(drive)
@@ -277,9 +277,9 @@ def test_truth_stripped_drive_inverts_and_theorem2_holds(drive, setup):
     sur.pop("_source", None)
     cfg = TwoStepConfig(vehicle=veh, surrogate=sur, target_speed=info["target_speed"])
     r = two_step(cfg, t, w, states=(pos, vel, acc))
-    qb0, vb0 = surrogate_start(cfg.surrogate_params, pos[:, 0], vel[:, 0], acc[:, 0],
+    qb0, vb0 = surrogate_start(cfg.surrogate_model, pos[:, 0], vel[:, 0], acc[:, 0],
                                wrench0=w[:, 0])
-    ab = simulate_coupled(model, cfg.surrogate_params, t, r.u, x0, qb0, vb0, guide=guide)
+    ab = simulate_coupled(model, cfg.surrogate_model, t, r.u, x0, qb0, vb0, guide=guide)
     e = np.array([[rms_error(w[j, :, ch], ab.wrench[j, :, ch]) for ch in range(6)]
                   for j in range(4)])
     assert e[:, :3].max() <= 1e-3, (setup, e)
@@ -289,7 +289,7 @@ def test_truth_stripped_drive_inverts_and_theorem2_holds(drive, setup):
 def test_live_step1_with_guidance_table_equals_offline(drive):
     """Guidance rows streamed into a GuidanceTable (Guide callables) give the same step 1 as
     the offline arrays, bit for bit (a live vehicle node's path)."""
-    from roadcalc_ros.core.step1 import Guide, Step1Stream
+    from roadcalc_ros.core.method.step1 import Guide, Step1Stream
     t, w, c, veh = drive
     n = 1300
     t, w = t[:n], w[:, :n]

@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 from roadcalc_ros.core.models import sensors as S
-from roadcalc_ros.core.vehicle import (VehicleModel, euler_accelerations, euler_rates,
+from roadcalc_ros.core.models.vehicle import (VehicleModel, euler_accelerations, euler_rates,
                                        rotation_zyx)
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -86,7 +86,7 @@ def test_truth_path_equals_state_path_on_a_manoeuvre():
         out[:, 0] = 300.0 * math.cos(5.0 * t)
         return out
 
-    from roadcalc_ros.core.vehicle import integrate_fixed
+    from roadcalc_ros.core.models.vehicle import integrate_fixed
     t, X = integrate_fixed(model, 0.0, x0, 1e-3, 300, loads)
     XD = np.array([model.rhs(tk, x, loads(tk, x)) for tk, x in zip(t, X)])
     pose = model.chassis_pose(X)
@@ -256,7 +256,7 @@ def test_config_file_equals_defaults_and_bad_keys():
 
 
 def test_mounting_from_the_vehicle_yaml():
-    from roadcalc_ros.core.vehicle_params import VehicleParams
+    from roadcalc_ros.core.models.vehicle_params import VehicleParams
     from roadcalc_ros.io.config import load_vehicle
     veh = dict(load_vehicle("ref"))
     veh["imu"] = {"position": [0.2, 0.0, 0.3], "rpy": [0.0, 0.0, 0.1]}

@@ -1,1 +1,1 @@
-"""The method: step 1 (system A guided), step 2, system AB, the sensor estimator."""
+"""The two-step procedure (paper SS 3.1): step 1, step 2 and its use, system AB."""

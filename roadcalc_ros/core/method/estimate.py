@@ -1,10 +1,10 @@
 """Step 1's guidance from a real drive's recorded sensors (issue 9): what a test vehicle records
 (INS, IMU, the transducers' wheel encoders) turned into the chassis-pose and spin references of
-:class:`roadcalc_ros.core.step1.Guide` - no ground truth, no ``--speed``.
+:class:`roadcalc_ros.core.method.step1.Guide` - no ground truth, no ``--speed``.
 
 Why guidance, and what it may distort.  Step 1 drives system A with the measured spindle loads;
 without tires the car's rigid-body motion is neutral (x, y, yaw, heave) or unstable (roll,
-pitch: an inverted pendulum, see ``core.step1``).  The Guide adds a spring-damper on the chassis
+pitch: an inverted pendulum, see ``core.method.step1``).  The Guide adds a spring-damper on the chassis
 CG towards a reference pose (0.2 Hz x/y/yaw, 0.3 Hz heave/roll/pitch, damping ratio 1) and a PID
 on each wheel's spin towards a spin reference (0.6 Hz for the sensor set-ups).  Along the true
 motion these wrenches are ~0; a reference error e moves the rigid car by about
@@ -102,8 +102,8 @@ from scipy.signal import lfilter
 
 from roadcalc_ros.core.models.sensors import (ImuRecord, JointRecord, OdomRecord, SensorMount,
                                               SensorRecords)
-from roadcalc_ros.core.step1 import Guide
-from roadcalc_ros.core.vehicle import VehicleModel, euler_rates, rotation_zyx
+from roadcalc_ros.core.method.step1 import Guide
+from roadcalc_ros.core.models.vehicle import VehicleModel, euler_rates, rotation_zyx
 
 __all__ = ["ESTIMATOR_DEFAULTS", "SETUPS", "Lag", "Integrator", "Accumulator", "Comp2",
            "Comp2Steep", "Comp3", "Comp3Steep", "Smooth2",
@@ -366,7 +366,7 @@ class Smooth2:
 def default_rolling_radius(model: VehicleModel, tire_params=None) -> float:
     """Effective rolling radius [m] of the front tire at its static load (MF 6.1 form of the
     detailed tire, ``tire_params`` dict or the shipped defaults)."""
-    from roadcalc_ros.core.tire import DetailedTire, TireParams
+    from roadcalc_ros.core.models.tire import DetailedTire, TireParams
     tp = TireParams.from_dict(tire_params or {})
     tire = DetailedTire(tp)
     fz = float(model.static_wheel_loads()[0, 2])
@@ -1041,7 +1041,7 @@ def _accel_bias_vs_loads(imu: ImuRecord, t, w, model, ref, Rm) -> float:
 
 
 def step1_reference(info: dict, t, truth_spindle_pos=None):
-    """The guidance as a :class:`roadcalc_ros.core.twostep.Step1Reference`, so that
+    """The guidance as a :class:`roadcalc_ros.core.method.twostep.Step1Reference`, so that
     ``two_step(cfg, t, wrench, reference=...)`` (and everything built on it: ``roadcalc
     invert``, the study) runs step 1 guided by the sensors, with ``cfg.guide =
     info["guide_kwargs"]`` for the set-up's bandwidths.
@@ -1054,7 +1054,7 @@ def step1_reference(info: dict, t, truth_spindle_pos=None):
     spindle columns after the first sample (e.g. for a study that aligns variants on the
     reference's true wheel positions; it is not read by step 1).
     """
-    from roadcalc_ros.core.twostep import Step1Reference
+    from roadcalc_ros.core.method.twostep import Step1Reference
     t = np.asarray(t, dtype=float)
     n = t.size
     model = info["model"]
@@ -1070,7 +1070,7 @@ def step1_reference(info: dict, t, truth_spindle_pos=None):
     vel = np.empty((n, 6))
     vel[:] = np.gradient(ref, t, axis=0)
     vel[0, :3] = x0[30:33]
-    from roadcalc_ros.core.vehicle import euler_rates as _er
+    from roadcalc_ros.core.models.vehicle import euler_rates as _er
     vel[0, 3:] = _er(x0[15:18], x0[45:48])
     T = np.full(n, float(info["drive_torque0"]))
     return Step1Reference(t=t, chassis_pose=ref, chassis_velocity=vel, spindle_pos=sp,
@@ -1078,7 +1078,7 @@ def step1_reference(info: dict, t, truth_spindle_pos=None):
 
 
 class GuidanceTable:
-    """Guidance rows arriving window by window as the callables ``core.step1.Guide`` accepts
+    """Guidance rows arriving window by window as the callables ``core.method.step1.Guide`` accepts
     (``reference=table.pose``, ``spin_reference=table.spin``), with exactly the arithmetic of
     Guide's array path (values and central-difference rates at the half steps), so that a live
     step 1 fed this way equals the offline one bit for bit.

@@ -292,7 +292,7 @@ class SensorMount:
 
 
 def _rot(eta):
-    from roadcalc_ros.core.vehicle import rotation_zyx
+    from roadcalc_ros.core.models.vehicle import rotation_zyx
     return rotation_zyx(np.asarray(eta, dtype=float))
 
 
@@ -407,7 +407,7 @@ def sensors_from_state(model, x, xdot, mount=None):
 
 def _carrier_params(vehicle):
     """(share (4,), k_ry (4,)) of a vehicle dict / VehicleModel / None (defaults of ref.yaml)."""
-    from roadcalc_ros.core.vehicle import VehicleModel
+    from roadcalc_ros.core.models.vehicle import VehicleModel
     if vehicle is None:
         return np.array([0.0, 0.0, 0.5, 0.5]), np.full(4, 5.0e4)
     model = vehicle if isinstance(vehicle, VehicleModel) else \

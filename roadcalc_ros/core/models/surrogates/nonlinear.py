@@ -1,6 +1,6 @@
 """Nonlinear six-dimensional tire surrogate: radial lift-off and progressive stiffness.
 
-Extends the linear surrogate of :mod:`roadcalc_ros.core.surrogate` (M. Burger, "Calculating
+Extends the linear surrogate of :mod:`roadcalc_ros.core.models.surrogates.diagonal` (M. Burger, "Calculating
 road input data for vehicle simulation", Multibody Syst. Dyn. 2013, eqs. 45-47) in the
 vertical DoF only, as the paper's conclusion suggests ("a more physical tire model"):
 
@@ -24,7 +24,7 @@ Inversion (index, method)
 The control-constraint DAE eqs. 45 + 47 in ``(qB, vB, u)`` has, while in contact
 (``phi' > 0``), index 2 in every DoF: eq. 47 contains ``(qB, vB)``, its first derivative
 contains ``u`` through ``D_B phi'(delta) / M`` (checked by
-:func:`roadcalc_ros.core.analysis.constraint_index_at` in the tests). In lift-off
+:func:`roadcalc_ros.core.numerics.analysis.constraint_index_at` in the tests). In lift-off
 ``phi' = 0``: ``u_z`` does not enter the equations at all, it is not observable from the load
 (no finite index), and a load that would need a pulling road (``F_U < 0``) cannot be
 reproduced by any ``u_z``.
@@ -36,13 +36,13 @@ in ``(qB, vB, F_U)`` it is *linear*, the Hessenberg index-2 DAE of the linear su
 of an algebraic variable (the stage equations are the same equations with
 ``F_i = phi(u_i - qB_i)`` at every stage, and the method is stiffly accurate), so the
 3-stage Radau IIA solution of the nonlinear DAE is, exactly, the linear fast path of
-:func:`~roadcalc_ros.core.surrogate.invert_surrogate` (same substeps and stencil) followed by
+:func:`~roadcalc_ros.core.models.surrogates.diagonal.invert_surrogate` (same substeps and stencil) followed by
 
     u_z = qB_z + phi^-1(F_U),   F_U = K_U,z (u_lin,z - qB_z).
 
 The tests confirm this against the general Radau IIA solver
-(:class:`roadcalc_ros.core.dae.RadauFixedStep` on the ``(qB, vB, u)`` form with the Newton
-iteration on ``phi``) and against :func:`roadcalc_ros.core.inversion.solve_control_constraint`.
+(:class:`roadcalc_ros.core.numerics.dae.RadauFixedStep` on the ``(qB, vB, u)`` form with the Newton
+iteration on ``phi``) and against :func:`roadcalc_ros.core.numerics.inversion.solve_control_constraint`.
 Where the constraint would need ``F_U < 0`` (lift-off) the inversion keeps ``u_z`` at the
 contact boundary ``u_z = qB_z`` (``delta = 0``), flags the samples (``lift_off``) and
 reports the force deficit ``min(F_U, 0)``; the surrogate state stays on the constraint
@@ -66,12 +66,14 @@ from typing import Mapping
 
 import numpy as np
 
-from .surrogate import (
+from roadcalc_ros.core.models.surrogates.base import Inverter, Surrogate, register
+from roadcalc_ros.core.models.surrogates.diagonal import (
     DEFAULT_STENCIL,
     DEFAULT_SUBSTEPS,
     RADAU_A,
     RADAU_C,
     WHEELS,
+    DiagonalSurrogate,
     SurrogateInverter,
     SurrogateParams,
     _check_series,
@@ -80,15 +82,15 @@ from .surrogate import (
     invert_surrogate,
     simulate_surrogate,
 )
-from . import surrogate as _lin
+from roadcalc_ros.core.models.surrogates import diagonal as _lin
 
 __all__ = [
     "NonlinearSurrogateParams",
     "NonlinearInversionResult",
     "NonlinearSimulationResult",
     "NonlinearSurrogateInverter",
+    "NonlinearSurrogate",
     "invert_surrogate_nl",
-    "invert_drive_nl",
     "simulate_surrogate_nl",
     "spindle_load",
     "body_acceleration",
@@ -250,7 +252,7 @@ def road_force(params, q_b, u):
 def spindle_load(params, q_r, v_r, a_r, q_b, v_b):
     """Eq. 46: ``V = -K_B (qR - qB) - D_B (vR - vB) + M~ aR``, ``(..., 6)`` [N, N m].
 
-    Same signature as :func:`roadcalc_ros.core.surrogate.spindle_load`; accepts linear
+    Same signature as :func:`roadcalc_ros.core.models.surrogates.diagonal.spindle_load`; accepts linear
     or nonlinear parameters (eq. 46 does not contain the road spring).
     """
     return _lin.spindle_load(params, q_r, v_r, a_r, q_b, v_b)
@@ -259,7 +261,7 @@ def spindle_load(params, q_r, v_r, a_r, q_b, v_b):
 def body_acceleration(params, q_r, v_r, q_b, v_b, u):
     """Eq. 45: ``qB'' = (K_B (qR - qB) + D_B (vR - vB) + F_U(qB, u)) / M``, ``(..., 6)``.
 
-    Same signature as :func:`roadcalc_ros.core.surrogate.body_acceleration`; with
+    Same signature as :func:`roadcalc_ros.core.models.surrogates.diagonal.body_acceleration`; with
     :class:`NonlinearSurrogateParams` the vertical road force is ``phi`` (lift-off).
     """
     p = params
@@ -268,7 +270,7 @@ def body_acceleration(params, q_r, v_r, q_b, v_b, u):
 
 
 def nl_dae_functions(params, q_r_fun, v_r_fun, a_r_fun, dof=2):
-    """The inversion DAE of one DoF in the general form of :mod:`roadcalc_ros.core.inversion`.
+    """The inversion DAE of one DoF in the general form of :mod:`roadcalc_ros.core.numerics.inversion`.
 
     Parameters
     ----------
@@ -370,9 +372,9 @@ def invert_surrogate_nl(params, t, q_r, v_r, a_r, wrench, *, substeps=DEFAULT_SU
                                     residual=lin.residual)
 
 
-class NonlinearSurrogateInverter:
+class NonlinearSurrogateInverter(Inverter):
     """Streaming inversion of the nonlinear surrogate (same interface as
-    :class:`roadcalc_ros.core.surrogate.SurrogateInverter`).
+    :class:`roadcalc_ros.core.models.surrogates.diagonal.SurrogateInverter`).
 
     ``push(q_r, v_r, a_r, wrench)`` with arrays (m, 6) returns ``(first_index, u (j, 6))``,
     ``finish()`` flushes the rest; the concatenation equals :func:`invert_surrogate_nl`.
@@ -397,9 +399,18 @@ class NonlinearSurrogateInverter:
         return self._inv.min_samples
 
     @property
+    def lag(self):
+        """Samples the output lags behind the input (as the linear inverter)."""
+        return self._inv.lag
+
+    @property
     def lift_off(self):
         """(j,) bool lift-off flags of the samples returned so far."""
         return np.concatenate(self._lift) if self._lift else np.zeros(0, dtype=bool)
+
+    def unmatched(self):
+        """The lift-off flags (:meth:`Inverter.unmatched`): there eq. 47 needs a pulling road."""
+        return self.lift_off
 
     def _convert(self, first, u_lin):
         if u_lin.shape[0] == 0:
@@ -422,23 +433,6 @@ class NonlinearSurrogateInverter:
     def state(self):
         """Surrogate state ``(q_b, v_b)`` (j, 6) of the samples done so far."""
         return self._inv.state()
-
-
-def invert_drive_nl(params, t, q_r, v_r, a_r, wrench, **kw):
-    """All four wheels: :func:`invert_surrogate_nl` per wheel.
-
-    Parameters
-    ----------
-    params : mapping ``{wheel: NonlinearSurrogateParams}`` or a configuration dict
-        (``surrogate``, ``nonlinear``, ``wheels``)
-    t : (n,) ; q_r, v_r, a_r, wrench : (4, n, 6) in the wheel order fl, fr, rl, rr
-
-    Returns
-    -------
-    dict ``{wheel: NonlinearInversionResult}``
-    """
-    return _lin.per_wheel_inversion(NonlinearSurrogateParams, invert_surrogate_nl, params, t,
-                                    q_r, v_r, a_r, wrench, **kw)
 
 
 # --------------------------------------------------------------------------
@@ -499,7 +493,7 @@ def simulate_surrogate_nl(params, t, q_r, v_r, a_r, u, x0=None, *, substeps=DEFA
 
     Notes
     -----
-    x, y, rx, ry, rz: :func:`roadcalc_ros.core.surrogate.simulate_surrogate` (linear, exact
+    x, y, rx, ry, rz: :func:`roadcalc_ros.core.models.surrogates.diagonal.simulate_surrogate` (linear, exact
     per-sample maps). z: one 3-stage Radau IIA step ``Y = 1 y + hs (A (x) I) f(Y)`` per
     substep; the linear part of f is eliminated, leaving the three stage positions ``Q`` in
     ``Q = P y + R g + T phi(u - Q) / M`` (Newton with ``phi'``; semismooth at the lift-off
@@ -583,3 +577,88 @@ def simulate_surrogate_nl(params, t, q_r, v_r, a_r, u, x0=None, *, substeps=DEFA
     lift = (u[:, 2] - q_b[:, 2] <= 0.0) if p.lift_off else np.zeros(n, dtype=bool)
     return NonlinearSimulationResult(t=t, wrench=wrench, q_b=q_b, v_b=v_b, lift_off=lift,
                                      newton_iterations=iters)
+
+
+# --------------------------------------------------------------------------
+# the Surrogate protocol (base.py)
+# --------------------------------------------------------------------------
+@register
+class NonlinearSurrogate(Surrogate):
+    """The surrogate with the progressive vertical road spring and lift-off (module docstring).
+
+    ``model: nonlinear`` in the surrogate YAML (a file with a ``nonlinear:`` block and no
+    ``model:`` key selects it too, as config/surrogate_nl.yaml); parameters
+    :class:`NonlinearSurrogateParams` per wheel.
+    """
+
+    name = "nonlinear"
+    params_type = NonlinearSurrogateParams
+    config_blocks = ("nonlinear",)
+
+    @classmethod
+    def from_config(cls, config: Mapping) -> "NonlinearSurrogate":
+        return cls({w: NonlinearSurrogateParams.from_dict(config, w) for w in WHEELS})
+
+    def to_config(self) -> dict:
+        per = {}
+        for w in WHEELS:
+            d = self.params[w].to_dict()
+            per[w] = {**d["surrogate"], **d["nonlinear"]}
+        base = per["fl"]
+        return {"model": self.name,
+                "surrogate": {k: v for k, v in base.items() if k not in NL_KEYS},
+                "nonlinear": {k: base[k] for k in NL_KEYS},
+                "wheels": _lin._wheel_overrides(per, base)}
+
+    def rest_state(self, q_r0, v_r0, a_r0, u0):
+        # eq. 45 at rest: K_B (qR - qB) + F_U(qB, u) = M aR, vB = vR; z by Newton on phi
+        q_r0, v_r0, a_r0, u0 = (np.asarray(a, dtype=float) for a in (q_r0, v_r0, a_r0, u0))
+        qb = np.empty((4, 6))
+        for j, w in enumerate(WHEELS):
+            p = self.params[w]
+            qb[j] = (p.k_body * q_r0[j] + p.k_road * u0[j] - p.mass * a_r0[j]) / (p.k_body
+                                                                                 + p.k_road)
+            q = qb[j, 2]
+            for _ in range(60):
+                r = p.k_body[2] * (q_r0[j, 2] - q) + float(p.phi(u0[j, 2] - q)) \
+                    - p.mass[2] * a_r0[j, 2]
+                dq = r / (p.k_body[2] + float(p.dphi(u0[j, 2] - q)))
+                q += dq
+                if abs(dq) < 1e-15 * (1.0 + abs(q)):
+                    break
+            qb[j, 2] = q
+        return qb, v_r0.copy()
+
+    def static_compliance(self):
+        # at zero load: K_B in series with the road spring's k0 (= k_road z)
+        return DiagonalSurrogate({w: self.params[w].linear for w in WHEELS}).static_compliance()
+
+    def static_sag_excess(self, fz):
+        # K_B in series with phi: Fz / K_B + phi^-1(Fz) = Fz (1/K_B + 1/k0) + this
+        fz = np.asarray(fz, dtype=float)
+        return np.array([float(self.params[w].phi_inverse(fz[j])) - fz[j] / self.params[w].k0
+                         for j, w in enumerate(WHEELS)])
+
+    def road_force(self, q_b, u):
+        ku = self._stack("k_road")
+        fu = ku * (u - q_b)
+        d = u[:, 2] - q_b[:, 2]  # compression of the vertical road spring [m]
+        lift = np.array([self.params[w].lift_off for w in WHEELS])
+        c = np.array([self.params[w].progressive for w in WHEELS])  # 1/m
+        dp = np.where(lift, np.maximum(d, 0.0), d)
+        fu[:, 2] = ku[:, 2] * dp * (1.0 + c * np.abs(dp))  # phi (lift-off: 0 for d <= 0)
+        return fu
+
+    def index(self) -> int:
+        # in contact (phi' > 0) the index of the linear surrogate (module docstring)
+        return DiagonalSurrogate({w: self.params[w].linear for w in WHEELS}).index()
+
+    def inverter(self, wheel, sample_period, *, substeps=DEFAULT_SUBSTEPS,
+                 stencil=DEFAULT_STENCIL) -> "NonlinearSurrogateInverter":
+        return NonlinearSurrogateInverter(self.params[wheel], sample_period, substeps=substeps,
+                                          stencil=stencil)
+
+    def simulate(self, wheel, t, q_r, v_r, a_r, u, x0=None, *, substeps=DEFAULT_SUBSTEPS,
+                 stencil=DEFAULT_STENCIL) -> NonlinearSimulationResult:
+        return simulate_surrogate_nl(self.params[wheel], t, q_r, v_r, a_r, u, x0,
+                                     substeps=substeps, stencil=stencil)
