@@ -251,9 +251,11 @@ def test_bad_input_names_what_is_missing(drive):
 
 
 # ------------------------------------------------------------------ end to end
-#: spindle z band error (0.5-50 Hz, t >= 1.5 s of the 3 s slice) per set-up: measured
-#: ins 1.5-2 %, imu ~11 %, wheels ~14 % (truth-guided 0.01 %); bounds with margin
-Z_BAND_BOUND = {"ins": 0.04, "imu": 0.2, "wheels": 0.3}
+#: spindle z band error (0.5-50 Hz, t >= 1.5 s of the 3 s slice, worst wheel) per set-up:
+#: measured ins 2-4 % (seeds 1-5; on the 10 s drive 2.1 % mean: the start transient of the
+#: INS's first-sample noise weighs more on 3 s), imu ~11 %, wheels ~14 % (truth-guided
+#: 0.01 %); bounds with margin
+Z_BAND_BOUND = {"ins": 0.06, "imu": 0.2, "wheels": 0.3}
 
 
 @pytest.mark.parametrize("setup", ["ins", "imu", "wheels"])

@@ -37,11 +37,16 @@ at the measurement without a transient.
 What is estimated from which signal, per set-up (chassis CG, road frame; cut-offs in
 :data:`ESTIMATOR_DEFAULTS`):
 
-* **ins** (odometry + IMU): roll, pitch, yaw = odometry attitude below 0.5 Hz, gyro (Cardan
-  rates) above (:class:`Comp2`); x, y = odometry position below 0.5 Hz, odometry velocity
-  above; heave = odometry height below 0.2 Hz, the IMU's vertical acceleration above
-  (:class:`Comp3`, at the IMU point, lever arm with the estimated attitude).  Without an IMU
-  the odometry twist replaces the gyro and the heave uses the odometry's vertical velocity.
+* **ins** (odometry + IMU): roll, pitch, yaw = odometry attitude below 0.2 Hz, gyro (Cardan
+  rates) above (:class:`Comp2Steep`: the INS's white attitude noise stays out of the band);
+  x, y = odometry position below 0.2 Hz, odometry velocity above; heave = odometry height
+  below 0.2 Hz, the IMU's vertical acceleration above (:class:`Comp3Steep`, at the IMU point,
+  lever arm with the estimated attitude; an accelerometer bias b leaves a constant 3 tau^2 b,
+  ~2 cm for 0.01 m/s^2, a static offset only).  Without an IMU the odometry twist replaces the
+  gyro and the heave uses the odometry's vertical velocity (:class:`Comp2`).  (The plain
+  forms at 0.5 / 0.2 Hz gave 4.8 % spindle z error in the band on the 10 s shipped drive, the
+  steep ones 2.1 %; a 0.1 Hz heave cut-off 0.7 % on 10 s but up to 9 % on a 3 s slice, whose
+  start transient (the first odometry sample's noise) decays with tau.)
 * **imu** (IMU only): roll, pitch = accelerometer gravity reference (specific force minus the
   forward acceleration from the front wheels' speed and the centripetal v psi') below 0.02 Hz,
   gyro above (:class:`Comp2Steep`), started from the start window's mean specific force and
@@ -115,7 +120,8 @@ SETUPS = ("ins", "imu", "wheels")
 
 #: estimator settings (cut-offs [Hz]; Guide bandwidths per set-up)
 ESTIMATOR_DEFAULTS = {
-    "ins": {"attitude_cutoff": 0.5, "horizontal_cutoff": 0.5, "heave_cutoff": 0.2},
+    "ins": {"attitude_cutoff": 0.2, "horizontal_cutoff": 0.2, "heave_cutoff": 0.2,
+            "steep": 1.0},
     "imu": {"attitude_cutoff": 0.02, "heave_cutoff": 0.1, "speed_smoothing": 1.0,
             "bias_cutoff": 0.01},
     "wheels": {"load_cutoff": 0.1, "load_attitude": 1.0, "load_attitude_cutoff": 3.0,
@@ -147,7 +153,7 @@ def estimator_config(config=None) -> dict:
                 if kk not in out[k]:
                     raise ValueError(f"estimator config: unknown key '{k}.{kk}' (allowed: "
                                      f"{', '.join(sorted(out[k]))})")
-                if kk == "load_attitude":
+                if kk in ("load_attitude", "steep"):
                     if vv not in (0, 1, True, False):
                         raise ValueError(f"estimator config: '{k}.{kk}' must be 0 or 1")
                     out[k][kk] = float(vv)
@@ -633,12 +639,13 @@ class SensorGuideStream:
             rates = euler_rates(rpy, w)
             if first:
                 c = cfg["ins"]
-                self._att = Comp2(c["attitude_cutoff"], h)
-                self._xy = Comp2(c["horizontal_cutoff"], h)
+                C2 = Comp2Steep if c["steep"] else Comp2
+                self._att = C2(c["attitude_cutoff"], h)
+                self._xy = C2(c["horizontal_cutoff"], h)
                 self._att.start(rpy[0], rates[0])
                 self._xy.start(pcg[0, :2], v_road[0, :2])
                 if use_imu:
-                    self._z = Comp3(c["heave_cutoff"], h)
+                    self._z = (Comp3Steep if c["steep"] else Comp3)(c["heave_cutoff"], h)
                     zp0 = pcg[0, 2] + (Ro[0] @ self.r_imu)[2]
                     self._z.start(np.array([zp0]), v_road[0, 2:3], np.zeros(1))
                 else:
@@ -698,15 +705,9 @@ class SensorGuideStream:
             a_r = _mat_vec(Ra, fb)
             self._ax = a_r[:, 0] * np.cos(psi) + a_r[:, 1] * np.sin(psi)
             S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + rp[:, 1])
-            # accelerometer bias against Newton on the loads (whole car): low-passed difference
-            an = _sum4(W[:, :, 2]) / self.m_tot - self.g
             if first:
                 self._init_level(tk[0], vw[0], T[0])
-                nw = min(m, int(round(self.start_window / h)) + 1)
-                self._blag = Lag.at(c["bias_cutoff"], h)
-                self._blag.start(np.array([np.mean(az[:nw] - an[:nw])]))
-            bias = self._blag((az - an)[:, None])[:, 0]
-            az = az - bias
+            az = az - self._accel_bias(az, W, first, c["bias_cutoff"])
             if first:
                 self._vz0 = self._start_velocity(az[:, None])[0]
                 self._z = Comp3Steep(c["heave_cutoff"], h)
@@ -799,6 +800,17 @@ class SensorGuideStream:
             self._xy = Comp2(self.cfg["speed_cutoff"], self.h)
             self._xy.start(xy_w[0], vxy[0])
         return self._xy(xy_w, vxy)
+
+    def _accel_bias(self, az, W, first, cutoff):
+        """Vertical accelerometer bias against Newton on the loads (whole car, sum Fz / m - g):
+        their difference low-passed at ``cutoff``, started from its mean over the start window
+        (the first chunk holds the whole window, see ``_ready``)."""
+        an = _sum4(W[:, :, 2]) / self.m_tot - self.g
+        if first:
+            nw = min(az.size, int(round(self.start_window / self.h)) + 1)
+            self._blag = Lag.at(cutoff, self.h)
+            self._blag.start(np.array([np.mean(az[:nw] - an[:nw])]))
+        return self._blag((az - an)[:, None])[:, 0]
 
     def _drive_torque(self, T, W, first, speed):
         """The driver's torque, estimated from T = -(My_rl + My_rr) and the forward speed v:
