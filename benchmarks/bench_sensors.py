@@ -6,7 +6,8 @@ model config/sensors.yaml, seed 0; the bags are not rewritten), then only the lo
 sensors are used (core.method.estimate.guidance_from_sensors).  Printed, one row per set-up:
 
 * spindle-motion error against the truth in the load band: z position 0.5-50 Hz (relative RMS of
-  the band-passed error), x acceleration and ry (pitch + spin) acceleration 2-50 Hz, after 1.5 s;
+  the band-passed error), x acceleration and ry (pitch + spin) acceleration 2-50 Hz, whole
+  records filtered, RMS after 1.5 s (and without the last 0.25 s);
 * u_z correlation with the true road under the wheel: raw (mean removed) and band 0.5-50 Hz;
 * Theorem 2: system AB of the reference with the same guidance, relative RMS error of Fz, Fx
   (worst wheel);
@@ -98,7 +99,7 @@ def main(argv=None):
                              seed=a.seed)
     sp_true, sa_true = tr.spindle_pos[:, :n], tr.spindle_acc[:, :n]
     road = tr.road_height[:, :n]
-    k15, k05 = int(round(1.5 / h)), int(round(0.5 / h))
+    k05 = int(round(0.5 / h))
     rows = {}
     study_truth = None
     for setup in setups:
@@ -128,11 +129,11 @@ def main(argv=None):
         pos, vel, acc = run_step1(model, h, x0, guide, w)
         t_step1 = time.process_time() - t_s
         row["step1_s"], row["estimator_s"] = t_step1, t_est
-        row["z_band"] = float(band_error(sp_true[:, k15:, 2], pos[:, k15:, 2], h).mean())
-        row["xacc_band"] = float(band_error(sa_true[:, k15:, 0], acc[:, k15:, 0], h,
-                                            (2.0, 50.0)).mean())
-        row["ryacc_band"] = float(band_error(sa_true[:, k15:, 4], acc[:, k15:, 4], h,
-                                             (2.0, 50.0)).mean())
+        row["z_band"] = float(band_error(sp_true[:, :, 2], pos[:, :, 2], h, skip=1.5).mean())
+        row["xacc_band"] = float(band_error(sa_true[:, :, 0], acc[:, :, 0], h, (2.0, 50.0),
+                                            skip=1.5).mean())
+        row["ryacc_band"] = float(band_error(sa_true[:, :, 4], acc[:, :, 4], h, (2.0, 50.0),
+                                             skip=1.5).mean())
         # step 2 and Theorem 2 through system AB with the same guidance
         cfg = TwoStepConfig(vehicle=veh, surrogate=sur, target_speed=model.target_speed)
         r2 = two_step(cfg, t, w, states=(pos, vel, acc))

@@ -158,8 +158,7 @@ def test_ins_reference_on_ideal_sensors(drive):
     speed fitted from the drive torque is the drive's 50 km/h within 0.1 km/h (10 s: 0.006)."""
     t, w, c, veh = drive
     guide, info = E.guidance_from_sensors(_sensors(drive, IDEAL), t, w, veh, "ins")
-    k = 1500
-    err = band_error(c["pose"][k:].T, info["reference"][k:].T, H)
+    err = band_error(c["pose"].T, info["reference"].T, H, skip=1.5)
     assert err[2] <= 2e-3 and err[3] <= 2e-3 and err[4] <= 2e-3, err
     assert info["target_speed"] * 3.6 == pytest.approx(50.0, abs=0.1)    # 3 s: 50.06
     assert guide.reference is not None and guide.spin_reference.shape == (t.size, 4)
@@ -172,8 +171,7 @@ def test_imu_attitude_on_ideal_sensors(drive):
     keeps its band content above its 0.1 Hz cut-off within 0.25 (F_L(0.5 Hz) ~ 0.13)."""
     t, w, c, veh = drive
     guide, info = E.guidance_from_sensors(_sensors(drive, IDEAL), t, w, veh, "imu")
-    k = 1500
-    err = band_error(c["pose"][k:].T, info["reference"][k:].T, H)
+    err = band_error(c["pose"].T, info["reference"].T, H, skip=1.5)
     assert err[3] <= 3e-3 and err[4] <= 3e-3, err
     assert err[2] <= 0.25, err
 
@@ -272,8 +270,7 @@ def test_truth_stripped_drive_inverts_and_theorem2_holds(drive, setup):
     parts = [s.push(w), s.finish()]
     pos, vel, acc = (np.concatenate([p[i] for p in parts], axis=1) for i in (1, 2, 3))
     assert np.all(np.isfinite(pos))
-    k = 1500
-    ez = band_error(c["sp"][:, k:, 2], pos[:, k:, 2], H)
+    ez = band_error(c["sp"][:, :, 2], pos[:, :, 2], H, skip=1.5)
     assert ez.max() <= Z_BAND_BOUND[setup], ez
     sur = dict(load_surrogate())
     sur.pop("_source", None)
@@ -322,3 +319,19 @@ def test_live_step1_with_guidance_table_equals_offline(drive):
     np.testing.assert_array_equal(acc, acc_off)
     with pytest.raises(ValueError, match="guidance row"):
         E.GuidanceTable(0.0, H).pose(0.0)
+
+
+def test_band_error_metric():
+    """core.metrics.band_error: a zero-phase band-pass (0.5-50 Hz) passes an in-band sine
+    unchanged and removes the road's long wavelengths (0.05 Hz) and content above 50 Hz, so
+    an error made only of those is not counted (the filter's end transients are trimmed)."""
+    t = np.arange(20000) * H
+    ref = np.sin(2 * np.pi * 5.0 * t)
+    slow = 0.5 * np.sin(2 * np.pi * 0.05 * t)
+    fast = 0.1 * np.sin(2 * np.pi * 200.0 * t)
+    k = slice(5000, 15000)                       # away from the filter's end effects
+    from roadcalc_ros.core.metrics import band_filter
+    np.testing.assert_allclose(band_filter(ref, H)[k], ref[k], atol=2e-3)
+    assert band_error(ref, ref + slow + fast, H, skip=5.0, trim=5.0) <= 1e-3
+    assert band_error(ref, ref + slow + fast, H, trim=0.0) > 5e-3     # end transients counted
+    assert band_error(ref, 1.1 * ref, H, skip=5.0, trim=5.0) == pytest.approx(0.1, rel=2e-3)

@@ -674,11 +674,19 @@ def band_filter(x, sample_period, band=(0.5, 50.0), order=4):
     return sosfiltfilt(sos, np.asarray(x, dtype=float), axis=-1)
 
 
-def band_error(ref, sim, sample_period, band=(0.5, 50.0), order=4):
-    """Relative RMS error in a frequency band: RMS(bp(sim - ref)) / RMS(bp(ref)) (last axis)."""
+def band_error(ref, sim, sample_period, band=(0.5, 50.0), order=4, *, skip=0.0, trim=0.25):
+    """Relative RMS error in a frequency band: RMS(bp(sim - ref)) / RMS(bp(ref)) along the last
+    axis.  The whole records are filtered first; the RMS leaves out the first ``max(skip,
+    trim)`` and the last ``trim`` seconds (a start transient to ignore; the forward-backward
+    filter's end transients)."""
     ref, sim = np.asarray(ref, dtype=float), np.asarray(sim, dtype=float)
     if ref.shape != sim.shape:
         raise ValueError(f"band_error: shapes differ: {ref.shape} vs {sim.shape}")
     e = band_filter(sim - ref, sample_period, band, order)
     r = band_filter(ref, sample_period, band, order)
+    a = int(round(max(float(skip), float(trim)) / sample_period))
+    b = ref.shape[-1] - int(round(float(trim) / sample_period))
+    if a < 0 or b <= a:
+        raise ValueError(f"band_error: skip {skip!r} s / trim {trim!r} s leave no samples")
+    e, r = e[..., a:b], r[..., a:b]
     return np.sqrt(np.mean(e * e, axis=-1)) / np.sqrt(np.mean(r * r, axis=-1))
