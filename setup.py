@@ -22,7 +22,7 @@ setup(
     python_requires=">=3.11",
     packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*"]),
     install_requires=["numpy", "scipy", "PyYAML", "rosbags", "mcap", "mcap-ros2-support",
-                      "rainflow", "matplotlib"],
+                      "rainflow", "matplotlib", "numba"],
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -61,6 +61,15 @@ if [[ $(cat "$STAMPS/build" 2>/dev/null) != "$src_hash" || ! -x $VENV/lib/roadca
   echo "$src_hash" > "$STAMPS/build"
 fi
 "$VENV/bin/python" -c 'import rclpy, roadcalc_ros.msg' || { echo "setup.sh: the installed package does not import" >&2; exit 1; }
+# 3b. compiled kernels (issue 12, numba): warm the on-disk cache of the installed package and of
+#     the source tree (tests import it), so that no run compiles; NUMBA_CACHE_DIR moves the cache.
+for where in installed source; do
+  if [[ $where == source ]]; then pp=$ROOT; else pp=; fi
+  if ! (cd /tmp && PYTHONPATH=$pp "$VENV/bin/python" -m roadcalc_ros.core.kernels --check >/dev/null 2>&1); then
+    log "compiling kernels ($where package; once, about a minute)"
+    (cd /tmp && PYTHONPATH=$pp "$VENV/bin/python" -m roadcalc_ros.core.kernels) || { echo "setup.sh: compiling the kernels failed" >&2; exit 1; }
+  fi
+done
 log "ready: $VENV (roadcalc: $VENV/bin/roadcalc, executables: $VENV/lib/roadcalc_ros/)"
 
 # 4. the main job

@@ -349,8 +349,9 @@ class Step1Stream:
         XD = np.empty((n_out, self._x.size))
         x = self._x
         o = self._off                  # drive index of self._w[0]
-        WL = W.tolist()                # sample wrenches as lists (4 x 6 each)
-        for i, k in enumerate(range(k_start, k_stop)):
+        done = _compiled_step1(self, k_start, k_stop, X, XD)   # issue 12: compiled loop or None
+        WL = W.tolist() if done is None else None   # sample wrenches as lists (4 x 6 each)
+        for i, k in enumerate(range(k_start, k_stop) if done is None else ()):
             j = k - o
             k1 = self._f(2 * k, x, WL[j])
             X[i] = x
@@ -375,7 +376,7 @@ class Step1Stream:
             k3 = self._f(2 * k + 1, x + 0.5 * h * k2, wm)
             k4 = self._f(2 * k + 2, x + h * k3, WL[j + 1])
             x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        self._x = x
+        self._x = x if done is None else done
         self.n_emitted = k_stop
         # keep only the samples later steps can need (from n_emitted - 3 on)
         drop = max(0, k_stop - 3 - self._off)
@@ -443,6 +444,15 @@ class Step1Stream:
     def state(self) -> np.ndarray:
         """State of system A at sample ``n_emitted`` (copy)."""
         return self._x[:self.model.n_state].copy()
+
+
+def _compiled_step1(stream, k_start, k_stop, X, XD):
+    """The RK4 loop of :meth:`Step1Stream._advance` as a compiled kernel (fills X, XD, returns
+    the state at k_stop), or None for the reference path (``ROADCALC_KERNELS=numpy``)."""
+    from . import kernels
+    if not kernels.enabled():
+        return None
+    return kernels.get("system_a").run_step1(stream, k_start, k_stop, X, XD)
 
 
 @dataclass

@@ -1,0 +1,124 @@
+"""Compiled hot loops (issue 12): numba kernels beside their numpy/Python references.
+
+Tool: numba 0.68.1 + llvmlite 0.50.0 with ``cache=True`` (README "Speed").  They install from
+PyPI wheels on Python 3.11 and 3.12 and need no compiler; the machine code is cached on disk
+(``__pycache__`` beside these files, or ``NUMBA_CACHE_DIR`` for a read-only install), so only
+the first run after an install compiles (it says so on stderr).
+
+Every kernel repeats its reference's operations in the same order (no fastmath, no FMA
+contraction, no reordered sums), so the compiled path is bit-identical to the reference path
+(``test/test_kernels.py``).
+
+Switch: environment ``ROADCALC_KERNELS=numpy|compiled`` (default ``compiled``; ``numpy`` runs
+the reference path), or :func:`use` inside a process.  Without numba installed the reference
+path runs.
+
+``python -m roadcalc_ros.core.kernels [--check]`` compiles (or checks) the cache.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+import threading
+
+__all__ = ["enabled", "use", "mode", "get", "load", "load_in_background", "KERNEL_MODULES"]
+
+KERNEL_MODULES = ("system_a",)
+_VALID = ("numpy", "compiled")
+_lock = threading.RLock()
+_mode = None
+_loaded = {}
+_available = None
+
+
+def _env_mode():
+    m = os.environ.get("ROADCALC_KERNELS", "compiled").strip().lower() or "compiled"
+    if m not in _VALID:
+        raise ValueError(f"ROADCALC_KERNELS must be one of {'|'.join(_VALID)}, got {m!r}")
+    return m
+
+
+def mode() -> str:
+    """'compiled' or 'numpy' (the reference path)."""
+    global _mode
+    if _mode is None:
+        _mode = _env_mode()
+    return _mode
+
+
+def use(m: str) -> str:
+    """Select 'numpy' or 'compiled' for this process; returns the previous mode."""
+    global _mode
+    if m not in _VALID:
+        raise ValueError(f"kernels.use: mode must be one of {'|'.join(_VALID)}, got {m!r}")
+    old = mode()
+    _mode = m
+    return old
+
+
+def available() -> bool:
+    """True if numba imports."""
+    global _available
+    if _available is None:
+        try:
+            import numba  # noqa: F401
+            _available = True
+        except ImportError:
+            _available = False
+    return _available
+
+
+def enabled() -> bool:
+    """True if the compiled path runs (mode 'compiled' and numba installed)."""
+    return mode() == "compiled" and available()
+
+
+def _cached(mod) -> bool:
+    """True if every kernel of module ``mod`` has an on-disk cache index."""
+    ok = True
+    for f in getattr(mod, "ENTRIES", ()):
+        try:   # the index is empty when missing or stale (source changed since)
+            if not f._cache._cache_file._load_index():
+                ok = False
+        except Exception:               # another numba version's layout: assume compiling
+            return False
+    return ok
+
+
+def get(name: str):
+    """The kernel module ``name`` with its kernels compiled (from cache if present)."""
+    m = _loaded.get(name)
+    if m is not None:
+        return m
+    with _lock:
+        m = _loaded.get(name)
+        if m is not None:
+            return m
+        m = importlib.import_module(f"{__name__}.{name}")
+        if not _cached(m):
+            print(f"roadcalc: compiling the {name} kernels (first run after install, "
+                  f"cached afterwards)", file=sys.stderr, flush=True)
+        m.warm()
+        _loaded[name] = m
+        return m
+
+
+def load(names=KERNEL_MODULES):
+    """Compile or load every kernel module; returns the names loaded (none in numpy mode)."""
+    if not enabled():
+        return ()
+    for n in names:
+        get(n)
+    return tuple(names)
+
+
+def load_in_background(names=KERNEL_MODULES, done=None):
+    """Start :func:`load` in a daemon thread (node start-up); ``done(names)`` when loaded."""
+    def run():
+        out = load(names)
+        if done is not None:
+            done(out)
+    t = threading.Thread(target=run, name="roadcalc-kernels", daemon=True)
+    t.start()
+    return t

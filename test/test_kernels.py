@@ -1,0 +1,126 @@
+"""Compiled kernels (core/kernels, issue 12) against the numpy/Python reference path.
+
+The kernels repeat the reference's operations in the same order (no fastmath, no FMA), so on a
+drive the compiled path must give the reference's numbers bit for bit; the issue's bound is
+1e-12 relative, we assert equality where the kernel is a line-for-line copy.
+"""
+import contextlib
+
+import numpy as np
+import pytest
+
+from roadcalc_ros.core import kernels, measure
+from roadcalc_ros.core.road import parse_road_spec
+from roadcalc_ros.core.step1 import Guide, Step1Stream
+from roadcalc_ros.core.twostep import Step1Reference, TwoStepConfig, make_step1_stream, two_step
+from roadcalc_ros.io.config import load_config_file, load_surrogate, load_vehicle
+
+
+
+@contextlib.contextmanager
+def kernel_mode(m):
+    old = kernels.use(m)
+    try:
+        yield
+    finally:
+        kernels.use(old)
+
+
+def _surrogate():
+    s = dict(load_surrogate())
+    s.pop("_source", None)
+    return s
+
+
+@pytest.fixture(scope="module")
+def drive():
+    """0.8 s virtual measurement of VehicleRef, ISO 8608 class C, 50 km/h (reference path)."""
+    vp = load_vehicle("ref")
+    with kernel_mode("numpy"):
+        res = measure.virtual_measurement(vp, load_config_file("tire.yaml"),
+                                          parse_road_spec("iso8608:C", seed=4), speed_kmh=50.0,
+                                          duration=0.8, rate=1000.0)
+    ref = Step1Reference(t=res.t, chassis_pose=res.chassis_pose,
+                         chassis_velocity=res.chassis_velocity, spindle_pos=res.spindle_pos,
+                         spindle_vel=res.spindle_vel, drive_torque=res.drive_torque,
+                         target_speed=50.0 / 3.6)
+    return dict(res=res, ref=ref, cfg=TwoStepConfig(vehicle=vp, surrogate=_surrogate()))
+
+
+def test_mode_switch_and_environment(monkeypatch):
+    with kernel_mode("numpy"):
+        assert not kernels.enabled()
+    with kernel_mode("compiled"):
+        assert kernels.enabled()
+    with pytest.raises(ValueError, match="numpy|compiled"):
+        kernels.use("fast")
+    monkeypatch.setenv("ROADCALC_KERNELS", "bogus")
+    with pytest.raises(ValueError, match="ROADCALC_KERNELS"):
+        kernels._env_mode()
+    monkeypatch.setenv("ROADCALC_KERNELS", "numpy")
+    assert kernels._env_mode() == "numpy"
+
+
+def test_vehicle_rhs_kernel_equals_reference(drive):
+    """The compiled rhs of system A equals VehicleModel._rhs_lists bit for bit on drive states,
+    with and without the guidance wrench and wheel torques."""
+    from roadcalc_ros.core.twostep import make_model
+    sa = kernels.get("system_a")
+    model = make_model(drive["cfg"], drive["ref"])
+    sc, r0, wp = sa.pack_vehicle(model)
+    rng = np.random.default_rng(0)
+    x0 = make_step1_stream(drive["cfg"], 0.0, 1e-3, drive["res"].wrench[:, 0], drive["ref"]).state
+    for k in range(0, 800, 97):
+        x = x0 + 1e-3 * rng.standard_normal(69) * (k > 0)
+        w = np.ascontiguousarray(drive["res"].wrench[:, k])
+        cw, wt = rng.standard_normal(6) * 100.0, rng.standard_normal(4) * 10.0
+        for use_cw, use_wt in ((False, False), (True, False), (True, True)):
+            want = model._rhs_lists(x.tolist(), w.tolist(), cw.tolist() if use_cw else None,
+                                    wt.tolist() if use_wt else None)
+            got = np.empty(69)
+            sa.rhs(x, w, cw, use_cw, wt, use_wt, sc, r0, wp, got)
+            np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("spin", [True, False])
+def test_step1_compiled_equals_reference_streamed(drive, spin):
+    """Step 1 (RK4 + Guide with chassis and spin references) on the drive: compiled == numpy
+    bit for bit, for the batch call and for windows of 1, 7 and 250 samples."""
+    res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
+    if not spin:
+        ref = Step1Reference(t=ref.t, chassis_pose=ref.chassis_pose,
+                             chassis_velocity=ref.chassis_velocity, spindle_pos=ref.spindle_pos,
+                             spindle_vel=ref.spindle_vel, drive_torque=ref.drive_torque,
+                             target_speed=ref.target_speed)
+    w = res.wrench
+
+    def run(mode, window):
+        with kernel_mode(mode):
+            s = make_step1_stream(cfg, float(res.t[0]), 1e-3, w[:, 0], ref)
+            if not spin:
+                s = Step1Stream(s.model, 1e-3, s.state,
+                                guide=Guide(reference=s.guide.reference), t0=float(res.t[0]))
+            parts = [s.push(w[:, i:i + window]) for i in range(0, w.shape[1], window)]
+            parts.append(s.finish())
+            out = [np.concatenate([p[i] for p in parts], axis=1) for i in (1, 2, 3)]
+            return out, s.state
+
+    (pos0, vel0, acc0), x0 = run("numpy", w.shape[1])
+    assert np.abs(pos0[:, :, 2]).max() > 0.2            # a real drive, not zeros
+    for window in (w.shape[1], 1, 7, 250):
+        (pos, vel, acc), x = run("compiled", window)
+        np.testing.assert_array_equal(pos, pos0)
+        np.testing.assert_array_equal(vel, vel0)
+        np.testing.assert_array_equal(acc, acc0)
+        np.testing.assert_array_equal(x, x0)
+
+
+def test_two_step_compiled_equals_reference(drive):
+    """two_step (step 1 + surrogate inversion) gives the reference's profiles bit for bit."""
+    res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
+    with kernel_mode("numpy"):
+        a = two_step(cfg, res.t, res.wrench, reference=ref)
+    with kernel_mode("compiled"):
+        b = two_step(cfg, res.t, res.wrench, reference=ref)
+    for k in ("pos", "vel", "acc", "u", "q_b", "v_b"):
+        np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)
