@@ -124,3 +124,31 @@ def test_two_step_compiled_equals_reference(drive):
         b = two_step(cfg, res.t, res.wrench, reference=ref)
     for k in ("pos", "vel", "acc", "u", "q_b", "v_b"):
         np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)
+
+
+@pytest.mark.parametrize("guided,substeps", [(True, 1), (False, 1), (False, 2)])
+def test_system_ab_compiled_equals_reference(drive, guided, substeps):
+    """System AB with the diagonal surrogate on the drive's profiles (guided as in Theorem 2, and
+    the paper's unguided AB with 1 and 2 substeps): compiled == scalar reference bit for bit,
+    progress reported at the same fractions."""
+    from roadcalc_ros.core.coupled import simulate_coupled, surrogate_start
+    from roadcalc_ros.core.twostep import make_guide, make_model
+    res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
+    with kernel_mode("numpy"):
+        r = two_step(cfg, res.t, res.wrench, reference=ref)
+    m = make_model(cfg, ref)
+    qb0, vb0 = surrogate_start(cfg.surrogate_params, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
+                               wrench0=res.wrench[:, 0])
+    out = {}
+    for mode in ("numpy", "compiled"):
+        seen = []
+        with kernel_mode(mode):
+            out[mode] = (simulate_coupled(m, cfg.surrogate_params, res.t, r.u, r.x0, qb0, vb0,
+                                          guide=make_guide(cfg, ref) if guided else None,
+                                          substeps=substeps, progress=seen.append), seen)
+    (a, pa), (b, pb) = out["numpy"], out["compiled"]
+    assert pb == pa and len(pa) >= 19
+    # the drive is reproduced (Theorem 2 when guided): a real run, not a trivial one
+    assert np.abs(a.wrench[:, :, 2]).min() > 1000.0
+    for k in ("wrench", "pos", "vel", "acc", "q_b", "v_b", "x_final"):
+        np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)

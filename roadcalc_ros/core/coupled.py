@@ -362,6 +362,7 @@ def simulate_coupled(model: VehicleModel, params: Mapping, t, u, x0, q_b0, v_b0,
             return s1._f(k2, xa, zero_w)
     else:
         xa0 = x0.copy()
+        s1 = None
 
         def f_a(k2, xa):
             return model.rhs(t[0] + 0.5 * k2 * h / substeps, xa, zero_w)
@@ -499,6 +500,13 @@ def simulate_coupled(model: VehicleModel, params: Mapping, t, u, x0, q_b0, v_b0,
             return f_fast(k2, z, uk, True)
 
     z0 = np.concatenate((xa0, q_b0.ravel(), v_b0.ravel()))
+    if _impl == "scalar":                   # issue 12: the compiled twin of f_fast + integrate_ab
+        from . import kernels
+        res = None if not kernels.enabled() else kernels.get("system_ab").simulate(
+            model, s1, (KB, DB, KU, MB, Mt), t, h, u, z0, na, _N_A, substeps, stencil, progress,
+            "simulate_coupled")
+        if res is not None:
+            return res
     return integrate_ab(f_full, f_stage, t, h, u, z0, n_a=na, n_state=_N_A, substeps=substeps,
                         stencil=stencil, progress=progress, name="simulate_coupled")
 
