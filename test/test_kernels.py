@@ -152,3 +152,37 @@ def test_system_ab_compiled_equals_reference(drive, guided, substeps):
     assert np.abs(a.wrench[:, :, 2]).min() > 1000.0
     for k in ("wrench", "pos", "vel", "acc", "q_b", "v_b", "x_final"):
         np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)
+
+
+@pytest.mark.parametrize("substeps,antialias", [(1, None), (4, 150.0)])
+def test_measurement_compiled_equals_reference(substeps, antialias):
+    """The virtual measurement (system A + four detailed tires, RK4, FIR chain and decimation):
+    compiled == reference bit for bit on every recorded channel, same progress reports."""
+    vp, tp = load_vehicle("ref"), load_config_file("tire.yaml")
+    road = parse_road_spec("iso8608:D", seed=7)
+    out = {}
+    for mode in ("numpy", "compiled"):
+        seen = []
+        with kernel_mode(mode):
+            out[mode] = (measure.virtual_measurement(vp, tp, road, speed_kmh=50.0, duration=0.3,
+                                                     substeps=substeps, antialias=antialias,
+                                                     settle=0.1, progress=seen.append), seen)
+    (a, pa), (b, pb) = out["numpy"], out["compiled"]
+    assert pb == pa and len(pa) >= 99
+    assert a.wrench_true[:, :, 2].mean() > 2000.0 and a.wrench_true[:, :, 2].std() > 100.0
+    for k in ("wrench", "wrench_true", "road_height", "effective_road_height", "contact_point",
+              "chassis_pose", "chassis_velocity", "chassis_acceleration", "spindle_pos",
+              "spindle_vel", "spindle_acc", "tire_state", "wheel_load", "drive_torque", "speed"):
+        np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)
+
+
+def test_fir_decimate_compiled_equals_reference():
+    from roadcalc_ros.core.measure import _fir_decimate, antialias_filter
+    h, _ = antialias_filter(150.0, 4000.0, rate=1000.0)
+    x = np.random.default_rng(3).standard_normal((4 * 50 + len(h), 4, 6))
+    with kernel_mode("numpy"):
+        a = _fir_decimate(x, h, 4)
+    with kernel_mode("compiled"):
+        b = _fir_decimate(x, h, 4)
+    assert a.shape == (51, 4, 6)
+    np.testing.assert_array_equal(b, a)

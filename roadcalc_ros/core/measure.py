@@ -124,6 +124,9 @@ def _fir_decimate(x, h, step):
     x : (L, ...) with L = (n - 1) step + len(h); returns (n, ...). h symmetric, so this is the
     zero-phase filter centred at x[step i + M], M = (len(h) - 1) / 2.
     """
+    from . import kernels
+    if kernels.enabled():                # issue 12: compiled, the same sums in the same order
+        return kernels.get("measure").fir_decimate(x, h, step)
     n = (x.shape[0] - len(h)) // step + 1
     y = np.zeros((n,) + x.shape[1:])
     stop = (n - 1) * step + 1
@@ -361,7 +364,10 @@ def virtual_measurement(vehicle_params, tire_params, road, *, speed_kmh, duratio
     total = n_settle + (n - 1) * substeps + M
     t = -n_settle * h
     next_report = 1                      # next progress report at this percentage
-    for step in range(total + 1):
+    from . import kernels                # issue 12: the compiled twin of this loop
+    done = None if not kernels.enabled() else kernels.get("measure").run(
+        X, total, n_settle, M, h, nv, tire, cache, vm, XS, XD, WR, CP, FZ, WE, progress)
+    for step in range(total + 1) if done is None else ():
         k1, out = f(t, X)
         i = step - n_settle + M
         if i >= 0:

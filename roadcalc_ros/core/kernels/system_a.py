@@ -316,10 +316,15 @@ def run_step1(stream, k_start, k_stop, X, XD):
     # the reference tables' bounds, checked up front as _RefTable.at does while it runs
     k_last = k_stop - 1
     k2_max = 2 * k_last + 2 if k_last + 1 < n else 2 * k_last
+    bad = []                  # (first half-step index out of the table, order, table)
     if gf.active and gf.ref is not None:
-        gf._ref_tab.at(k2_max)
+        bad.append((gf._ref_tab, 0))
     if gf.spin_ref is not None:
-        gf._spin_tab.at(k2_max)
+        bad.append((gf._spin_tab, 1))
+    bad = sorted((max(2 * k_start, tab.tab.shape[0]), o, tab) for tab, o in bad
+                 if k2_max >= tab.tab.shape[0])
+    if bad:
+        bad[0][2].at(bad[0][0])          # raises the reference path's error
     W = np.ascontiguousarray(stream._w, dtype=float)
     x0 = np.ascontiguousarray(stream._x, dtype=float)
     return step1_advance(W, x0, int(k_start), int(k_stop), int(n), int(stream._off),
