@@ -59,7 +59,6 @@ from functools import lru_cache
 from typing import Mapping
 
 import numpy as np
-from scipy.signal import lfilter
 
 __all__ = [
     "WHEELS",
@@ -460,6 +459,7 @@ class _SampleMap:
                     cur = self.lam * cur + c[n]
                     z[n] = cur
                 return _mv(self.vec, z).real, z[-1].copy()
+            from scipy.signal import lfilter   # here: importing scipy.signal costs ~1 s at start-up
             for i in range(self.lam.shape[0]):
                 for j in range(self.lam.shape[1]):
                     lam = self.lam[i, j]

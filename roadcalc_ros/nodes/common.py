@@ -5,6 +5,7 @@ The only place (with the node modules) that touches rclpy and the generated mess
 from __future__ import annotations
 
 import array
+import time
 from typing import Any, Iterable
 
 import numpy as np
@@ -186,3 +187,16 @@ class JoinedInputs:
         tracker.accept(verdict, win.final)
         self.aligner.add(name, win)
         return win
+
+
+def start_kernels(node, names) -> None:
+    """Issue 12: load the compiled kernels ``names`` in a background thread, so the node is
+    ready at once (logs "ready"; "kernels loaded" when they are; a window that arrives earlier
+    waits for them)."""
+    from roadcalc_ros.core import kernels
+
+    if kernels.enabled() and names:
+        t0 = time.monotonic()
+        kernels.load_in_background(names, done=lambda n: node.get_logger().info(
+            f"kernels loaded ({', '.join(n)}) in {time.monotonic() - t0:.2f} s"))
+    node.get_logger().info(f"ready (kernels: {kernels.mode()})")

@@ -25,6 +25,7 @@ from rclpy.node import Node
 from roadcalc_ros import WHEELS
 from roadcalc_ros.msg import RoadProfileWindow, SpindleStateWindow, WrenchWindow
 from roadcalc_ros.nodes.common import (
+    start_kernels,
     WINDOW_QOS,
     JoinedInputs,
     ProgressReporter,
@@ -69,6 +70,7 @@ class InversionNode(Node):
         self.aligner = self.inputs.aligner
         self.done = None
         self._new_drive()
+        start_kernels(self, ())              # issue 12: logs "ready" (the inversion is numpy)
 
     def _new_drive(self) -> None:
         self.inverter = None

@@ -22,6 +22,7 @@ from rclpy.task import Future
 from roadcalc_ros import WHEELS
 from roadcalc_ros.msg import SpindleStateWindow, WrenchWindow
 from roadcalc_ros.nodes.common import (
+    start_kernels,
     WINDOW_QOS,
     JoinedInputs,
     ProgressReporter,
@@ -75,6 +76,7 @@ class VehicleNode(Node):
         self.done = None           # runs until shut down (one drive after another)
         self.get_logger().info(f"vehicle {self.cfg.vehicle_name or g('vehicle')}, reference "
                                f"{g('reference_bag') or 'none'}")
+        start_kernels(self, ("system_a",))     # issue 12: compiled step 1, loaded in the background
 
     def _problem(self, text: str) -> None:
         self.problems.append(text)

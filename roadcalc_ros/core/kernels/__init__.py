@@ -58,14 +58,11 @@ def use(m: str) -> str:
 
 
 def available() -> bool:
-    """True if numba imports."""
+    """True if numba is installed."""
     global _available
-    if _available is None:
-        try:
-            import numba  # noqa: F401
-            _available = True
-        except ImportError:
-            _available = False
+    if _available is None:   # found, not imported: importing numba takes ~0.5 s (node start-up)
+        import importlib.util
+        _available = importlib.util.find_spec("numba") is not None
     return _available
 
 

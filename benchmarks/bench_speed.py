@@ -1,0 +1,332 @@
+"""Issue 12's table: every hot path on the numpy reference path (before) and compiled (after),
+side by side in one run, plus a roofline estimate of the compiled kernels.
+
+Rows: step 1 alone, system AB (diagonal surrogate), the virtual measurement (default chain:
+4 substeps, 150 Hz FIR), the surrogate inversion (4 wheels), ``roadcalc invert`` of the 10 s
+reference drive (wall incl. process start), ``roadcalc run`` burst (one process), node ready
+times.  "before" runs with ``ROADCALC_KERNELS=numpy``, "after" with the compiled kernels (cache
+warm: ./setup.sh warms it).  On a shared machine compare the two columns of one row.
+
+Roofline: flops per sample counted from the kernels' source (arithmetic operators, each libm
+call counted as 20 flops, loops with constant trip counts unrolled), bytes per sample from the
+arrays each step reads and writes, against this machine's measured scalar peak (a kernel of 8
+independent multiply-add chains, no fastmath, as the kernels are compiled).
+
+Usage: .venv/bin/python benchmarks/bench_speed.py [--span S] [--skip-cli]
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import inspect
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from roadcalc_ros.core import kernels  # noqa: E402
+
+BAG = ROOT / "bags" / "ref_isoC_50kmh_10s"
+ROWS = []
+
+
+def row(what, before, after, aim, unit=""):
+    ROWS.append((what, before, after, aim, unit))
+    b = "—" if before is None else f"{before:.4g}"
+    print(f"  {what}: before {b}{unit}, after {after:.4g}{unit} (aim {aim})", flush=True)
+
+
+def timed(fn, mode, repeat=1):
+    old = kernels.use(mode)
+    try:
+        best = None
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            out = fn()
+            dt = time.perf_counter() - t0
+            best = dt if best is None else min(best, dt)
+        return best, out
+    finally:
+        kernels.use(old)
+
+
+def load_drive(span):
+    from roadcalc_ros.io.bags import read_drive
+    from roadcalc_ros.io.inputs import load_reference
+    d = read_drive(BAG)
+    ref = load_reference(BAG)
+    n = int(round(span * 1000)) + 1
+    from roadcalc_ros.core.twostep import WHEELS
+    w = np.stack([d.wrench[wh][:n] for wh in WHEELS])
+    return d.t[:n], np.ascontiguousarray(w), ref
+
+
+def bench_core(span):
+    from roadcalc_ros.core.coupled import simulate_coupled, surrogate_start
+    from roadcalc_ros.core.twostep import (WHEELS, make_guide, make_inverter, make_model,
+                                           make_step1_stream, two_step)
+    from roadcalc_ros.io.inputs import load_two_step_config
+    t, w, ref = load_drive(span)
+    cfg = load_two_step_config("ref")
+    ref = ref.window(float(t[0]), 1e-3, t.size)
+
+    def step1():
+        s = make_step1_stream(cfg, float(t[0]), 1e-3, w[:, 0], ref)
+        return s.push(w), s.finish()
+    kernels.load()
+    tb, _ = timed(step1, "numpy")
+    ta, _ = timed(step1, "compiled", 3)
+    row(f"step 1 alone ({span:g} s of the reference drive), RTF", tb / span, ta / span, "≤ 0.01")
+    r = two_step(cfg, t, w, reference=ref)
+    m = make_model(cfg, ref)
+    qb0, vb0 = surrogate_start(cfg.surrogate_params, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
+                               wrench0=w[:, 0])
+    ab = lambda: simulate_coupled(m, cfg.surrogate_params, t, r.u, r.x0, qb0, vb0)  # noqa: E731
+    tb, _ = timed(ab, "numpy")
+    ta, _ = timed(ab, "compiled", 3)
+    row("system AB, diagonal surrogate, RTF", tb / span, ta / span, "(study ≤ 8 s)")
+
+    def inv():
+        for j, wh in enumerate(WHEELS):
+            iv = make_inverter(cfg, wh, 1e-3)
+            iv.push(r.pos[j], r.vel[j], r.acc[j], w[j])
+            iv.finish()
+    tb, _ = timed(inv, "numpy", 2)
+    ta, _ = timed(inv, "compiled", 3)
+    row(f"surrogate inversion, 4 wheels × {span:g} s, ms", 1e3 * tb, 1e3 * ta,
+        f"≤ {5 * span / 10:g} ms (5 ms per 10 s)", " ms")
+
+
+def bench_measure(duration):
+    from roadcalc_ros.core import measure
+    from roadcalc_ros.core.road import parse_road_spec
+    from roadcalc_ros.io.config import load_config_file, load_vehicle
+    vp, tp = load_vehicle("ref"), load_config_file("tire.yaml")
+    road = parse_road_spec("iso8608:C", seed=1)
+    f = lambda: measure.virtual_measurement(vp, tp, road, speed_kmh=50.0, duration=duration,  # noqa: E731
+                                            substeps=4, antialias=150.0, settle=0.1)
+    tb, _ = timed(f, "numpy")
+    ta, _ = timed(f, "compiled", 2)
+    row(f"virtual measurement, 4 substeps + FIR ({duration:g} s), RTF", tb / duration,
+        ta / duration, "≤ 0.2")
+
+
+def _env(mode):
+    e = dict(os.environ, ROADCALC_KERNELS=mode, OPENBLAS_NUM_THREADS="1")
+    e["AMENT_PREFIX_PATH"] = e.get("AMENT_PREFIX_PATH") or sys.prefix
+    e.pop("PYTHONPATH", None)
+    return e
+
+
+def bench_cli():
+    exe = Path(sys.prefix) / "bin" / "roadcalc"
+    with tempfile.TemporaryDirectory() as tmp:
+        res = {}
+        for mode in ("numpy", "compiled"):
+            t0 = time.perf_counter()
+            subprocess.run([str(exe), "invert", str(BAG), "-o", f"{tmp}/inv_{mode}"], env=_env(mode),
+                           check=True, capture_output=True, cwd=tmp)
+            res[mode] = time.perf_counter() - t0
+        row("roadcalc invert, 10 s drive, wall incl. process start, s", res["numpy"],
+            res["compiled"], "≤ 1.0 s", " s")
+        for window in (50, 1000):
+            res = {}
+            for mode in ("numpy", "compiled"):
+                t0 = time.perf_counter()
+                subprocess.run([str(exe), "run", str(BAG), "-o", f"{tmp}/run_{mode}_{window}",
+                                "--window", str(window), "--rate", "0", "--no-check"],
+                               env=_env(mode), check=True, capture_output=True, cwd=tmp)
+                res[mode] = 10.0 / (time.perf_counter() - t0)
+            row(f"roadcalc run, burst, one process, window {window}, × real time "
+                f"(wall incl. start-up)", res["numpy"], res["compiled"], "≥ 20×", "×")
+
+
+def node_ready(exe, mode, *args):
+    """Seconds from process start to the node's "ready" log line."""
+    from ament_index_python.packages import get_package_prefix
+    path = Path(get_package_prefix("roadcalc_ros")) / "lib" / "roadcalc_ros" / exe
+    with tempfile.TemporaryDirectory() as tmp:
+        env = _env(mode)
+        env["ROS_LOG_DIR"] = tmp
+        env["ROS_DOMAIN_ID"] = "199"
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        t0 = time.perf_counter()
+        p = subprocess.Popen([str(path), "--ros-args", *args], env=env, stderr=subprocess.PIPE,
+                             stdout=subprocess.DEVNULL, text=True, cwd=BAG.parent)
+        ready = loaded = None
+        try:
+            for line in p.stderr:
+                if ready is None and "ready (kernels" in line:
+                    ready = time.perf_counter() - t0
+                if "kernels loaded" in line:
+                    loaded = time.perf_counter() - t0
+                if ready is not None and (loaded is not None or mode == "numpy"
+                                          or exe != "vehicle_node"):
+                    break
+        finally:
+            p.terminate()
+            p.wait(10)
+        return ready, loaded
+
+
+def bench_nodes():
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    for exe, args in (("vehicle_node", ("-p", "target_speed:=13.889")),
+                      ("vehicle_node", ("-p", f"reference_bag:={BAG.name}")),
+                      ("inversion_node", ("-p", "wheel:=fl"))):
+        rb, _ = node_ready(exe, "numpy", *args)
+        ra, la = node_ready(exe, "compiled", *args)
+        what = f"{exe} {' '.join(args[1::2])}"
+        row(f"{what} ready after process start, s" + (f" (kernels loaded at {la:.2f} s)" if la else ""),
+            rb, ra, "≤ 1.5 s", " s")
+
+
+# ---------------------------------------------------------------- roofline
+MATH_FLOPS = 20
+
+
+class _Count(ast.NodeVisitor):
+    def __init__(self, calls):
+        self.n, self.mult, self.calls = 0, 1, calls
+
+    def visit_BinOp(self, node):
+        self.n += self.mult
+        self.generic_visit(node)
+
+    def visit_AugAssign(self, node):
+        self.n += self.mult
+        self.generic_visit(node)
+
+    def visit_UnaryOp(self, node):
+        if isinstance(node.op, ast.USub):
+            self.n += self.mult
+        self.generic_visit(node)
+
+    def visit_Call(self, node):
+        f = node.func
+        if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id == "math":
+            self.n += self.mult * MATH_FLOPS
+        elif isinstance(f, ast.Name) and f.id in self.calls:
+            self.n += self.mult * self.calls[f.id]
+        self.generic_visit(node)
+
+    def visit_For(self, node):
+        trip = 1
+        it = node.iter
+        if isinstance(it, ast.Call) and getattr(it.func, "id", "") == "range" and it.args and \
+                all(isinstance(a, ast.Constant) for a in it.args):
+            trip = len(range(*[a.value for a in it.args]))
+        elif isinstance(it, ast.Call) and getattr(it.func, "id", "") == "range":
+            trip = 69          # loops over the state vector (ns) or channels
+        old = self.mult
+        self.mult *= trip
+        for s in node.body:
+            self.visit(s)
+        self.mult = old
+
+
+def flops_of(fn, calls=None):
+    """Flops of one call of a kernel (its Python source), callees by name in ``calls``."""
+    src = textwrap.dedent(inspect.getsource(fn.py_func))
+    c = _Count(calls or {})
+    c.visit(ast.parse(src))
+    return c.n
+
+
+def measured_peak():
+    from numba import njit
+
+    @njit(cache=False, fastmath=False)
+    def chains(n, b, c):
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 1.0
+        for _ in range(n):
+            a0 = a0 * b + c
+            a1 = a1 * b + c
+            a2 = a2 * b + c
+            a3 = a3 * b + c
+            a4 = a4 * b + c
+            a5 = a5 * b + c
+            a6 = a6 * b + c
+            a7 = a7 * b + c
+        return a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7
+
+    chains(10, 0.999, 1e-3)
+    n = 20_000_000
+    best = None
+    for _ in range(3):
+        t0 = time.perf_counter()
+        chains(n, 0.999999, 1e-6)
+        dt = time.perf_counter() - t0
+        best = dt if best is None else min(best, dt)
+    return 16 * n / best
+
+
+def roofline(step1_rtf, ab_rtf, meas_rtf):
+    from roadcalc_ros.core.kernels import measure as km, system_a as sa, system_ab as sab
+    rhs = flops_of(sa.rhs)
+    faug = flops_of(sa._f_aug, {"rhs": rhs})
+    s1 = flops_of(sa.step1_advance, {"_f_aug": faug}) // 1      # per call of one sample? no:
+    # per sample: 4 stage calls + the RK4 vector updates (5 flops x 73 states) + midpoint (4x24x7)
+    s1_sample = 4 * faug + 5 * 73 + 24 * 7
+    fab = flops_of(sab._f_ab, {"_f_aug": faug})
+    ab_sample = 4 * fab + 5 * 117
+    tire = flops_of(km.tire)
+    fm = flops_of(km._f, {"tire": tire, "rhs": rhs})
+    meas_sample = 4 * (4 * fm + 5 * 77) + 24 * 203 / 4 * 1   # 4 substeps; FIR 203 taps on 24 ch.
+    peak = measured_peak()
+    print(f"\nroofline: measured scalar peak {peak / 1e9:.2f} GFLOP/s (8 mul-add chains, one core)")
+    print(f"  rhs of system A: {rhs} flops per call (libm calls as {MATH_FLOPS})")
+    out = []
+    for name, fl, by, rtf in (("step 1", s1_sample, 8 * (24 + 2 * 73 + 12 + 8), step1_rtf),
+                              ("system AB", ab_sample, 8 * (24 + 2 * 117 + 4 * 24), ab_rtf),
+                              ("virtual measurement", meas_sample, 8 * (4 * 2 * 77 + 200), meas_rtf)):
+        t_sample = rtf * 1e-3                      # s per 1 kHz sample
+        achieved = fl / t_sample
+        print(f"  {name}: {fl} flops and ~{by} bytes per sample (intensity {fl / by:.1f} "
+              f"flop/byte: compute-bound), {achieved / 1e9:.2f} GFLOP/s = "
+              f"{100 * achieved / peak:.0f} % of peak, floor {1e6 * fl / peak:.1f} µs/sample "
+              f"(RTF {fl / peak / 1e-3:.4f})")
+        out.append((name, fl, by, achieved / peak))
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--span", type=float, default=2.0, help="seconds of the reference drive")
+    ap.add_argument("--measure-duration", type=float, default=0.5)
+    ap.add_argument("--skip-cli", action="store_true", help="skip the roadcalc subprocess rows")
+    args = ap.parse_args()
+    if not kernels.available():
+        sys.exit("bench_speed: numba is not installed")
+    print(f"bench_speed: load {os.getloadavg()[0]:.1f}, numba kernels "
+          f"{', '.join(kernels.load())}", flush=True)
+    bench_core(args.span)
+    bench_measure(args.measure_duration)
+    if not args.skip_cli:
+        bench_cli()
+        bench_nodes()
+    rtf = {w: a for w, b, a, _, _ in ROWS}
+    step1 = next(a for w, b, a, _, _ in ROWS if w.startswith("step 1"))
+    ab = next(a for w, b, a, _, _ in ROWS if w.startswith("system AB"))
+    meas = next(a for w, b, a, _, _ in ROWS if w.startswith("virtual"))
+    del rtf
+    roofline(step1, ab, meas)
+    print("\n| what | numpy (before) | compiled (after) | ratio | aim |")
+    print("|---|---|---|---|---|")
+    for what, b, a, aim, unit in ROWS:
+        ratio = "" if b is None or not a else f"{b / a:.1f}" if "×" not in unit else f"{a / b:.1f}"
+        bs = "—" if b is None else f"{b:.4g}{unit}"
+        print(f"| {what} | {bs} | {a:.4g}{unit} | {ratio} | {aim} |")
+    print(f"\nload at the end {os.getloadavg()[0]:.1f}")
+
+
+if __name__ == "__main__":
+    main()
