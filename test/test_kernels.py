@@ -115,15 +115,54 @@ def test_step1_compiled_equals_reference_streamed(drive, spin):
         np.testing.assert_array_equal(x, x0)
 
 
+def assert_close(got, want, rtol=1e-12, what=""):
+    """|got - want| <= rtol * max |want| (the issue's 1e-12 relative, scaled by the array's
+    largest value as test_surrogate holds streaming to batch)."""
+    want = np.asarray(want)
+    err = np.abs(np.asarray(got) - want).max()
+    assert err <= rtol * np.abs(want).max(), (what, err / np.abs(want).max())
+
+
 def test_two_step_compiled_equals_reference(drive):
-    """two_step (step 1 + surrogate inversion) gives the reference's profiles bit for bit."""
+    """two_step (step 1 + surrogate inversion): step 1 bit for bit, the profiles and surrogate
+    states to 1e-12 of each channel's range (the sample-map kernel sums in another order than
+    numpy's convolve / lfilter), and not bit-identical only by rounding."""
     res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
     with kernel_mode("numpy"):
         a = two_step(cfg, res.t, res.wrench, reference=ref)
     with kernel_mode("compiled"):
         b = two_step(cfg, res.t, res.wrench, reference=ref)
-    for k in ("pos", "vel", "acc", "u", "q_b", "v_b"):
+    for k in ("pos", "vel", "acc"):
         np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)
+    for k in ("u", "q_b", "v_b"):
+        assert_close(getattr(b, k), getattr(a, k), what=k)
+    assert np.abs(a.u[:, :, 2]).max() > 1e-3            # a real profile (m)
+
+
+@pytest.mark.parametrize("window", [1, 7, 50, 1000])
+def test_inverter_compiled_streamed_equals_reference(drive, window):
+    """The streaming inversion (diagonal surrogate; modal recursion) in windows of any size:
+    compiled == numpy reference to 1e-12 of each channel's range."""
+    from roadcalc_ros.core.twostep import make_inverter
+    res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
+    st = (ref.spindle_pos, ref.spindle_vel)
+    acc = np.gradient(ref.spindle_vel, res.t, axis=1)
+
+    def run(mode, j, win):
+        with kernel_mode(mode):
+            inv = make_inverter(cfg, "fl" if j == 0 else "rr", 1e-3)
+            n = res.t.size
+            parts = [inv.push(st[0][j, i:i + win], st[1][j, i:i + win], acc[j, i:i + win],
+                              res.wrench[j, i:i + win])[1] for i in range(0, n, win)]
+            parts.append(inv.finish()[1])
+            return np.concatenate(parts), inv.state()
+    for j in (0, 3):
+        u0, (qb0, vb0) = run("numpy", j, 10 ** 6)
+        u1, (qb1, vb1) = run("compiled", j, window)
+        assert u1.shape == u0.shape == (res.t.size, 6)
+        assert_close(u1, u0, what="u")
+        assert_close(qb1, qb0, what="q_b")
+        assert_close(vb1, vb0, what="v_b")
 
 
 @pytest.mark.parametrize("guided,substeps", [(True, 1), (False, 1), (False, 2)])

@@ -480,6 +480,11 @@ class _SampleMap:
         Returns ``(x_next (m, k, nd), y_alg (m, k, n_alg), new state)``:
         differential and algebraic components at the interval ends.
         """
+        from . import kernels         # issue 12: compiled twin (same result to rounding)
+        out = kernels.get("sample_map").run(self, state, x_first, g, start, offset) \
+            if kernels.enabled() else None
+        if out is not None:
+            return out
         x_next, state = self.recur(state, self.apply(self.gam, g, start, offset))
         if self.pi.shape[1] == 0:
             return x_next, np.empty(x_next.shape[:2] + (0,)), state
