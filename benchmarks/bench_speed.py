@@ -189,6 +189,81 @@ def bench_nodes():
             rb, ra, "≤ 1.5 s", " s")
 
 
+# ---------------------------------------------------------------- live latency
+def _bench_env():
+    os.environ.setdefault("ROS_DOMAIN_ID", str(120 + os.getpid() % 50))
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="bench_roslog_"))
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+
+
+def live_in_process(window, span, mode):
+    """Per-sample latency (wrench arrival -> profile publication) at rate 1, one process:
+    the worst wheel's p50/p99/max [ms]."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_suite import suite_in_process
+    old = kernels.use(mode)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            _, stats, _ = suite_in_process(BAG, Path(tmp) / "o", window, 1.0, 10.0 - span)
+    finally:
+        kernels.use(old)
+    return tuple(max(s[f"sample_latency_{k}_ms"] for s in stats) for k in ("p50", "p99", "max"))
+
+
+def live_processes(window, span, mode):
+    """The same across seven processes (replay, vehicle, 4 inversions, recorder): parsed from
+    the inversion nodes' end-of-drive log lines."""
+    from ament_index_python.packages import get_package_prefix
+    lib = Path(get_package_prefix("roadcalc_ros")) / "lib" / "roadcalc_ros"
+    ns = ["-r", f"__ns:=/benchl_{os.getpid()}_{window}_{mode}"]
+    wheels = ("fl", "fr", "rl", "rr")
+    topics = [f"road/{w}/profile_window" for w in wheels]
+    env = _env(mode)
+    with tempfile.TemporaryDirectory() as tmp:
+        run = lambda exe, *a: subprocess.Popen(  # noqa: E731
+            [str(lib / exe), "--ros-args", *ns, *a], env=env, stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE, text=True)
+        procs = [run("recorder_node", "-p", f"output:={tmp}/o", "-p", "overwrite:=true",
+                     "-p", f"topics:=[{','.join(topics)}]"),
+                 run("vehicle_node", "-p", f"reference_bag:={BAG}")]
+        procs += [run("inversion_node", "-r", f"__node:=inversion_{w}", "-p", f"wheel:={w}")
+                  for w in wheels]
+        rep = run("replay_node", "-p", f"bag:={BAG}", "-p", f"window:={window}", "-p", "rate:=1.0",
+                  "-p", f"start_offset:={10.0 - span}", "-p", "wait_for_subscribers:=2",
+                  "-p", "start_delay:=2.0", "-p", "wait_timeout:=120.0")
+        try:
+            rep.communicate(timeout=300)
+            procs[0].wait(timeout=60)
+        finally:
+            for p in procs[1:]:
+                p.terminate()
+            errs = [p.communicate(timeout=30)[1] for p in procs[2:]]
+    vals = []
+    for e in errs:
+        line = [ln for ln in e.splitlines() if "per sample" in ln]
+        if line:
+            t = line[-1].split("per sample ")[1].split()
+            vals.append((float(t[1]), float(t[3]), float(t[5])))
+    if not vals:
+        return (float("nan"),) * 3
+    return tuple(max(v[i] for v in vals) for i in range(3))
+
+
+def bench_live(span, windows):
+    _bench_env()
+    for where, fn in (("one process", live_in_process), ("seven processes", live_processes)):
+        for w in windows:
+            b = fn(w, span, "numpy")
+            a = fn(w, span, "compiled")
+            print(f"  live, {where}, window {w}: per-sample latency p50/p99/max "
+                  f"before {b[0]:.2f}/{b[1]:.2f}/{b[2]:.2f} ms, after {a[0]:.2f}/{a[1]:.2f}/{a[2]:.2f} ms",
+                  flush=True)
+            ROWS.append((f"live (rate 1), {where}, window {w}: per-sample latency p99 "
+                         f"(p50 {b[0]:.1f} → {a[0]:.1f}, max {b[2]:.1f} → {a[2]:.1f})",
+                         b[1], a[1], "≤ 10 ms (windows 10, 50)", " ms"))
+
+
 # ---------------------------------------------------------------- roofline
 MATH_FLOPS = 20
 
@@ -303,6 +378,8 @@ def main():
     ap.add_argument("--span", type=float, default=2.0, help="seconds of the reference drive")
     ap.add_argument("--measure-duration", type=float, default=0.5)
     ap.add_argument("--skip-cli", action="store_true", help="skip the roadcalc subprocess rows")
+    ap.add_argument("--live-span", type=float, default=2.0, help="seconds of live (rate 1) replay")
+    ap.add_argument("--live-windows", type=int, nargs="*", default=[1, 10, 50])
     args = ap.parse_args()
     if not kernels.available():
         sys.exit("bench_speed: numba is not installed")
@@ -313,6 +390,8 @@ def main():
     if not args.skip_cli:
         bench_cli()
         bench_nodes()
+    if args.live_windows:
+        bench_live(args.live_span, args.live_windows)
     rtf = {w: a for w, b, a, _, _ in ROWS}
     step1 = next(a for w, b, a, _, _ in ROWS if w.startswith("step 1"))
     ab = next(a for w, b, a, _, _ in ROWS if w.startswith("system AB"))

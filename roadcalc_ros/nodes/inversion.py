@@ -70,7 +70,7 @@ class InversionNode(Node):
         self.aligner = self.inputs.aligner
         self.done = None
         self._new_drive()
-        start_kernels(self, ())              # issue 12: logs "ready" (the inversion is numpy)
+        start_kernels(self, ("sample_map",))  # issue 12: compiled inversion, loaded in the background
 
     def _new_drive(self) -> None:
         self.inverter = None
@@ -79,6 +79,8 @@ class InversionNode(Node):
         self.t_first = None
         self.arrivals: list[tuple[int, float]] = []   # (end sample, wall time) of wrench windows
         self.latencies: list[float] = []
+        self.sample_arrivals: list[list] = []   # [first, end, wall time] of wrench windows
+        self.sample_latencies: list[tuple[float, int]] = []   # (latency, number of samples)
         self.solve_times: list[float] = []
         self.samples_out = 0
         self.windows_out = 0
@@ -95,6 +97,7 @@ class InversionNode(Node):
             return
         if kind == "wrench":
             self.arrivals.append((win.end, now))
+            self.sample_arrivals.append([win.end - win.n, win.end, now])
         self._process()
 
     def _process(self) -> None:
@@ -134,6 +137,18 @@ class InversionNode(Node):
         end = first + n
         while self.arrivals and self.arrivals[0][0] <= end:   # wrench windows now complete
             self.latencies.append(now - self.arrivals.pop(0)[1])
+        # issue 12: per sample, its wrench's arrival -> publication of its profile sample
+        arr = self.sample_arrivals
+        while arr and arr[0][0] < end:
+            a, b, t_arr = arr[0]
+            cnt = min(b, end) - max(a, first)
+            if cnt > 0:
+                self.sample_latencies.append((now - t_arr, cnt))
+            if b <= end:
+                arr.pop(0)
+            else:
+                arr[0][0] = end
+                break
         self.samples_out += n
         self.windows_out += 1
         self.progress.report(end)
@@ -152,11 +167,16 @@ class InversionNode(Node):
     def statistics(self) -> dict[str, float]:
         lat = np.asarray(self.latencies) * 1e3
         st = np.asarray(self.solve_times) * 1e3
+        sl = (np.repeat([v for v, _ in self.sample_latencies], [c for _, c in self.sample_latencies])
+              * 1e3 if self.sample_latencies else np.empty(0))
         return {
             "samples": float(self.samples_out), "windows": float(self.windows_out),
             "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else float("nan"),
             "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else float("nan"),
             "solve_ms_per_window": float(st.mean()) if st.size else float("nan"),
+            **{f"sample_latency_{k}_ms": float(f(sl)) if sl.size else float("nan")
+               for k, f in (("p50", np.median), ("p99", lambda a: np.percentile(a, 99)),
+                            ("max", np.max))},
             "problems": float(len(self.problems)),
         }
 
@@ -166,7 +186,9 @@ class InversionNode(Node):
         self.get_logger().info(
             f"inversion {self.wheel} {'finished' if final else 'interrupted'}: {int(s['samples'])} "
             f"samples in {int(s['windows'])} windows, solve {s['solve_ms_per_window']:.3f} ms/window, "
-            f"latency p50 {s['latency_p50_ms']:.1f} ms p99 {s['latency_p99_ms']:.1f} ms")
+            f"latency p50 {s['latency_p50_ms']:.1f} ms p99 {s['latency_p99_ms']:.1f} ms; per sample "
+            f"p50 {s['sample_latency_p50_ms']:.2f} p99 {s['sample_latency_p99_ms']:.2f} "
+            f"max {s['sample_latency_max_ms']:.2f} ms")
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [DiagnosticStatus(
