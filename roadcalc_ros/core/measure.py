@@ -124,7 +124,7 @@ def _fir_decimate(x, h, step):
     x : (L, ...) with L = (n - 1) step + len(h); returns (n, ...). h symmetric, so this is the
     zero-phase filter centred at x[step i + M], M = (len(h) - 1) / 2.
     """
-    from . import kernels
+    from roadcalc_ros.core import kernels
     if kernels.enabled():                # issue 12: compiled, the same sums in the same order
         return kernels.get("measure").fir_decimate(x, h, step)
     n = (x.shape[0] - len(h)) // step + 1
@@ -364,7 +364,7 @@ def virtual_measurement(vehicle_params, tire_params, road, *, speed_kmh, duratio
     total = n_settle + (n - 1) * substeps + M
     t = -n_settle * h
     next_report = 1                      # next progress report at this percentage
-    from . import kernels                # issue 12: the compiled twin of this loop
+    from roadcalc_ros.core import kernels   # issue 12: the compiled twin of this loop
     done = None if not kernels.enabled() else kernels.get("measure").run(
         X, total, n_settle, M, h, nv, tire, cache, vm, XS, XD, WR, CP, FZ, WE, progress)
     for step in range(total + 1) if done is None else ():

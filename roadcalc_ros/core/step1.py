@@ -449,7 +449,7 @@ class Step1Stream:
 def _compiled_step1(stream, k_start, k_stop, X, XD):
     """The RK4 loop of :meth:`Step1Stream._advance` as a compiled kernel (fills X, XD, returns
     the state at k_stop), or None for the reference path (``ROADCALC_KERNELS=numpy``)."""
-    from . import kernels
+    from roadcalc_ros.core import kernels
     if not kernels.enabled():
         return None
     return kernels.get("system_a").run_step1(stream, k_start, k_stop, X, XD)

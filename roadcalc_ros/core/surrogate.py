@@ -480,7 +480,7 @@ class _SampleMap:
         Returns ``(x_next (m, k, nd), y_alg (m, k, n_alg), new state)``:
         differential and algebraic components at the interval ends.
         """
-        from . import kernels         # issue 12: compiled twin (same result to rounding)
+        from roadcalc_ros.core import kernels   # issue 12: compiled twin (equal to rounding)
         out = kernels.get("sample_map").run(self, state, x_first, g, start, offset) \
             if kernels.enabled() else None
         if out is not None:

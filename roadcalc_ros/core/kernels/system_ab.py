@@ -163,10 +163,11 @@ def ab_run(z, k_lo, k_hi, n, S, hs, us, UI, sel, na, A, KB, DB, KU, MB, Mt, mu, 
 ENTRIES = (ab_run,)
 
 
-def simulate(model, s1, mats, t, h, u, z0, n_a, n_state, substeps, stencil, progress, name):
+def simulate(model, s1, mats, t, h, u, z0, n_a, n_state, substeps, stencil, progress, name,
+             CoupledResult, _interpolate):
     """The compiled twin of ``integrate_ab`` with simulate_coupled's scalar stage function;
-    returns a CoupledResult, or None when the reference path must run (callable references)."""
-    from ..coupled import CoupledResult, _interpolate
+    returns a ``CoupledResult``, or None when the reference path must run (callable
+    references).  ``_interpolate`` is coupled's midpoint interpolation of u."""
     if s1 is not None:
         args = step1_setup(s1)
         if args is None:
