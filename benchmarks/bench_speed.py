@@ -221,9 +221,12 @@ def live_processes(window, span, mode):
     topics = [f"road/{w}/profile_window" for w in wheels]
     env = _env(mode)
     with tempfile.TemporaryDirectory() as tmp:
-        run = lambda exe, *a: subprocess.Popen(  # noqa: E731
-            [str(lib / exe), "--ros-args", *ns, *a], env=env, stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE, text=True)
+        logs = []
+
+        def run(exe, *a):   # stderr to a file: a full pipe would block the node
+            logs.append(open(Path(tmp) / f"{len(logs)}.log", "w+"))
+            return subprocess.Popen([str(lib / exe), "--ros-args", *ns, *a], env=env,
+                                    stdout=subprocess.DEVNULL, stderr=logs[-1], text=True)
         procs = [run("recorder_node", "-p", f"output:={tmp}/o", "-p", "overwrite:=true",
                      "-p", f"topics:=[{','.join(topics)}]"),
                  run("vehicle_node", "-p", f"reference_bag:={BAG}")]
@@ -231,14 +234,25 @@ def live_processes(window, span, mode):
                   for w in wheels]
         rep = run("replay_node", "-p", f"bag:={BAG}", "-p", f"window:={window}", "-p", "rate:=1.0",
                   "-p", f"start_offset:={10.0 - span}", "-p", "wait_for_subscribers:=2",
-                  "-p", "start_delay:=2.0", "-p", "wait_timeout:=120.0")
+                  "-p", "start_delay:=8.0", "-p", "wait_timeout:=120.0")  # kernels loaded
         try:
-            rep.communicate(timeout=300)
-            procs[0].wait(timeout=60)
+            rep.wait(timeout=300)
+            procs[0].wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            pass
         finally:
-            for p in procs[1:]:
-                p.terminate()
-            errs = [p.communicate(timeout=30)[1] for p in procs[2:]]
+            for p in procs + [rep]:
+                if p.poll() is None:
+                    p.terminate()
+            for p in procs + [rep]:
+                p.wait(timeout=30)
+            errs = []
+            for f in logs[2:6]:
+                f.seek(0)
+                errs.append(f.read())
+                f.close()
+            for f in logs[:2] + logs[6:]:
+                f.close()
     vals = []
     for e in errs:
         line = [ln for ln in e.splitlines() if "per sample" in ln]

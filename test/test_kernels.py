@@ -225,3 +225,19 @@ def test_fir_decimate_compiled_equals_reference():
         b = _fir_decimate(x, h, 4)
     assert a.shape == (51, 4, 6)
     np.testing.assert_array_equal(b, a)
+
+
+def test_cold_cache_says_compiling_then_loads_quietly(tmp_path):
+    """First use with an empty cache (NUMBA_CACHE_DIR, as for a read-only install) prints the
+    compile notice on stderr; the second process loads the cache and prints nothing."""
+    import os
+    import subprocess
+    import sys
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), ROADCALC_KERNELS="compiled")
+    code = "from roadcalc_ros.core import kernels; kernels.get('sample_map')"
+    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                           timeout=600) for _ in range(2)]
+    assert [r.returncode for r in runs] == [0, 0], runs[0].stderr
+    assert "compiling the sample_map kernels" in runs[0].stderr
+    assert runs[1].stderr == ""
+    assert any((tmp_path / "cache").rglob("*.nbi"))
