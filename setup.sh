@@ -58,7 +58,12 @@ if [[ $(cat "$STAMPS/build" 2>/dev/null) != "$src_hash" || ! -x $VENV/lib/roadca
     cmake -S . -B build -DCMAKE_INSTALL_PREFIX="$VENV" -DPython3_EXECUTABLE="$VENV/bin/python" \
       -DBUILD_TESTING=OFF > build.log 2>&1 || { cat build.log; exit 1; }
   fi
+  # the install replaces core/ whole: keep the kernels' numba cache (valid while their sources
+  # are unchanged, numba checks the source stamps) across the rebuild
+  kc="$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')/roadcalc_ros/core/kernels/__pycache__"
+  rm -rf "$STAMPS/kernel-cache"; [[ -d $kc ]] && mv "$kc" "$STAMPS/kernel-cache"
   { cmake --build build -j2 && cmake --install build; } >> build.log 2>&1 || { tail -50 build.log; exit 1; }
+  [[ -d $STAMPS/kernel-cache && ! -e $kc && -d ${kc%/__pycache__} ]] && mv "$STAMPS/kernel-cache" "$kc"
   echo "$src_hash" > "$STAMPS/build"
 fi
 "$VENV/bin/python" -c 'import rclpy, roadcalc_ros.msg' || { echo "setup.sh: the installed package does not import" >&2; exit 1; }

@@ -64,14 +64,14 @@ def load_drive(span):
     d = read_drive(BAG)
     ref = load_reference(BAG)
     n = int(round(span * 1000)) + 1
-    from roadcalc_ros.core.twostep import WHEELS
+    from roadcalc_ros.core.method.twostep import WHEELS
     w = np.stack([d.wrench[wh][:n] for wh in WHEELS])
     return d.t[:n], np.ascontiguousarray(w), ref
 
 
 def bench_core(span):
-    from roadcalc_ros.core.coupled import simulate_coupled, surrogate_start
-    from roadcalc_ros.core.twostep import (WHEELS, make_guide, make_inverter, make_model,
+    from roadcalc_ros.core.method.coupled import simulate_coupled, surrogate_start
+    from roadcalc_ros.core.method.twostep import (WHEELS, make_guide, make_inverter, make_model,
                                            make_step1_stream, two_step)
     from roadcalc_ros.io.inputs import load_two_step_config
     t, w, ref = load_drive(span)
@@ -106,8 +106,8 @@ def bench_core(span):
 
 
 def bench_measure(duration):
-    from roadcalc_ros.core import measure
-    from roadcalc_ros.core.road import parse_road_spec
+    from roadcalc_ros.core.virtual import measure
+    from roadcalc_ros.core.models.road import parse_road_spec
     from roadcalc_ros.io.config import load_config_file, load_vehicle
     vp, tp = load_vehicle("ref"), load_config_file("tire.yaml")
     road = parse_road_spec("iso8608:C", seed=1)

@@ -20,9 +20,10 @@ PKG = "roadcalc_ros"
 CORE_LAYERS = {
     "numerics": set(),
     "metrics": set(),
-    "models": {"numerics"},
-    "virtual": {"models", "numerics"},
-    "method": {"models", "numerics"},
+    "kernels": set(),     # compiled twins of hot loops (issue 12): called from above, import nothing
+    "models": {"numerics", "kernels"},
+    "virtual": {"models", "numerics", "kernels"},
+    "method": {"models", "numerics", "kernels"},
     "study": {"method", "models", "numerics", "metrics"},
 }
 

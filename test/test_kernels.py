@@ -9,10 +9,11 @@ import contextlib
 import numpy as np
 import pytest
 
-from roadcalc_ros.core import kernels, measure
-from roadcalc_ros.core.road import parse_road_spec
-from roadcalc_ros.core.step1 import Guide, Step1Stream
-from roadcalc_ros.core.twostep import Step1Reference, TwoStepConfig, make_step1_stream, two_step
+from roadcalc_ros.core import kernels
+from roadcalc_ros.core.virtual import measure
+from roadcalc_ros.core.models.road import parse_road_spec
+from roadcalc_ros.core.method.step1 import Guide, Step1Stream
+from roadcalc_ros.core.method.twostep import Step1Reference, TwoStepConfig, make_step1_stream, two_step
 from roadcalc_ros.io.config import load_config_file, load_surrogate, load_vehicle
 
 
@@ -64,7 +65,7 @@ def test_mode_switch_and_environment(monkeypatch):
 def test_vehicle_rhs_kernel_equals_reference(drive):
     """The compiled rhs of system A equals VehicleModel._rhs_lists bit for bit on drive states,
     with and without the guidance wrench and wheel torques."""
-    from roadcalc_ros.core.twostep import make_model
+    from roadcalc_ros.core.method.twostep import make_model
     sa = kernels.get("system_a")
     model = make_model(drive["cfg"], drive["ref"])
     sc, r0, wp = sa.pack_vehicle(model)
@@ -124,26 +125,24 @@ def assert_close(got, want, rtol=1e-12, what=""):
 
 
 def test_two_step_compiled_equals_reference(drive):
-    """two_step (step 1 + surrogate inversion): step 1 bit for bit, the profiles and surrogate
-    states to 1e-12 of each channel's range (the sample-map kernel sums in another order than
-    numpy's convolve / lfilter), and not bit-identical only by rounding."""
+    """two_step (step 1 + surrogate inversion): states, profiles and surrogate states bit for
+    bit (the sample-map kernel sums in np.convolve's and lfilter's order)."""
     res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
     with kernel_mode("numpy"):
         a = two_step(cfg, res.t, res.wrench, reference=ref)
     with kernel_mode("compiled"):
         b = two_step(cfg, res.t, res.wrench, reference=ref)
-    for k in ("pos", "vel", "acc"):
+    for k in ("pos", "vel", "acc", "u", "q_b", "v_b"):
         np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)
-    for k in ("u", "q_b", "v_b"):
-        assert_close(getattr(b, k), getattr(a, k), what=k)
     assert np.abs(a.u[:, :, 2]).max() > 1e-3            # a real profile (m)
 
 
 @pytest.mark.parametrize("window", [1, 7, 50, 1000])
 def test_inverter_compiled_streamed_equals_reference(drive, window):
     """The streaming inversion (diagonal surrogate; modal recursion) in windows of any size:
-    compiled == numpy reference to 1e-12 of each channel's range."""
-    from roadcalc_ros.core.twostep import make_inverter
+    compiled == the reference path for the same windows bit for bit, and == the batch
+    inversion to 1e-12 of the largest value (as test_surrogate holds the reference)."""
+    from roadcalc_ros.core.method.twostep import make_inverter
     res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
     st = (ref.spindle_pos, ref.spindle_vel)
     acc = np.gradient(ref.spindle_vel, res.t, axis=1)
@@ -158,7 +157,13 @@ def test_inverter_compiled_streamed_equals_reference(drive, window):
             return np.concatenate(parts), inv.state()
     for j in (0, 3):
         u0, (qb0, vb0) = run("numpy", j, 10 ** 6)
+        ub, (qbb, vbb) = run("compiled", j, 10 ** 6)
+        np.testing.assert_array_equal(ub, u0)
+        np.testing.assert_array_equal(qbb, qb0)
         u1, (qb1, vb1) = run("compiled", j, window)
+        u2, (qb2, vb2) = run("numpy", j, window)
+        np.testing.assert_array_equal(u1, u2)
+        np.testing.assert_array_equal(vb1, vb2)
         assert u1.shape == u0.shape == (res.t.size, 6)
         assert_close(u1, u0, what="u")
         assert_close(qb1, qb0, what="q_b")
@@ -170,8 +175,8 @@ def test_system_ab_compiled_equals_reference(drive, guided, substeps):
     """System AB with the diagonal surrogate on the drive's profiles (guided as in Theorem 2, and
     the paper's unguided AB with 1 and 2 substeps): compiled == scalar reference bit for bit,
     progress reported at the same fractions."""
-    from roadcalc_ros.core.coupled import simulate_coupled, surrogate_start
-    from roadcalc_ros.core.twostep import make_guide, make_model
+    from roadcalc_ros.core.method.coupled import simulate_coupled, surrogate_start
+    from roadcalc_ros.core.method.twostep import make_guide, make_model
     res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
     with kernel_mode("numpy"):
         r = two_step(cfg, res.t, res.wrench, reference=ref)
@@ -216,7 +221,7 @@ def test_measurement_compiled_equals_reference(substeps, antialias):
 
 
 def test_fir_decimate_compiled_equals_reference():
-    from roadcalc_ros.core.measure import _fir_decimate, antialias_filter
+    from roadcalc_ros.core.virtual.measure import _fir_decimate, antialias_filter
     h, _ = antialias_filter(150.0, 4000.0, rate=1000.0)
     x = np.random.default_rng(3).standard_normal((4 * 50 + len(h), 4, 6))
     with kernel_mode("numpy"):

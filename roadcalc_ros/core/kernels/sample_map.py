@@ -3,8 +3,10 @@ numba kernel: stencil sums of the forcing (the reference's FIR / einsum), the mo
 recursion ``x_{k+1} = Phi_S x_k + Gamma_o sigma_k`` and the algebraic outputs
 ``y_{k+1} = Pi x_k + Lambda_o sigma_k``, in one pass over the samples.
 
-The sums run in a different order than numpy's convolve / lfilter, so the results agree with
-the reference path to rounding (test: <= 1e-12 relative), not bit for bit.
+The interior intervals' stencil sums run in np.convolve's order (sequential per channel), the
+modal recursion as lfilter's, the boundary intervals through the reference's einsum, so the
+result is bit-identical; windows with fewer than 64 interior intervals (the reference's einsum
+path for all of them) run the reference.
 """
 from __future__ import annotations
 
@@ -15,55 +17,73 @@ from ._jit import kernel
 
 @kernel
 def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, state, x_first, g, start,
-            offset, x_next, y, cur):
+            i0, i1, b_rest, y_rest, x_next, y, cur):
     """x_next (m, k, nd), y (m, k, n_alg); ``cur`` (k, nd) enters as the state, leaves as the
-    new state."""
+    new state.  Intervals i0..i1-1 are interior (stencil offset L/2 - 1): their stencil sums
+    are computed here in np.convolve's order (per forcing channel, ascending stencil node,
+    channels added to 0 in order); the others' come in ``b_rest`` / ``y_rest`` (the
+    reference's einsum)."""
     m = start.size
     k, nd = gam.shape[1], gam.shape[2]
     na = lam_out.shape[2]
     L = gam.shape[3] // p
+    o = L // 2 - 1
     b = np.empty(nd)
     xprev = x_first.copy()
     x = np.empty(nd)
     for mi in range(m):
         s0 = start[mi]
-        o = offset[mi]
+        inner = i0 <= mi < i1
         for kk in range(k):
             for r in range(nd):
-                acc = 0.0
-                for l in range(L):
+                if inner:
+                    acc = 0.0
                     for ic in range(active.size):
                         c = active[ic]
-                        acc += gam[o, kk, r, l * p + c] * g[s0 + l, kk, c]
-                b[r] = acc
+                        sc = 0.0
+                        for l in range(L):
+                            sc += g[s0 + l, kk, c] * gam[o, kk, r, l * p + c]
+                        acc += sc
+                    b[r] = acc
+                else:
+                    b[r] = b_rest[mi, kk, r]
             if modal:
                 for a in range(nd):
                     ca = vinv[kk, a, 0] * b[0]
                     for r in range(1, nd):
-                        ca += vinv[kk, a, r] * b[r]
+                        ca = ca + vinv[kk, a, r] * b[r]
                     cur[kk, a] = lam[kk, a] * cur[kk, a] + ca
                 for a in range(nd):
                     xa = vec[kk, a, 0] * cur[kk, 0]
                     for r in range(1, nd):
-                        xa += vec[kk, a, r] * cur[kk, r]
+                        xa = xa + vec[kk, a, r] * cur[kk, r]
                     x[a] = xa.real
             else:
                 for a in range(nd):
                     xa = phi_s[kk, a, 0] * cur[kk, 0]
                     for r in range(1, nd):
-                        xa += phi_s[kk, a, r] * cur[kk, r]
+                        xa = xa + phi_s[kk, a, r] * cur[kk, r]
                     x[a] = (xa + b[a]).real
                 for a in range(nd):
                     cur[kk, a] = x[a]
             for q in range(na):
-                acc = 0.0
-                for r in range(nd):
-                    acc += pi[kk, q, r] * xprev[kk, r]
-                for l in range(L):
+                if nd > 0:
+                    acc = pi[kk, q, 0] * xprev[kk, 0]
+                    for r in range(1, nd):
+                        acc = acc + pi[kk, q, r] * xprev[kk, r]
+                else:
+                    acc = 0.0
+                if inner:
+                    ay = 0.0
                     for ic in range(active.size):
                         c = active[ic]
-                        acc += lam_out[o, kk, q, l * p + c] * g[s0 + l, kk, c]
-                y[mi, kk, q] = acc
+                        sc = 0.0
+                        for l in range(L):
+                            sc += g[s0 + l, kk, c] * lam_out[o, kk, q, l * p + c]
+                        ay += sc
+                else:
+                    ay = y_rest[mi, kk, q]
+                y[mi, kk, q] = acc + ay
             for a in range(nd):
                 x_next[mi, kk, a] = x[a]
         for kk in range(k):
@@ -95,20 +115,31 @@ def _arrays(smap):
 
 
 def run(smap, state, x_first, g, start, offset):
-    """``_SampleMap.run`` compiled: (x_next, y_alg, new state); None for an empty interval
-    range (the reference path handles it)."""
+    """``_SampleMap.run`` compiled, bit-identical to the reference: (x_next, y_alg, new state),
+    or None where the reference takes its short-window path (fewer than 64 interior intervals:
+    einsum for every interval, which this kernel does not reproduce)."""
     m = int(np.size(start))
-    if m == 0:
+    inner = np.flatnonzero(offset == smap.interior)
+    if m == 0 or inner.size < 64 or smap.modal and m <= 32:
         return None
     modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, dt = _arrays(smap)
     k, nd = gam.shape[1], gam.shape[2]
+    i0, i1 = int(inner[0]), int(inner[-1]) + 1
+    rest = np.concatenate([np.arange(i0), np.arange(i1, m)])
+    b_rest = np.zeros((m, k, nd))
+    y_rest = np.zeros((m, k, lam_out.shape[2]))
+    if rest.size:   # the boundary intervals through the reference's own einsum path
+        b_rest[rest] = smap.apply(smap.gam, g, start[rest], offset[rest])
+        if lam_out.shape[2]:
+            y_rest[rest] = smap.apply(smap.lam_out, g, start[rest], offset[rest])
     cur = np.array(state, dtype=dt)
     x_next = np.empty((m, k, nd))
     y = np.empty((m, k, lam_out.shape[2]))
     run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, cur,
             np.ascontiguousarray(x_first, dtype=float), np.ascontiguousarray(g, dtype=float),
-            np.ascontiguousarray(start, dtype=np.int64), np.ascontiguousarray(offset, dtype=np.int64),
-            x_next, y, cur)
+            np.ascontiguousarray(start, dtype=np.int64), i0, i1, b_rest, y_rest, x_next, y, cur)
+    if lam_out.shape[2] == 0:
+        y = np.empty(x_next.shape[:2] + (0,))
     return x_next, y, cur
 
 
@@ -124,4 +155,5 @@ def warm():
         cur = np.zeros((k, nd), dtype=dt)
         run_map(modal, np.zeros((k, nd), dtype=dt), np.zeros((k, nd, nd), dtype=dt),
                 np.zeros((k, nd, nd), dtype=dt), phi, pi, gam, lo, act, p, cur, np.zeros((k, nd)),
-                g, st, off, np.empty((2, k, nd)), np.empty((2, k, 1)), cur)
+                g, st, 0, 1, np.zeros((2, k, nd)), np.zeros((2, k, 1)), np.empty((2, k, nd)),
+                np.empty((2, k, 1)), cur)
