@@ -362,14 +362,13 @@ def roofline(step1_rtf, ab_rtf, meas_rtf):
     from roadcalc_ros.core.kernels import measure as km, system_a as sa, system_ab as sab
     rhs = flops_of(sa.rhs)
     faug = flops_of(sa._f_aug, {"rhs": rhs})
-    s1 = flops_of(sa.step1_advance, {"_f_aug": faug}) // 1      # per call of one sample? no:
     # per sample: 4 stage calls + the RK4 vector updates (5 flops x 73 states) + midpoint (4x24x7)
     s1_sample = 4 * faug + 5 * 73 + 24 * 7
     fab = flops_of(sab._f_ab, {"_f_aug": faug})
     ab_sample = 4 * fab + 5 * 117
     tire = flops_of(km.tire)
     fm = flops_of(km._f, {"tire": tire, "rhs": rhs})
-    meas_sample = 4 * (4 * fm + 5 * 77) + 24 * 203 / 4 * 1   # 4 substeps; FIR 203 taps on 24 ch.
+    meas_sample = 4 * (4 * fm + 5 * 77) + 2 * 203 * 150   # 4 substeps; FIR 203 taps, ~150 channels
     peak = measured_peak()
     print(f"\nroofline: measured scalar peak {peak / 1e9:.2f} GFLOP/s (8 mul-add chains, one core)")
     print(f"  rhs of system A: {rhs} flops per call (libm calls as {MATH_FLOPS})")
