@@ -246,3 +246,31 @@ def test_cold_cache_says_compiling_then_loads_quietly(tmp_path):
     assert "compiling the sample_map kernels" in runs[0].stderr
     assert runs[1].stderr == ""
     assert any((tmp_path / "cache").rglob("*.nbi"))
+
+
+def test_background_load_runs_the_reference_meanwhile(drive):
+    """While a node's background load of a kernel module is pending, ready() gives None (the
+    reference path runs); a stream that starts on the reference and continues compiled gives
+    the same numbers as one run compiled throughout (bit-identity makes the switch seamless)."""
+    res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
+    w = res.wrench
+    with kernel_mode("compiled"):
+        loaded = kernels._loaded.pop("system_a", None)   # as in a node before its load ends
+        kernels._pending.add("system_a")
+        try:
+            assert kernels.ready("system_a") is None
+            s = make_step1_stream(cfg, float(res.t[0]), 1e-3, w[:, 0], ref)
+            head = s.push(w[:, :300])               # reference path
+        finally:
+            kernels._pending.discard("system_a")
+            if loaded is not None:
+                kernels._loaded["system_a"] = loaded
+        assert kernels.ready("system_a") is not None
+        parts = [head, s.push(w[:, 300:]), s.finish()]   # compiled from here on
+        s2 = make_step1_stream(cfg, float(res.t[0]), 1e-3, w[:, 0], ref)
+        whole = [s2.push(w), s2.finish()]
+    for i in (1, 2, 3):
+        np.testing.assert_array_equal(np.concatenate([p[i] for p in parts], axis=1),
+                                      np.concatenate([p[i] for p in whole], axis=1))
+    with kernel_mode("numpy"):
+        assert kernels.ready("system_a") is None

@@ -37,6 +37,8 @@ def run(args) -> int:
     if args.window < 1:
         raise UsageError(f"--window must be >= 1, got {args.window}")
     drive = read_drive(args.bag)          # bad input fails here, before any node starts
+    from roadcalc_ros.core import kernels
+    kernels.load(("system_a", "sample_map"))   # issue 12: before the drive starts, not during it
     nodes = []
 
     def build(context):

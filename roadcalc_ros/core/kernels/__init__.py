@@ -22,13 +22,15 @@ import os
 import sys
 import threading
 
-__all__ = ["enabled", "use", "mode", "get", "load", "load_in_background", "KERNEL_MODULES"]
+__all__ = ["enabled", "use", "mode", "get", "ready", "load", "load_in_background",
+           "KERNEL_MODULES"]
 
 KERNEL_MODULES = ("system_a", "system_ab", "measure", "sample_map")
 _VALID = ("numpy", "compiled")
 _lock = threading.RLock()
 _mode = None
 _loaded = {}
+_pending = set()          # modules a background load (node start-up) has not finished yet
 _available = None
 
 
@@ -101,6 +103,23 @@ def get(name: str):
         return m
 
 
+def ready(name: str):
+    """The kernel module ``name`` for a hot loop, or None for the reference path.
+
+    None in numpy mode, and while a background load (:func:`load_in_background`, node start-up)
+    has not finished it: the reference path runs meanwhile (the kernels are bit-identical to
+    it, so a stream switches over seamlessly).  Otherwise loaded (compiled) here.
+    """
+    if not enabled():
+        return None
+    m = _loaded.get(name)
+    if m is not None:
+        return m
+    if name in _pending:
+        return None
+    return get(name)
+
+
 def load(names=KERNEL_MODULES):
     """Compile or load every kernel module; returns the names loaded (none in numpy mode)."""
     if not enabled():
@@ -112,10 +131,20 @@ def load(names=KERNEL_MODULES):
 
 def load_in_background(names=KERNEL_MODULES, done=None):
     """Start :func:`load` in a daemon thread (node start-up); ``done(names)`` when loaded."""
+    names = tuple(names)
+    if enabled():
+        _pending.update(names)
+
     def run():
-        out = load(names)
+        try:
+            for n in names:
+                if enabled():
+                    get(n)
+                _pending.discard(n)
+        finally:
+            _pending.difference_update(names)
         if done is not None:
-            done(out)
+            done(names if enabled() else ())
     t = threading.Thread(target=run, name="roadcalc-kernels", daemon=True)
     t.start()
     return t

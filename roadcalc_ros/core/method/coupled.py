@@ -502,7 +502,8 @@ def simulate_coupled(model: VehicleModel, params: Mapping, t, u, x0, q_b0, v_b0,
     z0 = np.concatenate((xa0, q_b0.ravel(), v_b0.ravel()))
     if _impl == "scalar":                   # issue 12: the compiled twin of f_fast + integrate_ab
         from roadcalc_ros.core import kernels
-        res = None if not kernels.enabled() else kernels.get("system_ab").simulate(
+        km = kernels.ready("system_ab")
+        res = None if km is None else km.simulate(
             model, s1, (KB, DB, KU, MB, Mt), t, h, u, z0, na, _N_A, substeps, stencil, progress,
             "simulate_coupled", CoupledResult, _interpolate)
         if res is not None:

@@ -450,9 +450,8 @@ def _compiled_step1(stream, k_start, k_stop, X, XD):
     """The RK4 loop of :meth:`Step1Stream._advance` as a compiled kernel (fills X, XD, returns
     the state at k_stop), or None for the reference path (``ROADCALC_KERNELS=numpy``)."""
     from roadcalc_ros.core import kernels
-    if not kernels.enabled():
-        return None
-    return kernels.get("system_a").run_step1(stream, k_start, k_stop, X, XD)
+    m = kernels.ready("system_a")
+    return None if m is None else m.run_step1(stream, k_start, k_stop, X, XD)
 
 
 @dataclass

@@ -125,8 +125,9 @@ def _fir_decimate(x, h, step):
     zero-phase filter centred at x[step i + M], M = (len(h) - 1) / 2.
     """
     from roadcalc_ros.core import kernels
-    if kernels.enabled():                # issue 12: compiled, the same sums in the same order
-        return kernels.get("measure").fir_decimate(x, h, step)
+    km = kernels.ready("measure")        # issue 12: compiled, the same sums in the same order
+    if km is not None:
+        return km.fir_decimate(x, h, step)
     n = (x.shape[0] - len(h)) // step + 1
     y = np.zeros((n,) + x.shape[1:])
     stop = (n - 1) * step + 1
@@ -366,7 +367,8 @@ def virtual_measurement(vehicle_params, tire_params, road, *, speed_kmh, duratio
     t = -n_settle * h
     next_report = 1                      # next progress report at this percentage
     from roadcalc_ros.core import kernels   # issue 12: the compiled twin of this loop
-    done = None if not kernels.enabled() else kernels.get("measure").run(
+    km = kernels.ready("measure")
+    done = None if km is None else km.run(
         X, total, n_settle, M, h, nv, tire, cache, vm, XS, XD, WR, CP, FZ, WE, progress)
     for step in range(total + 1) if done is None else ():
         k1, out = f(t, X)

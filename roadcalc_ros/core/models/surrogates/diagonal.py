@@ -481,8 +481,8 @@ class _SampleMap:
         differential and algebraic components at the interval ends.
         """
         from roadcalc_ros.core import kernels   # issue 12: compiled twin (equal to rounding)
-        out = kernels.get("sample_map").run(self, state, x_first, g, start, offset) \
-            if kernels.enabled() else None
+        km = kernels.ready("sample_map") if np.size(start) >= 64 else None   # short: reference
+        out = None if km is None else km.run(self, state, x_first, g, start, offset)
         if out is not None:
             return out
         x_next, state = self.recur(state, self.apply(self.gam, g, start, offset))
