@@ -87,9 +87,9 @@ def bench_core(span):
     row(f"step 1 alone ({span:g} s of the reference drive), RTF", tb / span, ta / span, "≤ 0.01")
     r = two_step(cfg, t, w, reference=ref)
     m = make_model(cfg, ref)
-    qb0, vb0 = surrogate_start(cfg.surrogate_params, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
+    qb0, vb0 = surrogate_start(cfg.surrogate_model, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
                                wrench0=w[:, 0])
-    ab = lambda: simulate_coupled(m, cfg.surrogate_params, t, r.u, r.x0, qb0, vb0)  # noqa: E731
+    ab = lambda: simulate_coupled(m, cfg.surrogate_model, t, r.u, r.x0, qb0, vb0)  # noqa: E731
     tb, _ = timed(ab, "numpy")
     ta, _ = timed(ab, "compiled", 3)
     row("system AB, diagonal surrogate, RTF", tb / span, ta / span, "(study ≤ 8 s)")

@@ -181,13 +181,13 @@ def test_system_ab_compiled_equals_reference(drive, guided, substeps):
     with kernel_mode("numpy"):
         r = two_step(cfg, res.t, res.wrench, reference=ref)
     m = make_model(cfg, ref)
-    qb0, vb0 = surrogate_start(cfg.surrogate_params, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
+    qb0, vb0 = surrogate_start(cfg.surrogate_model, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
                                wrench0=res.wrench[:, 0])
     out = {}
     for mode in ("numpy", "compiled"):
         seen = []
         with kernel_mode(mode):
-            out[mode] = (simulate_coupled(m, cfg.surrogate_params, res.t, r.u, r.x0, qb0, vb0,
+            out[mode] = (simulate_coupled(m, cfg.surrogate_model, res.t, r.u, r.x0, qb0, vb0,
                                           guide=make_guide(cfg, ref) if guided else None,
                                           substeps=substeps, progress=seen.append), seen)
     (a, pa), (b, pb) = out["numpy"], out["compiled"]
