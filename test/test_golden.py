@@ -102,6 +102,7 @@ def collect(tmp: Path) -> dict:
                     coupled_substeps=1, align="position")
     metrics = metrics_json(res)
     metrics.pop("timings")
+    metrics.pop("six_channels", None)      # issue 13: a summary of the metrics compared here
     out["study"] = {
         "metrics": metrics,
         "profiles": {s: _summary(res.profiles[s], STUDY_STRIDE) for s in res.surrogates},

@@ -14,12 +14,10 @@ complete: an interrupted run leaves no half-written output.
 """
 from __future__ import annotations
 
-import shutil
-import time
-from pathlib import Path
-
-from roadcalc_ros.cli.common import PROG, UsageError, move_into_place, tmp_dir
-from roadcalc_ros.io.meta import META_TOPIC, write_meta
+from roadcalc_ros.cli.common import PROG
+from roadcalc_ros.io.meta import META_TOPIC
+# the function lives in io (shared with roadcalc_ros.campaign); the name is kept here for callers
+from roadcalc_ros.io.offline import invert_bag
 
 
 def register(sub) -> None:
@@ -35,65 +33,6 @@ def register(sub) -> None:
                    help="driver target speed [km/h] (default: from the bag's /truth/info)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     p.set_defaults(func=run)
-
-
-def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
-               overwrite=False) -> dict:
-    """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
-    import numpy as np
-
-    from roadcalc_ros.core.method.twostep import two_step
-    from roadcalc_ros.io.bags import BagWriter, read_drive
-    from roadcalc_ros.io.inputs import load_two_step_config, reference_from_truth
-    from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics, read_truth, write_truth
-
-    out = Path(output)
-    if out.exists() and not overwrite:
-        raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
-    if speed_kmh is not None and not (np.isfinite(speed_kmh) and speed_kmh >= 0):
-        raise UsageError(f"--speed must be a finite number >= 0 [km/h], got {speed_kmh}")
-    wall0 = time.perf_counter()
-    drive = read_drive(bag)
-    if drive.n < 8:
-        raise UsageError(f"{bag}: {drive.n} samples, the inversion needs at least 8")
-    cfg = load_two_step_config(vehicle, surrogate,
-                               target_speed=None if speed_kmh is None else speed_kmh / 3.6)
-    W = drive.wrench_array()
-    states = None
-    reference = None
-    # the truth is read once: step 1's reference and the copy into the output
-    truth = read_truth(bag) if CHASSIS_TOPIC in bag_topics(bag) else None
-    if drive.states is not None:                      # step 1 already done: skip it
-        states = tuple(np.stack([drive.states[w][i] for w in ("fl", "fr", "rl", "rr")])
-                       for i in range(3))
-    else:
-        reference = None if truth is None else reference_from_truth(*truth)
-        if reference is None and cfg.target_speed is None:
-            raise UsageError(f"{bag}: no /truth topics (chassis motion unknown) and no --speed: "
-                             f"give the driver's target speed")
-    res = two_step(cfg, drive.t, W, states=states, reference=reference)
-    meta = {"vehicle": str(vehicle), "vehicle_params": cfg.vehicle,
-            "surrogate": {k: v for k, v in cfg.surrogate.items() if not str(k).startswith("_")},
-            "target_speed": res.target_speed, "step1_skipped": res.step1_skipped,
-            "x0": None if res.x0 is None else [float(v) for v in res.x0],
-            "input": str(bag)}
-    tmp = tmp_dir(out)
-    try:
-        tmp_bag = tmp / out.name
-        with BagWriter(tmp_bag) as wr:
-            wr.write_wrenches(drive.t, W)
-            wr.write_states(drive.t, res.pos, res.vel, res.acc)
-            wr.write_profiles(drive.t, res.u)
-            if truth is not None:
-                write_truth(wr, truth[0], truth[1])
-            write_meta(wr, float(drive.t[0]), meta)
-        move_into_place(tmp_bag, out, overwrite)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    wall = time.perf_counter() - wall0
-    return {"samples": drive.n, "duration": drive.n * drive.sample_period, "wall": wall,
-            "step1_skipped": res.step1_skipped, "output": str(out),
-            "residual_max": float(np.abs(res.residual).max())}
 
 
 def run(args) -> int:
@@ -112,7 +51,7 @@ def theorem2_check(profile_bag, *, vehicle="ref", surrogate=None, reference_bag=
     forces and the torques (:func:`roadcalc_ros.core.metrics.rms_error`)."""
     import numpy as np
 
-    from roadcalc_ros.cli.simulate import simulate_bag
+    from roadcalc_ros.io.offline import simulate_bag
     from roadcalc_ros.core.metrics import rms_error
     from roadcalc_ros.io.bags import read_drive
 

@@ -14,9 +14,11 @@ from roadcalc_ros.core.models.surrogates.base import (WHEELS, CoupledTerms, Driv
                                                       register, registered)
 from roadcalc_ros.core.models.surrogates.diagonal import DiagonalSurrogate
 from roadcalc_ros.core.models.surrogates.nonlinear import NonlinearSurrogate
+from roadcalc_ros.core.models.surrogates.contact import ContactSurrogate  # noqa: E402 (issue 13)
 
 __all__ = ["Surrogate", "Inverter", "CoupledTerms", "DriveInversion", "register", "registered",
            "as_surrogate", "from_config", "model_name", "DiagonalSurrogate", "NonlinearSurrogate",
+           "ContactSurrogate",
            "DEFAULT_MODEL", "WHEELS"]
 
 DEFAULT_MODEL = DiagonalSurrogate.name
