@@ -24,7 +24,8 @@ setup(
     install_requires=["numpy", "scipy", "PyYAML", "rosbags", "mcap", "mcap-ros2-support",
                       "rainflow", "matplotlib", "asammdf", "pandas",
                       # roadcalc campaign (Dask cluster, progress bar, dashboard)
-                      "dask", "distributed", "tqdm", "bokeh"],
+                      "dask", "distributed", "tqdm", "bokeh",
+                      "numba"],  # compiled kernels (issue 12)
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -59,7 +59,6 @@ from functools import lru_cache
 from typing import Mapping
 
 import numpy as np
-from scipy.signal import lfilter
 
 from roadcalc_ros.core.models.surrogates.base import CoupledTerms, Inverter, Surrogate, register
 
@@ -462,6 +461,7 @@ class _SampleMap:
                     cur = self.lam * cur + c[n]
                     z[n] = cur
                 return _mv(self.vec, z).real, z[-1].copy()
+            from scipy.signal import lfilter   # here: importing scipy.signal costs ~1 s at start-up
             for i in range(self.lam.shape[0]):
                 for j in range(self.lam.shape[1]):
                     lam = self.lam[i, j]
@@ -482,6 +482,11 @@ class _SampleMap:
         Returns ``(x_next (m, k, nd), y_alg (m, k, n_alg), new state)``:
         differential and algebraic components at the interval ends.
         """
+        from roadcalc_ros.core import kernels   # issue 12: compiled twin (equal to rounding)
+        km = kernels.ready("sample_map") if np.size(start) >= 64 else None   # short: reference
+        out = None if km is None else km.run(self, state, x_first, g, start, offset)
+        if out is not None:
+            return out
         x_next, state = self.recur(state, self.apply(self.gam, g, start, offset))
         if self.pi.shape[1] == 0:
             return x_next, np.empty(x_next.shape[:2] + (0,)), state
