@@ -75,6 +75,8 @@ def run(args) -> int:
 
     out = Path(args.output)
     drive = preflight(args)           # bad input fails here, before any node starts
+    from roadcalc_ros.core import kernels
+    kernels.load(("system_a", "sample_map"))   # issue 12: before the drive starts, not during it
     nodes = []
 
     def build(context):

@@ -1,0 +1,1162 @@
+"""Step 1's guidance from a real drive's recorded sensors (issue 9): what a test vehicle records
+(INS, IMU, the transducers' wheel encoders) turned into the chassis-pose and spin references of
+:class:`roadcalc_ros.core.method.step1.Guide` - no ground truth, no ``--speed``.
+
+Why guidance, and what it may distort.  Step 1 drives system A with the measured spindle loads;
+without tires the car's rigid-body motion is neutral (x, y, yaw, heave) or unstable (roll,
+pitch: an inverted pendulum, see ``core.method.step1``).  The Guide adds a spring-damper on the chassis
+CG towards a reference pose (0.2 Hz x/y/yaw, 0.3 Hz heave/roll/pitch, damping ratio 1) and a PID
+on each wheel's spin towards a spin reference (0.6 Hz for the sensor set-ups).  Along the true
+motion these wrenches are ~0; a reference error e moves the rigid car by about
+G(s) e, G = (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2) (|G| = 0.92 at 0.5 Hz, 0.3 at 2 Hz,
+0.06 at 10 Hz for w = 2 pi 0.3 Hz): the spindle motion is undistorted above the guide band only
+if the reference is right there too.  So every reference channel is a complementary filter
+F_L(s) [low-band signal] + F_H(s) [high-band signal], F_L + F_H = 1 exactly, with the high band
+from the inertial sensors (or, where there is none, the car's own load-driven motion: a
+reference held constant, i.e. a weak drift controller only).
+
+Filters.  All filters are chains of first-order lags L = 1/(1 + tau s) discretised by the
+trapezoidal rule (Tustin; no half-sample lag, unlike backward Euler), tau = 1/(2 pi f_c); never
+expanded polynomials (their coefficients lose all digits for f_c << sample rate: 0.01 Hz at
+1 kHz).  With tau s L = 1 - L (exact also for the trapezoidal derivative), F_L + F_H = 1
+exactly:
+
+* :class:`Comp2`, position p + rate v:  y = (2L - L^2) p + tau (L - L^2) v;
+* :class:`Comp2Steep`:  y = L^2 p + tau (L + L^2) v  (F_L falls as 1/f^2 instead of 1/f: for a
+  noisy low-band signal such as the accelerometers' gravity reference; a rate bias b leaves
+  2 tau b);
+* :class:`Comp3`, position p + acceleration a:  y = (3L - 3L^2 + L^3) p + tau^2 (L^2 - L^3) a
+  (a constant acceleration bias has no steady effect);
+* :class:`Comp3Steep`:  y = (3L^2 - 2L^3) p + tau^2 (L^2 + 2L^3) a  (1/f^2 tail of F_L; a bias
+  b leaves 3 tau^2 b, hence the accelerometer-bias estimate below);
+* :class:`Smooth2`, ramp-preserving smoother:  y = (2L - L^2) x.
+Each chain starts on the first sample in the steady state of a ramp with the measured (or
+start-window) rate - a Tustin lag of a ramp lags by exactly tau * slope - so the output starts
+at the measurement without a transient.
+
+What is estimated from which signal, per set-up (chassis CG, road frame; cut-offs in
+:data:`ESTIMATOR_DEFAULTS`):
+
+* **ins** (odometry + IMU): roll, pitch, yaw = odometry attitude below 0.2 Hz, gyro (Cardan
+  rates) above (:class:`Comp2Steep`: the INS's white attitude noise stays out of the band);
+  x, y = odometry position below 0.2 Hz, odometry velocity above; heave = odometry height
+  below 0.2 Hz, the IMU's vertical acceleration above (:class:`Comp3Steep`, at the IMU point,
+  lever arm with the estimated attitude; an accelerometer bias b leaves a constant 3 tau^2 b,
+  ~2 cm for 0.01 m/s^2, a static offset only).  Without an IMU the odometry twist replaces the
+  gyro and the heave uses the odometry's vertical velocity (:class:`Comp2`).  (The plain
+  forms at 0.5 / 0.2 Hz gave 4.8 % spindle z error in the band on the 10 s shipped drive, the
+  steep ones 2.1 %; a 0.1 Hz heave cut-off 0.7 % on 10 s but up to 9 % on a 3 s slice, whose
+  start transient (the first odometry sample's noise) decays with tau.)
+* **imu** (IMU only): roll, pitch = accelerometer gravity reference (specific force minus the
+  forward acceleration from the front wheels' speed and the centripetal v psi') below 0.02 Hz,
+  gyro above (:class:`Comp2Steep`), started from the start window's mean specific force and
+  mean forward acceleration (quadratic fit of the rolled distance); yaw = integrated gyro;
+  heave = the start height below 0.1 Hz (no height sensor: a weak drift controller only), the
+  IMU's vertical acceleration above (:class:`Comp3Steep`), its bias estimated against Newton
+  on the loads (low-passed at 0.01 Hz difference of the IMU's and the whole car's vertical
+  acceleration, sum Fz / m - g), its start velocity such that the mean vertical velocity over
+  the start window (1 s) is zero (the car stays on the road).
+* **wheels** (encoders only): heave, roll, pitch = start values below 0.1 Hz, the rigid car's
+  Newton-Euler on the spindle loads above (sum Fz / m - g, moments about the car's CG over the
+  rigid-car inertias; roll/pitch low-passed at 3 Hz, where the rigid-car picture holds); yaw =
+  front wheels' rolled-distance difference over the track, smoothed at 0.5 Hz.
+* **x, y of imu and wheels**: wheel odometry (front, non-driven wheels' encoder angle + the
+  carrier pitch, times the rolling radius, along the yaw) below 0.1 Hz, the forward speed
+  estimate above.
+* **forward speed** (drive torque, target-speed fit): the speed sensor (odometry twist or front
+  encoders) below 0.1 Hz, the integrated forward acceleration above (IMU, else the loads).
+* **spin** (spindle ry of each wheel): encoder angle + carrier pitch (estimated chassis pitch +
+  bushing wind-up under the driver's torque) below 2 Hz (:class:`Comp3`), above it the
+  load-driven wheel, ry'' = (My + share T) / I_s (system A's wheel equation): the encoder's
+  counts stay out of the band where the spin guidance's derivative action would feed them in.
+  The driver's torque T is F[-(My_rl + My_rr)] - kp (v - F[v]) (F: ramp-preserving smoother at
+  0.5 Hz and a lag at 2 Hz): the measured torque balance of the rear wheels in the low band, the
+  PI's proportional action on the speed fluctuations above (the tire's own torque fluctuations
+  in My spin the wheels, they are not the driver's).
+
+Assumed: a straight-ish drive on a road without a lasting grade (imu/wheels: no absolute
+height or attitude reference exists; the start window is assumed to average the road's heave
+motion out); free-rolling front wheels (traction slip of the rear, driven wheels would enter
+the wheel odometry); the rolling radius (default: the shipped detailed tire's effective
+rolling radius at the static front load, MF 6.1); sensors on the wrenches' clock (checked by
+the io layer).  Above the cut-offs the spindle motion is not distorted because there the
+reference is the inertial sensors' (ins, imu), or the load-driven rigid car's (wheels), motion,
+which is the car's true motion, so the guidance wrench stays ~0 in the band; what the set-ups
+lose is the band where that does not hold: imu and wheels the low band of the heave (no height
+sensor, u_z correlation with the raw road drops; in the 0.5-50 Hz band it stays), wheels also
+the rigid-car error of roll/pitch (carriers' relative motion) and the yaw/pitch fast parts.
+
+Target speed of the driver (part of system A; Theorem 2 needs the same value in system AB):
+fitted by least squares to the PI law T = kp (v_t - v) + ki (z_i0 + int (v_t - v)) with the
+drive torque T = -(My_rl + My_rr) of the measured loads and the estimated forward speed v
+(samples near the torque limit excluded, the integral frozen there).
+
+Streaming (:class:`SensorGuideStream`): windows of wrench samples and sensor messages in,
+guidance rows out; batch :func:`guidance_from_sensors` is the stream fed in one window, and every
+operation is either elementwise or a sequential recursion with carried state
+(``scipy.signal.lfilter`` with ``zi``), so both agree bit for bit for any window sizes.  A grid
+sample is emitted once every sensor in use has a stamp at or after it (linear interpolation
+between the two bracketing samples); :meth:`SensorGuideStream.finish` holds the last values.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.signal import lfilter
+
+from roadcalc_ros.core.models.sensors import (ImuRecord, JointRecord, OdomRecord, SensorMount,
+                                              SensorRecords)
+from roadcalc_ros.core.method.step1 import Guide
+from roadcalc_ros.core.models.vehicle import VehicleModel, euler_rates, rotation_zyx
+
+__all__ = ["ESTIMATOR_DEFAULTS", "SETUPS", "Lag", "Integrator", "Accumulator", "Comp2",
+           "Comp2Steep", "Comp3", "Comp3Steep", "Smooth2",
+           "SensorGuideStream", "guidance_from_sensors", "fit_target_speed",
+           "default_rolling_radius", "estimator_config", "initial_state_from_guidance",
+           "step1_reference", "GuidanceTable"]
+
+SETUPS = ("ins", "imu", "wheels")
+
+#: estimator settings (cut-offs [Hz]; Guide bandwidths per set-up)
+ESTIMATOR_DEFAULTS = {
+    "ins": {"attitude_cutoff": 0.2, "horizontal_cutoff": 0.2, "heave_cutoff": 0.2,
+            "steep": 1.0},
+    "imu": {"attitude_cutoff": 0.02, "heave_cutoff": 0.1, "speed_smoothing": 1.0,
+            "bias_cutoff": 0.01},
+    "wheels": {"load_cutoff": 0.1, "load_attitude": 1.0, "load_attitude_cutoff": 3.0,
+               "yaw_cutoff": 0.5},
+    "spin_cutoff": 2.0,            # Hz, spin: encoder below, load-driven wheel above
+    "speed_cutoff": 0.1,           # Hz, forward speed: sensors below, loads (Newton) above
+    "start_window": 1.0,           # s, imu/wheels: initial heave (roll, pitch) rates from it
+    "drive_torque_cutoff": 0.5,    # Hz, the driver's torque from the rear My (ramp-preserving)
+    "rolling_radius": None,        # m; None: default_rolling_radius(model)
+    "horizontal_bandwidth": 0.2,   # Guide, Hz
+    "vertical_bandwidth": 0.3,     # Guide, Hz
+    "spin_bandwidth": 0.6,         # Guide, Hz (sensor set-ups)
+}
+
+
+def estimator_config(config=None) -> dict:
+    """:data:`ESTIMATOR_DEFAULTS` overlaid with ``config`` (validated; ValueError names the key).
+    Every value is a number > 0, except ``rolling_radius`` (None: default) and
+    ``wheels.load_attitude`` (0/1 or bool: roll/pitch of the wheels set-up from the loads)."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in ESTIMATOR_DEFAULTS.items()}
+    for k, v in (config or {}).items():
+        if k not in out:
+            raise ValueError(f"estimator config: unknown key '{k}' (allowed: "
+                             f"{', '.join(sorted(out))})")
+        if isinstance(out[k], dict):
+            if not isinstance(v, dict):
+                raise ValueError(f"estimator config: '{k}' must be a mapping")
+            for kk, vv in v.items():
+                if kk not in out[k]:
+                    raise ValueError(f"estimator config: unknown key '{k}.{kk}' (allowed: "
+                                     f"{', '.join(sorted(out[k]))})")
+                if kk in ("load_attitude", "steep"):
+                    if vv not in (0, 1, True, False):
+                        raise ValueError(f"estimator config: '{k}.{kk}' must be 0 or 1")
+                    out[k][kk] = float(vv)
+                    continue
+                _pos(f"{k}.{kk}", vv)
+                out[k][kk] = float(vv)
+        elif k == "rolling_radius" and v is None:
+            out[k] = None
+        else:
+            _pos(k, v)
+            out[k] = float(v)
+    return out
+
+
+def _pos(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise ValueError(f"estimator config: '{name}' must be a finite number > 0, got {v!r}")
+
+
+# =============================================================================== filters
+class Lag:
+    """First-order lag 1/(1 + tau s), trapezoidal (Tustin), on (m, c) arrays with carried state.
+
+    y_k = a y_{k-1} + b (x_k + x_{k-1}),  b = h/(2 tau + h),  a = (2 tau - h)/(2 tau + h).
+    :meth:`start` puts it in the steady state of a ramp x0 + slope t (output x0 - tau slope).
+    """
+
+    def __init__(self, tau: float, h: float):
+        if not (tau > 0 and h > 0):
+            raise ValueError(f"Lag: tau and h must be > 0, got {tau!r}, {h!r}")
+        self.tau, self.h = float(tau), float(h)
+        self.b0 = h / (2.0 * tau + h)
+        self.a1 = (2.0 * tau - h) / (2.0 * tau + h)
+        self._b = np.array([self.b0, self.b0])
+        self._a = np.array([1.0, -self.a1])
+        self.z = None
+
+    @classmethod
+    def at(cls, cutoff_hz: float, h: float) -> "Lag":
+        return cls(1.0 / (2.0 * math.pi * cutoff_hz), h)
+
+    def start(self, x0, slope=0.0):
+        x0 = np.asarray(x0, dtype=float)
+        self.z = (x0 - self.tau * np.asarray(slope, dtype=float)) - self.b0 * x0
+
+    def __call__(self, x):
+        x = np.asarray(x, dtype=float)
+        if self.z is None:
+            self.start(x[0])
+        y, zf = lfilter(self._b, self._a, x, axis=0, zi=self.z[None])
+        self.z = zf[0]
+        return y
+
+    def response(self, f_hz):
+        """Discrete frequency response at f [Hz] (for tests)."""
+        z = np.exp(1j * 2.0 * math.pi * np.asarray(f_hz) * self.h)
+        return self.b0 * (1.0 + 1.0 / z) / (1.0 - self.a1 / z)
+
+
+class Integrator:
+    """Trapezoidal integral y_k = y_{k-1} + h/2 (x_k + x_{k-1}), starting at y0 (carried state)."""
+
+    def __init__(self, h: float):
+        self.h = float(h)
+        self._b = np.array([0.5 * h, 0.5 * h])
+        self._a = np.array([1.0, -1.0])
+        self.z = None
+
+    def start(self, y0, x0):
+        self.z = np.asarray(y0, dtype=float) - 0.5 * self.h * np.asarray(x0, dtype=float)
+
+    def __call__(self, x):
+        y, zf = lfilter(self._b, self._a, np.asarray(x, dtype=float), axis=0, zi=self.z[None])
+        self.z = zf[0]
+        return y
+
+
+class Accumulator:
+    """Running sum y_k = y_{k-1} + x_k, starting at y_{-1} = y0 (carried state)."""
+
+    def __init__(self):
+        self.z = None
+
+    def start(self, y0):
+        self.z = np.asarray(y0, dtype=float)
+
+    def __call__(self, x):
+        y, zf = lfilter([1.0], [1.0, -1.0], np.asarray(x, dtype=float), axis=0, zi=self.z[None])
+        self.z = zf[0]
+        return y
+
+
+class Comp2:
+    """Second-order complementary filter y = (2L - L^2) p + tau (L - L^2) v (module text)."""
+
+    def __init__(self, cutoff_hz: float, h: float):
+        self.l1, self.l2, self.l3, self.l4 = (Lag.at(cutoff_hz, h) for _ in range(4))
+        self.tau = self.l1.tau
+
+    def start(self, p0, v0):
+        p0, v0 = np.asarray(p0, dtype=float), np.asarray(v0, dtype=float)
+        self.l1.start(p0, v0)
+        self.l2.start(p0 - self.tau * v0, v0)
+        self.l3.start(v0)
+        self.l4.start(v0)
+
+    def __call__(self, p, v):
+        a = self.l1(p)
+        b = self.l2(a)
+        c = self.l3(v)
+        d = self.l4(c)
+        return (2.0 * a - b) + self.tau * (c - d)
+
+
+class Comp3:
+    """Third-order complementary filter y = (3L - 3L^2 + L^3) p + tau^2 (L^2 - L^3) a;
+    ``p`` None: the position part is the constant given to :meth:`start`."""
+
+    def __init__(self, cutoff_hz: float, h: float, with_position: bool = True):
+        self.tau = 1.0 / (2.0 * math.pi * cutoff_hz)
+        self.lp = [Lag.at(cutoff_hz, h) for _ in range(3)] if with_position else None
+        self.la = [Lag.at(cutoff_hz, h) for _ in range(3)]
+        self.p_const = None
+
+    def start(self, p0, v0, a0):
+        p0, v0 = np.asarray(p0, dtype=float), np.asarray(v0, dtype=float)
+        if self.lp is None:
+            self.p_const = p0
+        else:
+            for i, lag in enumerate(self.lp):
+                lag.start(p0 - i * self.tau * v0, v0)
+        for lag in self.la:
+            lag.start(a0)
+
+    def __call__(self, p, a):
+        m1 = self.la[0](a)
+        m2 = self.la[1](m1)
+        m3 = self.la[2](m2)
+        acc = (self.tau * self.tau) * (m2 - m3)
+        if self.lp is None:
+            return self.p_const + acc
+        q1 = self.lp[0](p)
+        q2 = self.lp[1](q1)
+        q3 = self.lp[2](q2)
+        return ((3.0 * q1 - 3.0 * q2) + q3) + acc
+
+
+class Comp2Steep:
+    """Second-order complementary filter with a 1/f^2 tail of the position path:
+    y = L^2 p + tau (L + L^2) v  (F_L = 1/(1 + tau s)^2, F_H = 1 - F_L; a rate bias b gives a
+    constant error 2 tau b).  For a noisy low-band signal (the accelerometers' gravity
+    reference)."""
+
+    def __init__(self, cutoff_hz: float, h: float):
+        self.l1, self.l2, self.l3, self.l4 = (Lag.at(cutoff_hz, h) for _ in range(4))
+        self.tau = self.l1.tau
+
+    def start(self, p0, v0):
+        p0, v0 = np.asarray(p0, dtype=float), np.asarray(v0, dtype=float)
+        self.l1.start(p0, v0)
+        self.l2.start(p0 - self.tau * v0, v0)
+        self.l3.start(v0)
+        self.l4.start(v0)
+
+    def __call__(self, p, v):
+        a = self.l2(self.l1(p))
+        c = self.l3(v)
+        d = self.l4(c)
+        return a + self.tau * (c + d)
+
+
+class Comp3Steep:
+    """Third-order complementary filter with a 1/f^2 tail of the position path:
+    y = (3L^2 - 2L^3) p + tau^2 (L^2 + 2 L^3) a  (F_L = (1 + 3 tau s)/(1 + tau s)^3); an
+    acceleration bias b gives a constant error 3 tau^2 b (hence the bias estimate)."""
+
+    def __init__(self, cutoff_hz: float, h: float):
+        self.tau = 1.0 / (2.0 * math.pi * cutoff_hz)
+        self.lp = [Lag.at(cutoff_hz, h) for _ in range(3)]
+        self.la = [Lag.at(cutoff_hz, h) for _ in range(3)]
+
+    def start(self, p0, v0, a0):
+        p0, v0 = np.asarray(p0, dtype=float), np.asarray(v0, dtype=float)
+        for i, lag in enumerate(self.lp):
+            lag.start(p0 - i * self.tau * v0, v0)
+        for lag in self.la:
+            lag.start(a0)
+
+    def __call__(self, p, a):
+        m1 = self.la[0](a)
+        m2 = self.la[1](m1)
+        m3 = self.la[2](m2)
+        q1 = self.lp[0](p)
+        q2 = self.lp[1](q1)
+        q3 = self.lp[2](q2)
+        return (3.0 * q2 - 2.0 * q3) + (self.tau * self.tau) * (m2 + 2.0 * m3)
+
+
+class Smooth2:
+    """Ramp-preserving second-order smoother y = (2L - L^2) x."""
+
+    def __init__(self, cutoff_hz: float, h: float):
+        self.l1, self.l2 = Lag.at(cutoff_hz, h), Lag.at(cutoff_hz, h)
+
+    def start(self, x0, slope):
+        x0, slope = np.asarray(x0, dtype=float), np.asarray(slope, dtype=float)
+        self.l1.start(x0, slope)
+        self.l2.start(x0 - self.l1.tau * slope, slope)
+
+    def __call__(self, x):
+        a = self.l1(x)
+        return 2.0 * a - self.l2(a)
+
+
+# =============================================================================== helpers
+def default_rolling_radius(model: VehicleModel, tire_params=None) -> float:
+    """Effective rolling radius [m] of the front tire at its static load (MF 6.1 form of the
+    detailed tire, ``tire_params`` dict or the shipped defaults)."""
+    from roadcalc_ros.core.models.tire import DetailedTire, TireParams
+    tp = TireParams.from_dict(tire_params or {})
+    tire = DetailedTire(tp)
+    fz = float(model.static_wheel_loads()[0, 2])
+    return float(tire.effective_rolling_radius(tire.static_deflection(fz)))
+
+
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+class _Buffer:
+    """Stamps + columns of one sensor still needed for interpolation."""
+
+    def __init__(self, name, width):
+        self.name, self.width = name, width
+        self.t = np.empty(0)
+        self.v = np.empty((0, width))
+        self.done = False
+
+    def add(self, t, v):
+        if t.size == 0:
+            return
+        if self.t.size and t[0] <= self.t[-1]:
+            raise ValueError(f"SensorGuideStream: {self.name} stamps not increasing across "
+                             f"windows ({self.t[-1]!r} -> {t[0]!r} s)")
+        self.t = np.concatenate((self.t, t))
+        self.v = np.concatenate((self.v, v), axis=0)
+
+    @property
+    def last(self):
+        return self.t[-1] if self.t.size else -math.inf
+
+    def at(self, tk):
+        """Linear interpolation at times tk (held constant outside the buffer)."""
+        ts, vs = self.t, self.v
+        j = np.searchsorted(ts, tk, side="right") - 1
+        out = np.empty((tk.size, self.width))
+        lo = j < 0
+        hi = j >= ts.size - 1
+        mid = ~(lo | hi)
+        out[lo] = vs[0]
+        out[hi] = vs[-1]
+        jm = j[mid]
+        w = (tk[mid] - ts[jm]) / (ts[jm + 1] - ts[jm])
+        out[mid] = vs[jm] + (vs[jm + 1] - vs[jm]) * w[:, None]
+        return out
+
+    def drop_before(self, tk):
+        """Forget samples not needed for times >= tk (keep the bracketing one)."""
+        j = int(np.searchsorted(self.t, tk, side="right")) - 1
+        if j > 0:
+            self.t = self.t[j:]
+            self.v = self.v[j:]
+
+
+def _rows(a, m):
+    return np.ascontiguousarray(np.broadcast_to(a, (m,) + np.shape(a)))
+
+
+# Row-wise products written out elementwise: BLAS / einsum kernels may sum in a different order
+# for different numbers of rows, which would break streaming == batch bit for bit.
+def _mat_vec(R, v):
+    """R (n, 3, 3) times v (n, 3) or (3,) -> (n, 3)."""
+    v = np.asarray(v, dtype=float)
+    if v.ndim == 1:
+        return R[:, :, 0] * v[0] + R[:, :, 1] * v[1] + R[:, :, 2] * v[2]
+    return R[:, :, 0] * v[:, 0:1] + R[:, :, 1] * v[:, 1:2] + R[:, :, 2] * v[:, 2:3]
+
+
+def _row3(R, i, v):
+    """Row i of R (n, 3, 3) dotted with v (n, 3) or (3,) -> (n,)."""
+    v = np.asarray(v, dtype=float)
+    if v.ndim == 1:
+        return R[:, i, 0] * v[0] + R[:, i, 1] * v[1] + R[:, i, 2] * v[2]
+    return R[:, i, 0] * v[:, 0] + R[:, i, 1] * v[:, 1] + R[:, i, 2] * v[:, 2]
+
+
+def _times_const(x, M):
+    """Rows x (n, 3) mapped by a constant 3x3 M: (M x_k)_k -> (n, 3)."""
+    return x[:, 0:1] * M[:, 0] + x[:, 1:2] * M[:, 1] + x[:, 2:3] * M[:, 2]
+
+
+def _sum4(a):
+    """Sum over the wheel axis of (n, 4), left to right."""
+    return ((a[:, 0] + a[:, 1]) + a[:, 2]) + a[:, 3]
+
+
+# =============================================================================== stream
+class SensorGuideStream:
+    """Guidance rows from windows of wrenches and sensor messages (module text).
+
+    Parameters
+    ----------
+    model : VehicleModel
+        System A (geometry, masses, bushings; its target speed is not used here).
+    t0, h : float
+        Time of the first wrench sample and the sample period [s] (grid t0 + k h).
+    setup : "ins" | "imu" | "wheels"
+    config : dict, optional
+        Estimator settings (:func:`estimator_config`).
+    mount : SensorMount, optional
+        IMU / INS mounting (default: at the CG).
+
+    Attributes
+    ----------
+    n_received, n_emitted : int
+        Wrench samples pushed / guidance rows returned.
+    speed : list of float
+        Estimated forward speed per emitted row (target-speed fit).
+    """
+
+    def __init__(self, model: VehicleModel, t0: float, h: float, setup: str, *, config=None,
+                 mount: SensorMount | None = None, with_imu: bool = True):
+        if not isinstance(model, VehicleModel):
+            raise ValueError(f"SensorGuideStream: 'model' must be a VehicleModel, got "
+                             f"{type(model).__name__}")
+        if setup not in SETUPS:
+            raise ValueError(f"SensorGuideStream: setup must be one of {', '.join(SETUPS)}, "
+                             f"got {setup!r}")
+        if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
+            raise ValueError(f"SensorGuideStream: 'h' must be > 0, got {h!r}")
+        self.model, self.t0, self.h, self.setup = model, float(t0), float(h), setup
+        self.cfg = estimator_config(config)
+        self.mount = mount or SensorMount()
+        rr = self.cfg["rolling_radius"]
+        self.rolling_radius = float(rr) if rr is not None else default_rolling_radius(model)
+        self.g = model.g
+        self.Rm = rotation_zyx(np.asarray(self.mount.imu_rpy, dtype=float))
+        self.r_imu = np.asarray(self.mount.imu_position, dtype=float)
+        self.r_odom = np.asarray(self.mount.odom_position, dtype=float)
+        self.track = float(abs(model.r0[0, 1] - model.r0[1, 1]))
+        self.share = model.drive_share.copy()
+        self.k_ry = model.k_rot[:, 1].copy()
+        self.with_imu = setup == "imu" or (setup == "ins" and bool(with_imu))
+        self.uses = {"ins": ("odom", "imu", "joints") if self.with_imu else ("odom", "joints"),
+                     "imu": ("imu", "joints"), "wheels": ("joints",)}[setup]
+        self._buf = {"odom": _Buffer("odometry", 12), "imu": _Buffer("imu", 6),
+                     "joints": _Buffer("joint states", 8)}
+        self._yaw_unwrap = Accumulator()       # odometry yaw unwrapped on arrival
+        self._yaw_last = None
+        self._wr = np.empty((0, 4, 6))         # wrench samples not yet processed (sample-major)
+        p = model.params
+        mu, r0 = model.m_u, model.r0
+        Ich = p.chassis_inertia
+        self.m_tot = float(p.total_mass)
+        # rigid-car inertias about the chassis CG (as step1's guidance)
+        self.I_car = np.array([Ich[0] + float(np.sum(mu * (r0[:, 1] ** 2 + r0[:, 2] ** 2))),
+                               Ich[1] + float(np.sum(mu * (r0[:, 0] ** 2 + r0[:, 2] ** 2)))])
+        self.I_s = model.I_s.copy()
+        self.start_window = self.cfg["start_window"] if setup in ("imu", "wheels") else 0.0
+        self.n_received = 0
+        self.n_emitted = 0
+        self.speed = []
+        self.first = None                      # dict of row-0 quantities (initial state)
+        self._finished = False
+        self._started = False
+
+    # ------------------------------------------------------------------ input
+    def _add_odom(self, rec: OdomRecord):
+        yaw = rec.rpy[:, 2]
+        if self._yaw_last is None:
+            self._yaw_unwrap.start(np.array([0.0]))
+            d = np.concatenate(([yaw[0]], _wrap(np.diff(yaw))))
+        else:
+            d = _wrap(np.diff(np.concatenate(([self._yaw_last], yaw))))
+        self._yaw_last = float(yaw[-1])
+        yu = self._yaw_unwrap(d[:, None])[:, 0]
+        rpy = np.column_stack((rec.rpy[:, :2], yu))
+        self._buf["odom"].add(rec.t, np.hstack((rec.position, rpy, rec.linear, rec.angular)))
+
+    def push(self, wrench_window, odom: OdomRecord | None = None, imu: ImuRecord | None = None,
+             joints: JointRecord | None = None):
+        """Add wrench samples (4, m, 6) and sensor messages (any may be None or empty); returns
+        ``(first_index, reference (k, 6), spin_reference (k, 4))`` for the rows now ready."""
+        if self._finished:
+            raise ValueError("SensorGuideStream.push: stream already finished")
+        w = np.asarray(wrench_window, dtype=float)
+        if w.ndim != 3 or w.shape[0] != 4 or w.shape[2] != 6:
+            raise ValueError(f"SensorGuideStream.push: 'wrench_window' must have shape (4, m, 6),"
+                             f" got {w.shape}")
+        self._wr = np.concatenate((self._wr, w.transpose(1, 0, 2)), axis=0)
+        self.n_received += w.shape[1]
+        if odom is not None and odom.t.size:
+            self._add_odom(odom)
+        if imu is not None and imu.t.size and self.with_imu:
+            self._buf["imu"].add(imu.t, np.hstack((imu.gyro, imu.accel)))
+        if joints is not None and joints.t.size:
+            self._buf["joints"].add(joints.t, np.hstack((joints.angle, joints.rate)))
+        return self._advance(final=False)
+
+    def finish(self):
+        """Rows of the remaining wrench samples (sensor values held past their last stamp)."""
+        if self._finished:
+            return self.n_emitted, np.empty((0, 6)), np.empty((0, 4))
+        self._finished = True
+        return self._advance(final=True)
+
+    # ------------------------------------------------------------------ processing
+    def _ready(self, final):
+        n = self.n_received
+        if final:
+            return n
+        lim = math.inf
+        for s in self.uses:
+            lim = min(lim, self._buf[s].last)
+        if lim == -math.inf:
+            return self.n_emitted
+        # rows k with t0 + k h <= lim, with the same arithmetic as the row times (no tolerance:
+        # a row exactly at a sensor stamp must see the same bracket as in one batch)
+        k = max(0, int(math.floor((lim - self.t0) / self.h)) + 1)
+        while k > 0 and self.t0 + (k - 1) * self.h > lim:
+            k -= 1
+        while self.t0 + k * self.h <= lim:
+            k += 1
+        k = min(n, k)
+        if not self._started and (k - 1) * self.h < self.start_window:
+            return self.n_emitted           # the start estimates need the whole start window
+        return max(self.n_emitted, k)
+
+    def _advance(self, final):
+        k1 = self._ready(final)
+        k0 = self.n_emitted
+        if k1 <= k0:
+            return k0, np.empty((0, 6)), np.empty((0, 4))
+        for s in self.uses:
+            if self._buf[s].t.size == 0:
+                raise ValueError(f"SensorGuideStream: no {self._buf[s].name} received "
+                                 f"(set-up {self.setup!r} needs them)")
+        tk = self.t0 + np.arange(k0, k1) * self.h        # (the same formula as in _ready)
+        W = self._wr[:k1 - k0]
+        self._wr = self._wr[k1 - k0:]
+        ref, spin, speed = self._compute(tk, W)
+        self.n_emitted = k1
+        self.speed.extend(speed.tolist())
+        if not final:
+            tn = self.t0 + k1 * self.h
+            for b in self._buf.values():
+                b.drop_before(tn)
+        return k0, ref, spin
+
+    def _compute(self, tk, W):
+        m = tk.size
+        h, cfg, setup = self.h, self.cfg, self.setup
+        T = -(W[:, 2, 4] + W[:, 3, 4])           # drive torque from the rear spindles' My
+        self._ax = None                          # IMU forward acceleration (set below)
+        self._v_est = None                       # speed estimate of this chunk (once)
+        J = self._buf["joints"].at(tk)
+        ang, rate = J[:, :4], J[:, 4:]
+        use_imu = self.with_imu
+        if use_imu:
+            I = self._buf["imu"].at(tk)
+            om = _times_const(I[:, :3], self.Rm)            # chassis axes
+            fb = _times_const(I[:, 3:], self.Rm)
+        Re = self.rolling_radius
+        first = not self._started
+        if setup == "ins":
+            O = self._buf["odom"].at(tk)
+            pos, rpy, lin, angv = O[:, 0:3], O[:, 3:6], O[:, 6:9], O[:, 9:12]
+            Ro = rotation_zyx(rpy)
+            pcg = pos - _mat_vec(Ro, self.r_odom)
+            v_cg_b = lin - np.cross(angv, self.r_odom)
+            v_road = _mat_vec(Ro, v_cg_b)
+            w = om if use_imu else angv
+            rates = euler_rates(rpy, w)
+            if first:
+                c = cfg["ins"]
+                C2 = Comp2Steep if c["steep"] else Comp2
+                self._att = C2(c["attitude_cutoff"], h)
+                self._xy = C2(c["horizontal_cutoff"], h)
+                self._att.start(rpy[0], rates[0])
+                self._xy.start(pcg[0, :2], v_road[0, :2])
+                if use_imu:
+                    self._z = (Comp3Steep if c["steep"] else Comp3)(c["heave_cutoff"], h)
+                    zp0 = pcg[0, 2] + (Ro[0] @ self.r_imu)[2]
+                    self._z.start(np.array([zp0]), v_road[0, 2:3], np.zeros(1))
+                else:
+                    self._z = Comp2(c["heave_cutoff"], h)
+                    self._z.start(pcg[0, 2:3], v_road[0, 2:3])
+            att = self._att(rpy, rates)
+            xy = self._xy(pcg[:, :2], v_road[:, :2])
+            if use_imu:
+                Re_ = rotation_zyx(att)
+                a_r = _mat_vec(Re_, fb)
+                self._ax = a_r[:, 0] * np.cos(att[:, 2]) + a_r[:, 1] * np.sin(att[:, 2])
+                zp_o = pcg[:, 2] + _row3(Ro, 2, self.r_imu)
+                az = _row3(Re_, 2, fb) - self.g
+                zp = self._z(zp_o[:, None], az[:, None])[:, 0]
+                z = zp - _row3(Re_, 2, self.r_imu)
+            else:
+                z = self._z(pcg[:, 2:3], v_road[:, 2:3])[:, 0]
+            ref = np.column_stack((xy, z, att))
+            psi = att[:, 2]
+            speed = v_road[:, 0] * np.cos(psi) + v_road[:, 1] * np.sin(psi)
+            rate0 = np.concatenate((v_road[0], rates[0]))
+        elif setup == "imu":
+            c = cfg["imu"]
+            vw = Re * (0.5 * (rate[:, 0] + rate[:, 1]) + om[:, 1])
+            if first:
+                # start window: mean forward acceleration from a quadratic fit of the front
+                # wheels' rolled distance (encoder counts average out), gravity reference of
+                # the start attitude from the mean specific force minus that acceleration
+                nw = min(m, int(round(self.start_window / h)) + 1)
+                tt = (tk[:nw] - tk[0])
+                Sw = Re * 0.5 * (ang[:nw, 0] + ang[:nw, 1])
+                a_mean = 2.0 * np.polyfit(tt, Sw, 2)[0] if nw > 3 else 0.0
+                fm = np.mean(fb[:nw], axis=0)
+                gm = fm - np.array([a_mean, np.mean(vw[:nw] * om[:nw, 2]), 0.0])
+                self._tilt0 = np.array([math.atan2(gm[1], gm[2]),
+                                        math.atan2(-gm[0], math.hypot(gm[1], gm[2]))])
+                self._vlag = Lag.at(c["speed_smoothing"], h)
+                self._vlag.start(vw[0:1], np.array([a_mean]))
+            vs = self._vlag(vw[:, None])[:, 0]
+            vdot = (vw - vs) / self._vlag.tau
+            gb = fb - np.column_stack((vdot, vs * om[:, 2], np.zeros(m)))
+            tilt = np.column_stack((np.arctan2(gb[:, 1], gb[:, 2]),
+                                    np.arctan2(-gb[:, 0], np.hypot(gb[:, 1], gb[:, 2])),
+                                    np.zeros(m)))
+            rates = euler_rates(tilt, om)
+            if first:
+                self._att = Comp2Steep(c["attitude_cutoff"], h)
+                self._att.start(self._tilt0, rates[0, :2])
+                self._yaw = Integrator(h)
+                self._yaw.start(np.zeros(1), rates[0, 2:3])
+            rp = self._att(tilt[:, :2], rates[:, :2])
+            psi = self._yaw(rates[:, 2:3])[:, 0]
+            att = np.column_stack((rp, psi))
+            Ra = rotation_zyx(att)
+            lever = _row3(Ra, 2, self.r_imu)
+            az = _row3(Ra, 2, fb) - self.g
+            a_r = _mat_vec(Ra, fb)
+            self._ax = a_r[:, 0] * np.cos(psi) + a_r[:, 1] * np.sin(psi)
+            S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + rp[:, 1])
+            if first:
+                self._init_level(tk[0], vw[0], T[0])
+            az = az - self._accel_bias(az, W, first, c["bias_cutoff"])
+            if first:
+                self._vz0 = self._start_velocity(az[:, None])[0]
+                self._z = Comp3Steep(c["heave_cutoff"], h)
+                self._zp = np.array([self._z0 + lever[0]])
+                self._z.start(self._zp, np.array([self._vz0]), np.zeros(1))
+            z = self._z(_rows(self._zp, m), az[:, None])[:, 0] - lever
+            xy = self._odometry_xy(S, psi, vw, W, first)
+            ref = np.column_stack((xy, z, att))
+            speed = vw
+            rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), self._vz0,
+                              rates[0, 0], rates[0, 1], rates[0, 2]])
+        else:   # wheels
+            vw = Re * 0.5 * (rate[:, 0] + rate[:, 1])
+            yaw_rate = Re * (rate[:, 1] - rate[:, 0]) / self.track
+            # yaw from the front wheels' rolled-distance difference (angles, not the noisy
+            # differenced rates), smoothed (ramp-preserving) at yaw_cutoff
+            yaw_raw = Re * (ang[:, 1] - ang[:, 0]) / self.track
+            if first:
+                self._yaw0 = yaw_raw[0]
+                self._yaw = Smooth2(cfg["wheels"]["yaw_cutoff"], h)
+                self._yaw.start(np.zeros(1), np.zeros(1))
+                self._init_level(tk[0], vw[0], T[0])
+            psi = self._yaw((yaw_raw - self._yaw0)[:, None])[:, 0]
+            # heave, roll, pitch of the rigid car from Newton-Euler on the loads (above the cut-off)
+            Td = self._drive_torque(T, W, first, vw)
+            acc = self._load_accelerations(W, Td[:, 0])
+            if not cfg["wheels"]["load_attitude"]:
+                acc[:, 1:] = 0.0      # roll / pitch held at 0 (module text)
+            else:                     # rigid-car roll / pitch only below load_attitude_cutoff
+                if first:
+                    self._att_lp = Lag.at(cfg["wheels"]["load_attitude_cutoff"], h)
+                    self._att_lp.start(acc[0, 1:])
+                acc[:, 1:] = self._att_lp(acc[:, 1:])
+            if first:
+                v0 = self._start_velocity(acc)
+                self._hrp = Comp3Steep(cfg["wheels"]["load_cutoff"], h)
+                self._hrp_p = np.array([self._z0, 0.0, 0.0])
+                self._hrp.start(self._hrp_p, v0, np.zeros(3))
+                self._v0_hrp = v0
+            hrp = self._hrp(_rows(self._hrp_p, m), acc)
+            S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + hrp[:, 2])
+            xy = self._odometry_xy(S, psi, vw, W, first)
+            ref = np.column_stack((xy, hrp, psi))
+            speed = vw
+            v0 = self._v0_hrp
+            rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), v0[0], v0[1],
+                              v0[2], 0.0])
+        # spin reference: encoder + carrier pitch (chassis pitch + wind-up under the drive torque)
+        # (the wind-up follows the driver's smooth torque, not the tire's torque fluctuations
+        # in My, which spin the wheel: low-passed at drive_torque_cutoff)
+        if setup != "wheels":
+            Td = self._drive_torque(T, W, first, speed)
+        cp = ref[:, 4:5] - (self.share / self.k_ry)[None, :] * Td
+        ry = ang + cp
+        # spindle ry acceleration of the load-driven wheel: (My + share T) / I_s (system A's
+        # wheel equation), the high band of the spin reference above spin_cutoff
+        ry_acc = (W[:, :, 4] + self.share[None, :] * Td) / self.I_s[None, :]
+        if first:
+            pitch_rate = rate0[4]
+            self._spin = Comp3(cfg["spin_cutoff"], h)
+            self._spin.start(ry[0], rate[0] + pitch_rate, np.zeros(4))
+            self.first = {"t": float(tk[0]), "reference": ref[0].copy(), "rate": rate0.copy(),
+                          "spin": ry[0].copy(), "spin_rate": (rate[0] + pitch_rate).copy(),
+                          "speed": float(speed[0]), "drive_torque": float(T[0])}
+            self._started = True
+        spin = self._spin(ry, ry_acc)
+        if first:
+            self.first["spin"] = spin[0].copy()
+        return ref, spin, speed
+
+    def _speed(self, speed, W, first):
+        """Forward speed: the speed sensor below speed_cutoff, above it the integrated IMU
+        forward acceleration (without an IMU: Newton on the loads, rigid car, x); once per chunk."""
+        if self._v_est is not None:
+            return self._v_est
+        ax = self._ax if self._ax is not None else _sum4(W[:, :, 0]) / self.m_tot
+        if first:
+            self._v_comp = Comp2(self.cfg["speed_cutoff"], self.h)
+            self._v_comp.start(speed[0:1], ax[0:1])
+        self._v_est = self._v_comp(speed[:, None], ax[:, None])[:, 0]
+        return self._v_est
+
+    def _odometry_xy(self, S, psi, speed, W, first):
+        """x, y of the wheel odometry (below speed_cutoff) with the fast part from the speed
+        estimate :meth:`_speed` along the yaw estimate."""
+        xy_w = self._odometry(S, psi, first)
+        v = self._speed(speed, W, first)
+        vxy = np.column_stack((v * np.cos(psi), v * np.sin(psi)))
+        if first:
+            self._xy = Comp2(self.cfg["speed_cutoff"], self.h)
+            self._xy.start(xy_w[0], vxy[0])
+        return self._xy(xy_w, vxy)
+
+    def _accel_bias(self, az, W, first, cutoff):
+        """Vertical accelerometer bias against Newton on the loads (whole car, sum Fz / m - g):
+        their difference low-passed at ``cutoff``, started from its mean over the start window
+        (the first chunk holds the whole window, see ``_ready``)."""
+        an = _sum4(W[:, :, 2]) / self.m_tot - self.g
+        if first:
+            nw = min(az.size, int(round(self.start_window / self.h)) + 1)
+            self._blag = Lag.at(cutoff, self.h)
+            self._blag.start(np.array([np.mean(az[:nw] - an[:nw])]))
+        return self._blag((az - an)[:, None])[:, 0]
+
+    def _drive_torque(self, T, W, first, speed):
+        """The driver's torque, estimated from T = -(My_rl + My_rr) and the forward speed v:
+        F[T] - kp (v - F[v]), F = ramp-preserving smoother at drive_torque_cutoff followed by a
+        lag at 4x that.  The low band is the measured torque balance of the rear wheels; above
+        it the tire's torque fluctuations in My spin the wheels (they are not the driver's), and
+        the driver's own fast part is its proportional action on the speed fluctuations.
+        Computed once per chunk (first call with the speed)."""
+        # forward speed with its fast part from the IMU's forward acceleration (without an IMU:
+        # Newton on the loads, rigid car): the speed sensors' noise (INS twist, encoder counts)
+        # stays below speed_cutoff
+        if self._v_est is None:
+            speed = self._speed(speed, W, first)
+        else:
+            speed = self._v_est
+        if first:
+            c = self.cfg["drive_torque_cutoff"]
+            self._t_f = [Smooth2(c, self.h), Lag.at(4.0 * c, self.h)]
+            self._t_f[0].start(np.array([T[0], speed[0]]), np.zeros(2))
+            self._t_f[1].start(np.array([T[0], speed[0]]))
+        x = np.column_stack((T, speed))
+        y = self._t_f[1](self._t_f[0](x))
+        Td = y[:, 0:1] - self.model.params.kp * (speed - y[:, 1])[:, None]
+        return Td
+
+    def _load_accelerations(self, W, Td):
+        """Heave, roll and pitch accelerations (m, 3) of the rigid car from the spindle loads:
+        sum Fz / m - g, (sum y Fz - z Fy + Mx) / I_x, (sum z Fx - x Fz - T) / I_y (the drive
+        torque is internal between carrier and wheel; the chassis feels -T)."""
+        # moment arms from the whole car's CG (the chassis CG offset by the carriers' masses)
+        r0 = self.model.r0 - np.sum(self.model.m_u[:, None] * self.model.r0, axis=0) / self.m_tot
+        az = _sum4(W[:, :, 2]) / self.m_tot - self.g
+        mx = _sum4(r0[None, :, 1] * W[:, :, 2] - r0[None, :, 2] * W[:, :, 1] + W[:, :, 3])
+        my = _sum4(r0[None, :, 2] * W[:, :, 0] - r0[None, :, 0] * W[:, :, 2])
+        return np.column_stack((az, mx / self.I_car[0], (my - Td) / self.I_car[1]))
+
+    def _start_velocity(self, acc):
+        """Initial rates (c,) such that the mean rate over the start window is zero (the car
+        stays on the road): -mean of the trapezoidal integral of acc (m, c) over the window."""
+        nw = min(acc.shape[0], int(round(self.start_window / self.h)) + 1)
+        if nw < 2:
+            return np.zeros(acc.shape[1])
+        a = acc[:nw]
+        dv = np.concatenate((np.zeros((1, a.shape[1])),
+                             np.cumsum(0.5 * self.h * (a[1:] + a[:-1]), axis=0)))
+        return -np.mean(dv, axis=0)
+
+    def _init_level(self, t0, v0, T0):
+        """Start height of the CG for set-ups without a height sensor: that of system A's
+        equilibrium start (the car's absolute height is free without tires)."""
+        self._z0 = float(self.model.params.cg_height)
+
+    def _odometry(self, S, psi, first):
+        """Wheel odometry: x, y = sum over samples of (cos psi, sin psi) dS from 0."""
+        if first:
+            self._S_last = S[0]
+            self._xacc = Accumulator()
+            self._xacc.start(np.zeros(2))
+        dS = np.diff(np.concatenate(([self._S_last], S)))
+        self._S_last = S[-1]
+        return self._xacc(np.column_stack((np.cos(psi) * dS, np.sin(psi) * dS)))
+
+    # ------------------------------------------------------------------ outputs
+    def guide(self, reference, spin_reference) -> Guide:
+        """The set-up's :class:`Guide` with given reference arrays."""
+        c = self.cfg
+        return Guide(horizontal_bandwidth=c["horizontal_bandwidth"],
+                     vertical_bandwidth=c["vertical_bandwidth"], reference=reference,
+                     spin_reference=spin_reference, spin_bandwidth=c["spin_bandwidth"])
+
+
+def initial_state_from_guidance(model: VehicleModel, wrench0, first: dict) -> np.ndarray:
+    """System-A start state consistent with the guidance's first row: the equilibrium start
+    with the first measured loads (``VehicleModel.initial_state``) at the estimated speed,
+    rotated to the reference attitude and moved to the reference position; the wheels' spin
+    angle such that the spindle ry equals the spin reference, spin rates from the encoders."""
+    x = model.initial_state(float(first["speed"]), np.asarray(wrench0, dtype=float))
+    ref = np.asarray(first["reference"], dtype=float)
+    P = x[0:15].reshape(5, 3).copy()
+    eta = x[15:30].reshape(5, 3).copy()
+    Rr = rotation_zyx(ref[3:])
+    from roadcalc_ros.core.models.sensors import cardan_from_matrix
+    P = ref[:3] + (P - P[0]) @ Rr.T
+    eta = cardan_from_matrix(Rr[None] @ rotation_zyx(eta))
+    x[0:15] = P.ravel()
+    x[15:30] = eta.ravel()
+    # all bodies move rigidly with the chassis at the estimated velocity and body rates (the
+    # suspension's own velocities are not observable from the sensors)
+    rate = np.asarray(first["rate"], dtype=float)
+    from roadcalc_ros.core.models.sensors import body_rates
+    wb = body_rates(ref[3:], rate[3:])
+    w_road = Rr @ wb
+    x[30:45] = (rate[:3] + np.cross(w_road, P - P[0])).ravel()
+    Rb = rotation_zyx(eta)
+    x[45:60] = np.einsum("nji,j->ni", Rb, w_road).ravel()
+    x[60:64] = np.asarray(first["spin"]) - eta[1:, 1]
+    x[64:68] = np.asarray(first["spin_rate"])
+    return x
+
+
+def fit_target_speed(t, speed, torque, model: VehicleModel) -> float:
+    """Driver target speed [m/s] by least squares on the PI law (module text).
+
+    Parameters
+    ----------
+    t, speed, torque : (n,) sample times [s], forward speed [m/s], total drive torque [N m]
+    model : VehicleModel (kp, ki, torque limit)
+    """
+    p = model.params
+    t, v, T = (np.asarray(a, dtype=float) for a in (t, speed, torque))
+    ok = np.abs(T) < 0.98 * p.torque_limit
+    if ok.sum() < 10:
+        raise ValueError("fit_target_speed: the drive torque is at its limit on nearly every "
+                         "sample; the driver's target speed cannot be fitted")
+    dt = np.diff(t, prepend=t[0])
+    # integral of (v_t - v) over the unsaturated samples only (conditional integration)
+    tau = np.cumsum(np.where(ok, dt, 0.0))
+    Iv = np.cumsum(np.where(ok, 0.5 * (v + np.concatenate(([v[0]], v[:-1]))) * dt, 0.0))
+    if p.ki > 0:
+        A = np.column_stack((p.kp + p.ki * tau, np.full(t.size, p.ki)))
+        b = T + p.kp * v + p.ki * Iv
+    else:
+        A = np.column_stack((np.full(t.size, p.kp), np.zeros(t.size)))
+        b = T + p.kp * v
+    sol, *_ = np.linalg.lstsq(A[ok], b[ok], rcond=None)
+    vt = float(sol[0])
+    if not math.isfinite(vt) or vt < 0:
+        raise ValueError(f"fit_target_speed: fitted target speed {vt!r} m/s is not plausible")
+    return vt
+
+
+def _records_for(setup, records):
+    need = {"ins": ("odom",), "imu": ("imu",), "wheels": ()}[setup]
+    for n in need + ("joints",):
+        if getattr(records, n) is None:
+            what = {"odom": "odometry (/chassis/odom)", "imu": "IMU (/chassis/imu)",
+                    "joints": "wheel angles (/spindle/joint_states)"}[n]
+            raise ValueError(f"guidance from sensors: set-up {setup!r} needs the {what}, "
+                             f"the drive has none")
+
+
+def guidance_from_sensors(records: SensorRecords, t, wrench, model, setup: str = "auto", *,
+                          config=None, mount: SensorMount | None = None):
+    """Step 1's guidance from recorded sensors (module text): ``(Guide, info)``.
+
+    Parameters
+    ----------
+    records : SensorRecords
+    t : (n,) uniform wrench sample times [s]
+    wrench : (4, n, 6) spindle loads [N, N m]
+    model : VehicleModel or merged vehicle dict
+        Its target speed is not used (fitted from the drive).
+    setup : "auto" | "ins" | "imu" | "wheels"
+        "auto": the richest present (odometry > IMU > wheel angles).
+    config : dict, optional
+        Estimator settings (:data:`ESTIMATOR_DEFAULTS`).
+    mount : SensorMount, optional
+        Default: from the vehicle dict (``imu`` / ``odom`` keys), else at the CG.
+
+    Returns
+    -------
+    guide : Guide
+        With ``reference`` (n, 6), ``spin_reference`` (n, 4) and the set-up's bandwidths.
+    info : dict
+        ``setup``, ``target_speed`` [m/s], ``model`` (VehicleModel with that speed: use it for
+        step 1 and system AB), ``x0`` (start state), ``reference``, ``spin_reference``,
+        ``speed`` (n,) estimated forward speed, ``summary`` (JSON-able numbers).
+    """
+    if not isinstance(records, SensorRecords):
+        raise ValueError(f"guidance_from_sensors: 'records' must be SensorRecords, got "
+                         f"{type(records).__name__}")
+    if isinstance(model, dict):
+        vdict = model
+        if mount is None:
+            mount = SensorMount.from_vehicle(vdict)
+        model = VehicleModel({k: v for k, v in vdict.items() if k not in ("imu", "odom")},
+                             target_speed=0.0)
+    elif not isinstance(model, VehicleModel):
+        raise ValueError(f"guidance_from_sensors: 'model' must be a VehicleModel or a vehicle "
+                         f"dict, got {type(model).__name__}")
+    if setup == "auto":
+        setup = records.setup
+        if setup == "none":
+            raise ValueError("guidance from sensors: the drive has no chassis odometry, IMU or "
+                             "wheel angles")
+    if setup not in SETUPS:
+        raise ValueError(f"guidance from sensors: set-up must be auto, ins, imu or wheels, "
+                         f"got {setup!r}")
+    _records_for(setup, records)
+    t = np.asarray(t, dtype=float)
+    n = t.size
+    if t.ndim != 1 or n < 4:
+        raise ValueError(f"guidance_from_sensors: 't' must have shape (n,), n >= 4, got {t.shape}")
+    h = (t[-1] - t[0]) / (n - 1)
+    w = np.asarray(wrench, dtype=float)
+    if w.shape != (4, n, 6):
+        raise ValueError(f"guidance_from_sensors: 'wrench' must have shape (4, {n}, 6), "
+                         f"got {w.shape}")
+    s = SensorGuideStream(model, float(t[0]), float(h), setup, config=config, mount=mount,
+                          with_imu=records.imu is not None)
+    parts = [s.push(w, odom=records.odom if setup == "ins" else None,
+                    imu=records.imu if setup in ("ins", "imu") else None, joints=records.joints),
+             s.finish()]
+    ref = np.concatenate([p[1] for p in parts])
+    spin = np.concatenate([p[2] for p in parts])
+    speed = np.asarray(s.speed)
+    vt = fit_target_speed(t, speed, -(w[2, :, 4] + w[3, :, 4]), model)
+    m2 = VehicleModel(model.params, target_speed=vt)
+    x0 = initial_state_from_guidance(m2, w[:, 0], s.first)
+    guide = s.guide(ref, spin)
+    summary = {"setup": setup, "target_speed": vt, "target_speed_kmh": vt * 3.6,
+               "rolling_radius": s.rolling_radius, "samples": int(n),
+               "mean_speed": float(speed.mean()),
+               "cutoffs": {k: v for k, v in s.cfg.get(setup, {}).items()},
+               "guide": {"horizontal_bandwidth": guide.horizontal_bandwidth,
+                         "vertical_bandwidth": guide.vertical_bandwidth,
+                         "spin_bandwidth": guide.spin_bandwidth}}
+    if records.imu is not None and setup in ("ins", "imu"):
+        summary["accel_bias_z_vs_loads"] = _accel_bias_vs_loads(records.imu, t, w, model, ref,
+                                                                s.Rm)
+    info = {"setup": setup, "target_speed": vt, "model": m2, "x0": x0, "reference": ref,
+            "spin_reference": spin, "speed": speed, "summary": summary,
+            "drive_torque0": float(-(w[2, 0, 4] + w[3, 0, 4])),
+            "guide_kwargs": {"horizontal_bandwidth": guide.horizontal_bandwidth,
+                             "vertical_bandwidth": guide.vertical_bandwidth,
+                             "spin_bandwidth": guide.spin_bandwidth}}
+    return guide, info
+
+
+def _accel_bias_vs_loads(imu: ImuRecord, t, w, model, ref, Rm) -> float:
+    """Mean vertical specific force minus Newton on the loads (whole car) [m/s^2]: an
+    accelerometer-bias check (reported, not used: the third-order filter rejects a bias)."""
+    m_tot = float(model.params.total_mass)
+    an = np.sum(w[:, :, 2], axis=0) / m_tot - model.g
+    fb = imu.accel @ Rm.T
+    att = np.column_stack([np.interp(imu.t, t, ref[:, 3 + i]) for i in range(3)])
+    R = rotation_zyx(att)
+    az = np.einsum("nj,nj->n", R[:, 2, :], fb) - model.g
+    return float(np.mean(az) - np.mean(an))
+
+
+def step1_reference(info: dict, t, truth_spindle_pos=None):
+    """The guidance as a :class:`roadcalc_ros.core.method.twostep.Step1Reference`, so that
+    ``two_step(cfg, t, wrench, reference=...)`` (and everything built on it: ``roadcalc
+    invert``, the study) runs step 1 guided by the sensors, with ``cfg.guide =
+    info["guide_kwargs"]`` for the set-up's bandwidths.
+
+    Only what step 1 reads is meaningful: the chassis pose (the reference), the chassis
+    velocity and spindle motion of the first sample (rebuilt from ``info["x0"]`` so that
+    ``state_from_truth`` returns that start state, up to the carriers' wind-up), the spindle
+    ``ry`` columns (the spin reference), the drive torque (start of the driver integrator) and
+    the fitted target speed.  ``truth_spindle_pos`` (4, n, 6), when given, fills the other
+    spindle columns after the first sample (e.g. for a study that aligns variants on the
+    reference's true wheel positions; it is not read by step 1).
+    """
+    from roadcalc_ros.core.method.twostep import Step1Reference
+    t = np.asarray(t, dtype=float)
+    n = t.size
+    model = info["model"]
+    x0 = info["x0"]
+    ref = info["reference"]
+    p0, v0, _ = model.spindle_state(x0)
+    sp = np.repeat(p0[:, None, :], n, axis=1) if truth_spindle_pos is None else \
+        np.array(truth_spindle_pos, dtype=float, copy=True)
+    sv = np.repeat(v0[:, None, :], n, axis=1)
+    sp[:, 0] = p0
+    sp[:, :, 4] = info["spin_reference"].T
+    sv[:, 0] = v0
+    vel = np.empty((n, 6))
+    vel[:] = np.gradient(ref, t, axis=0)
+    vel[0, :3] = x0[30:33]
+    from roadcalc_ros.core.models.vehicle import euler_rates as _er
+    vel[0, 3:] = _er(x0[15:18], x0[45:48])
+    T = np.full(n, float(info["drive_torque0"]))
+    return Step1Reference(t=t, chassis_pose=ref, chassis_velocity=vel, spindle_pos=sp,
+                          spindle_vel=sv, drive_torque=T, target_speed=info["target_speed"])
+
+
+class GuidanceTable:
+    """Guidance rows arriving window by window as the callables ``core.method.step1.Guide`` accepts
+    (``reference=table.pose``, ``spin_reference=table.spin``), with exactly the arithmetic of
+    Guide's array path (values and central-difference rates at the half steps), so that a live
+    step 1 fed this way equals the offline one bit for bit.
+
+    Feed order: step 1's RK4 step k -> k + 1 needs the rows up to k + 2; push to
+    ``Step1Stream`` only wrench samples whose guidance rows are in the table (``n_rows``), and
+    :meth:`close` the table before ``Step1Stream.finish`` (the last row's rate is one-sided).
+    """
+
+    def __init__(self, t0: float, h: float):
+        self.t0, self.h = float(t0), float(h)
+        self._pose = np.empty((0, 6))
+        self._spin = np.empty((0, 4))
+        self._off = 0
+        self.closed = False
+
+    @property
+    def n_rows(self) -> int:
+        return self._off + self._pose.shape[0]
+
+    def extend(self, reference, spin_reference):
+        r, q = np.asarray(reference, dtype=float), np.asarray(spin_reference, dtype=float)
+        if r.ndim != 2 or r.shape[1] != 6 or q.shape != (r.shape[0], 4):
+            raise ValueError(f"GuidanceTable.extend: shapes (k, 6) and (k, 4) expected, got "
+                             f"{r.shape} and {q.shape}")
+        if self.closed:
+            raise ValueError("GuidanceTable.extend: table already closed")
+        self._pose = np.concatenate((self._pose, r))
+        self._spin = np.concatenate((self._spin, q))
+
+    def close(self):
+        """No more rows: the last row's rate becomes the one-sided difference."""
+        self.closed = True
+
+    def release(self, before: int):
+        """Forget rows before index ``before - 1`` (step 1 has passed them)."""
+        drop = max(0, before - 1 - self._off)
+        if drop:
+            self._pose = self._pose[drop:]
+            self._spin = self._spin[drop:]
+            self._off += drop
+
+    def _at(self, a, t):
+        k2 = int(round((t - self.t0) / (0.5 * self.h)))
+        k, odd = divmod(k2, 2)
+        n = self.n_rows
+        j = k - self._off
+        h = self.h
+        need = k + 1 if (odd or not (self.closed and k == n - 1)) else k
+        if j < 0 or need >= n:
+            raise ValueError(f"GuidanceTable: guidance row {need} needed at t = {t!r} s, the "
+                             f"table holds rows {self._off}..{n - 1}")
+        if odd:
+            return np.concatenate((0.5 * (a[j] + a[j + 1]), (a[j + 1] - a[j]) / h))
+        if k == 0:
+            rate = (a[j + 1] - a[j]) / h
+        elif self.closed and k == n - 1:
+            rate = (a[j] - a[j - 1]) / h
+        else:
+            rate = (a[j + 1] - a[j - 1]) / (2.0 * h)
+        return np.concatenate((a[j], rate))
+
+    def pose(self, t):
+        """Chassis pose reference and rate (12,) at time t (a Guide ``reference`` callable)."""
+        return self._at(self._pose, t)
+
+    def spin(self, t):
+        """Spin reference and rate (8,) at time t (a Guide ``spin_reference`` callable)."""
+        return self._at(self._spin, t)
