@@ -424,13 +424,32 @@ def _float_fields(msg, msgtype: str) -> list:
     if msgtype in _XYZ_TYPES:
         v = getattr(msg, _XYZ_TYPES[msgtype])
         return [(v.x, v.y, v.z)]
+    if msgtype in _SENSOR_FIELDS:
+        return [np.ravel(_getter(key)(msg)) for key, _ in _SENSOR_FIELDS[msgtype]]
     return [msg.displacement]
 
 
 #: stamped types of three float64 (x, y, z) after the header: type -> member holding them
 _XYZ_TYPES = {"geometry_msgs/msg/PointStamped": "point", "geometry_msgs/msg/Vector3Stamped": "vector"}
+#: fixed-layout sensor types of a real drive (DESIGN.md "Recorded sensors"): every float64 after
+#: the header and the constant strings, in CDR order (the fast paths apply to them too)
+_SENSOR_FIELDS = {
+    "sensor_msgs/msg/Imu": [("orientation.x", 1), ("orientation.y", 1), ("orientation.z", 1),
+                            ("orientation.w", 1), ("orientation_covariance", 9),
+                            *[(f"angular_velocity.{c}", 1) for c in "xyz"],
+                            ("angular_velocity_covariance", 9),
+                            *[(f"linear_acceleration.{c}", 1) for c in "xyz"],
+                            ("linear_acceleration_covariance", 9)],
+    "nav_msgs/msg/Odometry": [*[(f"pose.pose.position.{c}", 1) for c in "xyz"],
+                              *[(f"pose.pose.orientation.{c}", 1) for c in "xyzw"],
+                              ("pose.covariance", 36),
+                              *[(f"twist.twist.linear.{c}", 1) for c in "xyz"],
+                              *[(f"twist.twist.angular.{c}", 1) for c in "xyz"],
+                              ("twist.covariance", 36)],
+}
 #: read_topic_arrays fast path: type -> [(field key, number of float64)], in CDR order
 _FIXED_FIELDS = {
+    **_SENSOR_FIELDS,
     STATE_TYPE: [("position", 6), ("velocity", 6), ("acceleration", 6)],
     PROFILE_TYPE: [("displacement", 6)],
     WRENCH_TYPE: [(f"wrench.{g}.{c}", 1) for g in ("force", "torque") for c in "xyz"],
@@ -451,6 +470,8 @@ def _fast_topic_arrays(store, raws, msgtype):
     fields: dict[str, Any] = {"header.frame_id": np.full(n, first.header.frame_id)}
     if hasattr(first, "wheel"):
         fields["wheel"] = np.full(n, first.wheel)
+    if hasattr(first, "child_frame_id"):
+        fields["child_frame_id"] = np.full(n, first.child_frame_id)
     col = 0
     for key, k in spec:
         fields[key] = np.ascontiguousarray(floats[:, col] if k == 1 else floats[:, col:col + k])
@@ -783,6 +804,8 @@ class BagWriter:
     validate : bool
         Check values finite and stamps strictly increasing per topic (default). False writes
         whatever it is given (used to build bad bags in tests); shapes are always checked.
+    compress : {None, "zstd"}
+        ``"zstd"``: zstd-compressed MCAP chunks (read by rosbags, mcap and rosbag2 alike).
 
     Notes
     -----
@@ -791,7 +814,8 @@ class BagWriter:
     arrive) and write to the same topics.
     """
 
-    def __init__(self, path, *, overwrite: bool = False, validate: bool = True):
+    def __init__(self, path, *, overwrite: bool = False, validate: bool = True,
+                 compress: str | None = None):
         self.path = Path(path)
         self.validate = validate
         if self.path.exists() or self.path.is_symlink():
@@ -802,6 +826,11 @@ class BagWriter:
             shutil.rmtree(self.path)
         self._store = typestore()
         self._writer = _Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compress not in (None, "", "none", "zstd"):
+            raise BagError(f"{self.path}: compress must be None or 'zstd', got {compress!r}")
+        if compress == "zstd":   # zstd-compressed MCAP chunks (metadata.yaml: no file compression)
+            from rosbags.rosbag2 import CompressionFormat, CompressionMode
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         try:
             self._writer.open()
         except Exception as err:
@@ -1166,6 +1195,23 @@ class BagWriter:
             write(conn, k, ser(msg, msgtype))
 
     append_samples = write_samples
+
+    @property
+    def typestore(self):
+        """The typestore the writer serialises with (its ``types`` build messages)."""
+        return self._store
+
+    def write_messages(self, topic: str, msgtype: str, t, build: Callable[[int, Any], Any]) -> None:
+        """Write n messages built one by one: ``build(i, header)`` returns message ``i`` given
+        its ``std_msgs/Header`` (stamp ``t[i]``, empty frame_id) - for types whose layout is not
+        fixed (e.g. ``sensor_msgs/JointState`` with its name strings)."""
+        ns = self._stamps(topic, t)
+        conn = self._conn(topic, msgtype)
+        ser, write = self._store.serialize_cdr, self._writer.write
+        msgs = [ser(build(i, self._header(k, "")), msgtype) for i, k in enumerate(ns.tolist())]
+        self._commit(topic, ns)
+        for k, raw in zip(ns.tolist(), msgs):
+            write(conn, k, raw)
 
     @staticmethod
     def _fixed_floats(msgtype: str, fields: Mapping[str, Any], n: int):

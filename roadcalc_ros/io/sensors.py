@@ -1,0 +1,589 @@
+"""Recorded chassis and wheel sensors of a real drive: bag topics <-> :class:`SensorRecords`.
+
+Topics, types, frames and units are DESIGN.md's "Recorded sensors of a real drive" (REP 103,
+105, 145):
+
+=========================  ==============================  =====================================
+topic                      type                            content
+=========================  ==============================  =====================================
+``/chassis/odom``          ``nav_msgs/msg/Odometry``       INS: pose in ``odom`` (road frame) of
+                                                           ``base_link``, twist in ``base_link``
+                                                           axes, covariances filled in
+``/chassis/imu``           ``sensor_msgs/msg/Imu``         ``imu_link``: gyro [rad/s], specific
+                                                           force [m/s^2] (+9.81 on z at rest);
+                                                           ``orientation_covariance[0] = -1``
+                                                           when it gives no orientation
+``/spindle/joint_states``  ``sensor_msgs/msg/JointState``  names ``fl fr rl rr`` (any order),
+                                                           spin angle [rad], rate [rad/s]
+=========================  ==============================  =====================================
+
+Orientation: a quaternion in the messages, ZYX Cardan angles ``[roll, pitch, yaw]`` in the
+records (``R = Rz(yaw) Ry(pitch) Rx(roll)``, body to road, as
+:func:`roadcalc_ros.core.vehicle.rotation_zyx`).
+
+Reading checks what a real logger gets wrong (issue 9, point 5) and raises :class:`SensorError`
+(a :class:`~roadcalc_ros.io.bags.BagError`: the CLI prints its one line and exits 2), naming
+bag, topic and sample or time:
+
+* IMU: ``header.frame_id`` other than the expected frame; gravity on the wrong sign (a mean
+  specific force of -9.81 on z) or on another axis (axes not x forward, y left, z up);
+  orientation without covariance flag: a non-unit quaternion whose ``orientation_covariance[0]``
+  is not -1 (REP 145: an IMU without orientation sets it to -1).  An orientation with an
+  all-zero covariance ("covariance unknown", sensor_msgs/Imu) is used as it is.
+* odometry: ``header.frame_id`` not ``odom``, ``child_frame_id`` not ``base_link`` (the twist
+  frame), a twist that follows the position in the road frame instead of ``base_link`` axes,
+  covariances not filled in (all zero, negative or non-finite diagonal), non-unit quaternions.
+* joint states: unknown names, a subset of the wheels, names changing between messages,
+  position / velocity lengths not matching the names.
+* every stream against the drive's wrench samples ``[t0, t1]``: starts later than
+  ``t0 + max_gap``, stops earlier than ``t1 - max_gap``, a gap longer than ``max_gap``.  Gaps
+  between 1.5 periods and ``max_gap`` are bridged (the estimator interpolates over them) and
+  counted (:attr:`SensorReport.bridged`).
+* clocks: the lag between the chassis acceleration of the IMU (and of the odometry's twist) and
+  Newton on the spindle loads (sum of the four vertical forces), found by cross-correlation in
+  the 0.3-2.5 Hz band, must be within ``clock_tolerance``.  The clocks are checked before the
+  streams' start and end, so an offset is reported as such and not as a late start.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from roadcalc_ros import WHEELS
+from roadcalc_ros.core.models.sensors import (ImuRecord, JointRecord, OdomRecord,
+                                              SensorRecordError, SensorRecords)
+from roadcalc_ros.io.bags import BagError, BagWriter, read_topics_arrays
+
+__all__ = [
+    "IMU_TOPIC", "IMU_TYPE", "JOINTS_TOPIC", "JOINTS_TYPE", "ODOM_TOPIC", "ODOM_TYPE",
+    "SENSOR_TOPICS", "SensorError", "SensorLimits", "SensorReport", "check_clocks",
+    "check_coverage", "euler_to_quat", "quat_to_euler", "read_sensors", "sensor_topics_in",
+    "write_sensors",
+]
+
+ODOM_TOPIC = "/chassis/odom"
+IMU_TOPIC = "/chassis/imu"
+JOINTS_TOPIC = "/spindle/joint_states"
+ODOM_TYPE = "nav_msgs/msg/Odometry"
+IMU_TYPE = "sensor_msgs/msg/Imu"
+JOINTS_TYPE = "sensor_msgs/msg/JointState"
+#: topic -> type of every sensor topic (DESIGN.md)
+SENSOR_TOPICS = {ODOM_TOPIC: ODOM_TYPE, IMU_TOPIC: IMU_TYPE, JOINTS_TOPIC: JOINTS_TYPE}
+#: which record of SensorRecords each topic fills
+_RECORD = {ODOM_TOPIC: "odom", IMU_TOPIC: "imu", JOINTS_TOPIC: "joints"}
+G = 9.80665
+
+
+class SensorError(BagError):
+    """A sensor topic that breaks DESIGN.md's contract; the message names bag, topic, sample."""
+
+
+@dataclass
+class SensorLimits:
+    """Limits of the input checks (module docstring).
+
+    Attributes
+    ----------
+    max_gap : float
+        Longest gap in a sensor stream that is bridged, and how much later than the first (or
+        earlier than the last) wrench sample a stream may start (stop) [s].
+    clock_tolerance : float
+        Largest clock offset between a chassis sensor and the spindle loads [s].
+    imu_frame, odom_frame, base_frame : str
+        Expected ``header.frame_id`` of the IMU, and the odometry's ``header.frame_id`` and
+        ``child_frame_id``.
+    """
+    max_gap: float = 0.05
+    clock_tolerance: float = 0.02
+    imu_frame: str = "imu_link"
+    odom_frame: str = "odom"
+    base_frame: str = "base_link"
+
+    def __post_init__(self):
+        for k in ("max_gap", "clock_tolerance"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"SensorLimits: '{k}' must be a finite number > 0 [s], got {v!r}")
+            setattr(self, k, float(v))
+
+
+@dataclass
+class SensorReport:
+    """What the checks found: bridged samples per topic, clock offsets [s] per topic."""
+    bridged: dict[str, int] = field(default_factory=dict)
+    gaps: dict[str, int] = field(default_factory=dict)
+    clock_offset: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def bridged_total(self) -> int:
+        return int(sum(self.bridged.values()))
+
+    def as_dict(self) -> dict:
+        return {"bridged": dict(self.bridged), "gaps": dict(self.gaps),
+                "clock_offset": {k: float(v) for k, v in self.clock_offset.items()}}
+
+
+# --------------------------------------------------------------------------------------------
+# orientation
+# --------------------------------------------------------------------------------------------
+def euler_to_quat(rpy) -> np.ndarray:
+    """ZYX Cardan angles (n, 3) ``[roll, pitch, yaw]`` -> unit quaternions (n, 4) ``[x, y, z, w]``
+    of ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
+    rpy = np.asarray(rpy, dtype=float)
+    cr, sr = np.cos(rpy[..., 0] / 2), np.sin(rpy[..., 0] / 2)
+    cp, sp = np.cos(rpy[..., 1] / 2), np.sin(rpy[..., 1] / 2)
+    cy, sy = np.cos(rpy[..., 2] / 2), np.sin(rpy[..., 2] / 2)
+    return np.stack([sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy,
+                     cr * cp * sy - sr * sp * cy,
+                     cr * cp * cy + sr * sp * sy], axis=-1)
+
+
+def quat_to_euler(q) -> np.ndarray:
+    """Unit quaternions (n, 4) ``[x, y, z, w]`` -> ZYX Cardan angles (n, 3), the inverse of
+    :func:`euler_to_quat` (pitch in [-pi/2, pi/2])."""
+    q = np.asarray(q, dtype=float)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def _rot(rpy) -> np.ndarray:
+    from roadcalc_ros.core.vehicle import rotation_zyx
+    return rotation_zyx(np.asarray(rpy, dtype=float))
+
+
+# --------------------------------------------------------------------------------------------
+# writing
+# --------------------------------------------------------------------------------------------
+def _cov(a, n: int, k: int, default: float) -> np.ndarray:
+    if a is None:
+        c = np.zeros((n, k * k))
+        c[:, ::k + 1] = default
+        return c
+    return np.asarray(a, dtype=float).reshape(n, k * k)
+
+
+def write_sensors(writer: BagWriter, records: SensorRecords, *, imu_frame: str = "imu_link",
+                  odom_frame: str = "odom", base_frame: str = "base_link",
+                  imu_noise: tuple[float, float] | None = None) -> dict[str, int]:
+    """Write the records of ``records`` to their DESIGN.md topics.
+
+    Parameters
+    ----------
+    writer : BagWriter
+    records : SensorRecords
+        Odometry (covariances: the record's, else a diagonal of 1e-4), IMU (orientation
+        covariance ``[-1, 0, ...]`` without orientation), joint states (fl fr rl rr).
+    imu_noise : (gyro variance, accel variance), optional
+        Diagonal of the IMU's angular-velocity and acceleration covariances (default 0:
+        "covariance unknown").
+
+    Returns
+    -------
+    dict[str, int]
+        Messages written per topic.
+    """
+    counts = {}
+    if records.odom is not None:
+        o = records.odom
+        n = o.t.size
+        q = euler_to_quat(o.rpy)
+        f = {"header.frame_id": odom_frame, "child_frame_id": base_frame,
+             "pose.covariance": _cov(o.pose_cov, n, 6, 1e-4),
+             "twist.covariance": _cov(o.twist_cov, n, 6, 1e-4)}
+        for j, c in enumerate("xyz"):
+            f[f"pose.pose.position.{c}"] = o.position[:, j]
+            f[f"twist.twist.linear.{c}"] = o.linear[:, j]
+            f[f"twist.twist.angular.{c}"] = o.angular[:, j]
+        for j, c in enumerate("xyzw"):
+            f[f"pose.pose.orientation.{c}"] = q[:, j]
+        writer.write_samples(ODOM_TOPIC, ODOM_TYPE, o.t, f)
+        counts[ODOM_TOPIC] = n
+    if records.imu is not None:
+        m = records.imu
+        n = m.t.size
+        f = {"header.frame_id": imu_frame}
+        if m.rpy is None:
+            ocov = np.zeros((n, 9))
+            ocov[:, 0] = -1.0
+            q = np.zeros((n, 4))
+        else:
+            ocov = np.zeros((n, 9))
+            q = euler_to_quat(m.rpy)
+        f["orientation_covariance"] = ocov
+        for j, c in enumerate("xyzw"):
+            f[f"orientation.{c}"] = q[:, j]
+        gv, av = (0.0, 0.0) if imu_noise is None else imu_noise
+        f["angular_velocity_covariance"] = _cov(None, n, 3, gv)
+        f["linear_acceleration_covariance"] = _cov(None, n, 3, av)
+        for j, c in enumerate("xyz"):
+            f[f"angular_velocity.{c}"] = m.gyro[:, j]
+            f[f"linear_acceleration.{c}"] = m.accel[:, j]
+        writer.write_samples(IMU_TOPIC, IMU_TYPE, m.t, f)
+        counts[IMU_TOPIC] = n
+    if records.joints is not None:
+        js = records.joints
+        T = writer.typestore.types
+        JS = T[JOINTS_TYPE]
+        names = list(WHEELS)
+        ang, rate = js.angle, js.rate
+        empty = np.zeros(0)
+        writer.write_messages(JOINTS_TOPIC, JOINTS_TYPE, js.t, lambda i, header: JS(
+            header=header, name=names, position=ang[i], velocity=rate[i], effort=empty))
+        counts[JOINTS_TOPIC] = js.t.size
+    return counts
+
+
+# --------------------------------------------------------------------------------------------
+# reading
+# --------------------------------------------------------------------------------------------
+def sensor_topics_in(topics) -> dict[str, str]:
+    """The sensor topics (DESIGN.md) among ``topics`` (names or a name -> type mapping)."""
+    return {t: SENSOR_TOPICS[t] for t in SENSOR_TOPICS if t in topics}
+
+
+def _fail(path, topic, text) -> SensorError:
+    return SensorError(f"{path}: topic {topic}: {text}")
+
+
+def _const_string(path, topic, fields, key, expected, what) -> None:
+    vals = np.asarray(fields[key]).astype(str)
+    bad = np.flatnonzero(vals != expected)
+    if bad.size:
+        i = int(bad[0])
+        raise _fail(path, topic, f"sample {i}: {key} is {vals[i]!r}, expected {expected!r} ({what})")
+
+
+def _unit_quat(path, topic, q, where="orientation") -> None:
+    norm = np.linalg.norm(q, axis=1)
+    bad = np.flatnonzero(~(np.abs(norm - 1.0) <= 1e-6))
+    if bad.size:
+        i = int(bad[0])
+        raise _fail(path, topic, f"sample {i}: {where} is not a unit quaternion (norm {norm[i]:.6g})")
+
+
+def _finite(path, topic, name, a) -> None:
+    bad = np.argwhere(~np.isfinite(np.asarray(a, dtype=float).reshape(len(a), -1)))
+    if bad.size:
+        raise _fail(path, topic, f"sample {int(bad[0][0])}: {name} is not finite")
+
+
+def _stamps(path, topic, t) -> np.ndarray:
+    t = np.asarray(t, dtype=float)
+    if t.size < 2:
+        raise _fail(path, topic, f"{t.size} message(s); a sensor stream needs at least 2")
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        raise _fail(path, topic, f"stamps not increasing at sample {k} ({t[k - 1]:.9f} s -> {t[k]:.9f} s)")
+    return t
+
+
+def _read_imu(path, topic, t, f, limits: SensorLimits) -> ImuRecord:
+    _const_string(path, topic, f, "header.frame_id", limits.imu_frame,
+                  "IMU frame: chassis axes x forward, y left, z up")
+    gyro = np.stack([f[f"angular_velocity.{c}"] for c in "xyz"], axis=1).astype(float)
+    acc = np.stack([f[f"linear_acceleration.{c}"] for c in "xyz"], axis=1).astype(float)
+    q = np.stack([f[f"orientation.{c}"] for c in "xyzw"], axis=1).astype(float)
+    ocov = np.asarray(f["orientation_covariance"], dtype=float).reshape(t.size, 9)
+    _finite(path, topic, "angular_velocity", gyro)
+    _finite(path, topic, "linear_acceleration", acc)
+    # gravity: the mean specific force points up (+z) with about g
+    mean = acc.mean(axis=0)
+    norm = float(np.linalg.norm(mean))
+    if not 0.5 * G < norm < 1.5 * G:
+        raise _fail(path, topic, f"mean specific force {norm:.3g} m/s^2 over {t.size} samples, "
+                    f"expected about {G:.2f} (linear_acceleration must be the specific force "
+                    f"in m/s^2, REP 145)")
+    if mean[2] < 0 and abs(mean[2]) > 0.7 * norm:
+        raise _fail(path, topic, f"linear_acceleration z reads {mean[2]:.2f} m/s^2 on average "
+                    f"(from sample 0, t = {t[0]:.3f} s): gravity sign inverted (REP 145: +9.81 "
+                    f"on z at rest)")
+    if mean[2] < 0.7 * norm:
+        j = int(np.argmax(np.abs(mean[:2])))
+        raise _fail(path, topic, f"gravity reads on axis {'xy'[j]} ({mean[j]:.2f} m/s^2 on "
+                    f"average), not on z: the IMU's axes are not chassis axes (x forward, y left, "
+                    f"z up) in frame {limits.imu_frame}")
+    # orientation: none (covariance[0] == -1), or unit quaternions
+    none = ocov[:, 0] == -1.0
+    if none.all():
+        rpy = None
+    elif none.any():
+        i = int(np.argmax(none != none[0]))
+        raise _fail(path, topic, f"sample {i}: orientation_covariance[0] changes between -1 (no "
+                    f"orientation) and a covariance")
+    else:
+        _finite(path, topic, "orientation", q)
+        norm_q = np.linalg.norm(q, axis=1)
+        bad = np.flatnonzero(~(np.abs(norm_q - 1.0) <= 1e-6))
+        if bad.size:
+            i = int(bad[0])
+            raise _fail(path, topic, f"sample {i}: orientation {tuple(np.round(q[i], 6))} is not a "
+                        f"unit quaternion and orientation_covariance[0] is {ocov[i, 0]:g}, not -1 "
+                        f"(REP 145: an IMU without orientation sets orientation_covariance[0] = -1)")
+        rpy = quat_to_euler(q)
+    return ImuRecord(t=t, gyro=gyro, accel=acc, rpy=rpy)
+
+
+def _read_odom(path, topic, t, f, limits: SensorLimits) -> OdomRecord:
+    _const_string(path, topic, f, "header.frame_id", limits.odom_frame, "pose in the road frame")
+    _const_string(path, topic, f, "child_frame_id", limits.base_frame,
+                  "the twist must be in the chassis axes")
+    n = t.size
+    pos = np.stack([f[f"pose.pose.position.{c}"] for c in "xyz"], axis=1).astype(float)
+    q = np.stack([f[f"pose.pose.orientation.{c}"] for c in "xyzw"], axis=1).astype(float)
+    lin = np.stack([f[f"twist.twist.linear.{c}"] for c in "xyz"], axis=1).astype(float)
+    ang = np.stack([f[f"twist.twist.angular.{c}"] for c in "xyz"], axis=1).astype(float)
+    for name, a in (("pose.pose.position", pos), ("pose.pose.orientation", q),
+                    ("twist.twist.linear", lin), ("twist.twist.angular", ang)):
+        _finite(path, topic, name, a)
+    _unit_quat(path, topic, q, "pose.pose.orientation")
+    covs = {}
+    for key in ("pose.covariance", "twist.covariance"):
+        c = np.asarray(f[key], dtype=float).reshape(n, 36)
+        diag = c[:, ::7]
+        bad = np.flatnonzero(~np.all(np.isfinite(diag) & (diag >= 0), axis=1))
+        if bad.size:
+            i = int(bad[0])
+            raise _fail(path, topic, f"sample {i}: {key} diagonal {tuple(diag[i])} is negative or "
+                        f"not finite")
+        zero = np.flatnonzero(np.all(c == 0.0, axis=1))
+        if zero.size:
+            raise _fail(path, topic, f"sample {int(zero[0])}: {key} is all zero (DESIGN.md: the "
+                        f"INS fills in its covariances)")
+        covs[key] = c
+    rpy = quat_to_euler(q)
+    _check_twist_frame(path, topic, t, pos, rpy, lin, limits)
+    return OdomRecord(t=t, position=pos, rpy=rpy, linear=lin, angular=ang,
+                      pose_cov=covs["pose.covariance"], twist_cov=covs["twist.covariance"])
+
+
+def _check_twist_frame(path, topic, t, pos, rpy, lin, limits) -> None:
+    """The twist's linear velocity in base_link axes, rotated to the road frame, must follow
+    the derivative of the position; a twist in the road frame (or another) is refused when it
+    fits the derivative clearly better unrotated."""
+    if t.size < 5:
+        return
+    vdot = np.gradient(pos, t, axis=0)
+    v_road = np.einsum("nij,nj->ni", _rot(rpy), lin)
+    e_body = np.sqrt(np.mean(np.sum((vdot - v_road) ** 2, axis=1)))
+    e_raw = np.sqrt(np.mean(np.sum((vdot - lin) ** 2, axis=1)))
+    scale = np.sqrt(np.mean(np.sum(vdot ** 2, axis=1)))
+    if e_body > max(0.1, 0.1 * scale) and e_body > 3.0 * e_raw:
+        raise _fail(path, topic, f"twist.twist.linear follows d(position)/dt in the road frame "
+                    f"(RMS misfit {e_raw:.3g} m/s) but not in {limits.base_frame} axes "
+                    f"({e_body:.3g} m/s): the twist must be in child_frame_id "
+                    f"{limits.base_frame} (REP 105), not in {limits.odom_frame}")
+    if e_body > max(0.5, 0.2 * scale):
+        i = int(np.argmax(np.sum((vdot - v_road) ** 2, axis=1)))
+        raise _fail(path, topic, f"twist.twist.linear does not follow d(position)/dt in "
+                    f"{limits.base_frame} axes (RMS misfit {e_body:.3g} m/s, worst at sample {i}, "
+                    f"t = {t[i]:.3f} s): twist frame or units wrong")
+
+
+def _read_joints(path, topic, raws_t, f) -> JointRecord:
+    names = f["name"]
+    n = raws_t.size
+    rows = names if isinstance(names, list) else list(np.asarray(names))
+    first = [str(x) for x in rows[0]]
+    unknown = [x for x in first if x not in WHEELS]
+    if unknown:
+        raise _fail(path, topic, f"sample 0: unknown joint name(s) {', '.join(map(repr, unknown))} "
+                    f"(expected fl, fr, rl, rr in any order)")
+    if sorted(first) != sorted(WHEELS):
+        missing = [w for w in WHEELS if w not in first]
+        raise _fail(path, topic, f"sample 0: joint names {first}: wheel(s) {', '.join(missing)} "
+                    f"missing (all four wheels fl, fr, rl, rr are needed)")
+    for i, r in enumerate(rows):
+        if [str(x) for x in r] != first:
+            raise _fail(path, topic, f"sample {i}: joint names {[str(x) for x in r]} differ from "
+                        f"sample 0 ({first})")
+    order = [first.index(w) for w in WHEELS]
+
+    def mat(key, required):
+        v = f[key]
+        if isinstance(v, list) or (np.ndim(v) == 2 and np.shape(v)[1] != 4) or np.ndim(v) != 2:
+            lens = [len(x) for x in (v if isinstance(v, list) else list(v))]
+            if not required and all(k == 0 for k in lens):
+                return None
+            i = next(i for i, k in enumerate(lens) if k != 4)
+            raise _fail(path, topic, f"sample {i}: {key} has {lens[i]} values for 4 joint names")
+        a = np.asarray(v, dtype=float)[:, order]
+        _finite(path, topic, key, a)
+        return a
+
+    angle = mat("position", True)
+    rate = mat("velocity", False)
+    if rate is None:     # an encoder without velocities: central differences of the angle
+        rate = np.gradient(angle, raws_t, axis=0)
+    return JointRecord(t=raws_t, angle=angle, rate=rate)
+
+
+def check_coverage(path, topic, t, t0: float, t1: float, max_gap: float) -> tuple[int, int]:
+    """Start, end and gaps of one sensor stream against the drive's span ``[t0, t1]``.
+
+    Returns ``(bridged samples, bridged gaps)``; raises :class:`SensorError` for a stream that
+    starts later than ``t0 + max_gap``, stops earlier than ``t1 - max_gap`` or has a gap longer
+    than ``max_gap`` inside the span.
+    """
+    eps = 1e-9
+    if t[0] > t0 + max_gap + eps:
+        raise _fail(path, topic, f"starts late: first sample at t = {t[0]:.6f} s, "
+                    f"{t[0] - t0:.6f} s after the first wrench sample (limit {max_gap:g} s)")
+    if t[-1] < t1 - max_gap - eps:
+        raise _fail(path, topic, f"stops early: last sample (sample {t.size - 1}) at t = "
+                    f"{t[-1]:.6f} s, {t1 - t[-1]:.6f} s before the last wrench sample "
+                    f"(limit {max_gap:g} s)")
+    dt = np.diff(t)
+    period = float(np.median(dt))
+    inside = (t[1:] > t0) & (t[:-1] < t1)
+    big = np.flatnonzero(inside & (dt > max_gap + eps))
+    if big.size:
+        k = int(big[0])
+        raise _fail(path, topic, f"gap of {dt[k]:.6f} s after sample {k} (t = {t[k]:.6f} s) "
+                    f"longer than the limit {max_gap:g} s")
+    gaps = np.flatnonzero(inside & (dt > 1.5 * period))
+    missing = np.rint(dt[gaps] / period).astype(int) - 1
+    return int(np.maximum(missing, 1).sum()) if gaps.size else 0, int(gaps.size)
+
+
+def _band(x, fs, lo=0.3, hi=2.5):
+    from scipy.signal import butter, sosfiltfilt
+    sos = butter(2, [lo, hi], btype="bandpass", fs=fs, output="sos")
+    return sosfiltfilt(sos, x - np.mean(x))
+
+
+def clock_lag(t, reference, ts, signal, *, max_lag: float = 1.0) -> tuple[float, float]:
+    """Lag [s] of ``signal`` (stamps ``ts``) behind ``reference`` (uniform times ``t``) and the
+    peak's normalised correlation, by cross-correlation in the 0.3-2.5 Hz band (the body's
+    motion: above it the wheel carriers' dynamics put a frequency-dependent phase between the
+    loads and the chassis; measured bias on the shipped drive 1-3 ms, 5-8 ms at 50 ms offsets).
+
+    A positive lag: the sensor's stamps are late (its events carry later stamps than the
+    same events in the reference)."""
+    h = float((t[-1] - t[0]) / (t.size - 1))
+    inside = (t >= ts[0]) & (t <= ts[-1])
+    tt, ref = t[inside], np.asarray(reference, dtype=float)[inside]
+    if tt.size < max(64, int(4.0 / h)):   # under 4 s of overlap: no reliable peak
+        return 0.0, 0.0
+    sig = np.interp(tt, ts, signal)
+    fs = 1.0 / h
+    a, b = _band(ref, fs), _band(sig, fs)
+    n = a.size
+    m = 1 << int(np.ceil(np.log2(2 * n)))
+    c = np.fft.irfft(np.fft.rfft(b, m) * np.conj(np.fft.rfft(a, m)), m)
+    k = int(min(round(max_lag / h), n - 1))
+    lags = np.r_[np.arange(0, k + 1), np.arange(-k, 0)]
+    vals = np.r_[c[:k + 1], c[m - k:]]
+    i = int(np.argmax(vals))
+    peak = vals[i]
+    lag = float(lags[i])
+    # parabolic refinement of the peak
+    if 0 < abs(lags[i]) < k or lags[i] == 0:
+        j0 = (i - 1) % vals.size
+        j1 = (i + 1) % vals.size
+        y0, y1, y2 = vals[j0], vals[i], vals[j1]
+        den = y0 - 2 * y1 + y2
+        if den < 0:
+            lag += 0.5 * (y0 - y2) / den
+    rho = float(peak / (np.sqrt(np.sum(a * a) * np.sum(b * b)) + 1e-300))
+    return lag * h, rho
+
+
+def check_clocks(path, records: SensorRecords, t, wrench, tolerance: float,
+                 report: SensorReport | None = None) -> dict[str, float]:
+    """Clock offsets of the chassis sensors against the spindle loads (module docstring).
+
+    ``wrench`` (4, n, 6) at the uniform times ``t``.  Newton on the loads: the sum of the four
+    vertical forces is the car's mass times its vertical specific force, so in the band of the
+    body's motion it is proportional to the IMU's z specific force (and to the time derivative
+    of the odometry's vertical velocity).  Returns the offsets [s] per topic; raises
+    :class:`SensorError` when one exceeds ``tolerance`` with a clear correlation peak.
+    """
+    t = np.asarray(t, dtype=float)
+    fz = np.asarray(wrench)[:, :, 2].sum(axis=0)
+    out = {}
+    cands = []
+    if records.imu is not None:
+        m = records.imu
+        cands.append((IMU_TOPIC, m.t, m.accel[:, 2], 0.5))
+    if records.odom is not None:
+        o = records.odom
+        vz = np.einsum("nij,nj->ni", _rot(o.rpy), o.linear)[:, 2]
+        if o.t.size >= 8:
+            cands.append((ODOM_TOPIC, o.t, np.gradient(vz, o.t), 0.6))
+    for topic, ts, sig, rho_min in cands:
+        lag, rho = clock_lag(t, fz, ts, sig)
+        if rho < rho_min:
+            continue          # no clear peak: nothing to say about the clock
+        out[topic] = lag
+        if abs(lag) > tolerance:
+            raise _fail(path, topic, f"clock offset {lag * 1e3:+.1f} ms against the spindle "
+                        f"loads (cross-correlation of the chassis acceleration with Newton on "
+                        f"the loads, peak {rho:.2f}; tolerance {tolerance * 1e3:g} ms)")
+    if report is not None:
+        report.clock_offset.update(out)
+    return out
+
+
+def read_sensors(path, *, topics=None, limits: SensorLimits | None = None, t=None, wrench=None,
+                 ) -> tuple[SensorRecords, SensorReport]:
+    """Read and check the sensor topics of a drive (module docstring).
+
+    Parameters
+    ----------
+    path : bag directory
+    topics : iterable of str, optional
+        The sensor topics to read (default: every one the bag holds).
+    limits : SensorLimits, optional
+    t, wrench : optional
+        The drive's sample times (n,) and loads (4, n, 6): with them the streams are checked
+        against the drive's span and the chassis sensors' clocks against the loads.
+
+    Returns
+    -------
+    (SensorRecords, SensorReport)
+    """
+    from roadcalc_ros.io.truth import bag_topics
+    path = Path(path)
+    limits = limits or SensorLimits()
+    present = bag_topics(path)
+    wanted = sensor_topics_in(present) if topics is None else {
+        tp: SENSOR_TOPICS[tp] for tp in topics}
+    for tp in wanted:
+        if tp not in present:
+            raise SensorError(f"{path}: topic {tp} missing (sensor topics in bag: "
+                              f"{', '.join(sensor_topics_in(present)) or 'none'})")
+    rec = SensorRecords()
+    report = SensorReport()
+    if not wanted:
+        return rec, report
+    data = read_topics_arrays(path, list(wanted), msgtypes=wanted)
+    for tp, (ts, f) in data.items():
+        ts = _stamps(path, tp, ts)
+        try:
+            if tp == IMU_TOPIC:
+                rec.imu = _read_imu(path, tp, ts, f, limits)
+            elif tp == ODOM_TOPIC:
+                rec.odom = _read_odom(path, tp, ts, f, limits)
+            else:
+                rec.joints = _read_joints(path, tp, ts, f)
+        except SensorRecordError as err:
+            raise _fail(path, tp, str(err)) from None
+    if t is not None:
+        t = np.asarray(t, dtype=float)
+        if wrench is not None:
+            check_clocks(path, rec, t, wrench, limits.clock_tolerance, report)
+        for tp in wanted:
+            r = getattr(rec, _RECORD[tp])
+            b, g = check_coverage(path, tp, r.t, float(t[0]), float(t[-1]), limits.max_gap)
+            report.bridged[tp] = b
+            report.gaps[tp] = g
+    rec.meta["bridged"] = dict(report.bridged)
+    return rec, report
