@@ -4,7 +4,10 @@ The vehicle (``--vehicle``, ``config/vehicles``) with four detailed tires (``con
 drives straight over the road ``--road SPEC``; the speed controller accelerates from 80 % of
 ``--speed`` and holds it (:func:`roadcalc_ros.core.measure.virtual_measurement`). The bag holds
 ``/spindle/<w>/wrench`` (WrenchStamped, the "measured" loads, with ``--noise`` if given) and the
-ground truth under ``/truth/`` (:mod:`roadcalc_ros.io.truth`).
+ground truth under ``/truth/`` (:mod:`roadcalc_ros.io.truth`), and the chassis/wheel sensors of
+``--sensors`` (``/chassis/odom``, ``/chassis/imu``, ``/spindle/joint_states``, DESIGN.md "Recorded
+sensors of a real drive"; :func:`roadcalc_ros.core.models.sensors.simulate_sensors` from the
+truth with the error model ``config/sensors.yaml`` overlaid by ``--sensor-errors``).
 
 Measurement chain (default, like a wheel-force transducer's acquisition): the model is
 integrated with ``--substeps 4`` RK4 steps per sample (4 kHz for ``--rate 1000``), every recorded
@@ -91,6 +94,14 @@ def register(sub) -> None:
                         "std=5,offset=20); the noise-free loads go to /truth/<w>/wrench")
     p.add_argument("--tire", default=None, metavar="FILE",
                    help="detailed-tire parameters (default config/tire.yaml)")
+    p.add_argument("--sensors", default="ins,imu,wheels", metavar="LIST",
+                   help="recorded chassis/wheel sensors, comma-separated from ins (/chassis/odom), "
+                        "imu (/chassis/imu), wheels (/spindle/joint_states), or 'none' "
+                        "(default ins,imu,wheels); error model config/sensors.yaml, noise seeded "
+                        "by --seed")
+    p.add_argument("--sensor-errors", default=None, metavar="FILE",
+                   help="sensor error-model YAML overlaying config/sensors.yaml (rates, time "
+                        "offsets, noise densities, biases, INS wander, encoder resolution)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     p.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
     p.set_defaults(func=run)
@@ -146,6 +157,19 @@ def parse_antialias(text, rate):
                          f"Hz) must lie below the Nyquist frequency {0.5 * rate:g} Hz of --rate; "
                          f"at most {fmax:g} Hz")
     return fc
+
+
+def parse_sensors(text) -> tuple[str, ...]:
+    """``--sensors`` text -> tuple of sensor kinds (``()`` for ``none``)."""
+    from roadcalc_ros.core.models.sensors import SENSOR_KINDS
+    items = [x.strip() for x in str(text).split(",") if x.strip()]
+    if items == ["none"]:
+        return ()
+    bad = [x for x in items if x not in SENSOR_KINDS]
+    if bad or not items:
+        raise UsageError(f"--sensors {text!r}: {', '.join(map(repr, bad)) or 'empty'} not a sensor "
+                         f"(choose from {', '.join(SENSOR_KINDS)}, comma-separated, or none)")
+    return tuple(k for k in SENSOR_KINDS if k in items)
 
 
 def _check_args(args):
@@ -233,7 +257,7 @@ def measure_info(args, vehicle, road, result) -> dict:
     }
 
 
-def write_measurement_bag(out, result, truth, *, overwrite=False):
+def write_measurement_bag(out, result, truth, *, overwrite=False, sensors=None):
     """Write ``/spindle/<w>/wrench`` and the truth topics into ``out`` through a temporary
     directory that replaces ``out`` only once complete (nothing half-written on interrupt).
 
@@ -253,6 +277,9 @@ def write_measurement_bag(out, result, truth, *, overwrite=False):
         with BagWriter(tmp) as writer:
             writer.write_wrenches(result.t, result.wrench)
             counts = {**writer.message_counts(), **write_truth(writer, result.t, truth)}
+            if sensors is not None:
+                from roadcalc_ros.io.sensors import write_sensors
+                counts.update(write_sensors(writer, sensors))
         if out.exists() or out.is_symlink():
             if not overwrite:
                 raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
@@ -273,6 +300,15 @@ def run(args) -> int:
     from roadcalc_ros.io.truth import Truth
 
     out = _check_args(args)
+    kinds = parse_sensors(args.sensors)
+    sensor_cfg = None
+    if args.sensor_errors:
+        from roadcalc_ros.core.models.sensors import sensor_error_model
+        sensor_cfg = load_yaml(args.sensor_errors)
+        try:
+            sensor_error_model(sensor_cfg)
+        except ValueError as exc:
+            raise UsageError(f"--sensor-errors {args.sensor_errors}: {exc}") from None
     noise = parse_noise(args.noise)
     antialias = parse_antialias(args.antialias, args.rate)
     vehicle = load_vehicle(args.vehicle)
@@ -298,8 +334,15 @@ def run(args) -> int:
     progress(1.0)
     truth = Truth.from_measurement(result, model.drive_share,
                                    info=measure_info(args, vehicle, road, result))
+    records = None
+    if kinds:
+        from roadcalc_ros.core.models.sensors import simulate_sensors
+        records = simulate_sensors(result.t, truth.chassis_pose, truth.chassis_velocity,
+                                   truth.chassis_acceleration, truth.spindle_pos,
+                                   truth.spindle_vel, truth.drive_torque, vehicle=vehicle,
+                                   config=sensor_cfg, seed=args.seed, sensors=kinds)
     t0 = time.perf_counter()
-    counts = write_measurement_bag(out, result, truth, overwrite=args.overwrite)
+    counts = write_measurement_bag(out, result, truth, overwrite=args.overwrite, sensors=records)
     t_write = time.perf_counter() - t0
     fz = result.wrench_true[:, :, 2]
     lift = int(np.count_nonzero(result.wheel_load <= 0.0))

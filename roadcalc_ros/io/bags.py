@@ -1196,6 +1196,35 @@ class BagWriter:
 
     append_samples = write_samples
 
+    def copy_topics(self, source, topics: Iterable[str] | None = None) -> dict[str, int]:
+        """Copy topics of the bag ``source`` into this bag, message bytes and log times as they
+        are (default: every topic). Returns the messages copied per topic."""
+        source = Path(source)
+        reader = _open_reader(source)
+        try:
+            types = _topic_types(reader)
+            wanted = list(types) if topics is None else list(topics)
+            for topic in wanted:
+                if topic not in types:
+                    raise BagError(f"{source}: topic {topic} missing")
+                if types[topic] not in self._store.fielddefs:
+                    _register_from_bag(self._store, reader, source, topic)
+            raws = _read_raw(reader, source, wanted)
+        finally:
+            reader.close()
+        out = {}
+        for topic in wanted:
+            conn = self._conn(topic, types[topic])
+            ns = np.array([k for k, _ in raws[topic]], dtype=np.int64)
+            if self.validate and ns.size and (np.diff(ns) < 0).any():
+                raise BagError(f"{source}: topic {topic}: log times not in order")
+            for k, raw in raws[topic]:
+                self._writer.write(conn, k, raw)
+            if ns.size:
+                self._last[topic] = int(ns[-1])
+            out[topic] = len(raws[topic])
+        return out
+
     @property
     def typestore(self):
         """The typestore the writer serialises with (its ``types`` build messages)."""
