@@ -64,3 +64,39 @@ def cut_truth(truth, n):
         if v is not None:
             setattr(out, name, v[:, :n])
     return out
+
+
+def standin_guidance(records, t, wrench, vehicle, setup="auto", *, config=None):
+    """Stand-in of core.method.estimate.guidance_from_sensors for the I/O tests (same signature
+    and return values; crude estimates: odometry pose interpolated, else a straight drive at
+    the wheels' speed, the spin reference from the encoder angles plus the chassis pitch)."""
+    from roadcalc_ros.core.step1 import Guide
+    from roadcalc_ros.core.vehicle import VehicleModel
+
+    setup = records.setup if setup == "auto" else setup
+    js = records.joints
+    if js is None:
+        raise ValueError("joint states missing")
+    if setup == "ins" and records.odom is None:
+        raise ValueError("setup ins without odometry")
+    R = VehicleModel(vehicle, target_speed=10.0).R_w
+    rate = np.stack([np.interp(t, js.t, js.rate[:, j]) for j in range(4)], axis=1)
+    ang = np.stack([np.interp(t, js.t, js.angle[:, j]) for j in range(4)], axis=1)
+    v = float(np.mean(rate[:, :2] * R[:2]))
+    model = VehicleModel(vehicle, target_speed=v)
+    x0 = model.initial_state(float(np.mean(rate[0, :2] * R[:2])), wrench[:, 0])
+    pose = np.tile(model.chassis_pose(x0), (t.size, 1))
+    if setup == "ins":
+        o = records.odom
+        for j in range(3):
+            pose[:, j] = np.interp(t, o.t, o.position[:, j])
+            pose[:, 3 + j] = np.interp(t, o.t, o.rpy[:, j])
+        x0[0:15] += np.tile(pose[0, :3] - x0[0:3], 5)
+    else:
+        pose[:, 0] = x0[0] + np.concatenate(([0.0], np.cumsum(0.5 * (rate[1:, :2] + rate[:-1, :2]).mean(1)
+                                                              * np.diff(t)))) * R[:2].mean()
+    spin = ang + pose[:, 4:5]
+    spin = spin - spin[0] + x0[60:64] + x0[[19, 22, 25, 28]]
+    g = Guide(reference=pose, spin_reference=spin, spin_bandwidth=0.6)
+    return g, {"setup": setup, "target_speed": v, "model": model, "x0": x0, "reference": pose,
+               "spin_reference": spin, "summary": {"standin": 1}}

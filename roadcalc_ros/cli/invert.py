@@ -36,10 +36,36 @@ def register(sub) -> None:
                    help="vehicle of the drive: name in config/vehicles or a YAML path (default ref)")
     p.add_argument("--surrogate", default=None, metavar="FILE",
                    help="tire-surrogate YAML (default config/surrogate.yaml)")
+    add_guide_options(p)
     p.add_argument("--speed", type=float, default=None, metavar="KMH",
-                   help="driver target speed [km/h] (default: from the bag's /truth/info)")
+                   help="driver target speed [km/h] (default: fitted from the drive by the sensor "
+                        "guidance, or the bag's /truth/info; needed only for a drive with neither)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     p.set_defaults(func=run)
+
+
+def add_guide_options(p) -> None:
+    """``--guide`` and the sensor-check limits (invert, run, study)."""
+    p.add_argument("--guide", default="auto", choices=("auto", "ins", "imu", "wheels", "truth"),
+                   help="what guides step 1: auto (recorded sensors, ins > imu > wheels; /truth "
+                        "only for a virtual measurement without sensors), ins, imu, wheels, or "
+                        "truth (the paper's verification) (default auto)")
+    p.add_argument("--max-gap", type=float, default=0.05, metavar="S",
+                   help="longest sensor gap bridged, and the most a sensor stream may start late "
+                        "or stop early [s] (default 0.05)")
+    p.add_argument("--clock-tolerance", type=float, default=0.02, metavar="S",
+                   help="largest clock offset of a chassis sensor against the spindle loads [s] "
+                        "(default 0.02)")
+
+
+def sensor_limits(args):
+    """SensorLimits from the options of :func:`add_guide_options` (UsageError naming one)."""
+    from roadcalc_ros.io.sensors import SensorLimits
+    try:
+        return SensorLimits(max_gap=args.max_gap, clock_tolerance=args.clock_tolerance)
+    except ValueError as exc:
+        raise UsageError(str(exc).replace("SensorLimits: 'max_gap'", "--max-gap")
+                         .replace("SensorLimits: 'clock_tolerance'", "--clock-tolerance")) from None
 
 
 def _tmp_dir(out: Path) -> Path:
@@ -80,12 +106,13 @@ def read_meta(path) -> dict | None:
 
 
 def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
-               overwrite=False) -> dict:
+               overwrite=False, guide="auto", limits=None) -> dict:
     """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
     import numpy as np
 
     from roadcalc_ros.core.twostep import two_step
     from roadcalc_ros.io.bags import BagWriter, read_drive
+    from roadcalc_ros.io.guidance import guide_params, prepare_guidance, run_step1, write_guide
     from roadcalc_ros.io.inputs import load_two_step_config, reference_from_truth
     from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics, read_truth, write_truth
 
@@ -103,22 +130,42 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
     W = drive.wrench_array()
     states = None
     reference = None
+    topics = bag_topics(bag)
+    guidance = None
+    if drive.states is None:
+        guidance = prepare_guidance(bag, drive, guide, cfg.vehicle, limits=limits, topics=topics)
     # the truth is read once: step 1's reference and the copy into the output
-    truth = read_truth(bag) if CHASSIS_TOPIC in bag_topics(bag) else None
+    truth = read_truth(bag) if CHASSIS_TOPIC in topics else None
     if drive.states is not None:                      # step 1 already done: skip it
         states = tuple(np.stack([drive.states[w][i] for w in ("fl", "fr", "rl", "rr")])
                        for i in range(3))
+    elif guidance.from_sensors:                       # step 1 guided by the recorded sensors
+        states = run_step1(guidance.model, drive.sample_period, guidance.x0, guidance.guide,
+                           drive.t, W)
+        if cfg.target_speed is None:
+            cfg.target_speed = guidance.target_speed
     else:
-        reference = None if truth is None else reference_from_truth(*truth)
+        reference = None if guidance.setup != "truth" else reference_from_truth(*truth)
         if reference is None and cfg.target_speed is None:
-            raise UsageError(f"{bag}: no /truth topics (chassis motion unknown) and no --speed: "
-                             f"give the driver's target speed")
+            raise UsageError(f"{bag}: no sensor topics (/chassis/odom, /chassis/imu, "
+                             f"/spindle/joint_states), no /truth: the chassis motion is unknown; "
+                             f"give the driver's target speed (--speed) for an unguided step 1")
     res = two_step(cfg, drive.t, W, states=states, reference=reference)
+    skipped = res.step1_skipped and not (guidance is not None and guidance.from_sensors)
+    x0 = res.x0
+    speed = res.target_speed
+    if guidance is not None and guidance.from_sensors:
+        x0, speed = guidance.x0, guidance.target_speed
     meta = {"vehicle": str(vehicle), "vehicle_params": cfg.vehicle,
             "surrogate": {k: v for k, v in cfg.surrogate.items() if not str(k).startswith("_")},
-            "target_speed": res.target_speed, "step1_skipped": res.step1_skipped,
-            "x0": None if res.x0 is None else [float(v) for v in res.x0],
+            "target_speed": speed, "step1_skipped": skipped,
+            "x0": None if x0 is None else [float(v) for v in x0],
             "input": str(bag)}
+    if guidance is not None:
+        meta["guide"] = {"setup": guidance.setup}
+        if guidance.from_sensors:
+            meta["guide"].update(params=guide_params(guidance.guide), summary=guidance.summary,
+                                 bridged=guidance.bridged, clock_offset=guidance.clock_offset)
     tmp = _tmp_dir(out)
     try:
         tmp_bag = tmp / out.name
@@ -128,20 +175,42 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
             wr.write_profiles(drive.t, res.u)
             if truth is not None:
                 write_truth(wr, truth[0], truth[1])
+            if guidance is not None and guidance.from_sensors:
+                write_guide(wr, drive.t, guidance.guide)
             write_meta(wr, float(drive.t[0]), meta)
         _move_into_place(tmp_bag, out, overwrite)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     wall = time.perf_counter() - wall0
     return {"samples": drive.n, "duration": drive.n * drive.sample_period, "wall": wall,
-            "step1_skipped": res.step1_skipped, "output": str(out),
-            "residual_max": float(np.abs(res.residual).max())}
+            "step1_skipped": skipped, "output": str(out),
+            "residual_max": float(np.abs(res.residual).max()),
+            "guide": None if guidance is None else guidance.setup,
+            "bridged": {} if guidance is None else dict(guidance.bridged),
+            "target_speed": speed}
+
+
+def guide_text(s) -> str:
+    """One phrase on step 1's guidance for a command's summary line."""
+    g = s.get("guide")
+    if g is None:
+        return ""
+    if g in ("ins", "imu", "wheels"):
+        b = s.get("bridged") or {}
+        n = sum(b.values())
+        bridged = (f", {n} sensor samples bridged ("
+                   + ", ".join(f"{t} {k}" for t, k in b.items() if k) + ")") if n else ""
+        return (f", guided by the {g} sensors (target speed {s['target_speed'] * 3.6:.2f} km/h "
+                f"fitted){bridged}")
+    return {"truth": ", guided by /truth", "none": ", unguided (no sensors, no truth)"}[g]
 
 
 def run(args) -> int:
     s = invert_bag(args.bag, args.output, vehicle=args.vehicle, surrogate=args.surrogate,
-                   speed_kmh=args.speed, overwrite=args.overwrite)
-    step1 = "step 1 skipped (states in the input)" if s["step1_skipped"] else "steps 1+2"
+                   speed_kmh=args.speed, overwrite=args.overwrite, guide=args.guide,
+                   limits=sensor_limits(args))
+    step1 = ("step 1 skipped (states in the input)" if s["step1_skipped"] else "steps 1+2") \
+        + guide_text(s)
     print(f"{PROG} invert: {s['samples']} samples x 4 wheels ({s['duration']:.3f} s), {step1}, "
           f"in {s['wall']:.2f} s wall, {s['duration'] / s['wall']:.1f} x real time, "
           f"eq. 47 residual max {s['residual_max']:.2e} -> {s['output']}")

@@ -7,7 +7,9 @@ Start state and guidance (:mod:`roadcalc_ros.core.coupled`):
   ``/roadcalc/invert``, or, without that record, the vehicle named in the drive's
   ``/truth/info``): system AB starts from step 1's start state, the surrogates from the
   inversion's start state (steady state of the first sample), and system A carries step 1's
-  drift guidance towards the drive's ``/truth`` chassis pose and spin when the bag holds it -
+  drift guidance: the one step 1 had when the inversion recorded it (``/roadcalc/guide/*``,
+  step 1 guided by the drive's sensors, :mod:`roadcalc_ros.io.guidance`), else towards the
+  drive's ``/truth`` chassis pose and spin when the bag holds it -
   the same system A in both steps, as Theorem 2 assumes (the guidance force is only what step 1
   needed to follow the truth);
 * any other vehicle (a variant): step 1's start state (from ``/roadcalc/invert``) plus the
@@ -59,6 +61,7 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     from roadcalc_ros.core.vehicle import VehicleModel
     from roadcalc_ros.io.bags import BagWriter, read_drive
     from roadcalc_ros.io.config import load_surrogate, load_vehicle
+    from roadcalc_ros.io.guidance import read_guide
     from roadcalc_ros.io.inputs import load_reference
 
     out = None if output is None else Path(output)
@@ -120,7 +123,14 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
         else:
             raise UsageError(f"{profile_bag}: neither a step-1 start state nor the measured "
                              f"loads recorded")
-        if reference is not None:
+        recorded = read_guide(profile_bag)
+        gparams = ((meta or {}).get("guide") or {}).get("params")
+        if recorded is not None and isinstance(gparams, dict):
+            # step 1 was guided by the recorded sensors: the same guidance (/roadcalc/guide/*)
+            from roadcalc_ros.core.step1 import Guide
+            guide = Guide(reference=recorded[0][:drive.n], spin_reference=None if recorded[1] is None
+                          else recorded[1][:drive.n], **gparams)
+        elif reference is not None:
             guide = make_guide(cfg, reference)
         if W is not None:
             qb0, vb0 = surrogate_start(params, pos[:, 0], vel[:, 0], acc[:, 0], wrench0=W[:, 0])
