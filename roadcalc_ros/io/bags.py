@@ -68,6 +68,7 @@ __all__ = [
     "WRENCH_CHANNELS",
     "VECTOR_CHANNELS",
     "WRENCH_TYPE",
+    "add_bag_file",
     "find_msg_dir",
     "profile_topic",
     "read_drive",
@@ -779,6 +780,74 @@ class _CrcMcapWriter(McapWriter):
 
 class _Writer(Writer):
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _CrcMcapWriter}
+
+
+def add_bag_file(bag, part, name: str | None = None) -> Path:
+    """Add the storage file of the single-file bag ``part`` to the bag ``bag`` as one more file
+    of a multi-file bag (rosbag2: metadata.yaml ``relative_file_paths`` and ``files``), without
+    touching ``bag``'s existing storage files; ``part`` is consumed (its file is moved).
+
+    ``part`` must hold only topics that ``bag`` does not have.  When ``bag`` already lists a
+    file of the same ``name`` (default: the part's file name), that file and its topics are
+    replaced.  metadata.yaml is rewritten atomically.  Returns the added file's path.
+    """
+    import yaml
+
+    bag, part = Path(bag), Path(part)
+    _check_bag_dir(bag)
+    _check_bag_dir(part)
+
+    def load(p):
+        try:
+            return yaml.safe_load((p / "metadata.yaml").read_text(encoding="utf8"))
+        except Exception as err:
+            raise BagError(f"{p}: metadata.yaml unreadable: {err}") from None
+
+    meta, pmeta = load(bag), load(part)
+    info, pinfo = meta["rosbag2_bagfile_information"], pmeta["rosbag2_bagfile_information"]
+    if len(pinfo["relative_file_paths"]) != 1:
+        raise BagError(f"{part}: must be a single-file bag")
+    src = part / Path(pinfo["relative_file_paths"][0]).name
+    name = name or src.name
+    if Path(name).name != name or not name.endswith(".mcap"):
+        raise BagError(f"{bag}: file name {name!r} must be a plain *.mcap name")
+    if info.get("storage_identifier") != pinfo.get("storage_identifier"):
+        raise BagError(f"{part}: storage {pinfo.get('storage_identifier')} differs from {bag}'s")
+    # drop an earlier version of the same file (and its topics)
+    custom = dict(info.get("custom_data") or {})
+    key = f"roadcalc_ros.file_topics.{name}"        # which topics a file added by this function holds
+    old = next((f for f in info.get("files", []) if Path(f["path"]).name == name), None)
+    if old is not None:
+        gone = set(filter(None, str(custom.get(key, "")).split(",")))
+        info["files"] = [f for f in info["files"] if f is not old]
+        info["relative_file_paths"] = [p for p in info["relative_file_paths"] if Path(p).name != name]
+        info["topics_with_message_count"] = [x for x in info["topics_with_message_count"]
+                                             if x["topic_metadata"]["name"] not in gone]
+    have = {x["topic_metadata"]["name"] for x in info["topics_with_message_count"]}
+    ptopics = [x for x in pinfo["topics_with_message_count"]]
+    clash = sorted(x["topic_metadata"]["name"] for x in ptopics if x["topic_metadata"]["name"] in have)
+    if clash:
+        raise BagError(f"{bag}: topic {clash[0]} is in the bag already; a file of a multi-file bag "
+                       f"adds new topics only")
+    pfile = dict(pinfo["files"][0])
+    pfile["path"] = name
+    custom[key] = ",".join(x["topic_metadata"]["name"] for x in ptopics)
+    info["custom_data"] = custom
+    info["relative_file_paths"] = list(info["relative_file_paths"]) + [name]
+    info["files"] = list(info.get("files", [])) + [pfile]
+    info["topics_with_message_count"] = list(info["topics_with_message_count"]) + ptopics
+    info["message_count"] = int(sum(int(f["message_count"]) for f in info["files"]))
+    starts = [int(f["starting_time"]["nanoseconds_since_epoch"]) for f in info["files"]]
+    ends = [s0 + int(f["duration"]["nanoseconds"]) for s0, f in zip(starts, info["files"])]
+    info["starting_time"] = {"nanoseconds_since_epoch": min(starts)}
+    info["duration"] = {"nanoseconds": max(ends) - min(starts)}
+    dst = bag / name
+    tmp_meta = bag / ".metadata.yaml.tmp"
+    tmp_meta.write_text(yaml.safe_dump(meta, sort_keys=False, width=100), encoding="utf8")
+    shutil.move(str(src), str(dst))
+    os.replace(tmp_meta, bag / "metadata.yaml")
+    shutil.rmtree(part, ignore_errors=True)
+    return dst
 
 
 def _is_bag_dir(path: Path) -> bool:

@@ -257,7 +257,7 @@ def _const_string(path, topic, fields, key, expected, what) -> None:
     bad = np.flatnonzero(vals != expected)
     if bad.size:
         i = int(bad[0])
-        raise _fail(path, topic, f"sample {i}: {key} is {vals[i]!r}, expected {expected!r} ({what})")
+        raise _fail(path, topic, f"sample {i}: {key} is {str(vals[i])!r}, expected {expected!r} ({what})")
 
 
 def _unit_quat(path, topic, q, where="orientation") -> None:
