@@ -20,6 +20,8 @@ def register(sub) -> None:
     p.add_argument("--rate", type=float, default=0.0, help="1.0 real time, 0 burst (default)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     p.add_argument("-v", "--verbose", action="store_true", help="show the nodes' log lines")
+    from roadcalc_ros.cli.invert import add_guide_options
+    add_guide_options(p)
     p.add_argument("--no-check", action="store_true",
                    help="skip the Theorem-2 check (system AB driven by the profiles)")
     p.set_defaults(func=run)
@@ -37,12 +39,24 @@ def run(args) -> int:
     if args.window < 1:
         raise UsageError(f"--window must be >= 1, got {args.window}")
     drive = read_drive(args.bag)          # bad input fails here, before any node starts
+    from roadcalc_ros.cli.invert import sensor_limits
+    from roadcalc_ros.io.guidance import SETUP_TOPICS, choose_setup
+    from roadcalc_ros.io.sensors import read_sensors
+    from roadcalc_ros.io.truth import bag_topics
+    setup = choose_setup(args.guide, bag_topics(args.bag), args.bag)
+    if setup in SETUP_TOPICS:             # the sensors' input checks, as roadcalc invert
+        read_sensors(args.bag, topics=SETUP_TOPICS[setup], limits=sensor_limits(args),
+                     t=drive.t, wrench=drive.wrench_array())
+    elif setup == "none":
+        raise UsageError(f"{args.bag}: no sensor topics and no /truth: the chassis motion is "
+                         f"unknown (roadcalc invert --speed runs step 1 unguided)")
     nodes = []
 
     def build(context):
         nodes[:] = build_suite(context, bag=str(args.bag), output=str(out), window=args.window,
                                rate=args.rate, vehicle=args.vehicle, surrogate=args.surrogate,
-                               overwrite=args.overwrite, namespace=f"/roadcalc_{os.getpid()}")
+                               overwrite=args.overwrite, namespace=f"/roadcalc_{os.getpid()}",
+                               guide=setup)
         return nodes
 
     context = rclpy.Context()
@@ -60,7 +74,8 @@ def run(args) -> int:
     sim = drive.n * drive.sample_period
     rec = nodes[0]
     print(f"roadcalc run: {drive.n} samples x 4 wheels ({sim:.3f} s) in {wall:.2f} s wall, "
-          f"{sim / wall:.1f} x real time -> {out}")
+          f"{sim / wall:.1f} x real time, step 1 guided by "
+          f"{'/truth' if setup == 'truth' else f'the {setup} sensors'} -> {out}")
     print(rec.done.result()[1])
     for n in nodes[2:6]:
         s = getattr(n, "last_statistics", None)
@@ -68,7 +83,10 @@ def run(args) -> int:
             print(f"  inversion {n.wheel}: {int(s['samples'])} samples, solve "
                   f"{s['solve_ms_per_window']:.3f} ms/window, latency p50 {s['latency_p50_ms']:.1f} ms, "
                   f"p99 {s['latency_p99_ms']:.1f} ms")
-    if not args.no_check:
+    if not args.no_check and setup in SETUP_TOPICS:
+        print(f"Theorem 2: not checked (step 1 guided by the {setup} sensors: the guidance record "
+              f"/roadcalc/guide/* that system AB needs is written by roadcalc invert)")
+    elif not args.no_check:
         from roadcalc_ros.cli.invert import theorem2_check
         print(theorem2_check(out, vehicle=args.vehicle, surrogate=args.surrogate or None,
                              reference_bag=str(args.bag)))

@@ -114,11 +114,15 @@ def batcher_node(argv=None) -> int:
 def build_suite(context, *, bag: str, output: str, namespace: str = "", window: int = 50,
                 rate: float = 0.0, vehicle: str = "ref", surrogate: str = "",
                 reference_bag: str | None = None, overwrite: bool = False,
-                start_offset: float = 0.0, duration: float = 0.0) -> list:
+                start_offset: float = 0.0, duration: float = 0.0, guide: str = "auto",
+                max_ahead: int | None = None) -> list:
     """The node suite in one process: replay -> vehicle -> four inversions -> recorder.
 
     The recorder writes what ``roadcalc invert`` writes (wrench, state and profile topics). In
-    burst mode the replay is paced by the progress of all six consumers.
+    burst mode the replay is paced by the progress of all six consumers. ``guide`` is the
+    vehicle node's (``auto``: the drive's sensors, else its truth). With sensors the replay
+    stays at most 600 samples ahead (default ``max_ahead``): in one process about 1000 joint
+    states in flight were lost by the reliable writer and re-sent only at its next heartbeat.
     """
     from rclpy.parameter import Parameter as P
 
@@ -133,18 +137,24 @@ def build_suite(context, *, bag: str, output: str, namespace: str = "", window: 
         P("output", value=str(output)), P("overwrite", value=overwrite),
         P("topics", value=default_topics(("wrench", "state", "profile")))])]
     nodes.append(VehicleNode(**kw, parameter_overrides=common + [
-        P("reference_bag", value=str(bag if reference_bag is None else reference_bag))]))
+        P("reference_bag", value=str(bag if reference_bag is None else reference_bag)),
+        P("guide", value=str(guide))]))
+    if max_ahead is None:
+        from roadcalc_ros.io.sensors import sensor_topics_in
+        from roadcalc_ros.io.truth import bag_topics
+        max_ahead = 600 if sensor_topics_in(bag_topics(bag)) and guide != "truth" else 2000
     nodes += [InversionNode(**kw, wheel=w, parameter_overrides=common) for w in ("fl", "fr", "rl", "rr")]
     nodes.append(ReplayNode(**kw, parameter_overrides=[
         P("bag", value=str(bag)), P("window", value=int(window)), P("rate", value=float(rate)),
         P("start_offset", value=float(start_offset)), P("duration", value=float(duration)),
-        P("pace", value=len(nodes)), P("wait_for_subscribers", value=1)]))
+        P("pace", value=len(nodes)), P("wait_for_subscribers", value=1),
+        P("max_ahead", value=int(max_ahead)), P("sensors", value=guide != "truth")]))
     return nodes
 
 
 def pipeline(argv=None) -> int:
     """``pipeline``: the composed suite; parameters ``bag``, ``output`` (+ window, rate, vehicle,
-    surrogate, overwrite, start_offset, duration) from ``--ros-args -p name:=value``."""
+    surrogate, overwrite, start_offset, duration, guide) from ``--ros-args -p name:=value``."""
     import rclpy
     from rclpy.parameter import Parameter
 
@@ -156,7 +166,7 @@ def pipeline(argv=None) -> int:
         kw = dict(bag=get("bag", ""), output=get("output", ""), window=get("window", 50),
                   rate=get("rate", 1.0), vehicle=get("vehicle", "ref"), surrogate=get("surrogate", ""),
                   overwrite=get("overwrite", False), start_offset=float(get("start_offset", 0.0)),
-                  duration=float(get("duration", 0.0)))
+                  duration=float(get("duration", 0.0)), guide=str(get("guide", "auto")))
         probe.destroy_node()
         if not kw["bag"] or not kw["output"]:
             raise ValueError("pipeline: parameters 'bag' and 'output' are required "

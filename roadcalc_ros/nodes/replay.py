@@ -1,5 +1,9 @@
 """replay_node: publishes a recorded drive as WrenchWindow streams (DESIGN.md, Live topics).
 
+With ``sensors`` (default) the drive's recorded sensors go out too, on ``chassis/odom``,
+``chassis/imu`` and ``spindle/joint_states`` at their own stamps: before each wrench window
+every sensor message up to the window's last sample (the rest with the final window).
+
 One ``WrenchWindow`` per wheel and window on ``spindle/<wheel>/wrench_window``, every sample of
 the chosen span exactly once and in order, ``first_sample`` = index in the drive, ``final`` on
 the last window. ``rate`` > 0 paces windows against the wall clock (a window is published once
@@ -91,6 +95,9 @@ class ReplayNode(Node):
                                       "of the slowest consumer", unit="samples", lo=1, integer=True))
         p("ack_timeout", 30.0, describe("burst mode: longest wait for an acknowledgement before "
                                         "giving up (a stalled subscriber)", unit="s", lo=0.0))
+        p("sensors", True, describe("also publish the drive's recorded sensors (chassis/odom, "
+                                    "chassis/imu, spindle/joint_states) at their own stamps, each "
+                                    "message before the wrench window that reaches its stamp"))
         self.add_on_set_parameters_callback(reject_changes(
             ["bag", "window", "rate", "start_offset", "duration", "publish_clock"]))
 
@@ -123,6 +130,13 @@ class ReplayNode(Node):
         self.i0, self.i1 = select_span(len(self.drive.t), self.dt, float(g("start_offset")),
                                        float(g("duration")), f"replay_node ({bag})")
         self.wrench = {w: np.ascontiguousarray(self.drive.wrench[w]) for w in WHEELS}
+        self.sensors = None
+        if g("sensors"):
+            from roadcalc_ros.io.sensors import read_sensors, sensor_topics_in
+            if sensor_topics_in(self.drive.topics):
+                from roadcalc_ros.nodes.sensors import SensorPublisher
+                records, _ = read_sensors(bag, t=self.drive.t, wrench=self.drive.wrench_array())
+                self.sensors = SensorPublisher(self, records)
         self.windows = list(split_windows(self.i1 - self.i0, self.window, self.i0))
 
         self.pubs = {w: self.create_publisher(WrenchWindow, f"spindle/{w}/wrench_window", WINDOW_QOS)
@@ -156,6 +170,11 @@ class ReplayNode(Node):
         final = k == len(self.windows) - 1
         t0 = float(self.drive.t[first])
         ns = None if self.drive.stamps_ns is None else int(self.drive.stamps_ns[first])
+        if self.sensors is not None:   # sensor messages up to the window's last sample first
+            if k == 0:
+                self.sensors.reset()
+                self.sensors.skip_before(float(self.drive.t[first]))
+            self.sensors.publish_until(None if final else float(self.drive.t[stop - 1]))
         for w in WHEELS:
             msg = fill_window_msg(WrenchWindow(), wheel=w, first_sample=first, sample_period=self.dt,
                                   final=final, t0=t0, stamp_ns=ns, wrench=self.wrench[w][first:stop])
@@ -206,7 +225,10 @@ class ReplayNode(Node):
             return True
         slowest = min(list(self.progress.values())[: self.pace]
                       + [self.i0] * max(0, self.pace - len(self.progress)))
-        if self.windows[self.k][1] - slowest <= self.max_ahead:
+        start, stop = self.windows[self.k]
+        # within max_ahead of the slowest consumer, or everything sent so far processed (a
+        # window longer than max_ahead must still go out: else it never would)
+        if stop - slowest <= self.max_ahead or slowest >= start:
             self.t_credit = None
             return True
         now = time.monotonic()

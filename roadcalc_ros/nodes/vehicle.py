@@ -7,6 +7,14 @@ Subscribes to the four ``spindle/<wheel>/wrench_window`` streams, joins them sam
 ``spindle/<wheel>/state_window``. The stream lags two samples (RK4 midpoint interpolation);
 the final window flushes them. Streaming equals the offline result to rounding.
 
+Guidance (parameter ``guide``): the drive's ``/truth`` from ``reference_bag`` (as ``roadcalc
+invert --guide truth``), or the live chassis sensors ``chassis/odom``, ``chassis/imu`` and
+``spindle/joint_states`` (:class:`roadcalc_ros.core.method.guided.SensorStep1Stream`, equal to
+``roadcalc invert`` guided by the same sensors for any window sizes; the driver's target speed
+is the offline fit of ``reference_bag``'s sensors or the parameter ``target_speed``).  Sensor
+messages may arrive before or after the wrench windows they belong to; the guidance waits for
+them (after the final window at most ``sensor_timeout``).
+
 A gap in any wheel's stream is reported with its sample indices and not bridged: the drive so
 far is flushed (not final) and integration starts again at the first sample after the gap (a new
 initial state, from the reference if there is one). Duplicates are dropped and reported.
@@ -45,14 +53,37 @@ class VehicleNode(Node):
                                         "straight, spindle motion only approximate)"))
         p("target_speed", 0.0, describe("driver target speed; 0 = from the reference", unit="m/s", lo=0.0))
         p("report_progress", True, describe("publish progress on replay/progress (credit pacing)"))
+        p("guide", "auto", describe(
+            "what guides step 1: auto = with reference_bag its recorded sensors (ins > imu > "
+            "wheels) or else its /truth, without reference_bag the live sensors that have "
+            "publishers; ins / imu / wheels = the live sensors chassis/odom + chassis/imu, "
+            "chassis/imu, spindle/joint_states (always with the wheel angles); truth = "
+            "reference_bag's /truth"))
+        p("sensor_timeout", 2.0, describe("after the final wrench window, wait this long at most "
+                                          "for the sensor messages up to the drive's end", unit="s",
+                                          lo=0.0))
         self.add_on_set_parameters_callback(reject_changes(
-            ["vehicle", "surrogate", "reference_bag", "target_speed"]))
+            ["vehicle", "surrogate", "reference_bag", "target_speed", "guide"]))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         from roadcalc_ros.io.inputs import load_reference, load_two_step_config
 
         self.cfg = load_two_step_config(g("vehicle"), g("surrogate") or None,
                                         target_speed=g("target_speed") or None)
-        self.reference = load_reference(g("reference_bag")) if g("reference_bag") else None
+        self.reference = None
+        self.setup = None          # sensor set-up guiding step 1 (None: truth or unguided)
+        self.guide_mode = str(g("guide"))
+        self.sensor_speed = g("target_speed") or None
+        self.with_imu = True
+        self.sensor_timeout = float(g("sensor_timeout"))
+        self._resolve_guide(g("reference_bag"), load_reference)
+        # sensor subscriptions first: when both are ready the executor takes them before the
+        # wrench window that follows them
+        from roadcalc_ros.nodes.sensors import LIVE_TOPICS, SensorInbox
+        self.inbox = SensorInbox(self._problem)
+        self.sensor_subs = [self.create_subscription(typ, topic, lambda m, a=attr: self._on_sensor(a, m),
+                                                     WINDOW_QOS)
+                            for topic, (typ, attr) in LIVE_TOPICS.items()]
+        self._final_wait = None
         self.subs = [self.create_subscription(WrenchWindow, f"spindle/{w}/wrench_window",
                                               lambda m, w=w: self._on_window(w, m), WINDOW_QOS)
                      for w in WHEELS]
@@ -74,7 +105,67 @@ class VehicleNode(Node):
         self.drives = 0
         self.done = None           # runs until shut down (one drive after another)
         self.get_logger().info(f"vehicle {self.cfg.vehicle_name or g('vehicle')}, reference "
-                               f"{g('reference_bag') or 'none'}")
+                               f"{g('reference_bag') or 'none'}, guide {self.guide_mode}"
+                               + (f" -> {self.setup} sensors" if self.setup else ""))
+
+    def _resolve_guide(self, ref_bag, load_reference) -> None:
+        """Set-up from the ``guide`` parameter and ``reference_bag`` (see its description)."""
+        from roadcalc_ros.io.guidance import GUIDES, SETUP_TOPICS, choose_setup, prepare_guidance
+        mode = self.guide_mode
+        if mode not in GUIDES:
+            raise ValueError(f"vehicle_node: parameter 'guide' must be one of {', '.join(GUIDES)}, "
+                             f"got {mode!r}")
+        if ref_bag:
+            from roadcalc_ros.io.bags import read_drive
+            from roadcalc_ros.io.sensors import IMU_TOPIC
+            from roadcalc_ros.io.truth import bag_topics
+            topics = bag_topics(ref_bag)
+            setup = choose_setup(mode, topics, ref_bag)
+            if setup in SETUP_TOPICS:
+                self.setup = setup
+                self.with_imu = IMU_TOPIC in topics
+                if self.sensor_speed is None:   # the driver's target speed: the offline fit
+                    gd = prepare_guidance(ref_bag, read_drive(ref_bag), setup, self.cfg.vehicle,
+                                          topics=topics)
+                    self.sensor_speed = gd.target_speed
+            elif setup == "truth":
+                self.reference = load_reference(ref_bag)
+        elif mode == "truth":
+            raise ValueError("vehicle_node: guide 'truth' needs reference_bag (the drive's /truth)")
+        elif mode in SETUP_TOPICS:
+            self.setup = mode
+
+    def _live_setup(self) -> str | None:
+        """auto without reference_bag: the richest set-up whose live topics have publishers."""
+        from roadcalc_ros.nodes.sensors import LIVE_TOPICS
+        have = {a for topic, (_, a) in LIVE_TOPICS.items()
+                if self.count_publishers(self.resolve_topic_name(topic)) > 0}
+        self.with_imu = "imu" in have
+        if "joints" not in have:
+            return None
+        return "ins" if "odom" in have else "imu" if "imu" in have else "wheels"
+
+    def _on_sensor(self, attr: str, msg) -> None:
+        self.inbox.add(attr, msg)
+        self._process()
+
+    def _make_sensor_stream(self, first):
+        from roadcalc_ros.core.method.guided import SensorStep1Stream
+        from roadcalc_ros.core.models.sensors import SensorMount
+        from roadcalc_ros.core.vehicle import VehicleModel
+        if self.sensor_speed is None:
+            raise ValueError("the driver's target speed is unknown: set parameter target_speed "
+                             "or give reference_bag (its sensors give the offline fit)")
+        veh = self.cfg.vehicle
+        model = VehicleModel({k: v for k, v in veh.items() if k not in ("imu", "odom")},
+                             target_speed=0.0)
+        return SensorStep1Stream(model, self.t_first, self.dt, self.setup, self.sensor_speed,
+                                 mount=SensorMount.from_vehicle(veh), with_imu=self.with_imu)
+
+    def _sensor_batch(self):
+        od, im, js = self.inbox.take()
+        return dict(odom=od if self.setup == "ins" else None,
+                    imu=im if self.setup in ("ins", "imu") else None, joints=js)
 
     def _problem(self, text: str) -> None:
         self.problems.append(text)
@@ -96,16 +187,60 @@ class VehicleNode(Node):
                 self.t_first = self.aligner.t0 - W.shape[1] * self.dt
                 self.drive_first = first
                 try:
-                    self.stream = make_step1_stream(self.cfg, self.t_first, self.dt, W[:, 0],
-                                                    self.reference)
+                    if self.setup is None and self.guide_mode == "auto" and self.reference is None \
+                            and not self.get_parameter("reference_bag").value:
+                        self.setup = self._live_setup()
+                    if self.setup is not None:
+                        self.stream = self._make_sensor_stream(first)
+                    else:
+                        self.stream = make_step1_stream(self.cfg, self.t_first, self.dt, W[:, 0],
+                                                        self.reference)
                 except ValueError as exc:
                     self._problem(f"step 1 cannot start at sample {first}: {exc}")
                     self.aligner.reset()
                     return
-            out = self.stream.push(W)
+            if self.setup is not None:
+                out = self.stream.push(W, **self._sensor_batch())
+            else:
+                out = self.stream.push(W)
             self.compute_time += time.perf_counter() - t_start
             self._publish(out, final=False)
-        if self.aligner.final:
+        if self.setup is not None and self.stream is not None and self._final_wait is None \
+                and any(self.inbox.rows.values()):
+            t_start = time.perf_counter()
+            out = self.stream.push(np.empty((4, 0, 6)), **self._sensor_batch())
+            self.compute_time += time.perf_counter() - t_start
+            self._publish(out, final=False)
+        if self.aligner.final and self._final_wait is None:
+            if self.setup is not None and self.stream is not None:
+                # the sensor messages up to the drive's end may still be on their way
+                self._final_wait = time.monotonic()
+                self._final_timer = self.create_timer(0.01, self._check_final)
+                self._check_final()
+            else:
+                self._end_drive(final=True)
+
+    def _sensors_complete(self) -> bool:
+        t_end = self.t_first + (self.stream.n_received - 1) * self.dt
+        uses = {"ins": ("odom", "imu", "joints") if self.with_imu else ("odom", "joints"),
+                "imu": ("imu", "joints"), "wheels": ("joints",)}[self.setup]
+        return all(self.inbox.last_t[a] >= t_end - 1e-9 for a in uses)
+
+    def _check_final(self) -> None:
+        if self._final_wait is None:
+            return
+        if any(self.inbox.rows.values()):
+            out = self.stream.push(np.empty((4, 0, 6)), **self._sensor_batch())
+            self._publish(out, final=False)
+        late = time.monotonic() - self._final_wait > self.sensor_timeout
+        if self._sensors_complete() or late:
+            if late and not self._sensors_complete():
+                self._problem(f"sensor messages up to the drive's end missing "
+                              f"{self.sensor_timeout} s after the final window (last stamps "
+                              f"{self.inbox.last_t}); step 1 holds their last values")
+            self._final_timer.cancel()
+            self.destroy_timer(self._final_timer)
+            self._final_wait = None
             self._end_drive(final=True)
 
     def _publish(self, out, final: bool) -> None:
@@ -138,3 +273,7 @@ class VehicleNode(Node):
         self.compute_time_total += self.compute_time
         self.compute_time = 0.0
         self.aligner.reset()
+        if self.setup is not None:
+            self.inbox.reset()
+            if self.guide_mode == "auto" and not self.get_parameter("reference_bag").value:
+                self.setup = None          # chosen again from the live topics of the next drive

@@ -1,0 +1,195 @@
+"""Live sensor topics (DESIGN.md "Recorded sensors of a real drive"): records <-> messages.
+
+``replay_node`` publishes a drive's recorded sensors on ``chassis/odom``
+(``nav_msgs/Odometry``), ``chassis/imu`` (``sensor_msgs/Imu``) and ``spindle/joint_states``
+(``sensor_msgs/JointState``) at their own stamps (:class:`SensorPublisher`); ``vehicle_node``
+collects them into records for the estimator (:class:`SensorInbox`).  Frames and units as in
+the bags (:mod:`roadcalc_ros.io.sensors`).
+"""
+from __future__ import annotations
+
+import numpy as np
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Imu, JointState
+
+from roadcalc_ros import WHEELS
+from roadcalc_ros.core.models.sensors import ImuRecord, JointRecord, OdomRecord
+from roadcalc_ros.io.sensors import euler_to_quat, quat_to_euler
+from roadcalc_ros.nodes.common import WINDOW_QOS, sec_to_stamp, stamp_to_sec
+
+#: live topic (relative) -> (message type, SensorRecords attribute)
+LIVE_TOPICS = {"chassis/odom": (Odometry, "odom"), "chassis/imu": (Imu, "imu"),
+               "spindle/joint_states": (JointState, "joints")}
+
+
+class SensorPublisher:
+    """Publishes the records' messages with stamps in (t_from, t_to] (one call per window)."""
+
+    def __init__(self, node, records, *, imu_frame="imu_link", odom_frame="odom",
+                 base_frame="base_link"):
+        self.records = records
+        self.frames = (imu_frame, odom_frame, base_frame)
+        self.pubs = {}
+        self.sent = {}
+        for topic, (typ, attr) in LIVE_TOPICS.items():
+            if getattr(records, attr) is not None:
+                self.pubs[attr] = node.create_publisher(typ, topic, WINDOW_QOS)
+                self.sent[attr] = 0
+        self._q = {}
+        if records.odom is not None:
+            self._q["odom"] = euler_to_quat(records.odom.rpy)
+        if records.imu is not None and records.imu.rpy is not None:
+            self._q["imu"] = euler_to_quat(records.imu.rpy)
+
+    def reset(self) -> None:
+        for k in self.sent:
+            self.sent[k] = 0
+
+    def skip_before(self, t0: float) -> None:
+        """Start a pass at the drive time t0 (a replay with start_offset): of the older messages
+        only the last one is sent (what an estimator interpolating at t0 needs)."""
+        for attr in self.sent:
+            r = getattr(self.records, attr)
+            self.sent[attr] = max(0, int(np.searchsorted(r.t, t0 - 1e-12, side="left")) - 1)
+
+    def publish_until(self, t_to: float | None) -> int:
+        """Publish every not yet sent message with stamp <= t_to (None: all); returns count."""
+        n = 0
+        for attr, pub in self.pubs.items():
+            r = getattr(self.records, attr)
+            i0 = self.sent[attr]
+            i1 = r.t.size if t_to is None else int(np.searchsorted(r.t, t_to + 1e-12, side="right"))
+            for i in range(i0, i1):
+                pub.publish(getattr(self, f"_{attr}")(r, i))
+            self.sent[attr] = max(i0, i1)
+            n += max(0, i1 - i0)
+        return n
+
+    def _odom(self, r: OdomRecord, i: int):
+        m = Odometry()
+        sec_to_stamp(float(r.t[i]), m.header.stamp)
+        m.header.frame_id, m.child_frame_id = self.frames[1], self.frames[2]
+        p, q = r.position[i], self._q["odom"][i]
+        m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z = (float(v) for v in p)
+        o = m.pose.pose.orientation
+        o.x, o.y, o.z, o.w = (float(v) for v in q)
+        tw = m.twist.twist
+        tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in r.linear[i])
+        tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in r.angular[i])
+        if r.pose_cov is not None:
+            m.pose.covariance = r.pose_cov[i].tolist()
+        if r.twist_cov is not None:
+            m.twist.covariance = r.twist_cov[i].tolist()
+        return m
+
+    def _imu(self, r: ImuRecord, i: int):
+        m = Imu()
+        sec_to_stamp(float(r.t[i]), m.header.stamp)
+        m.header.frame_id = self.frames[0]
+        if r.rpy is None:
+            m.orientation.w = 0.0
+            cov = [0.0] * 9
+            cov[0] = -1.0
+            m.orientation_covariance = cov
+        else:
+            o = m.orientation
+            o.x, o.y, o.z, o.w = (float(v) for v in self._q["imu"][i])
+        g, a = m.angular_velocity, m.linear_acceleration
+        g.x, g.y, g.z = (float(v) for v in r.gyro[i])
+        a.x, a.y, a.z = (float(v) for v in r.accel[i])
+        return m
+
+    def _joints(self, r: JointRecord, i: int):
+        m = JointState()
+        sec_to_stamp(float(r.t[i]), m.header.stamp)
+        m.name = list(WHEELS)
+        m.position = r.angle[i].tolist()
+        m.velocity = r.rate[i].tolist()
+        return m
+
+
+class SensorInbox:
+    """Collects live sensor messages; :meth:`take` returns the new ones as records (or None).
+
+    A message that breaks the contract (frame, joint names) is reported through ``report`` and
+    dropped."""
+
+    def __init__(self, report, *, imu_frame="imu_link", odom_frame="odom", base_frame="base_link"):
+        self.report = report
+        self.frames = (imu_frame, odom_frame, base_frame)
+        self.rows = {"odom": [], "imu": [], "joints": []}
+        self.received = {"odom": 0, "imu": 0, "joints": 0}
+        self._order = None
+        self.last_t = {"odom": -np.inf, "imu": -np.inf, "joints": -np.inf}
+
+    def add(self, attr: str, msg) -> None:
+        t = stamp_to_sec(msg.header.stamp)
+        n = self.received[attr]
+        self.received[attr] += 1
+        if t <= self.last_t[attr]:
+            self.report(f"{attr}: message {n} at t = {t:.6f} s not after the previous one; dropped")
+            return
+        if attr == "odom":
+            if msg.header.frame_id != self.frames[1] or msg.child_frame_id != self.frames[2]:
+                self.report(f"chassis/odom message {n}: frames {msg.header.frame_id!r} -> "
+                            f"{msg.child_frame_id!r}, expected {self.frames[1]!r} -> "
+                            f"{self.frames[2]!r}; dropped")
+                return
+            p, o = msg.pose.pose.position, msg.pose.pose.orientation
+            tw = msg.twist.twist
+            row = [t, p.x, p.y, p.z, o.x, o.y, o.z, o.w, tw.linear.x, tw.linear.y, tw.linear.z,
+                   tw.angular.x, tw.angular.y, tw.angular.z]
+            self.rows["odom"].append((row, list(msg.pose.covariance), list(msg.twist.covariance)))
+        elif attr == "imu":
+            if msg.header.frame_id != self.frames[0]:
+                self.report(f"chassis/imu message {n}: frame {msg.header.frame_id!r}, expected "
+                            f"{self.frames[0]!r}; dropped")
+                return
+            g, a, o = msg.angular_velocity, msg.linear_acceleration, msg.orientation
+            has_q = msg.orientation_covariance[0] != -1.0
+            self.rows["imu"].append([t, g.x, g.y, g.z, a.x, a.y, a.z, o.x, o.y, o.z, o.w, has_q])
+        else:
+            names = list(msg.name)
+            if self._order is None or self._order[0] != names:
+                if sorted(names) != sorted(WHEELS):
+                    self.report(f"spindle/joint_states message {n}: joint names {names}, expected "
+                                f"fl, fr, rl, rr; dropped")
+                    return
+                self._order = (names, [names.index(w) for w in WHEELS])
+            k = self._order[1]
+            if len(msg.position) != 4 or len(msg.velocity) != 4:
+                self.report(f"spindle/joint_states message {n}: {len(msg.position)} positions, "
+                            f"{len(msg.velocity)} velocities for 4 names; dropped")
+                return
+            pos, vel = np.asarray(msg.position), np.asarray(msg.velocity)
+            self.rows["joints"].append(np.concatenate(([t], pos[k], vel[k])))
+        self.last_t[attr] = t
+
+    def take(self):
+        """(odom, imu, joints) records of the messages added since the last call (or None)."""
+        out = []
+        for attr in ("odom", "imu", "joints"):
+            rows = self.rows[attr]
+            self.rows[attr] = []
+            if not rows:
+                out.append(None)
+                continue
+            if attr == "odom":
+                a = np.array([r[0] for r in rows])
+                out.append(OdomRecord(t=a[:, 0], position=a[:, 1:4], rpy=quat_to_euler(a[:, 4:8]),
+                                      linear=a[:, 8:11], angular=a[:, 11:14],
+                                      pose_cov=np.array([r[1] for r in rows]),
+                                      twist_cov=np.array([r[2] for r in rows])))
+            elif attr == "imu":
+                a = np.array(rows, dtype=float)
+                rpy = quat_to_euler(a[:, 7:11]) if a[:, 11].all() else None
+                out.append(ImuRecord(t=a[:, 0], gyro=a[:, 1:4], accel=a[:, 4:7], rpy=rpy))
+            else:
+                a = np.array(rows)
+                out.append(JointRecord(t=a[:, 0], angle=a[:, 1:5], rate=a[:, 5:9]))
+        return tuple(out)
+
+    def reset(self) -> None:
+        for k in self.rows:
+            self.rows[k] = []
+            self.last_t[k] = -np.inf
