@@ -15,7 +15,17 @@ from sensor_msgs.msg import Imu, JointState
 from roadcalc_ros import WHEELS
 from roadcalc_ros.core.models.sensors import ImuRecord, JointRecord, OdomRecord
 from roadcalc_ros.io.sensors import euler_to_quat, quat_to_euler
-from roadcalc_ros.nodes.common import WINDOW_QOS, sec_to_stamp, stamp_to_sec
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from roadcalc_ros.nodes.common import sec_to_stamp, stamp_to_sec
+
+#: sensor topics: RELIABLE + KEEP_ALL like the windows, with a deeper history: one message per
+#: sensor sample (1 kHz joint states) puts many more messages in flight than the windows do;
+#: with the windows' depth (1000) a burst of joint states overran the reader's history and the
+#: rest came only with the reliable writer's next heartbeat
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=20000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 
 #: live topic (relative) -> (message type, SensorRecords attribute)
 LIVE_TOPICS = {"chassis/odom": (Odometry, "odom"), "chassis/imu": (Imu, "imu"),
@@ -33,7 +43,7 @@ class SensorPublisher:
         self.sent = {}
         for topic, (typ, attr) in LIVE_TOPICS.items():
             if getattr(records, attr) is not None:
-                self.pubs[attr] = node.create_publisher(typ, topic, WINDOW_QOS)
+                self.pubs[attr] = node.create_publisher(typ, topic, SENSOR_QOS)
                 self.sent[attr] = 0
         self._q = {}
         if records.odom is not None:

@@ -59,9 +59,10 @@ class VehicleNode(Node):
             "publishers; ins / imu / wheels = the live sensors chassis/odom + chassis/imu, "
             "chassis/imu, spindle/joint_states (always with the wheel angles); truth = "
             "reference_bag's /truth"))
-        p("sensor_timeout", 2.0, describe("after the final wrench window, wait this long at most "
-                                          "for the sensor messages up to the drive's end", unit="s",
-                                          lo=0.0))
+        p("sensor_timeout", 10.0, describe("after the final wrench window, wait this long at most "
+                                           "for the sensor messages up to the drive's end (a "
+                                           "reliable writer re-sends a lost message at its next "
+                                           "heartbeat, ~3 s with Fast DDS)", unit="s", lo=0.0))
         self.add_on_set_parameters_callback(reject_changes(
             ["vehicle", "surrogate", "reference_bag", "target_speed", "guide"]))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
@@ -78,10 +79,10 @@ class VehicleNode(Node):
         self._resolve_guide(g("reference_bag"), load_reference)
         # sensor subscriptions first: when both are ready the executor takes them before the
         # wrench window that follows them
-        from roadcalc_ros.nodes.sensors import LIVE_TOPICS, SensorInbox
+        from roadcalc_ros.nodes.sensors import LIVE_TOPICS, SENSOR_QOS, SensorInbox
         self.inbox = SensorInbox(self._problem)
         self.sensor_subs = [self.create_subscription(typ, topic, lambda m, a=attr: self._on_sensor(a, m),
-                                                     WINDOW_QOS)
+                                                     SENSOR_QOS)
                             for topic, (typ, attr) in LIVE_TOPICS.items()]
         self._final_wait = None
         self.subs = [self.create_subscription(WrenchWindow, f"spindle/{w}/wrench_window",
