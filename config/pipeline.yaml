@@ -11,3 +11,6 @@
     start_offset: 0.0        # skip this much of the drive's start [s]. Default 0.
     duration: 0.0            # replay this much [s]; 0 = to the end. Default 0.
     overwrite: false         # replace an existing output bag. Default false.
+    guide: auto              # what guides step 1 (vehicle_node's guide): auto = the drive's recorded
+                             # sensors (ins > imu > wheels; the replay publishes them) or else its
+                             # /truth; ins, imu, wheels, or truth. Default auto.

@@ -27,6 +27,13 @@ replay_node:
                              # (diagnostic_msgs/KeyValue, sent by the suite's nodes) paces the
                              # replay; 0 = no credit pacing. Default 0 (roadcalc run sets it).
     max_ahead: 2000          # burst mode with pace > 0: publish at most this many samples ahead of
-                             # the slowest consumer's progress [samples]. Default 2000.
+                             # the slowest consumer's progress [samples]; a window longer than this
+                             # goes out once the consumers have processed everything before it.
+                             # Default 2000 (roadcalc run: 600 when the drive has sensor topics).
+    sensors: true            # also publish the drive's recorded sensors on chassis/odom
+                             # (nav_msgs/Odometry), chassis/imu (sensor_msgs/Imu) and
+                             # spindle/joint_states (sensor_msgs/JointState) at their own stamps:
+                             # before each wrench window, every sensor message up to its last
+                             # sample. Ignored for a drive without sensor topics. Default true.
     ack_timeout: 30.0        # burst mode: longest wait for an acknowledgement or for progress
                              # before the replay stops with an error (stalled consumer) [s]. Default 30.

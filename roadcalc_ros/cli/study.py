@@ -10,6 +10,7 @@ and the nonlinear one (``config/surrogate_nl.yaml``). Writes ``DIR/report.md``,
 """
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -49,6 +50,11 @@ def register(sub) -> None:
                    help="linear surrogate YAML (default config/surrogate.yaml)")
     p.add_argument("--surrogate-nl", default=None, metavar="FILE",
                    help="nonlinear surrogate YAML (default config/surrogate_nl.yaml)")
+    from roadcalc_ros.cli.invert import add_guide_options
+    add_guide_options(p)
+    p.add_argument("--sensors", dest="guide", choices=("ins", "imu", "wheels", "truth"),
+                   default=argparse.SUPPRESS,
+                   help="the same as --guide (issue 9's name)")
     p.set_defaults(func=run)
 
 
@@ -89,6 +95,28 @@ def drive_from_bag(path, name, duration=None):
         drive_torque=np.sum(truth.drive_torque, axis=0)[sl],
         road_height=truth.road_point[:, sl, 2],
         target_speed=None if speed is None else float(speed) / 3.6)
+
+
+def sensor_step1(bag, ref, vehicle, guide, args=None):
+    """Step 1 of the reference drive ``ref`` (a StudyDrive read from ``bag``) guided by the
+    bag's recorded sensors (``--guide``, as roadcalc invert), or None when the truth guides."""
+    from types import SimpleNamespace
+
+    from roadcalc_ros.cli.invert import sensor_limits
+    from roadcalc_ros.io.guidance import prepare_guidance, run_step1
+
+    drive = SimpleNamespace(t=ref.t, wrench_array=lambda: ref.wrench,
+                            sample_period=ref.sample_period)
+    g = prepare_guidance(bag, drive, guide, vehicle,
+                         limits=None if args is None else sensor_limits(args))
+    if not g.from_sensors:
+        _say(f"step 1 guided by {'/truth' if g.setup == 'truth' else 'nothing'} of {bag}")
+        return None
+    _say(f"step 1 guided by the {g.setup} sensors of {bag} (target speed "
+         f"{g.target_speed * 3.6:.2f} km/h fitted)")
+    pos, vel, acc = run_step1(g.model, ref.sample_period, g.x0, g.guide, ref.t, ref.wrench)
+    return {"pos": pos, "vel": vel, "acc": acc, "x0": g.x0, "target_speed": g.target_speed,
+            "setup": g.setup}
 
 
 def _measure(vehicles, duration):
@@ -157,8 +185,17 @@ def run(args) -> int:
             p = _find_bag(folder, v)
             _say(f"reading {p} ...")
             drives[v] = drive_from_bag(p, v, args.duration)
+    step1 = None
+    if args.measure:
+        if args.guide not in ("auto", "truth"):
+            raise UsageError(f"--guide {args.guide}: the in-memory virtual measurements of "
+                             f"--measure record no sensors (use the bags, or --guide truth)")
+    else:
+        step1 = sensor_step1(_find_bag(folder, "ref"), drives["ref"], vehicles["ref"],
+                             args.guide, args)
     result = run_study(drives, vehicles, {"linear": lin, "nonlinear": nl}, skip=args.skip,
-                       k=args.k, coupled_substeps=args.substeps, align=args.align, progress=_say)
+                       k=args.k, coupled_substeps=args.substeps, align=args.align, progress=_say,
+                       step1=step1)
     names = write_study(result, args.output)
     _say(f"wrote {', '.join(names)} to {args.output} ({time.perf_counter() - t_start:.0f} s)")
     return 0

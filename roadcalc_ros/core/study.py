@@ -326,7 +326,8 @@ def _as_dict(per_wheel):
 
 def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: float = 0.5,
               k: float = 5.0, guide: Mapping | None = None, coupled_substeps: int = 4,
-              align: str = "position", progress: Callable[[str], None] | None = None) -> StudyResult:
+              align: str = "position", progress: Callable[[str], None] | None = None,
+              step1: Mapping | None = None) -> StudyResult:
     """Run the study (module docstring).
 
     Parameters
@@ -352,6 +353,10 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
         sample (module docstring).
     progress : callable, optional
         ``progress(line)`` with one line of text per stage.
+    step1 : mapping, optional
+        Step 1 of the reference done elsewhere (guided by the drive's recorded sensors instead
+        of its truth): ``pos``, ``vel``, ``acc`` (4, n, 6), ``x0`` (system-A start state) and
+        ``target_speed`` [m/s]; the truth then only aligns and scores.
 
     Returns
     -------
@@ -391,7 +396,12 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
                         guide=dict(guide or {}), vehicle_name="ref")
     say(f"step 1 + 2: inverting the reference drive ({n} samples, {t[-1] - t[0]:.1f} s) ...")
     t_wall = time.perf_counter()
-    ts = two_step(cfg, t, ref.wrench, reference=ref.reference())
+    if step1 is None:
+        ts = two_step(cfg, t, ref.wrench, reference=ref.reference())
+    else:
+        ts = two_step(cfg, t, ref.wrench, states=(step1["pos"], step1["vel"], step1["acc"]))
+        ts.x0 = np.asarray(step1["x0"], dtype=float)
+        ts.target_speed = float(step1["target_speed"])
     timings["two_step"] = time.perf_counter() - t_wall
     say(f"  step 1 + linear step 2: {timings['two_step']:.1f} s")
     profiles, lift, params = {}, {}, {}
