@@ -291,3 +291,30 @@ def test_guide_choice_errors(bags, tmp_path, capsys):
     assert "give the driver's target speed (--speed)" in capsys.readouterr().err
     assert _invert(bags["stripped"], tmp_path / "o4", "--max-gap", "-1") == 2
     assert "--max-gap must be a finite number > 0" in capsys.readouterr().err
+
+
+def test_measure_records_the_chosen_sensors(tmp_path, capsys):
+    """roadcalc measure --sensors imu,wheels --sensor-errors FILE: those topics only, at the
+    rates of the error model (IMU 100 Hz from the file, encoders 1 kHz by default), and the
+    recorded sensors pass every input check; bad values exit 2 naming the option."""
+    errs = tmp_path / "errors.yaml"
+    errs.write_text("imu: {rate: 100.0}\n")
+    out = tmp_path / "m"
+    assert main(["measure", "-o", str(out), "--duration", "0.3", "--no-progress",
+                 "--sensors", "imu,wheels", "--sensor-errors", str(errs)]) == 0
+    topics = bag_topics(out)
+    assert IMU_TOPIC in topics and JOINTS_TOPIC in topics and ODOM_TOPIC not in topics
+    from roadcalc_ros.io.sensors import read_sensors
+    d = read_drive(out)
+    rec, rep = read_sensors(out, t=d.t, wrench=d.wrench_array())
+    assert rec.imu.t.size == 31 and np.allclose(np.diff(rec.imu.t), 0.01)
+    assert rec.joints.t.size == d.n and rep.bridged_total == 0
+    q = 2 * np.pi / 4096                                     # encoder counts (config/sensors.yaml)
+    assert np.allclose(rec.joints.angle / q, np.round(rec.joints.angle / q), atol=1e-6)
+    capsys.readouterr()
+    assert main(["measure", "-o", str(tmp_path / "x"), "--duration", "0.1", "--sensors", "ins,gps"]) == 2
+    assert "--sensors 'ins,gps': 'gps' not a sensor" in capsys.readouterr().err
+    errs.write_text("imu: {rate: -1}\n")
+    assert main(["measure", "-o", str(tmp_path / "y"), "--duration", "0.1", "--sensor-errors", str(errs)]) == 2
+    assert "imu.rate' must be > 0" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
