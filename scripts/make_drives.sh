@@ -14,6 +14,9 @@
 #   - a 15 m Belgian-block stretch from x = 95 m (blocks +-8 mm, joints 1 cm deep).
 # The wheels start at x = 4.5 m (rear) and 7.2 m (front) and reach ~144 m / 146 m at t = 10 s.
 #
+# Sensors: each drive's /chassis/odom, /chassis/imu and /spindle/joint_states are in a second file
+# <drive>_sensors.mcap (scripts/add_sensors.py, zstd chunks, error model config/sensors.yaml, seed 0).
+#
 # Usage: scripts/make_drives.sh [VEHICLE ...]   (default: ref var1 var2 var3), from anywhere.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -34,6 +37,9 @@ for v in "${@:-ref var1 var2 var3}"; do
     out="bags/${vehicle}_isoC_${SPEED}kmh_${DURATION}s"
     "$PYTHON" -m roadcalc_ros.cli measure -o "$out" --vehicle "$vehicle" --road "$ROAD" \
       --seed "$SEED" --speed "$SPEED" --duration "$DURATION" --rate "$RATE" \
-      --substeps "$SUBSTEPS" --antialias "$ANTIALIAS" --overwrite --no-progress
+      --substeps "$SUBSTEPS" --antialias "$ANTIALIAS" --sensors none --overwrite --no-progress
+    # the recorded sensors (issue 9) as a second MCAP file of the bag, from its truth (seed 0):
+    # the first file stays byte for byte the one shipped before the sensors existed
+    "$PYTHON" scripts/add_sensors.py "$out"
   done
 done
