@@ -18,21 +18,10 @@ from roadcalc_ros.io.sensors import IMU_TOPIC, IMU_TYPE, JOINTS_TOPIC, ODOM_TOPI
 from roadcalc_ros.io.truth import bag_topics, write_truth
 
 sys.path.insert(0, str(Path(__file__).parent))
-from sensor_standin import cut_truth, ref_cut  # noqa: E402
+from drive_cuts import cut_truth, ref_cut  # noqa: E402
 
 N_SHORT = 2001          # 2 s: the inversions
 N_LONG = 6001           # 6 s: the input checks (the clock check needs >= 4 s of overlap)
-
-
-@pytest.fixture(autouse=True)
-def _estimator(monkeypatch):
-    """Until core.method.estimate lands (helper i9a): the stand-in of sensor_standin."""
-    try:
-        import roadcalc_ros.core.method.estimate  # noqa: F401
-    except ImportError:
-        import roadcalc_ros.io.guidance as G
-        from sensor_standin import standin_guidance
-        monkeypatch.setattr(G, "_estimator", lambda: standin_guidance)
 
 
 def _sim_records(t, truth, sensors=("ins", "imu", "wheels"), config=None, seed=0):

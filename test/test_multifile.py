@@ -21,7 +21,7 @@ from roadcalc_ros.io.sensors import (IMU_TOPIC, JOINTS_TOPIC, ODOM_TOPIC, SENSOR
 from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics, read_truth, write_truth
 
 sys.path.insert(0, str(Path(__file__).parent))
-from sensor_standin import ref_cut  # noqa: E402
+from drive_cuts import ref_cut  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 N = 1001

@@ -22,7 +22,7 @@ from roadcalc_ros.io.truth import write_truth
 from roadcalc_ros.nodes.entry import build_suite
 
 sys.path.insert(0, str(Path(__file__).parent))
-from sensor_standin import cut_truth, ref_cut  # noqa: E402
+from drive_cuts import cut_truth, ref_cut  # noqa: E402
 
 pytestmark = pytest.mark.dds
 N = 801                 # 0.8 s of the reference drive
