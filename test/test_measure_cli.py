@@ -75,7 +75,8 @@ def test_flat_drive_bag(flat_bag):
     np.testing.assert_allclose(d.t, np.arange(1501) * 1e-3, atol=1e-9)
     W = d.wrench_array()
     assert W.shape == (4, 1501, 6) and np.all(np.isfinite(W))
-    assert set(bag_topics(out)) == {f"/spindle/{w}/wrench" for w in WHEELS} | set(truth_topics())
+    assert set(bag_topics(out)) == ({f"/spindle/{w}/wrench" for w in WHEELS} | set(truth_topics())
+                                    | {"/chassis/odom", "/chassis/imu", "/spindle/joint_states"})
     t, tr = read_truth(out)
     np.testing.assert_array_equal(t, d.t)            # truth shares the wrench stamps
     m = load_vehicle("ref")

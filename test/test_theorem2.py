@@ -81,7 +81,7 @@ def test_theorem2_cli(measured, tmp_path, capsys):
     bag, inv, sim = tmp_path / "m", tmp_path / "inv", tmp_path / "sim"
     assert roadcalc(["measure", "-o", str(bag), "--duration", "1.2", "--road", ROAD,
                      "--no-progress"]) == 0
-    assert roadcalc(["invert", str(bag), "-o", str(inv)]) == 0
+    assert roadcalc(["invert", str(bag), "-o", str(inv), "--guide", "truth"]) == 0  # the paper's check
     assert roadcalc(["simulate", str(inv), "-o", str(sim), "--vehicle", "ref"]) == 0
     out = capsys.readouterr().out
     assert "x real time" in out and "step-1 start and guidance" in out
