@@ -26,10 +26,11 @@ replay_node:
     pace: 0                  # burst mode: number of consumers whose progress on replay/progress
                              # (diagnostic_msgs/KeyValue, sent by the suite's nodes) paces the
                              # replay; 0 = no credit pacing. Default 0 (roadcalc run sets it).
-    max_ahead: 2000          # burst mode with pace > 0: publish at most this many samples ahead of
-                             # the slowest consumer's progress [samples]; a window longer than this
-                             # goes out once the consumers have processed everything before it.
-                             # Default 2000 (roadcalc run: 600 when the drive has sensor topics).
+    max_ahead: 2000          # burst mode with pace > 0: publish a window when its first sample is at
+                             # most this many samples ahead of the slowest consumer's progress
+                             # (in flight: at most max_ahead + one window) [samples].
+                             # Default 2000 (roadcalc run with sensor guidance: at least the estimator's
+                             # start window plus two windows).
     sensors: true            # also publish the drive's recorded sensors on chassis/odom
                              # (nav_msgs/Odometry), chassis/imu (sensor_msgs/Imu) and
                              # spindle/joint_states (sensor_msgs/JointState) at their own stamps:

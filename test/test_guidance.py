@@ -20,8 +20,8 @@ from roadcalc_ros.io.truth import bag_topics, write_truth
 sys.path.insert(0, str(Path(__file__).parent))
 from drive_cuts import cut_truth, ref_cut  # noqa: E402
 
-N_SHORT = 2001          # 2 s: the inversions
-N_LONG = 6001           # 6 s: the input checks (the clock check needs >= 4 s of overlap)
+N_SHORT = 3001          # 3 s: the inversions
+N_LONG = 5001           # 5 s: the input checks (the clock check needs >= 4 s of overlap)
 
 
 def _sim_records(t, truth, sensors=("ins", "imu", "wheels"), config=None, seed=0):
@@ -211,7 +211,7 @@ BAD = {
     "twist_in_road_frame": (ODOM_TOPIC, r"twist.twist.linear follows d\(position\)/dt in the road "
                                         r"frame .* must be in child_frame_id base_link"),
     "starts_late": (IMU_TOPIC, r"starts late: first sample at t = 0\.200000 s"),
-    "stops_early": (IMU_TOPIC, r"stops early: last sample \(sample \d+\) at t = 5\.70"),
+    "stops_early": (IMU_TOPIC, r"stops early: last sample \(sample \d+\) at t = 4\.70"),
     "gap": (IMU_TOPIC, r"gap of 0\.1\d+ s after sample 599 \(t = 2\.995000 s\) longer than the limit 0\.05 s"),
     "clock_offset": (IMU_TOPIC, r"clock offset \+10\d\.\d ms against the spindle loads"),
     "joint_unknown": (JOINTS_TOPIC, r"sample 0: unknown joint name\(s\) 'xx'"),

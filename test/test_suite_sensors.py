@@ -25,12 +25,12 @@ sys.path.insert(0, str(Path(__file__).parent))
 from drive_cuts import cut_truth, ref_cut  # noqa: E402
 
 pytestmark = pytest.mark.dds
-N = 801                 # 0.8 s of the reference drive
+N = 1101                # 1.1 s of the reference drive (imu, wheels: the estimator emits from 1 s on)
 
 
 @pytest.fixture(scope="module")
 def stripped(ref_bag, tmp_path_factory):
-    """A 0.8 s drive with truth and simulated sensors (seed 0), stripped of its truth."""
+    """A 1.1 s drive with truth and simulated sensors (seed 0), stripped of its truth."""
     from roadcalc_ros.core.models.sensors import simulate_sensors
     from roadcalc_ros.io.config import load_vehicle
     t, W, truth = ref_cut(str(ref_bag), N)
@@ -63,12 +63,17 @@ def spin(ex, cond, timeout=300.0):
     return cond()
 
 
-@pytest.mark.parametrize("setup,window", [("ins", 13), ("imu", 50), ("wheels", 700), ("auto", 50)])
-def test_live_sensor_guidance_equals_offline(ros_context, stripped, offline, tmp_path, setup, window):
+@pytest.mark.parametrize("setup,window,ahead", [("ins", 13, None), ("imu", 50, None),
+                                                ("wheels", 1, None), ("ins", 400, 300),
+                                                ("auto", 50, None)])
+def test_live_sensor_guidance_equals_offline(ros_context, stripped, offline, tmp_path, setup,
+                                             window, ahead):
+    """(ins/400: a window longer than max_ahead, which the replay's credit once never sent)"""
     nodes = build_suite(ros_context, bag=str(stripped), output=str(tmp_path / "out"),
-                        namespace=uniq(f"sensors_{setup}_{window}"), window=window, guide=setup)
+                        namespace=uniq(f"sensors_{setup}_{window}"), window=window, guide=setup,
+                        max_ahead=ahead)
     vehicle, replay = nodes[1], nodes[-1]
-    assert replay.sensors is not None and replay.max_ahead == 600
+    assert replay.sensors is not None and replay.max_ahead == (ahead or 2000)
     ex = SingleThreadedExecutor(context=ros_context)
     for nd in nodes:
         ex.add_node(nd)

@@ -7,6 +7,8 @@ SIGINT/SIGTERM shut the context down; recorders finalise their bags on the way o
 """
 from __future__ import annotations
 
+import math
+
 import sys
 import time
 from typing import Callable, Sequence
@@ -120,9 +122,10 @@ def build_suite(context, *, bag: str, output: str, namespace: str = "", window: 
 
     The recorder writes what ``roadcalc invert`` writes (wrench, state and profile topics). In
     burst mode the replay is paced by the progress of all six consumers. ``guide`` is the
-    vehicle node's (``auto``: the drive's sensors, else its truth). With sensors the replay
-    stays at most 600 samples ahead (default ``max_ahead``): in one process about 1000 joint
-    states in flight were lost by the reliable writer and re-sent only at its next heartbeat.
+    vehicle node's (``auto``: the drive's sensors, else its truth). Default ``max_ahead``: 2000
+    samples, and with sensor guidance at least the estimator's start window (imu / wheels: its
+    first guidance row needs ``start_window`` seconds of data) plus two windows - the credit
+    must cover the whole pipeline's lag, or the replay would wait for progress that cannot come.
     """
     from rclpy.parameter import Parameter as P
 
@@ -140,9 +143,15 @@ def build_suite(context, *, bag: str, output: str, namespace: str = "", window: 
         P("reference_bag", value=str(bag if reference_bag is None else reference_bag)),
         P("guide", value=str(guide))]))
     if max_ahead is None:
+        from roadcalc_ros.core.method.estimate import estimator_config
+        from roadcalc_ros.io.bags import read_drive
         from roadcalc_ros.io.sensors import sensor_topics_in
         from roadcalc_ros.io.truth import bag_topics
-        max_ahead = 600 if sensor_topics_in(bag_topics(bag)) and guide != "truth" else 2000
+        max_ahead = 2000
+        if sensor_topics_in(bag_topics(bag)) and guide != "truth":
+            h = read_drive(bag).sample_period
+            lag = int(math.ceil(float(estimator_config()["start_window"]) / h)) + 2 * int(window)
+            max_ahead = max(max_ahead, lag + 100)
     nodes += [InversionNode(**kw, wheel=w, parameter_overrides=common) for w in ("fl", "fr", "rl", "rr")]
     nodes.append(ReplayNode(**kw, parameter_overrides=[
         P("bag", value=str(bag)), P("window", value=int(window)), P("rate", value=float(rate)),

@@ -13,7 +13,8 @@ kinds of back-pressure bound what is in flight:
 
 - credit (``pace`` > 0): the suite's consumers report their progress on ``replay/progress``
   (see :class:`roadcalc_ros.nodes.common.ProgressReporter`); the replay stays at most
-  ``max_ahead`` samples ahead of the slowest of ``pace`` consumers;
+  ``max_ahead`` samples ahead of the slowest of ``pace`` consumers (a window is published when
+  its first sample is within ``max_ahead`` of it: at most ``max_ahead`` + window in flight);
 - acknowledgement: every ``ack_every`` windows, and after the final one, it waits until every
   subscriber has acknowledged all samples (coarse: Fast DDS acknowledges on its heartbeat).
 """
@@ -226,9 +227,10 @@ class ReplayNode(Node):
         slowest = min(list(self.progress.values())[: self.pace]
                       + [self.i0] * max(0, self.pace - len(self.progress)))
         start, stop = self.windows[self.k]
-        # within max_ahead of the slowest consumer, or everything sent so far processed (a
-        # window longer than max_ahead must still go out: else it never would)
-        if stop - slowest <= self.max_ahead or slowest >= start:
+        # the window starts within max_ahead of the slowest consumer (its end may lie further:
+        # bounding the end instead never sent a window longer than max_ahead, and stalled when
+        # the consumers' own lag kept them short of the end of what they had)
+        if start - slowest <= self.max_ahead:
             self.t_credit = None
             return True
         now = time.monotonic()

@@ -84,7 +84,10 @@ class VehicleNode(Node):
         self.sensor_subs = [self.create_subscription(typ, topic, lambda m, a=attr: self._on_sensor(a, m),
                                                      SENSOR_QOS)
                             for topic, (typ, attr) in LIVE_TOPICS.items()]
+        self._sensor_sub = {attr: sub for (_, (_, attr)), sub in zip(LIVE_TOPICS.items(),
+                                                                     self.sensor_subs)}
         self._final_wait = None
+        self.create_timer(0.02, self._flush_sensors)
         self.subs = [self.create_subscription(WrenchWindow, f"spindle/{w}/wrench_window",
                                               lambda m, w=w: self._on_window(w, m), WINDOW_QOS)
                      for w in WHEELS]
@@ -147,8 +150,31 @@ class VehicleNode(Node):
         return "ins" if "odom" in have else "imu" if "imu" in have else "wheels"
 
     def _on_sensor(self, attr: str, msg) -> None:
+        # only collected here: the estimator and step 1 run per wrench window and on a timer with
+        # every message collected so far (one push per message costs about a millisecond each,
+        # which a 1 kHz joint-state stream cannot afford)
         self.inbox.add(attr, msg)
-        self._process()
+        # take what else is queued on this subscription now: an executor hands over one message
+        # per subscription and wait cycle, far fewer than 1000 joint states per second of drive
+        sub = self._sensor_sub[attr]
+        for _ in range(5000):
+            try:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+            except Exception:        # rclpy internals not as expected: one per callback then
+                return
+            if got is None:
+                return
+            self.inbox.add(attr, got[0])
+
+    def _flush_sensors(self) -> None:
+        if self.setup is None or self.stream is None or self._final_wait is not None \
+                or not any(self.inbox.rows.values()):
+            return
+        t_start = time.perf_counter()
+        out = self.stream.push(np.empty((4, 0, 6)), **self._sensor_batch())
+        self.compute_time += time.perf_counter() - t_start
+        self._publish(out, final=False)
 
     def _make_sensor_stream(self, first):
         from roadcalc_ros.core.method.guided import SensorStep1Stream
@@ -204,12 +230,6 @@ class VehicleNode(Node):
                 out = self.stream.push(W, **self._sensor_batch())
             else:
                 out = self.stream.push(W)
-            self.compute_time += time.perf_counter() - t_start
-            self._publish(out, final=False)
-        if self.setup is not None and self.stream is not None and self._final_wait is None \
-                and any(self.inbox.rows.values()):
-            t_start = time.perf_counter()
-            out = self.stream.push(np.empty((4, 0, 6)), **self._sensor_batch())
             self.compute_time += time.perf_counter() - t_start
             self._publish(out, final=False)
         if self.aligner.final and self._final_wait is None:
