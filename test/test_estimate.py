@@ -57,8 +57,7 @@ def test_chain_equals_product_of_sections(fc):
     """Chains at very low cut-offs (0.01 Hz at 1 kHz) keep their transfer function: the
     product of the sections' responses (the expanded polynomial would lose all digits)."""
     h = H
-    n = int(20.0 / (fc * h)) if fc < 1 else 20000
-    n = min(n, 2_000_000)
+    n = max(20000, int(30.0 / (2 * math.pi * fc) / h))      # 30 time constants
     l1, l2, l3 = (E.Lag.at(fc, h) for _ in range(3))
     for lag in (l1, l2, l3):
         lag.start(np.zeros(1))
@@ -167,6 +166,18 @@ def test_ins_reference_on_ideal_sensors(drive):
     assert guide.spin_bandwidth == pytest.approx(0.6)
 
 
+def test_imu_attitude_on_ideal_sensors(drive):
+    """IMU only, ideal sensors: roll and pitch in the load band from the gyro within 3e-3
+    (measured 1.1e-3, 1.3e-3; the 200 Hz gyro's interpolation), with no height sensor the heave
+    keeps its band content above its 0.1 Hz cut-off within 0.25 (F_L(0.5 Hz) ~ 0.13)."""
+    t, w, c, veh = drive
+    guide, info = E.guidance_from_sensors(_sensors(drive, IDEAL), t, w, veh, "imu")
+    k = 1500
+    err = band_error(c["pose"][k:].T, info["reference"][k:].T, H)
+    assert err[3] <= 3e-3 and err[4] <= 3e-3, err
+    assert err[2] <= 0.25, err
+
+
 def _split(rec: S.SensorRecords, edges):
     """Sensor records cut at the times ``edges`` (list of windows of each sensor)."""
     out = []
@@ -247,9 +258,9 @@ Z_BAND_BOUND = {"ins": 0.04, "imu": 0.2, "wheels": 0.3}
 
 @pytest.mark.parametrize("setup", ["ins", "imu", "wheels"])
 def test_truth_stripped_drive_inverts_and_theorem2_holds(drive, setup):
-    from roadcalc_ros.core.coupled import simulate_coupled, surrogate_start
-    from roadcalc_ros.core.step1 import Step1Stream
-    from roadcalc_ros.core.twostep import TwoStepConfig, two_step, WHEELS
+    from roadcalc_ros.core.method.coupled import simulate_coupled, surrogate_start
+    from roadcalc_ros.core.method.step1 import Step1Stream
+    from roadcalc_ros.core.method.twostep import TwoStepConfig, two_step, WHEELS
     from roadcalc_ros.io.config import load_surrogate
     t, w, c, veh = drive
     rec = _sensors(drive)
@@ -266,10 +277,46 @@ def test_truth_stripped_drive_inverts_and_theorem2_holds(drive, setup):
     sur.pop("_source", None)
     cfg = TwoStepConfig(vehicle=veh, surrogate=sur, target_speed=info["target_speed"])
     r = two_step(cfg, t, w, states=(pos, vel, acc))
-    qb0, vb0 = surrogate_start(cfg.surrogate_params, pos[:, 0], vel[:, 0], acc[:, 0],
+    qb0, vb0 = surrogate_start(cfg.surrogate_model, pos[:, 0], vel[:, 0], acc[:, 0],
                                wrench0=w[:, 0])
-    ab = simulate_coupled(model, cfg.surrogate_params, t, r.u, x0, qb0, vb0, guide=guide)
+    ab = simulate_coupled(model, cfg.surrogate_model, t, r.u, x0, qb0, vb0, guide=guide)
     e = np.array([[rms_error(w[j, :, ch], ab.wrench[j, :, ch]) for ch in range(6)]
                   for j in range(4)])
     assert e[:, :3].max() <= 1e-3, (setup, e)
     assert e[:, 3:].max() <= 1e-2, (setup, e)
+
+
+def test_live_step1_with_guidance_table_equals_offline(drive):
+    """Guidance rows streamed into a GuidanceTable (Guide callables) give the same step 1 as
+    the offline arrays, bit for bit (a live vehicle node's path)."""
+    from roadcalc_ros.core.method.step1 import Guide, Step1Stream
+    t, w, c, veh = drive
+    n = 1300
+    t, w = t[:n], w[:, :n]
+    rec = _sensors(drive)
+    guide, info = E.guidance_from_sensors(rec, t, w, veh, "ins")
+    model, x0 = info["model"], info["x0"]
+    s_off = Step1Stream(model, H, x0, guide=guide, t0=float(t[0]))
+    off = [s_off.push(w), s_off.finish()]
+    pos_off = np.concatenate([p[1] for p in off], axis=1)
+    acc_off = np.concatenate([p[3] for p in off], axis=1)
+    table = E.GuidanceTable(float(t[0]), H)
+    g2 = Guide(horizontal_bandwidth=guide.horizontal_bandwidth,
+               vertical_bandwidth=guide.vertical_bandwidth, spin_bandwidth=guide.spin_bandwidth,
+               reference=table.pose, spin_reference=table.spin)
+    s_live = Step1Stream(model, H, x0, guide=g2, t0=float(t[0]))
+    out, fed = [], 0
+    for k0 in range(0, n, 37):
+        table.extend(info["reference"][k0:k0 + 37], info["spin_reference"][k0:k0 + 37])
+        k1 = table.n_rows                     # wrench samples with guidance rows
+        out.append(s_live.push(w[:, fed:k1]))
+        fed = k1
+        table.release(s_live.n_emitted)
+    table.close()
+    out.append(s_live.finish())
+    pos = np.concatenate([p[1] for p in out], axis=1)
+    acc = np.concatenate([p[3] for p in out], axis=1)
+    np.testing.assert_array_equal(pos, pos_off)
+    np.testing.assert_array_equal(acc, acc_off)
+    with pytest.raises(ValueError, match="guidance row"):
+        E.GuidanceTable(0.0, H).pose(0.0)

@@ -96,7 +96,7 @@ def test_stripped_drive_inverts_without_speed(bags, tmp_path, setup, capsys):
     """A truth-stripped drive (what a WFT drive looks like) inverts with no --speed; simulate
     of the same vehicle applies the recorded guidance: Theorem 2 (system AB driven by u
     reproduces the measured loads; bounds of test_theorem2: forces 1e-3, torques 1e-2)."""
-    from roadcalc_ros.cli.invert import read_meta
+    from roadcalc_ros.io.meta import read_meta
     from roadcalc_ros.cli.simulate import simulate_bag
     from roadcalc_ros.core.metrics import rms_error
 
@@ -244,7 +244,7 @@ def test_bad_sensor_input_exit_2(case, drive_long, tmp_path, capsys):
 def test_bridged_gap_is_counted(drive_long, tmp_path, capsys):
     """A 25 ms IMU gap (below the 50 ms limit) is bridged: 4 missing samples at 200 Hz, counted
     in the summary line and in the guidance record; a limit below it refuses the drive."""
-    from roadcalc_ros.cli.invert import read_meta
+    from roadcalc_ros.io.meta import read_meta
     t, W, truth, rec = drive_long
     n = N_SHORT
     m = rec.imu

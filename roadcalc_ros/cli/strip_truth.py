@@ -25,7 +25,7 @@ def register(sub) -> None:
 
 def strip_truth(bag, output, *, overwrite=False) -> dict:
     """``roadcalc strip-truth`` as a function; returns ``{"kept": {topic: n}, "dropped": [...]}``."""
-    from roadcalc_ros.cli.invert import _move_into_place, _tmp_dir
+    from roadcalc_ros.cli.common import move_into_place, tmp_dir
     from roadcalc_ros.io.bags import BagWriter
     from roadcalc_ros.io.truth import bag_topics
 
@@ -38,12 +38,12 @@ def strip_truth(bag, output, *, overwrite=False) -> dict:
         raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
     keep = [t for t in topics if not t.startswith(TRUTH_PREFIX)]
     dropped = sorted(t for t in topics if t.startswith(TRUTH_PREFIX))
-    tmp = _tmp_dir(out)
+    tmp = tmp_dir(out)
     try:
         tmp_bag = tmp / out.name
         with BagWriter(tmp_bag) as wr:
             kept = wr.copy_topics(src, keep)
-        _move_into_place(tmp_bag, out, overwrite)
+        move_into_place(tmp_bag, out, overwrite)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return {"kept": kept, "dropped": dropped, "output": str(out)}

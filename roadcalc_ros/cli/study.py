@@ -6,7 +6,7 @@ with ``--measure``, new ones computed in memory with the road and speed of
 variant with the reference's profiles, comparison with the variants' measurements and with the
 baseline (the reference's loads reused), for the linear surrogate (``config/surrogate.yaml``)
 and the nonlinear one (``config/surrogate_nl.yaml``). Writes ``DIR/report.md``,
-``DIR/metrics.json`` and PNG figures (:mod:`roadcalc_ros.core.figures`).
+``DIR/metrics.json`` and PNG figures (:mod:`roadcalc_ros.core.study.figures`).
 """
 from __future__ import annotations
 
@@ -49,7 +49,8 @@ def register(sub) -> None:
     p.add_argument("--surrogate", default=None, metavar="FILE",
                    help="linear surrogate YAML (default config/surrogate.yaml)")
     p.add_argument("--surrogate-nl", default=None, metavar="FILE",
-                   help="nonlinear surrogate YAML (default config/surrogate_nl.yaml)")
+                   help="nonlinear surrogate YAML (default config/surrogate_nl.yaml; any "
+                        "surrogate model, by the file's model: key)")
     from roadcalc_ros.cli.invert import add_guide_options
     add_guide_options(p)
     p.add_argument("--sensors", dest="guide", choices=("ins", "imu", "wheels", "truth"),
@@ -71,10 +72,10 @@ def _find_bag(folder: Path, vehicle: str) -> Path:
 
 
 def drive_from_bag(path, name, duration=None):
-    """:class:`~roadcalc_ros.core.study.StudyDrive` from a virtual-measurement bag."""
+    """:class:`~roadcalc_ros.core.study.invariance.StudyDrive` from a virtual-measurement bag."""
     import numpy as np
 
-    from roadcalc_ros.core.study import StudyDrive
+    from roadcalc_ros.core.study.invariance import StudyDrive
     from roadcalc_ros.io.bags import BagError, read_drive
     from roadcalc_ros.io.truth import read_truth
 
@@ -120,9 +121,9 @@ def sensor_step1(bag, ref, vehicle, guide, args=None):
 
 
 def _measure(vehicles, duration):
-    from roadcalc_ros.core.measure import virtual_measurement
-    from roadcalc_ros.core.road import parse_road_spec
-    from roadcalc_ros.core.study import StudyDrive
+    from roadcalc_ros.core.virtual.measure import virtual_measurement
+    from roadcalc_ros.core.models.road import parse_road_spec
+    from roadcalc_ros.core.study.invariance import StudyDrive
     from roadcalc_ros.io.config import load_config_file
 
     from roadcalc_ros.cli.measure import DEFAULT_ANTIALIAS_FRACTION, DEFAULT_SUBSTEPS
@@ -145,8 +146,8 @@ def _measure(vehicles, duration):
 
 def write_study(result, out_dir) -> list:
     """report.md, metrics.json and the figures of a StudyResult into out_dir; returns names."""
-    from roadcalc_ros.core.figures import study_figures
-    from roadcalc_ros.core.study import metrics_json, report_markdown
+    from roadcalc_ros.core.study.figures import study_figures
+    from roadcalc_ros.core.study.invariance import metrics_json, report_markdown
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -158,7 +159,7 @@ def write_study(result, out_dir) -> list:
 
 
 def run(args) -> int:
-    from roadcalc_ros.core.study import run_study
+    from roadcalc_ros.core.study.invariance import run_study
     from roadcalc_ros.io.config import config_dir, load_surrogate, load_vehicle, load_yaml
 
     if args.duration is not None and not args.duration > 0:
@@ -171,9 +172,13 @@ def run(args) -> int:
     nl = load_yaml(args.surrogate_nl or (config_dir() / "surrogate_nl.yaml"))
     for d in (lin, nl):
         d.pop("_source", None)
-    if "nonlinear" not in nl:
-        raise UsageError(f"{args.surrogate_nl or 'config/surrogate_nl.yaml'}: missing block "
-                         "'nonlinear' (progressive, lift_off)")
+    from roadcalc_ros.core.models.surrogates import from_config
+    for path, d in ((args.surrogate or "config/surrogate.yaml", lin),
+                    (args.surrogate_nl or "config/surrogate_nl.yaml", nl)):
+        try:
+            from_config(d)                      # any registered model (its model: key)
+        except ValueError as exc:
+            raise UsageError(f"{path}: {exc}") from None
     if args.measure:
         drives = _measure(vehicles, args.duration or 10.0)
     else:

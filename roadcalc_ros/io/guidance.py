@@ -108,7 +108,7 @@ def choose_setup(guide: str, topics, where) -> str:
 
 
 def guide_params(guide) -> dict:
-    """The scalar settings of a :class:`~roadcalc_ros.core.step1.Guide` (gains), JSON-able."""
+    """The scalar settings of a :class:`~roadcalc_ros.core.method.step1.Guide` (gains), JSON-able."""
     return {f.name: getattr(guide, f.name) for f in dataclasses.fields(guide)
             if f.name not in ("reference", "spin_reference")}
 
@@ -140,7 +140,7 @@ def run_step1(model, h: float, x0, guide, t, wrench):
     """Step 1 guided by ``guide`` (the stream the vehicle node runs, fed in one window).
 
     Returns (pos, vel, acc), each (4, n, 6)."""
-    from roadcalc_ros.core.step1 import Step1Stream
+    from roadcalc_ros.core.method.step1 import Step1Stream
     s = Step1Stream(model, h, x0, guide=guide, t0=float(t[0]))
     parts = [s.push(wrench), s.finish()]
     return tuple(np.concatenate([p[i] for p in parts], axis=1) for i in (1, 2, 3))

@@ -19,7 +19,7 @@ topic                      type                            content
 
 Orientation: a quaternion in the messages, ZYX Cardan angles ``[roll, pitch, yaw]`` in the
 records (``R = Rz(yaw) Ry(pitch) Rx(roll)``, body to road, as
-:func:`roadcalc_ros.core.vehicle.rotation_zyx`).
+:func:`roadcalc_ros.core.models.vehicle.rotation_zyx`).
 
 Reading checks what a real logger gets wrong (issue 9, point 5) and raises :class:`SensorError`
 (a :class:`~roadcalc_ros.io.bags.BagError`: the CLI prints its one line and exits 2), naming
@@ -154,7 +154,7 @@ def quat_to_euler(q) -> np.ndarray:
 
 
 def _rot(rpy) -> np.ndarray:
-    from roadcalc_ros.core.vehicle import rotation_zyx
+    from roadcalc_ros.core.models.vehicle import rotation_zyx
     return rotation_zyx(np.asarray(rpy, dtype=float))
 
 

@@ -1,10 +1,10 @@
 """Step 1's guidance from a real drive's recorded sensors (issue 9): what a test vehicle records
 (INS, IMU, the transducers' wheel encoders) turned into the chassis-pose and spin references of
-:class:`roadcalc_ros.core.step1.Guide` - no ground truth, no ``--speed``.
+:class:`roadcalc_ros.core.method.step1.Guide` - no ground truth, no ``--speed``.
 
 Why guidance, and what it may distort.  Step 1 drives system A with the measured spindle loads;
 without tires the car's rigid-body motion is neutral (x, y, yaw, heave) or unstable (roll,
-pitch: an inverted pendulum, see ``core.step1``).  The Guide adds a spring-damper on the chassis
+pitch: an inverted pendulum, see ``core.method.step1``).  The Guide adds a spring-damper on the chassis
 CG towards a reference pose (0.2 Hz x/y/yaw, 0.3 Hz heave/roll/pitch, damping ratio 1) and a PID
 on each wheel's spin towards a spin reference (0.6 Hz for the sensor set-ups).  Along the true
 motion these wrenches are ~0; a reference error e moves the rigid car by about
@@ -17,52 +17,69 @@ reference held constant, i.e. a weak drift controller only).
 
 Filters.  All filters are chains of first-order lags L = 1/(1 + tau s) discretised by the
 trapezoidal rule (Tustin; no half-sample lag, unlike backward Euler), tau = 1/(2 pi f_c); never
-expanded polynomials (their coefficients lose all digits for f_c << sample rate: 0.05 Hz at
-1 kHz).  With tau s L = 1 - L:
+expanded polynomials (their coefficients lose all digits for f_c << sample rate: 0.01 Hz at
+1 kHz).  With tau s L = 1 - L (exact also for the trapezoidal derivative), F_L + F_H = 1
+exactly:
 
-* second order, position p + rate v:  y = (2L - L^2) p + tau (L - L^2) v
-  (F_L = (1 + 2 tau s)/(1 + tau s)^2, F_H = (tau s)^2/(1 + tau s)^2; ramps pass exactly);
-* third order, position p + acceleration a:  y = (3L - 3L^2 + L^3) p + tau^2 (L^2 - L^3) a
-  (F_H = (tau s)^3/(1 + tau s)^3: a constant accelerometer bias has no steady effect; it is the
-  accelerometer-bias estimate built into the filter - the bias against Newton on the loads,
-  mean(a_imu) - mean(sum Fz / m - g), is reported in ``info["summary"]`` as a check);
-* ramp-preserving smoother (spin angles):  y = (2L - L^2) x.
-Each chain starts on the first sample in the steady state of a ramp with the measured rate
-(a Tustin lag of a ramp lags by exactly tau * slope), so the output starts at the measurement
-with no transient.
+* :class:`Comp2`, position p + rate v:  y = (2L - L^2) p + tau (L - L^2) v;
+* :class:`Comp2Steep`:  y = L^2 p + tau (L + L^2) v  (F_L falls as 1/f^2 instead of 1/f: for a
+  noisy low-band signal such as the accelerometers' gravity reference; a rate bias b leaves
+  2 tau b);
+* :class:`Comp3`, position p + acceleration a:  y = (3L - 3L^2 + L^3) p + tau^2 (L^2 - L^3) a
+  (a constant acceleration bias has no steady effect);
+* :class:`Comp3Steep`:  y = (3L^2 - 2L^3) p + tau^2 (L^2 + 2L^3) a  (1/f^2 tail of F_L; a bias
+  b leaves 3 tau^2 b, hence the accelerometer-bias estimate below);
+* :class:`Smooth2`, ramp-preserving smoother:  y = (2L - L^2) x.
+Each chain starts on the first sample in the steady state of a ramp with the measured (or
+start-window) rate - a Tustin lag of a ramp lags by exactly tau * slope - so the output starts
+at the measurement without a transient.
 
 What is estimated from which signal, per set-up (chassis CG, road frame; cut-offs in
 :data:`ESTIMATOR_DEFAULTS`):
 
-=================  ===========================================  =====================================
-channel            ins (odometry + IMU)                         imu (IMU only)            / wheels
-=================  ===========================================  =====================================
-roll, pitch        odometry attitude < 0.5 Hz, gyro             accelerometer gravity reference (specific
-                   (Cardan rates) above                          force minus [v', v psi', 0], v from the
-                                                                 front encoders) < 0.02 Hz, gyro above
-                                                                 / held at 0 (no estimate without IMU)
-yaw                odometry < 0.5 Hz, gyro above                integrated gyro / integrated left-right
-                                                                 front wheel speed difference
-x, y               odometry position < 0.5 Hz, odometry         wheel odometry: front (non-driven)
-                   velocity above                                wheels' angle + carrier pitch times the
-                                                                 rolling radius, along the yaw estimate
-heave z            odometry height < 0.2 Hz, IMU vertical       held at its start value below 0.05 Hz,
-                   acceleration above (third order, at the      IMU vertical acceleration above
-                   IMU point, lever arm with the estimated      / held at its start value (the
-                   attitude)                                     load-driven model alone)
-spin (spindle ry)  encoder angle + carrier pitch (estimated chassis pitch + bushing wind-up under the
-                   drive torque -(My_rl + My_rr)), ramp-preserving smoother at 10 Hz (encoder counts)
-=================  ===========================================  =====================================
+* **ins** (odometry + IMU): roll, pitch, yaw = odometry attitude below 0.5 Hz, gyro (Cardan
+  rates) above (:class:`Comp2`); x, y = odometry position below 0.5 Hz, odometry velocity
+  above; heave = odometry height below 0.2 Hz, the IMU's vertical acceleration above
+  (:class:`Comp3`, at the IMU point, lever arm with the estimated attitude).  Without an IMU
+  the odometry twist replaces the gyro and the heave uses the odometry's vertical velocity.
+* **imu** (IMU only): roll, pitch = accelerometer gravity reference (specific force minus the
+  forward acceleration from the front wheels' speed and the centripetal v psi') below 0.02 Hz,
+  gyro above (:class:`Comp2Steep`), started from the start window's mean specific force and
+  mean forward acceleration (quadratic fit of the rolled distance); yaw = integrated gyro;
+  heave = the start height below 0.1 Hz (no height sensor: a weak drift controller only), the
+  IMU's vertical acceleration above (:class:`Comp3Steep`), its bias estimated against Newton
+  on the loads (low-passed at 0.01 Hz difference of the IMU's and the whole car's vertical
+  acceleration, sum Fz / m - g), its start velocity such that the mean vertical velocity over
+  the start window (1 s) is zero (the car stays on the road).
+* **wheels** (encoders only): heave, roll, pitch = start values below 0.1 Hz, the rigid car's
+  Newton-Euler on the spindle loads above (sum Fz / m - g, moments about the car's CG over the
+  rigid-car inertias; roll/pitch low-passed at 3 Hz, where the rigid-car picture holds); yaw =
+  front wheels' rolled-distance difference over the track, smoothed at 0.5 Hz.
+* **x, y of imu and wheels**: wheel odometry (front, non-driven wheels' encoder angle + the
+  carrier pitch, times the rolling radius, along the yaw) below 0.1 Hz, the forward speed
+  estimate above.
+* **forward speed** (drive torque, target-speed fit): the speed sensor (odometry twist or front
+  encoders) below 0.1 Hz, the integrated forward acceleration above (IMU, else the loads).
+* **spin** (spindle ry of each wheel): encoder angle + carrier pitch (estimated chassis pitch +
+  bushing wind-up under the driver's torque) below 2 Hz (:class:`Comp3`), above it the
+  load-driven wheel, ry'' = (My + share T) / I_s (system A's wheel equation): the encoder's
+  counts stay out of the band where the spin guidance's derivative action would feed them in.
+  The driver's torque T is F[-(My_rl + My_rr)] - kp (v - F[v]) (F: ramp-preserving smoother at
+  0.5 Hz and a lag at 2 Hz): the measured torque balance of the rear wheels in the low band, the
+  PI's proportional action on the speed fluctuations above (the tire's own torque fluctuations
+  in My spin the wheels, they are not the driver's).
 
 Assumed: a straight-ish drive on a road without a lasting grade (imu/wheels: no absolute
-height or attitude reference exists); free-rolling front wheels (traction slip of the rear,
-driven wheels would enter the wheel odometry); the rolling radius (default: the shipped
-detailed tire's effective rolling radius at the static front load, MF 6.1); sensors on the
-wrenches' clock (checked by the io layer).  Above the cut-offs the spindle motion is not
-distorted because there the reference is the inertial sensors' (= the true) motion, so the
-guidance wrench stays ~0, and where no sensor exists (wheels: heave, roll, pitch) the guidance
-acts only through G(s) on the car's own load-driven motion, which is why that set-up loses the
-low band (0.5-2 Hz) of the heave and pitch.
+height or attitude reference exists; the start window is assumed to average the road's heave
+motion out); free-rolling front wheels (traction slip of the rear, driven wheels would enter
+the wheel odometry); the rolling radius (default: the shipped detailed tire's effective
+rolling radius at the static front load, MF 6.1); sensors on the wrenches' clock (checked by
+the io layer).  Above the cut-offs the spindle motion is not distorted because there the
+reference is the inertial sensors' (ins, imu), or the load-driven rigid car's (wheels), motion,
+which is the car's true motion, so the guidance wrench stays ~0 in the band; what the set-ups
+lose is the band where that does not hold: imu and wheels the low band of the heave (no height
+sensor, u_z correlation with the raw road drops; in the 0.5-50 Hz band it stays), wheels also
+the rigid-car error of roll/pitch (carriers' relative motion) and the yaw/pitch fast parts.
 
 Target speed of the driver (part of system A; Theorem 2 needs the same value in system AB):
 fitted by least squares to the PI law T = kp (v_t - v) + ki (z_i0 + int (v_t - v)) with the
@@ -85,12 +102,14 @@ from scipy.signal import lfilter
 
 from roadcalc_ros.core.models.sensors import (ImuRecord, JointRecord, OdomRecord, SensorMount,
                                               SensorRecords)
-from roadcalc_ros.core.step1 import Guide
-from roadcalc_ros.core.vehicle import VehicleModel, euler_rates, rotation_zyx
+from roadcalc_ros.core.method.step1 import Guide
+from roadcalc_ros.core.models.vehicle import VehicleModel, euler_rates, rotation_zyx
 
-__all__ = ["ESTIMATOR_DEFAULTS", "SETUPS", "Lag", "Integrator", "Comp2", "Comp3", "Smooth2",
+__all__ = ["ESTIMATOR_DEFAULTS", "SETUPS", "Lag", "Integrator", "Accumulator", "Comp2",
+           "Comp2Steep", "Comp3", "Comp3Steep", "Smooth2",
            "SensorGuideStream", "guidance_from_sensors", "fit_target_speed",
-           "default_rolling_radius", "estimator_config", "initial_state_from_guidance"]
+           "default_rolling_radius", "estimator_config", "initial_state_from_guidance",
+           "step1_reference", "GuidanceTable"]
 
 SETUPS = ("ins", "imu", "wheels")
 
@@ -99,7 +118,8 @@ ESTIMATOR_DEFAULTS = {
     "ins": {"attitude_cutoff": 0.5, "horizontal_cutoff": 0.5, "heave_cutoff": 0.2},
     "imu": {"attitude_cutoff": 0.02, "heave_cutoff": 0.1, "speed_smoothing": 1.0,
             "bias_cutoff": 0.01},
-    "wheels": {"load_cutoff": 0.1, "load_attitude": 1.0, "load_attitude_cutoff": 3.0},
+    "wheels": {"load_cutoff": 0.1, "load_attitude": 1.0, "load_attitude_cutoff": 3.0,
+               "yaw_cutoff": 0.5},
     "spin_cutoff": 2.0,            # Hz, spin: encoder below, load-driven wheel above
     "speed_cutoff": 0.1,           # Hz, forward speed: sensors below, loads (Newton) above
     "start_window": 1.0,           # s, imu/wheels: initial heave (roll, pitch) rates from it
@@ -346,7 +366,7 @@ class Smooth2:
 def default_rolling_radius(model: VehicleModel, tire_params=None) -> float:
     """Effective rolling radius [m] of the front tire at its static load (MF 6.1 form of the
     detailed tire, ``tire_params`` dict or the shipped defaults)."""
-    from roadcalc_ros.core.tire import DetailedTire, TireParams
+    from roadcalc_ros.core.models.tire import DetailedTire, TireParams
     tp = TireParams.from_dict(tire_params or {})
     tire = DetailedTire(tp)
     fz = float(model.static_wheel_loads()[0, 2])
@@ -701,11 +721,15 @@ class SensorGuideStream:
         else:   # wheels
             vw = Re * 0.5 * (rate[:, 0] + rate[:, 1])
             yaw_rate = Re * (rate[:, 1] - rate[:, 0]) / self.track
+            # yaw from the front wheels' rolled-distance difference (angles, not the noisy
+            # differenced rates), smoothed (ramp-preserving) at yaw_cutoff
+            yaw_raw = Re * (ang[:, 1] - ang[:, 0]) / self.track
             if first:
-                self._yaw = Integrator(h)
-                self._yaw.start(np.zeros(1), yaw_rate[0:1])
+                self._yaw0 = yaw_raw[0]
+                self._yaw = Smooth2(cfg["wheels"]["yaw_cutoff"], h)
+                self._yaw.start(np.zeros(1), np.zeros(1))
                 self._init_level(tk[0], vw[0], T[0])
-            psi = self._yaw(yaw_rate[:, None])[:, 0]
+            psi = self._yaw((yaw_raw - self._yaw0)[:, None])[:, 0]
             # heave, roll, pitch of the rigid car from Newton-Euler on the loads (above the cut-off)
             Td = self._drive_torque(T, W, first, vw)
             acc = self._load_accelerations(W, Td[:, 0])
@@ -729,7 +753,7 @@ class SensorGuideStream:
             speed = vw
             v0 = self._v0_hrp
             rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), v0[0], v0[1],
-                              v0[2], yaw_rate[0]])
+                              v0[2], 0.0])
         # spin reference: encoder + carrier pitch (chassis pitch + wind-up under the drive torque)
         # (the wind-up follows the driver's smooth torque, not the tire's torque fluctuations
         # in My, which spin the wheel: low-passed at drive_torque_cutoff)
@@ -996,7 +1020,11 @@ def guidance_from_sensors(records: SensorRecords, t, wrench, model, setup: str =
         summary["accel_bias_z_vs_loads"] = _accel_bias_vs_loads(records.imu, t, w, model, ref,
                                                                 s.Rm)
     info = {"setup": setup, "target_speed": vt, "model": m2, "x0": x0, "reference": ref,
-            "spin_reference": spin, "speed": speed, "summary": summary}
+            "spin_reference": spin, "speed": speed, "summary": summary,
+            "drive_torque0": float(-(w[2, 0, 4] + w[3, 0, 4])),
+            "guide_kwargs": {"horizontal_bandwidth": guide.horizontal_bandwidth,
+                             "vertical_bandwidth": guide.vertical_bandwidth,
+                             "spin_bandwidth": guide.spin_bandwidth}}
     return guide, info
 
 
@@ -1010,3 +1038,113 @@ def _accel_bias_vs_loads(imu: ImuRecord, t, w, model, ref, Rm) -> float:
     R = rotation_zyx(att)
     az = np.einsum("nj,nj->n", R[:, 2, :], fb) - model.g
     return float(np.mean(az) - np.mean(an))
+
+
+def step1_reference(info: dict, t, truth_spindle_pos=None):
+    """The guidance as a :class:`roadcalc_ros.core.method.twostep.Step1Reference`, so that
+    ``two_step(cfg, t, wrench, reference=...)`` (and everything built on it: ``roadcalc
+    invert``, the study) runs step 1 guided by the sensors, with ``cfg.guide =
+    info["guide_kwargs"]`` for the set-up's bandwidths.
+
+    Only what step 1 reads is meaningful: the chassis pose (the reference), the chassis
+    velocity and spindle motion of the first sample (rebuilt from ``info["x0"]`` so that
+    ``state_from_truth`` returns that start state, up to the carriers' wind-up), the spindle
+    ``ry`` columns (the spin reference), the drive torque (start of the driver integrator) and
+    the fitted target speed.  ``truth_spindle_pos`` (4, n, 6), when given, fills the other
+    spindle columns after the first sample (e.g. for a study that aligns variants on the
+    reference's true wheel positions; it is not read by step 1).
+    """
+    from roadcalc_ros.core.method.twostep import Step1Reference
+    t = np.asarray(t, dtype=float)
+    n = t.size
+    model = info["model"]
+    x0 = info["x0"]
+    ref = info["reference"]
+    p0, v0, _ = model.spindle_state(x0)
+    sp = np.repeat(p0[:, None, :], n, axis=1) if truth_spindle_pos is None else \
+        np.array(truth_spindle_pos, dtype=float, copy=True)
+    sv = np.repeat(v0[:, None, :], n, axis=1)
+    sp[:, 0] = p0
+    sp[:, :, 4] = info["spin_reference"].T
+    sv[:, 0] = v0
+    vel = np.empty((n, 6))
+    vel[:] = np.gradient(ref, t, axis=0)
+    vel[0, :3] = x0[30:33]
+    from roadcalc_ros.core.models.vehicle import euler_rates as _er
+    vel[0, 3:] = _er(x0[15:18], x0[45:48])
+    T = np.full(n, float(info["drive_torque0"]))
+    return Step1Reference(t=t, chassis_pose=ref, chassis_velocity=vel, spindle_pos=sp,
+                          spindle_vel=sv, drive_torque=T, target_speed=info["target_speed"])
+
+
+class GuidanceTable:
+    """Guidance rows arriving window by window as the callables ``core.method.step1.Guide`` accepts
+    (``reference=table.pose``, ``spin_reference=table.spin``), with exactly the arithmetic of
+    Guide's array path (values and central-difference rates at the half steps), so that a live
+    step 1 fed this way equals the offline one bit for bit.
+
+    Feed order: step 1's RK4 step k -> k + 1 needs the rows up to k + 2; push to
+    ``Step1Stream`` only wrench samples whose guidance rows are in the table (``n_rows``), and
+    :meth:`close` the table before ``Step1Stream.finish`` (the last row's rate is one-sided).
+    """
+
+    def __init__(self, t0: float, h: float):
+        self.t0, self.h = float(t0), float(h)
+        self._pose = np.empty((0, 6))
+        self._spin = np.empty((0, 4))
+        self._off = 0
+        self.closed = False
+
+    @property
+    def n_rows(self) -> int:
+        return self._off + self._pose.shape[0]
+
+    def extend(self, reference, spin_reference):
+        r, q = np.asarray(reference, dtype=float), np.asarray(spin_reference, dtype=float)
+        if r.ndim != 2 or r.shape[1] != 6 or q.shape != (r.shape[0], 4):
+            raise ValueError(f"GuidanceTable.extend: shapes (k, 6) and (k, 4) expected, got "
+                             f"{r.shape} and {q.shape}")
+        if self.closed:
+            raise ValueError("GuidanceTable.extend: table already closed")
+        self._pose = np.concatenate((self._pose, r))
+        self._spin = np.concatenate((self._spin, q))
+
+    def close(self):
+        """No more rows: the last row's rate becomes the one-sided difference."""
+        self.closed = True
+
+    def release(self, before: int):
+        """Forget rows before index ``before - 1`` (step 1 has passed them)."""
+        drop = max(0, before - 1 - self._off)
+        if drop:
+            self._pose = self._pose[drop:]
+            self._spin = self._spin[drop:]
+            self._off += drop
+
+    def _at(self, a, t):
+        k2 = int(round((t - self.t0) / (0.5 * self.h)))
+        k, odd = divmod(k2, 2)
+        n = self.n_rows
+        j = k - self._off
+        h = self.h
+        need = k + 1 if (odd or not (self.closed and k == n - 1)) else k
+        if j < 0 or need >= n:
+            raise ValueError(f"GuidanceTable: guidance row {need} needed at t = {t!r} s, the "
+                             f"table holds rows {self._off}..{n - 1}")
+        if odd:
+            return np.concatenate((0.5 * (a[j] + a[j + 1]), (a[j + 1] - a[j]) / h))
+        if k == 0:
+            rate = (a[j + 1] - a[j]) / h
+        elif self.closed and k == n - 1:
+            rate = (a[j] - a[j - 1]) / h
+        else:
+            rate = (a[j + 1] - a[j - 1]) / (2.0 * h)
+        return np.concatenate((a[j], rate))
+
+    def pose(self, t):
+        """Chassis pose reference and rate (12,) at time t (a Guide ``reference`` callable)."""
+        return self._at(self._pose, t)
+
+    def spin(self, t):
+        """Spin reference and rate (8,) at time t (a Guide ``spin_reference`` callable)."""
+        return self._at(self._spin, t)

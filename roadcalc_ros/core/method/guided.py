@@ -3,10 +3,9 @@
 :class:`SensorStep1Stream` chains the estimator's stream
 (:class:`roadcalc_ros.core.method.estimate.SensorGuideStream`: wrench windows and sensor
 messages -> chassis-pose and spin reference rows) with step 1
-(:class:`roadcalc_ros.core.step1.Step1Stream`).  Step 1 reads its guidance at the half steps
-through a table that grows with the estimator's rows and is built with the same formulas as the
-offline table of an array reference (values at the samples, central-difference rates, one-sided
-at the drive's ends; midpoints the mean and the difference quotient), so the spindle motion
+(:class:`roadcalc_ros.core.method.step1.Step1Stream`).  Step 1 reads its guidance at the half steps
+through :class:`~roadcalc_ros.core.method.estimate.GuidanceTable`, which grows with the
+estimator's rows and has the offline array reference's arithmetic, so the spindle motion
 equals the offline step 1 of ``roadcalc invert`` (:func:`roadcalc_ros.io.guidance.run_step1`
 with :func:`~roadcalc_ros.core.method.estimate.guidance_from_sensors`) for any window sizes
 and any batching of the sensor messages.
@@ -24,48 +23,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..step1 import Guide, Step1Stream
-from ..vehicle import VehicleModel
-from .estimate import SensorGuideStream, initial_state_from_guidance
+from .step1 import Guide, Step1Stream
+from ..models.vehicle import VehicleModel
+from .estimate import GuidanceTable, SensorGuideStream, initial_state_from_guidance
 
-__all__ = ["SensorStep1Stream", "GrowingReference"]
-
-
-class GrowingReference:
-    """Callable reference ``r(t) -> (2 width,)`` [value, rate] at the half steps t0 + k2 h / 2
-    from rows appended as they come (see module docstring for the formulas)."""
-
-    def __init__(self, width: int, h: float, t0: float, name: str):
-        self.width, self.h, self.t0, self.name = width, float(h), float(t0), name
-        self.rows = np.empty((0, width))
-        self.complete = False
-
-    def append(self, rows) -> None:
-        rows = np.asarray(rows, dtype=float).reshape(-1, self.width)
-        if rows.shape[0]:
-            self.rows = np.concatenate((self.rows, rows))
-
-    @property
-    def n(self) -> int:
-        return int(self.rows.shape[0])
-
-    def __call__(self, t: float) -> np.ndarray:
-        k2 = int(round((t - self.t0) / (0.5 * self.h)))
-        r, h, n = self.rows, self.h, self.rows.shape[0]
-        k = k2 // 2
-        if k2 % 2:                                      # midpoint between k and k + 1
-            if k + 1 >= n:
-                raise ValueError(f"{self.name}: row {k + 1} needed, {n} available")
-            return np.concatenate((0.5 * (r[k] + r[k + 1]), (r[k + 1] - r[k]) / h))
-        if k == 0:
-            rate = (r[1] - r[0]) / h
-        elif k + 1 < n:
-            rate = (r[k + 1] - r[k - 1]) / (2.0 * h)
-        elif k == n - 1 and self.complete:
-            rate = (r[k] - r[k - 1]) / h
-        else:
-            raise ValueError(f"{self.name}: row {k + 1} needed, {n} available")
-        return np.concatenate((r[k], rate))
+__all__ = ["SensorStep1Stream"]
 
 
 class SensorStep1Stream:
@@ -93,14 +55,13 @@ class SensorStep1Stream:
                                     with_imu=with_imu)
         self.model = VehicleModel(model.params, target_speed=float(target_speed))
         self.t0, self.h = float(t0), float(h)
-        self.ref = GrowingReference(6, h, t0, "reference")
-        self.spin = GrowingReference(4, h, t0, "spin_reference")
+        self.table = GuidanceTable(t0, h)
         proto = self.gs.guide(np.zeros((2, 6)), np.zeros((2, 4)))
         self.guide = Guide(horizontal_bandwidth=proto.horizontal_bandwidth,
                            horizontal_damping=proto.horizontal_damping,
                            vertical_bandwidth=proto.vertical_bandwidth,
                            vertical_damping=proto.vertical_damping,
-                           reference=self.ref, spin_reference=self.spin,
+                           reference=self.table.pose, spin_reference=self.table.spin,
                            spin_bandwidth=proto.spin_bandwidth)
         self._w = np.empty((4, 0, 6))      # wrench samples received, not yet given to step 1
         self._w0 = None
@@ -115,17 +76,17 @@ class SensorStep1Stream:
 
     def _rows(self, out) -> None:
         _, ref, spin = out
-        self.ref.append(ref)
-        self.spin.append(spin)
+        if ref.shape[0]:
+            self.table.extend(ref, spin)
 
     def _feed(self, final: bool):
         if self.s1 is None:
-            if self.ref.n == 0:
+            if self.table.n_rows == 0:
                 return self._empty()
             self.x0 = initial_state_from_guidance(self.model, self._w0, self.gs.first)
             self.s1 = Step1Stream(self.model, self.h, self.x0, guide=self.guide, t0=self.t0)
         given = self.s1.n_received
-        upto = self.n_received if final else min(self.n_received, self.ref.n)
+        upto = self.n_received if final else min(self.n_received, self.table.n_rows)
         parts = []
         if upto > given:
             parts.append(self.s1.push(self._w[:, :upto - given]))
@@ -138,6 +99,7 @@ class SensorStep1Stream:
         first = parts[0][0]
         pos, vel, acc = (np.concatenate([p[i] for p in parts], axis=1) for i in (1, 2, 3))
         self.n_emitted = first + pos.shape[1]
+        self.table.release(self.s1.n_emitted)
         return first, pos, vel, acc
 
     def push(self, wrench_window, odom=None, imu=None, joints=None):
@@ -157,7 +119,7 @@ class SensorStep1Stream:
     def finish(self):
         """The remaining spindle states (the guidance holds the sensors' last values)."""
         self._rows(self.gs.finish())
-        self.ref.complete = self.spin.complete = True
+        self.table.close()
         if self.n_received == 0:
             return self._empty()
         return self._feed(final=True)
