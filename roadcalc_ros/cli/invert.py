@@ -119,11 +119,10 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
             "target_speed": speed, "step1_skipped": skipped,
             "x0": None if x0 is None else [float(v) for v in x0],
             "input": str(bag)}
-    if guidance is not None:
-        meta["guide"] = {"setup": guidance.setup}
-        if guidance.from_sensors:
-            meta["guide"].update(params=guide_params(guidance.guide), summary=guidance.summary,
-                                 bridged=guidance.bridged, clock_offset=guidance.clock_offset)
+    if guidance is not None and guidance.from_sensors:   # (truth: the record as before)
+        meta["guide"] = {"setup": guidance.setup, "params": guide_params(guidance.guide),
+                         "summary": guidance.summary, "bridged": guidance.bridged,
+                         "clock_offset": guidance.clock_offset}
     tmp = tmp_dir(out)
     try:
         tmp_bag = tmp / out.name
