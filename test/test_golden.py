@@ -74,7 +74,7 @@ def collect(tmp: Path) -> dict:
 
     out: dict = {}
     inv = tmp / "inv"
-    invert_bag(_bag("ref"), inv)
+    invert_bag(_bag("ref"), inv, guide="truth")   # the recorded run: guided by the truth
     d = read_drive(inv)
     out["invert"] = {"pos": _summary(_wheels(d.states, 0), STRIDE),
                      "vel": _summary(_wheels(d.states, 1), 2 * STRIDE),

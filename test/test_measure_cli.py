@@ -216,7 +216,11 @@ def test_shipped_names_counts(shipped):
         assert d.n == 10001 and d.duration == pytest.approx(10.0, abs=1e-9) and d.partial is None
         assert d.sample_period == pytest.approx(1e-3, rel=1e-9)
         assert d.topics == {**{f"/spindle/{w}/wrench": "geometry_msgs/msg/WrenchStamped"
-                               for w in WHEELS}, **truth_topics()}
+                               for w in WHEELS}, **truth_topics(),
+                            # recorded sensors, in the bag's second file (scripts/add_sensors.py)
+                            "/chassis/odom": "nav_msgs/msg/Odometry",
+                            "/chassis/imu": "sensor_msgs/msg/Imu",
+                            "/spindle/joint_states": "sensor_msgs/msg/JointState"}
         info = read_truth(d.path, parts=[])[1].info
         assert (info["vehicle"], info["vehicle_name"], info["road_spec"], info["seed"],
                 info["speed_kmh"], info["rate_hz"], info["noise"]) == \

@@ -22,11 +22,12 @@ REPO = Path(__file__).resolve().parents[1]
 def test_run_equals_invert(ref_bag, tmp_path):
     env = dict(os.environ)
     inv, run = tmp_path / "inv", tmp_path / "run"
-    p = subprocess.run([sys.executable, "-m", "roadcalc_ros.cli", "invert", str(ref_bag), "-o", str(inv)],
+    p = subprocess.run([sys.executable, "-m", "roadcalc_ros.cli", "invert", str(ref_bag), "-o", str(inv),
+                        "--guide", "truth"],
                        cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     p = subprocess.run([sys.executable, "-m", "roadcalc_ros.cli", "run", str(ref_bag), "-o", str(run),
-                        "--window", "64", "--no-check"], cwd=REPO, env=env, capture_output=True,
+                        "--window", "64", "--no-check", "--guide", "truth"], cwd=REPO, env=env, capture_output=True,
                        text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     assert "x real time" in p.stdout and "10001 samples" in p.stdout
@@ -44,7 +45,7 @@ def test_run_equals_invert(ref_bag, tmp_path):
 def test_sigint_during_run_leaves_a_valid_partial_bag(ref_bag, tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "roadcalc_ros.cli", "run", str(ref_bag), "-o", str(out),
-                             "--rate", "1.0", "--no-check", "--verbose"], cwd=REPO, env=dict(os.environ),
+                             "--rate", "1.0", "--no-check", "--verbose", "--guide", "truth"], cwd=REPO, env=dict(os.environ),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     from test_processes import LineWatcher
 

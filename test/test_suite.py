@@ -50,6 +50,7 @@ def spin(ex, cond, timeout=120.0):
 def run_suite(ctx, ns, bag, out, window, rate=0.0):
     d = read_drive(bag)
     nodes = build_suite(ctx, bag=str(bag), output=str(out), namespace=ns, window=window, rate=rate,
+                        guide="truth",
                         start_offset=float(d.t[d.n - int(round(SPAN / d.sample_period))] - d.t[0]))
     ex = SingleThreadedExecutor(context=ctx)
     for nd in nodes:
@@ -142,7 +143,7 @@ def test_late_consumer_gap_is_reported_and_marked(ros_context, ref_bag, tmp_path
     misses (with their indices) and marks the bag partial."""
     ns = uniq("suite_late")
     nodes = build_suite(ros_context, bag=str(ref_bag), output=str(tmp_path / "out"), namespace=ns,
-                        window=20, rate=4.0, duration=1.0)
+                        window=20, rate=4.0, duration=1.0, guide="truth")
     early = nodes.pop(3)  # inversion fr: replaced by one created mid-drive
     assert early.wheel == "fr"
     early.destroy_node()

@@ -45,11 +45,13 @@ def test_seven_processes_reproduce_offline(ref_bag, offline, tmp_path, env, rate
              [f"road/{w}/profile_window" for w in WHEELS]
     procs = [start(ros2_run_argv("recorder_node", *ns, "-p", f"output:={out}",
                                  "-p", f"topics:=[{','.join(topics)}]"), env),
-             start(ros2_run_argv("vehicle_node", *ns, "-p", f"reference_bag:={ref_bag}"), env)]
+             start(ros2_run_argv("vehicle_node", *ns, "-p", f"reference_bag:={ref_bag}",
+                                   "-p", "guide:=truth"), env)]
     procs += [start(ros2_run_argv("inversion_node", *ns, "-r", f"__node:=inversion_{w}",
                                   "-p", f"wheel:={w}"), env) for w in WHEELS]
     offset = float(d.t[i0] - d.t[0])
     replay = start(ros2_run_argv("replay_node", *ns, "-p", f"bag:={ref_bag}", "-p", "window:=50",
+                                 "-p", "sensors:=false",
                                  "-p", f"rate:={rate}", "-p", f"start_offset:={offset}",
                                  "-p", "wait_for_subscribers:=3", "-p", "start_delay:=1.5",
                                  "-p", "pace:=6", "-p", "wait_timeout:=180.0"), env)
