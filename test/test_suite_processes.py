@@ -82,7 +82,8 @@ def test_pipeline_executable(ref_bag, offline, tmp_path, env):
     offset = float(d.t[i0] - d.t[0])
     rc, _, err = finish(start(ros2_run_argv("pipeline", "-r", f"__ns:=/pipe_{os.getpid()}",
                                             "-p", f"bag:={ref_bag}", "-p", f"output:={out}",
-                                            "-p", "rate:=0.0", "-p", f"start_offset:={offset}"), env),
+                                            "-p", "rate:=0.0", "-p", f"start_offset:={offset}",
+                                            "-p", "guide:=truth"), env),
                         timeout=300)
     assert rc == 0, err
     back = read_drive(out)
