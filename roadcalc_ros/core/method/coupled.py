@@ -346,6 +346,7 @@ def simulate_coupled(model: VehicleModel, surrogate, t, u, x0, q_b0, v_b0, *,
     KB, DB, MB, Mt = terms.k_body, terms.d_body, terms.mass, terms.hub_mass  # eqs. 45-46
     KU = terms.k_road                      # linear road spring, or None: terms.road_force
     road_force = terms.road_force
+    load_state, body_rate = terms.load_state, terms.body_rate    # None: eqs. 45-46 as printed
     eye6 = np.eye(6)
     zero_w = np.zeros((4, 6))
 
@@ -378,14 +379,21 @@ def simulate_coupled(model: VehicleModel, surrogate, t, u, x0, q_b0, v_b0, *,
         a0 = _spindle_acc(x, xd0[:_N_A])
         G = load_gain(model, x)
         # eq. 46 with aR = a0 + G V: (I - M~ G) V = -K_B (qR - qB) - D_B (vR - vB) + M~ a0
-        c = -KB * (qr - qb) - DB * (vr - vb) + Mt * a0
+        if load_state is not None:                               # a model's own load law
+            c = load_state(qr, vr, qb, vb) + Mt * a0
+        else:
+            c = -KB * (qr - qb) - DB * (vr - vb) + Mt * a0
         w = np.linalg.solve(eye6[None] - Mt[:, :, None] * G, c[:, :, None])[:, :, 0]
         zd = np.empty(nz)
         zd[:na] = xd0
         zd[:_N_A] = _apply_load(model, x, xd0[:_N_A], w)
         zd[na:na + 24] = vb.ravel()
         # eq. 45: M qB'' = K_B (qR - qB) + D_B (vR - vB) + F_U(qB, u)
-        if KU is not None:
+        if body_rate is not None:                                # a model's own state rate
+            dq, dv = body_rate(qr, vr, qb, vb, uk)
+            zd[na:na + 24] = dq.ravel()
+            zd[na + 24:] = dv.ravel()
+        elif KU is not None:
             zd[na + 24:] = ((KB * (qr - qb) + DB * (vr - vb) - KU * (qb - uk)) / MB).ravel()
         else:
             zd[na + 24:] = ((KB * (qr - qb) + DB * (vr - vb) + road_force(qb, uk)) / MB).ravel()
