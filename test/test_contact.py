@@ -205,7 +205,7 @@ def test_cli_invert_simulate_run_with_the_contact_surrogate(tmp_path, capsys):
     sur = str(config_dir() / "surrogate_contact.yaml")
     bag, inv, sim, run = (tmp_path / n for n in ("m", "inv", "sim", "run"))
     assert roadcalc(["measure", "-o", str(bag), "--duration", "1.2", "--road",
-                     "iso8608:C,nmax=5", "--no-progress"]) == 0
+                     "iso8608:C,nmax=5", "--no-progress", "--sensors", "none"]) == 0   # truth-guided
     assert roadcalc(["invert", str(bag), "-o", str(inv), "--surrogate", sur]) == 0
     assert read_meta(inv)["surrogate"]["model"] == "contact"
     assert roadcalc(["simulate", str(inv), "-o", str(sim), "--vehicle", "ref"]) == 0
