@@ -14,12 +14,10 @@ complete: an interrupted run leaves no half-written output.
 """
 from __future__ import annotations
 
-import shutil
-import time
-from pathlib import Path
-
-from roadcalc_ros.cli.common import PROG, UsageError, move_into_place, tmp_dir
-from roadcalc_ros.io.meta import META_TOPIC, write_meta
+from roadcalc_ros.cli.common import PROG, UsageError
+from roadcalc_ros.io.meta import META_TOPIC
+# the function lives in io (shared with roadcalc_ros.campaign); the name is kept here for callers
+from roadcalc_ros.io.offline import invert_bag
 
 
 def register(sub) -> None:
@@ -63,90 +61,6 @@ def sensor_limits(args):
                          .replace("SensorLimits: 'clock_tolerance'", "--clock-tolerance")) from None
 
 
-def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
-               overwrite=False, guide="auto", limits=None) -> dict:
-    """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
-    import numpy as np
-
-    from roadcalc_ros.core.method.twostep import two_step
-    from roadcalc_ros.io.bags import BagWriter, read_drive
-    from roadcalc_ros.io.guidance import guide_params, prepare_guidance, run_step1, write_guide
-    from roadcalc_ros.io.inputs import load_two_step_config, reference_from_truth
-    from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics, read_truth, write_truth
-
-    out = Path(output)
-    if out.exists() and not overwrite:
-        raise UsageError(f"{out}: output exists (use --overwrite to replace it)")
-    if speed_kmh is not None and not (np.isfinite(speed_kmh) and speed_kmh >= 0):
-        raise UsageError(f"--speed must be a finite number >= 0 [km/h], got {speed_kmh}")
-    wall0 = time.perf_counter()
-    drive = read_drive(bag)
-    if drive.n < 8:
-        raise UsageError(f"{bag}: {drive.n} samples, the inversion needs at least 8")
-    cfg = load_two_step_config(vehicle, surrogate,
-                               target_speed=None if speed_kmh is None else speed_kmh / 3.6)
-    W = drive.wrench_array()
-    states = None
-    reference = None
-    topics = bag_topics(bag)
-    guidance = None
-    if drive.states is None:
-        guidance = prepare_guidance(bag, drive, guide, cfg.vehicle, limits=limits, topics=topics)
-    # the truth is read once: step 1's reference and the copy into the output
-    truth = read_truth(bag) if CHASSIS_TOPIC in topics else None
-    if drive.states is not None:                      # step 1 already done: skip it
-        states = tuple(np.stack([drive.states[w][i] for w in ("fl", "fr", "rl", "rr")])
-                       for i in range(3))
-    elif guidance.from_sensors:                       # step 1 guided by the recorded sensors
-        states = run_step1(guidance.model, drive.sample_period, guidance.x0, guidance.guide,
-                           drive.t, W)
-        if cfg.target_speed is None:
-            cfg.target_speed = guidance.target_speed
-    else:
-        reference = None if guidance.setup != "truth" else reference_from_truth(*truth)
-        if reference is None and cfg.target_speed is None:
-            raise UsageError(f"{bag}: no sensor topics (/chassis/odom, /chassis/imu, "
-                             f"/spindle/joint_states), no /truth: the chassis motion is unknown; "
-                             f"give the driver's target speed (--speed) for an unguided step 1")
-    res = two_step(cfg, drive.t, W, states=states, reference=reference)
-    skipped = res.step1_skipped and not (guidance is not None and guidance.from_sensors)
-    x0 = res.x0
-    speed = res.target_speed
-    if guidance is not None and guidance.from_sensors:
-        x0, speed = guidance.x0, guidance.target_speed
-    meta = {"vehicle": str(vehicle), "vehicle_params": cfg.vehicle,
-            "surrogate": {k: v for k, v in cfg.surrogate.items() if not str(k).startswith("_")},
-            "target_speed": speed, "step1_skipped": skipped,
-            "x0": None if x0 is None else [float(v) for v in x0],
-            "input": str(bag)}
-    if guidance is not None and guidance.from_sensors:   # (truth: the record as before)
-        meta["guide"] = {"setup": guidance.setup, "params": guide_params(guidance.guide),
-                         "summary": guidance.summary, "bridged": guidance.bridged,
-                         "clock_offset": guidance.clock_offset}
-    tmp = tmp_dir(out)
-    try:
-        tmp_bag = tmp / out.name
-        with BagWriter(tmp_bag) as wr:
-            wr.write_wrenches(drive.t, W)
-            wr.write_states(drive.t, res.pos, res.vel, res.acc)
-            wr.write_profiles(drive.t, res.u)
-            if truth is not None:
-                write_truth(wr, truth[0], truth[1])
-            if guidance is not None and guidance.from_sensors:
-                write_guide(wr, drive.t, guidance.guide)
-            write_meta(wr, float(drive.t[0]), meta)
-        move_into_place(tmp_bag, out, overwrite)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    wall = time.perf_counter() - wall0
-    return {"samples": drive.n, "duration": drive.n * drive.sample_period, "wall": wall,
-            "step1_skipped": skipped, "output": str(out),
-            "residual_max": float(np.abs(res.residual).max()),
-            "guide": None if guidance is None else guidance.setup,
-            "bridged": {} if guidance is None else dict(guidance.bridged),
-            "target_speed": speed}
-
-
 def guide_text(s) -> str:
     """One phrase on step 1's guidance for a command's summary line."""
     g = s.get("guide")
@@ -180,7 +94,7 @@ def theorem2_check(profile_bag, *, vehicle="ref", surrogate=None, reference_bag=
     forces and the torques (:func:`roadcalc_ros.core.metrics.rms_error`)."""
     import numpy as np
 
-    from roadcalc_ros.cli.simulate import simulate_bag
+    from roadcalc_ros.io.offline import simulate_bag
     from roadcalc_ros.core.metrics import rms_error
     from roadcalc_ros.io.bags import read_drive
 

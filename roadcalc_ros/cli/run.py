@@ -50,6 +50,8 @@ def run(args) -> int:
     elif setup == "none":
         raise UsageError(f"{args.bag}: no sensor topics and no /truth: the chassis motion is "
                          f"unknown (roadcalc invert --speed runs step 1 unguided)")
+    from roadcalc_ros.core import kernels
+    kernels.load(("system_a", "sample_map"))   # issue 12: before the drive starts, not during it
     nodes = []
 
     def build(context):
