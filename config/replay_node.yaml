@@ -26,7 +26,15 @@ replay_node:
     pace: 0                  # burst mode: number of consumers whose progress on replay/progress
                              # (diagnostic_msgs/KeyValue, sent by the suite's nodes) paces the
                              # replay; 0 = no credit pacing. Default 0 (roadcalc run sets it).
-    max_ahead: 2000          # burst mode with pace > 0: publish at most this many samples ahead of
-                             # the slowest consumer's progress [samples]. Default 2000.
+    max_ahead: 2000          # burst mode with pace > 0: publish a window when its first sample is at
+                             # most this many samples ahead of the slowest consumer's progress
+                             # (in flight: at most max_ahead + one window) [samples].
+                             # Default 2000 (roadcalc run with sensor guidance: at least the estimator's
+                             # start window plus two windows).
+    sensors: true            # also publish the drive's recorded sensors on chassis/odom
+                             # (nav_msgs/Odometry), chassis/imu (sensor_msgs/Imu) and
+                             # spindle/joint_states (sensor_msgs/JointState) at their own stamps:
+                             # before each wrench window, every sensor message up to its last
+                             # sample. Ignored for a drive without sensor topics. Default true.
     ack_timeout: 30.0        # burst mode: longest wait for an acknowledgement or for progress
                              # before the replay stops with an error (stalled consumer) [s]. Default 30.

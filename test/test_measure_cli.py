@@ -75,7 +75,8 @@ def test_flat_drive_bag(flat_bag):
     np.testing.assert_allclose(d.t, np.arange(1501) * 1e-3, atol=1e-9)
     W = d.wrench_array()
     assert W.shape == (4, 1501, 6) and np.all(np.isfinite(W))
-    assert set(bag_topics(out)) == {f"/spindle/{w}/wrench" for w in WHEELS} | set(truth_topics())
+    assert set(bag_topics(out)) == ({f"/spindle/{w}/wrench" for w in WHEELS} | set(truth_topics())
+                                    | {"/chassis/odom", "/chassis/imu", "/spindle/joint_states"})
     t, tr = read_truth(out)
     np.testing.assert_array_equal(t, d.t)            # truth shares the wrench stamps
     m = load_vehicle("ref")
@@ -215,7 +216,11 @@ def test_shipped_names_counts(shipped):
         assert d.n == 10001 and d.duration == pytest.approx(10.0, abs=1e-9) and d.partial is None
         assert d.sample_period == pytest.approx(1e-3, rel=1e-9)
         assert d.topics == {**{f"/spindle/{w}/wrench": "geometry_msgs/msg/WrenchStamped"
-                               for w in WHEELS}, **truth_topics()}
+                               for w in WHEELS}, **truth_topics(),
+                            # recorded sensors, in the bag's second file (scripts/add_sensors.py)
+                            "/chassis/odom": "nav_msgs/msg/Odometry",
+                            "/chassis/imu": "sensor_msgs/msg/Imu",
+                            "/spindle/joint_states": "sensor_msgs/msg/JointState"}
         info = read_truth(d.path, parts=[])[1].info
         assert (info["vehicle"], info["vehicle_name"], info["road_spec"], info["seed"],
                 info["speed_kmh"], info["rate_hz"], info["noise"]) == \

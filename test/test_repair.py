@@ -102,7 +102,7 @@ def offsets(index, size: int):
 @pytest.mark.parametrize("which", ["synthetic", "ref"])
 def test_repair_keeps_exactly_the_complete_messages(which, synthetic_bag, ref_bag, tmp_path):
     src = synthetic_bag if which == "synthetic" else ref_bag
-    (mcap,) = src.glob("*.mcap")
+    mcap = src / f"{src.name}.mcap"                  # the loads (a sensors file may sit beside it)
     data, index = index_of(mcap)
     assert len(index) == sum(1 for _ in index) and len(index) > 1000
     cases = offsets(index, len(data))
@@ -153,7 +153,7 @@ def test_repair_of_a_bag_without_metadata_keeps_everything(synthetic_bag, tmp_pa
 
 
 def test_repair_drops_a_chunk_with_a_wrong_crc(ref_bag, tmp_path):
-    (mcap,) = ref_bag.glob("*.mcap")
+    mcap = ref_bag / f"{ref_bag.name}.mcap"
     data, index = index_of(mcap)
     starts = sorted({r[2] for r in index})
     cut = starts[3]                                   # three complete chunks

@@ -14,7 +14,7 @@ complete: an interrupted run leaves no half-written output.
 """
 from __future__ import annotations
 
-from roadcalc_ros.cli.common import PROG
+from roadcalc_ros.cli.common import PROG, UsageError
 from roadcalc_ros.io.meta import META_TOPIC
 # the function lives in io (shared with roadcalc_ros.campaign); the name is kept here for callers
 from roadcalc_ros.io.offline import invert_bag
@@ -29,10 +29,51 @@ def register(sub) -> None:
                    help="vehicle of the drive: name in config/vehicles or a YAML path (default ref)")
     p.add_argument("--surrogate", default=None, metavar="FILE",
                    help="tire-surrogate YAML (default config/surrogate.yaml)")
+    add_guide_options(p)
     p.add_argument("--speed", type=float, default=None, metavar="KMH",
-                   help="driver target speed [km/h] (default: from the bag's /truth/info)")
+                   help="driver target speed [km/h] (default: fitted from the drive by the sensor "
+                        "guidance, or the bag's /truth/info; needed only for a drive with neither)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     p.set_defaults(func=run)
+
+
+def add_guide_options(p) -> None:
+    """``--guide`` and the sensor-check limits (invert, run, study)."""
+    p.add_argument("--guide", default="auto", choices=("auto", "ins", "imu", "wheels", "truth"),
+                   help="what guides step 1: auto (recorded sensors, ins > imu > wheels; /truth "
+                        "only for a virtual measurement without sensors), ins, imu, wheels, or "
+                        "truth (the paper's verification) (default auto)")
+    p.add_argument("--max-gap", type=float, default=0.05, metavar="S",
+                   help="longest sensor gap bridged, and the most a sensor stream may start late "
+                        "or stop early [s] (default 0.05)")
+    p.add_argument("--clock-tolerance", type=float, default=0.02, metavar="S",
+                   help="largest clock offset of a chassis sensor against the spindle loads [s] "
+                        "(default 0.02)")
+
+
+def sensor_limits(args):
+    """SensorLimits from the options of :func:`add_guide_options` (UsageError naming one)."""
+    from roadcalc_ros.io.sensors import SensorLimits
+    try:
+        return SensorLimits(max_gap=args.max_gap, clock_tolerance=args.clock_tolerance)
+    except ValueError as exc:
+        raise UsageError(str(exc).replace("SensorLimits: 'max_gap'", "--max-gap")
+                         .replace("SensorLimits: 'clock_tolerance'", "--clock-tolerance")) from None
+
+
+def guide_text(s) -> str:
+    """One phrase on step 1's guidance for a command's summary line."""
+    g = s.get("guide")
+    if g is None:
+        return ""
+    if g in ("ins", "imu", "wheels"):
+        b = s.get("bridged") or {}
+        n = sum(b.values())
+        bridged = (f", {n} sensor samples bridged ("
+                   + ", ".join(f"{t} {k}" for t, k in b.items() if k) + ")") if n else ""
+        return (f", guided by the {g} sensors (target speed {s['target_speed'] * 3.6:.2f} km/h "
+                f"fitted){bridged}")
+    return {"truth": ", guided by /truth", "none": ", unguided (no sensors, no truth)"}[g]
 
 
 def run(args) -> int:
@@ -40,8 +81,10 @@ def run(args) -> int:
 
     args.bag = resolve_bag(args.bag)
     s = invert_bag(args.bag, args.output, vehicle=args.vehicle, surrogate=args.surrogate,
-                   speed_kmh=args.speed, overwrite=args.overwrite)
-    step1 = "step 1 skipped (states in the input)" if s["step1_skipped"] else "steps 1+2"
+                   speed_kmh=args.speed, overwrite=args.overwrite, guide=args.guide,
+                   limits=sensor_limits(args))
+    step1 = ("step 1 skipped (states in the input)" if s["step1_skipped"] else "steps 1+2") \
+        + guide_text(s)
     print(f"{PROG} invert: {s['samples']} samples x 4 wheels ({s['duration']:.3f} s), {step1}, "
           f"in {s['wall']:.2f} s wall, {s['duration'] / s['wall']:.1f} x real time, "
           f"eq. 47 residual max {s['residual_max']:.2e} -> {s['output']}")

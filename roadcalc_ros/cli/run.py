@@ -23,6 +23,8 @@ def register(sub) -> None:
                    help="driver target speed [km/h] (default: from the bag's /truth/info)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     p.add_argument("-v", "--verbose", action="store_true", help="show the nodes' log lines")
+    from roadcalc_ros.cli.invert import add_guide_options
+    add_guide_options(p)
     p.add_argument("--no-check", action="store_true",
                    help="skip the Theorem-2 check (system AB driven by the profiles)")
     p.set_defaults(func=run)
@@ -53,11 +55,6 @@ def preflight(args):
         raise UsageError(f"{args.bag}: {drive.n} samples, the inversion needs at least 8")
     cfg = load_two_step_config(args.vehicle, args.surrogate or None,
                                target_speed=None if speed is None else speed / 3.6)
-    from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics
-
-    if CHASSIS_TOPIC not in bag_topics(args.bag) and cfg.target_speed is None:
-        raise UsageError(f"{args.bag}: no /truth topics (chassis motion unknown) and no --speed: "
-                         f"give the driver's target speed")
     from roadcalc_ros.core.method.rates import check_step1_rate
 
     if drive.states is None:                  # step 1 runs (vehicle_node): RK4 at the sample rate
@@ -75,6 +72,17 @@ def run(args) -> int:
 
     out = Path(args.output)
     drive = preflight(args)           # bad input fails here, before any node starts
+    from roadcalc_ros.cli.invert import sensor_limits
+    from roadcalc_ros.io.guidance import SETUP_TOPICS, choose_setup
+    from roadcalc_ros.io.sensors import read_sensors
+    from roadcalc_ros.io.truth import bag_topics
+    setup = choose_setup(args.guide, bag_topics(args.bag), args.bag)
+    if setup in SETUP_TOPICS:             # the sensors' input checks, as roadcalc invert
+        read_sensors(args.bag, topics=SETUP_TOPICS[setup], limits=sensor_limits(args),
+                     t=drive.t, wrench=drive.wrench_array())
+    elif setup == "none" and args.speed is None:
+        raise UsageError(f"{args.bag}: no sensor topics, no /truth and no --speed: the chassis "
+                         f"motion is unknown (give --speed KMH to run step 1 unguided)")
     from roadcalc_ros.core import kernels
     kernels.load(("system_a", "sample_map"))   # issue 12: before the drive starts, not during it
     nodes = []
@@ -83,6 +91,7 @@ def run(args) -> int:
         nodes[:] = build_suite(context, bag=str(args.bag), output=str(out), window=args.window,
                                rate=args.rate, vehicle=args.vehicle, surrogate=args.surrogate,
                                overwrite=args.overwrite, namespace=f"/roadcalc_{os.getpid()}",
+                               guide=setup if setup != "none" else "auto",
                                target_speed=0.0 if args.speed is None else args.speed / 3.6)
         return nodes
 
@@ -104,7 +113,8 @@ def run(args) -> int:
     sim = drive.n * drive.sample_period
     rec = nodes[0]
     print(f"roadcalc run: {drive.n} samples x 4 wheels ({sim:.3f} s) in {wall:.2f} s wall, "
-          f"{sim / wall:.1f} x real time -> {out}")
+          f"{sim / wall:.1f} x real time, step 1 guided by "
+          f"{'/truth' if setup == 'truth' else f'the {setup} sensors'} -> {out}")
     print(rec.done.result()[1])
     for n in nodes[2:6]:
         s = getattr(n, "last_statistics", None)
@@ -112,7 +122,10 @@ def run(args) -> int:
             print(f"  inversion {n.wheel}: {int(s['samples'])} samples, solve "
                   f"{s['solve_ms_per_window']:.3f} ms/window, latency p50 {s['latency_p50_ms']:.1f} ms, "
                   f"p99 {s['latency_p99_ms']:.1f} ms")
-    if not args.no_check:
+    if not args.no_check and setup in SETUP_TOPICS:
+        print(f"Theorem 2: not checked (step 1 guided by the {setup} sensors: the guidance record "
+              f"/roadcalc/guide/* that system AB needs is written by roadcalc invert)")
+    elif not args.no_check:
         from roadcalc_ros.cli.invert import theorem2_check
         print(theorem2_check(out, vehicle=args.vehicle, surrogate=args.surrogate or None,
                              reference_bag=str(args.bag)))

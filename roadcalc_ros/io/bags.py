@@ -68,6 +68,7 @@ __all__ = [
     "WRENCH_CHANNELS",
     "VECTOR_CHANNELS",
     "WRENCH_TYPE",
+    "add_bag_file",
     "find_msg_dir",
     "profile_topic",
     "read_drive",
@@ -435,13 +436,32 @@ def _float_fields(msg, msgtype: str) -> list:
     if msgtype in _XYZ_TYPES:
         v = getattr(msg, _XYZ_TYPES[msgtype])
         return [(v.x, v.y, v.z)]
+    if msgtype in _SENSOR_FIELDS:
+        return [np.ravel(_getter(key)(msg)) for key, _ in _SENSOR_FIELDS[msgtype]]
     return [msg.displacement]
 
 
 #: stamped types of three float64 (x, y, z) after the header: type -> member holding them
 _XYZ_TYPES = {"geometry_msgs/msg/PointStamped": "point", "geometry_msgs/msg/Vector3Stamped": "vector"}
+#: fixed-layout sensor types of a real drive (DESIGN.md "Recorded sensors"): every float64 after
+#: the header and the constant strings, in CDR order (the fast paths apply to them too)
+_SENSOR_FIELDS = {
+    "sensor_msgs/msg/Imu": [("orientation.x", 1), ("orientation.y", 1), ("orientation.z", 1),
+                            ("orientation.w", 1), ("orientation_covariance", 9),
+                            *[(f"angular_velocity.{c}", 1) for c in "xyz"],
+                            ("angular_velocity_covariance", 9),
+                            *[(f"linear_acceleration.{c}", 1) for c in "xyz"],
+                            ("linear_acceleration_covariance", 9)],
+    "nav_msgs/msg/Odometry": [*[(f"pose.pose.position.{c}", 1) for c in "xyz"],
+                              *[(f"pose.pose.orientation.{c}", 1) for c in "xyzw"],
+                              ("pose.covariance", 36),
+                              *[(f"twist.twist.linear.{c}", 1) for c in "xyz"],
+                              *[(f"twist.twist.angular.{c}", 1) for c in "xyz"],
+                              ("twist.covariance", 36)],
+}
 #: read_topic_arrays fast path: type -> [(field key, number of float64)], in CDR order
 _FIXED_FIELDS = {
+    **_SENSOR_FIELDS,
     STATE_TYPE: [("position", 6), ("velocity", 6), ("acceleration", 6)],
     PROFILE_TYPE: [("displacement", 6)],
     WRENCH_TYPE: [(f"wrench.{g}.{c}", 1) for g in ("force", "torque") for c in "xyz"],
@@ -462,6 +482,8 @@ def _fast_topic_arrays(store, raws, msgtype):
     fields: dict[str, Any] = {"header.frame_id": np.full(n, first.header.frame_id)}
     if hasattr(first, "wheel"):
         fields["wheel"] = np.full(n, first.wheel)
+    if hasattr(first, "child_frame_id"):
+        fields["child_frame_id"] = np.full(n, first.child_frame_id)
     col = 0
     for key, k in spec:
         fields[key] = np.ascontiguousarray(floats[:, col] if k == 1 else floats[:, col:col + k])
@@ -771,6 +793,74 @@ class _Writer(Writer):
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _CrcMcapWriter}
 
 
+def add_bag_file(bag, part, name: str | None = None) -> Path:
+    """Add the storage file of the single-file bag ``part`` to the bag ``bag`` as one more file
+    of a multi-file bag (rosbag2: metadata.yaml ``relative_file_paths`` and ``files``), without
+    touching ``bag``'s existing storage files; ``part`` is consumed (its file is moved).
+
+    ``part`` must hold only topics that ``bag`` does not have.  When ``bag`` already lists a
+    file of the same ``name`` (default: the part's file name), that file and its topics are
+    replaced.  metadata.yaml is rewritten atomically.  Returns the added file's path.
+    """
+    import yaml
+
+    bag, part = Path(bag), Path(part)
+    _check_bag_dir(bag)
+    _check_bag_dir(part)
+
+    def load(p):
+        try:
+            return yaml.safe_load((p / "metadata.yaml").read_text(encoding="utf8"))
+        except Exception as err:
+            raise BagError(f"{p}: metadata.yaml unreadable: {err}") from None
+
+    meta, pmeta = load(bag), load(part)
+    info, pinfo = meta["rosbag2_bagfile_information"], pmeta["rosbag2_bagfile_information"]
+    if len(pinfo["relative_file_paths"]) != 1:
+        raise BagError(f"{part}: must be a single-file bag")
+    src = part / Path(pinfo["relative_file_paths"][0]).name
+    name = name or src.name
+    if Path(name).name != name or not name.endswith(".mcap"):
+        raise BagError(f"{bag}: file name {name!r} must be a plain *.mcap name")
+    if info.get("storage_identifier") != pinfo.get("storage_identifier"):
+        raise BagError(f"{part}: storage {pinfo.get('storage_identifier')} differs from {bag}'s")
+    # drop an earlier version of the same file (and its topics)
+    custom = dict(info.get("custom_data") or {})
+    key = f"roadcalc_ros.file_topics.{name}"        # which topics a file added by this function holds
+    old = next((f for f in info.get("files", []) if Path(f["path"]).name == name), None)
+    if old is not None:
+        gone = set(filter(None, str(custom.get(key, "")).split(",")))
+        info["files"] = [f for f in info["files"] if f is not old]
+        info["relative_file_paths"] = [p for p in info["relative_file_paths"] if Path(p).name != name]
+        info["topics_with_message_count"] = [x for x in info["topics_with_message_count"]
+                                             if x["topic_metadata"]["name"] not in gone]
+    have = {x["topic_metadata"]["name"] for x in info["topics_with_message_count"]}
+    ptopics = [x for x in pinfo["topics_with_message_count"]]
+    clash = sorted(x["topic_metadata"]["name"] for x in ptopics if x["topic_metadata"]["name"] in have)
+    if clash:
+        raise BagError(f"{bag}: topic {clash[0]} is in the bag already; a file of a multi-file bag "
+                       f"adds new topics only")
+    pfile = dict(pinfo["files"][0])
+    pfile["path"] = name
+    custom[key] = ",".join(x["topic_metadata"]["name"] for x in ptopics)
+    info["custom_data"] = custom
+    info["relative_file_paths"] = list(info["relative_file_paths"]) + [name]
+    info["files"] = list(info.get("files", [])) + [pfile]
+    info["topics_with_message_count"] = list(info["topics_with_message_count"]) + ptopics
+    info["message_count"] = int(sum(int(f["message_count"]) for f in info["files"]))
+    starts = [int(f["starting_time"]["nanoseconds_since_epoch"]) for f in info["files"]]
+    ends = [s0 + int(f["duration"]["nanoseconds"]) for s0, f in zip(starts, info["files"])]
+    info["starting_time"] = {"nanoseconds_since_epoch": min(starts)}
+    info["duration"] = {"nanoseconds": max(ends) - min(starts)}
+    dst = bag / name
+    tmp_meta = bag / ".metadata.yaml.tmp"
+    tmp_meta.write_text(yaml.safe_dump(meta, sort_keys=False, width=100), encoding="utf8")
+    shutil.move(str(src), str(dst))
+    os.replace(tmp_meta, bag / "metadata.yaml")
+    shutil.rmtree(part, ignore_errors=True)
+    return dst
+
+
 def _is_bag_dir(path: Path) -> bool:
     """True for an empty directory or one holding only bag files (safe to delete on overwrite)."""
     allowed = {".yaml", ".mcap", ".db3", ".zstd", ".tmp"}
@@ -794,6 +884,8 @@ class BagWriter:
     validate : bool
         Check values finite and stamps strictly increasing per topic (default). False writes
         whatever it is given (used to build bad bags in tests); shapes are always checked.
+    compress : {None, "zstd"}
+        ``"zstd"``: zstd-compressed MCAP chunks (read by rosbags, mcap and rosbag2 alike).
 
     Notes
     -----
@@ -802,7 +894,8 @@ class BagWriter:
     arrive) and write to the same topics.
     """
 
-    def __init__(self, path, *, overwrite: bool = False, validate: bool = True):
+    def __init__(self, path, *, overwrite: bool = False, validate: bool = True,
+                 compress: str | None = None):
         self.path = Path(path)
         self.validate = validate
         if self.path.exists() or self.path.is_symlink():
@@ -813,6 +906,11 @@ class BagWriter:
             shutil.rmtree(self.path)
         self._store = typestore()
         self._writer = _Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compress not in (None, "", "none", "zstd"):
+            raise BagError(f"{self.path}: compress must be None or 'zstd', got {compress!r}")
+        if compress == "zstd":   # zstd-compressed MCAP chunks (metadata.yaml: no file compression)
+            from rosbags.rosbag2 import CompressionFormat, CompressionMode
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         try:
             self._writer.open()
         except OSError:
@@ -1181,6 +1279,52 @@ class BagWriter:
             write(conn, k, ser(msg, msgtype))
 
     append_samples = write_samples
+
+    def copy_topics(self, source, topics: Iterable[str] | None = None) -> dict[str, int]:
+        """Copy topics of the bag ``source`` into this bag, message bytes and log times as they
+        are (default: every topic). Returns the messages copied per topic."""
+        source = Path(source)
+        reader = _open_reader(source)
+        try:
+            types = _topic_types(reader)
+            wanted = list(types) if topics is None else list(topics)
+            for topic in wanted:
+                if topic not in types:
+                    raise BagError(f"{source}: topic {topic} missing")
+                if types[topic] not in self._store.fielddefs:
+                    _register_from_bag(self._store, reader, source, topic)
+            raws = _read_raw(reader, source, wanted)
+        finally:
+            reader.close()
+        out = {}
+        for topic in wanted:
+            conn = self._conn(topic, types[topic])
+            ns = np.array([k for k, _ in raws[topic]], dtype=np.int64)
+            if self.validate and ns.size and (np.diff(ns) < 0).any():
+                raise BagError(f"{source}: topic {topic}: log times not in order")
+            for k, raw in raws[topic]:
+                self._writer.write(conn, k, raw)
+            if ns.size:
+                self._last[topic] = int(ns[-1])
+            out[topic] = len(raws[topic])
+        return out
+
+    @property
+    def typestore(self):
+        """The typestore the writer serialises with (its ``types`` build messages)."""
+        return self._store
+
+    def write_messages(self, topic: str, msgtype: str, t, build: Callable[[int, Any], Any]) -> None:
+        """Write n messages built one by one: ``build(i, header)`` returns message ``i`` given
+        its ``std_msgs/Header`` (stamp ``t[i]``, empty frame_id) - for types whose layout is not
+        fixed (e.g. ``sensor_msgs/JointState`` with its name strings)."""
+        ns = self._stamps(topic, t)
+        conn = self._conn(topic, msgtype)
+        ser, write = self._store.serialize_cdr, self._writer.write
+        msgs = [ser(build(i, self._header(k, "")), msgtype) for i, k in enumerate(ns.tolist())]
+        self._commit(topic, ns)
+        for k, raw in zip(ns.tolist(), msgs):
+            write(conn, k, raw)
 
     @staticmethod
     def _fixed_floats(msgtype: str, fields: Mapping[str, Any], n: int):

@@ -39,12 +39,13 @@ def move_into_place(tmp_bag: Path, out: Path, overwrite: bool) -> None:
 
 
 def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
-               overwrite=False) -> dict:
+               overwrite=False, guide="auto", limits=None) -> dict:
     """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
     import numpy as np
 
     from roadcalc_ros.core.method.twostep import two_step
     from roadcalc_ros.io.bags import BagWriter, read_drive
+    from roadcalc_ros.io.guidance import guide_params, prepare_guidance, run_step1, write_guide
     from roadcalc_ros.io.inputs import load_two_step_config, reference_from_truth
     from roadcalc_ros.io.truth import CHASSIS_TOPIC, bag_topics, read_truth, write_truth
 
@@ -62,25 +63,42 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
     W = drive.wrench_array()
     states = None
     reference = None
+    topics = bag_topics(bag)
+    guidance = None
+    if drive.states is None:      # step 1's guidance (io.guidance: --guide, sensors' checks)
+        guidance = prepare_guidance(bag, drive, guide, cfg.vehicle, limits=limits, topics=topics)
     # the truth is read once: step 1's reference and the copy into the output
-    truth = read_truth(bag) if CHASSIS_TOPIC in bag_topics(bag) else None
+    truth = read_truth(bag) if CHASSIS_TOPIC in topics else None
     if drive.states is not None:                      # step 1 already done: skip it
         states = tuple(np.stack([drive.states[w][i] for w in ("fl", "fr", "rl", "rr")])
                        for i in range(3))
+    elif guidance.from_sensors:                       # step 1 guided by the recorded sensors
+        states = run_step1(guidance.model, drive.sample_period, guidance.x0, guidance.guide,
+                           drive.t, W)
+        if cfg.target_speed is None:
+            cfg.target_speed = guidance.target_speed
     else:
         from roadcalc_ros.core.method.rates import check_step1_rate
 
         check_step1_rate(cfg.vehicle, 1.0 / drive.sample_period, where=str(bag))
-        reference = None if truth is None else reference_from_truth(*truth)
+        reference = None if guidance.setup != "truth" else reference_from_truth(*truth)
         if reference is None and cfg.target_speed is None:
-            raise UsageError(f"{bag}: no /truth topics (chassis motion unknown) and no --speed: "
-                             f"give the driver's target speed")
+            raise UsageError(f"{bag}: no sensor topics (/chassis/odom, /chassis/imu, "
+                             f"/spindle/joint_states), no /truth: the chassis motion is unknown; "
+                             f"give the driver's target speed (--speed) for an unguided step 1")
     res = two_step(cfg, drive.t, W, states=states, reference=reference)
+    sensors = guidance is not None and guidance.from_sensors
+    skipped = res.step1_skipped and not sensors
+    x0, speed = (guidance.x0, guidance.target_speed) if sensors else (res.x0, res.target_speed)
     meta = {"vehicle": str(vehicle), "vehicle_params": cfg.vehicle,
             "surrogate": {k: v for k, v in cfg.surrogate.items() if not str(k).startswith("_")},
-            "target_speed": res.target_speed, "step1_skipped": res.step1_skipped,
-            "x0": None if res.x0 is None else [float(v) for v in res.x0],
+            "target_speed": speed, "step1_skipped": skipped,
+            "x0": None if x0 is None else [float(v) for v in x0],
             "input": str(bag)}
+    if sensors:                                       # (truth: the record as before)
+        meta["guide"] = {"setup": guidance.setup, "params": guide_params(guidance.guide),
+                         "summary": guidance.summary, "bridged": guidance.bridged,
+                         "clock_offset": guidance.clock_offset}
     with AtomicOutput(out, overwrite=overwrite) as dest:   # locked temporary, renamed
         with BagWriter(dest.path) as wr:
             wr.write_wrenches(drive.t, W)
@@ -88,12 +106,17 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
             wr.write_profiles(drive.t, res.u)
             if truth is not None:
                 write_truth(wr, truth[0], truth[1])
+            if sensors:
+                write_guide(wr, drive.t, guidance.guide)
             write_meta(wr, float(drive.t[0]), meta)
         dest.commit()
     wall = time.perf_counter() - wall0
     return {"samples": drive.n, "duration": drive.n * drive.sample_period, "wall": wall,
-            "step1_skipped": res.step1_skipped, "output": str(out),
-            "residual_max": float(np.abs(res.residual).max())}
+            "step1_skipped": skipped, "output": str(out),
+            "residual_max": float(np.abs(res.residual).max()),
+            "guide": None if guidance is None else guidance.setup,
+            "bridged": {} if guidance is None else dict(guidance.bridged),
+            "target_speed": speed}
 
 
 def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference_bag=None,
@@ -111,6 +134,7 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     from roadcalc_ros.core.models.vehicle import VehicleModel
     from roadcalc_ros.io.bags import BagWriter, read_drive
     from roadcalc_ros.io.config import load_surrogate, load_vehicle
+    from roadcalc_ros.io.guidance import read_guide
     from roadcalc_ros.io.inputs import load_reference
 
     from roadcalc_ros.io.outputs import AtomicOutput, check_output, config_inputs
@@ -174,7 +198,15 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
         else:
             raise UsageError(f"{profile_bag}: neither a step-1 start state nor the measured "
                              f"loads recorded")
-        if reference is not None:
+        recorded = read_guide(profile_bag)
+        gparams = ((meta or {}).get("guide") or {}).get("params")
+        if recorded is not None and isinstance(gparams, dict):
+            # step 1 was guided by the recorded sensors: the same guidance (/roadcalc/guide/*,
+            # io.guidance), as Theorem 2 assumes
+            from roadcalc_ros.core.method.step1 import Guide
+            guide = Guide(reference=recorded[0][:drive.n], spin_reference=None if recorded[1] is None
+                          else recorded[1][:drive.n], **gparams)
+        elif reference is not None:
             guide = make_guide(cfg, reference)
         if W is not None:
             qb0, vb0 = sur.start_state(pos[:, 0], vel[:, 0], acc[:, 0], W[:, 0])

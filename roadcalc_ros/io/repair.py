@@ -221,17 +221,16 @@ def _salvage_cut_chunk(res: RepairResult, body: bytes) -> str:
     return f"; {len(res.messages) - before} complete messages of the cut chunk kept"
 
 
-def _find_mcap(bag: Path) -> tuple[Path, Path | None]:
-    """(MCAP file, bag directory or None) for a bag directory or an MCAP path."""
+def _find_mcap(bag: Path) -> tuple[list[Path], Path | None]:
+    """(MCAP files, bag directory or None) for a bag directory or an MCAP path."""
     if bag.is_file():
-        return bag, None
+        return [bag], None
     if not bag.is_dir():
         raise RepairError(f"{bag}: no such bag directory or MCAP file")
     files = sorted(bag.glob("*.mcap"))
-    if len(files) != 1:
-        raise RepairError(f"{bag}: expected one .mcap file, found {len(files)}"
-                          + (f" ({', '.join(f.name for f in files)})" if files else ""))
-    return files[0], bag
+    if not files:
+        raise RepairError(f"{bag}: no .mcap file")
+    return files, bag
 
 
 def _old_custom_data(bag_dir: Path | None) -> dict:
@@ -255,24 +254,29 @@ def repair_bag(bag, output, *, overwrite: bool = False) -> dict:
     from roadcalc_ros.io.outputs import AtomicOutput, check_output
 
     bag = Path(bag)
-    mcap, bag_dir = _find_mcap(bag)
-    out = check_output(output, [bag, mcap], overwrite=overwrite)
-    data = mcap.read_bytes()
-    res = scan_mcap(data, str(mcap))
+    mcaps, bag_dir = _find_mcap(bag)
+    out = check_output(output, [bag, *mcaps], overwrite=overwrite)
     had_meta = bag_dir is not None and (bag_dir / "metadata.yaml").is_file()
-    lost_channel = sum(1 for m in res.messages if m[0] not in res.channels)
-    if lost_channel:
-        res.problems.append(f"{lost_channel} messages dropped: their channel record was lost")
-    msgs = [m for m in res.messages if m[0] in res.channels]
-    if not msgs:
-        raise RepairError(f"{bag}: nothing to recover: no complete message ({'; '.join(res.problems)})")
+    scans = []
+    for mcap in mcaps:              # a bag may hold several storage files (e.g. sensors)
+        res = scan_mcap(mcap.read_bytes(), str(mcap))
+        lost = sum(1 for m in res.messages if m[0] not in res.channels)
+        if lost:
+            res.problems.append(f"{lost} messages dropped: their channel record was lost")
+        scans.append((mcap, res))
+    if not any(m[0] in r.channels for _, r in scans for m in r.messages):
+        raise RepairError(f"{bag}: nothing to recover: no complete message ("
+                          + "; ".join(p for _, r in scans for p in r.problems) + ")")
     reasons = []
-    if not res.complete:
-        reasons.append("repaired by roadcalc repair: MCAP truncated: " + "; ".join(res.problems))
-    elif not had_meta:
-        reasons.append("repaired by roadcalc repair: metadata.yaml was missing (rebuilt from the MCAP)")
-    else:
-        reasons.append("repaired by roadcalc repair: " + "; ".join(res.problems))
+    for mcap, res in scans:
+        name = mcap.name if len(scans) > 1 else ""
+        pre = f"{name}: " if name else ""
+        if not res.complete:
+            reasons.append(f"repaired by roadcalc repair: {pre}MCAP truncated: " + "; ".join(res.problems))
+        elif not had_meta:
+            reasons.append(f"repaired by roadcalc repair: {pre}metadata.yaml was missing (rebuilt from the MCAP)")
+        else:
+            reasons.append(f"repaired by roadcalc repair: {pre}" + "; ".join(res.problems))
     old = _old_custom_data(bag_dir)
     if old.get(PARTIAL_KEY):
         reasons.insert(0, old[PARTIAL_KEY])
@@ -282,26 +286,31 @@ def repair_bag(bag, output, *, overwrite: bool = False) -> dict:
         writer = _Writer(dest.path, version=9, storage_plugin=_storage_mcap())
         writer.open()
         conns = {}
-        for cid, ch in sorted(res.channels.items()):
-            schema = res.schemas.get(ch.schema_id)
-            msgtype = schema.name if schema is not None else None
-            if msgtype is None:
-                continue
-            if msgtype not in store.fielddefs and schema.data:
-                try:
-                    store.register(get_types_from_msg(schema.data.decode(), msgtype))
-                except Exception:
-                    pass
-            if msgtype not in store.fielddefs:
-                res.problems.append(f"channel {ch.topic}: type {msgtype} unknown, dropped")
-                continue
-            conns[cid] = writer.add_connection(ch.topic, msgtype, typestore=store)
-        for cid, log_time, _pub, _seq, raw in msgs:
-            conn = conns.get(cid)
-            if conn is None:
-                continue
-            writer.write(conn, log_time, raw)
-            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+        topics_done = {}
+        for fi, (_mcap, res) in enumerate(scans):
+            for cid, ch in sorted(res.channels.items()):
+                schema = res.schemas.get(ch.schema_id)
+                msgtype = schema.name if schema is not None else None
+                if msgtype is None:
+                    continue
+                if msgtype not in store.fielddefs and schema.data:
+                    try:
+                        store.register(get_types_from_msg(schema.data.decode(), msgtype))
+                    except Exception:
+                        pass
+                if msgtype not in store.fielddefs:
+                    res.problems.append(f"channel {ch.topic}: type {msgtype} unknown, dropped")
+                    continue
+                if ch.topic not in topics_done:
+                    topics_done[ch.topic] = writer.add_connection(ch.topic, msgtype, typestore=store)
+                conns[(fi, cid)] = topics_done[ch.topic]
+        for fi, (_mcap, res) in enumerate(scans):
+            for cid, log_time, _pub, _seq, raw in res.messages:
+                conn = conns.get((fi, cid))
+                if conn is None:
+                    continue
+                writer.write(conn, log_time, raw)
+                counts[conn.topic] = counts.get(conn.topic, 0) + 1
         for k, v in old.items():
             if k != PARTIAL_KEY:
                 writer.set_custom_data(k, v)
@@ -310,7 +319,8 @@ def repair_bag(bag, output, *, overwrite: bool = False) -> dict:
         writer.close()
         dest.commit()
     return {"input": str(bag), "output": str(out), "counts": counts, "reason": reason,
-            "messages": sum(counts.values()), "complete": res.complete, "size": res.size}
+            "messages": sum(counts.values()), "complete": all(r.complete for _, r in scans),
+            "size": sum(r.size for _, r in scans)}
 
 
 def _storage_mcap():
