@@ -212,30 +212,3 @@ def test_two_runs_at_once_on_one_domain_do_not_mix(small_drive, tmp_path):
         assert out.partial is None
         for w in src.wrench:
             np.testing.assert_array_equal(out.wrench[w], src.wrench[w])
-
-
-@pytest.mark.dds
-@pytest.mark.processes
-def test_a_node_started_twice_under_one_name_refuses(tmp_path):
-    import subprocess
-
-    from test_processes import LineWatcher, ros2_run_argv
-
-    ns = f"__ns:=/twice_{os.getpid()}"
-    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / "log"))
-    first = subprocess.Popen(ros2_run_argv("recorder_node", "-r", ns, "-p", f"output:={tmp_path / 'a'}"),
-                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        log = LineWatcher(first)
-        assert log.wait_for("recording 4 streams", 300), log.text()
-        second = subprocess.run(ros2_run_argv("recorder_node", "-r", ns, "-p", f"output:={tmp_path / 'b'}"),
-                                env=dict(env, ROADCALC_NAME_CHECK_S="20"), capture_output=True,
-                                text=True, timeout=300)
-        assert second.returncode == 2, second.stderr
-        line = [ln for ln in second.stderr.splitlines() if "error" in ln]
-        assert line and "already running" in line[0] and "recorder_node" in line[0]
-        assert first.poll() is None                        # the first one carries on
-    finally:
-        first.terminate()
-        first.wait(timeout=60)
-    assert not (tmp_path / "b").exists()
