@@ -34,12 +34,26 @@ def register(sub) -> None:
     p.add_argument("--speed", type=float, default=None, metavar="KMH",
                    help="driver target speed [km/h] (default: from the bag's /truth/info)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
+    # streamed invert (issue 10.3): roadcalc_ros.io.invert_stream
+    p.add_argument("--stream", dest="stream", action="store_true", default=None,
+                   help="read, invert and write window by window (bounded memory; default "
+                   "above 100000 samples per wheel)")
+    p.add_argument("--no-stream", dest="stream", action="store_false",
+                   help="hold the whole drive in memory")
+    p.add_argument("--window", type=int, default=None, metavar="N",
+                   help="samples per window when streaming (default 20000)")
     p.set_defaults(func=run)
 
 
 def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
-               overwrite=False) -> dict:
-    """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
+               overwrite=False, stream=None, window=None) -> dict:
+    """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...).
+    ``stream``: True/False, None = by the drive's length (``io.invert_stream.wants_stream``)."""
+    from roadcalc_ros.io.invert_stream import invert_bag_stream, wants_stream
+    if wants_stream(bag, stream):
+        return invert_bag_stream(bag, output, vehicle=vehicle, surrogate=surrogate,
+                                 speed_kmh=speed_kmh, overwrite=overwrite, window=window)
+
     import numpy as np
 
     from roadcalc_ros.core.method.twostep import two_step
@@ -98,7 +112,8 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
 
 def run(args) -> int:
     s = invert_bag(args.bag, args.output, vehicle=args.vehicle, surrogate=args.surrogate,
-                   speed_kmh=args.speed, overwrite=args.overwrite)
+                   speed_kmh=args.speed, overwrite=args.overwrite, stream=args.stream,
+                   window=args.window)
     step1 = "step 1 skipped (states in the input)" if s["step1_skipped"] else "steps 1+2"
     print(f"{PROG} invert: {s['samples']} samples x 4 wheels ({s['duration']:.3f} s), {step1}, "
           f"in {s['wall']:.2f} s wall, {s['duration'] / s['wall']:.1f} x real time, "

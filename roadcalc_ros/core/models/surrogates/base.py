@@ -102,6 +102,16 @@ class Inverter:
         (e.g. lift-off: the load would need a pulling road); all False for a linear model."""
         return np.zeros(self.state()[0].shape[0], dtype=bool)
 
+    @property
+    def state_offset(self) -> int:
+        """Sample index of ``state()[0]`` (> 0 after :meth:`release_states`)."""
+        return 0
+
+    def release_states(self) -> None:
+        """Forget the kept ``state()`` / ``unmatched()`` rows of the samples returned so far
+        (a long stream then holds only what later windows need); :attr:`state_offset` says
+        where ``state()`` starts afterwards. The default keeps everything (offset 0)."""
+
 
 @dataclass
 class DriveInversion:

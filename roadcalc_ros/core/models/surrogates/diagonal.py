@@ -611,6 +611,7 @@ class SurrogateInverter(Inverter):
         self._state = None
         self._finished = False
         self._q_b, self._v_b = [], []
+        self._released = 0  # samples of state() forgotten by release_states
         self._head = None  # first samples, for u(t0)
 
     @property
@@ -709,10 +710,24 @@ class SurrogateInverter(Inverter):
         return y[:, :, 0] if u0 is None else np.concatenate([u0, y[:, :, 0]])
 
     def state(self):
-        """Surrogate state of the samples done so far: ``(q_b, v_b)`` (j, 6) each."""
+        """Surrogate state of the samples done so far: ``(q_b, v_b)`` (j, 6) each (from sample
+        :attr:`state_offset` on)."""
         if not self._q_b:
             return np.empty((0, 6)), np.empty((0, 6))
-        return np.concatenate(self._q_b), np.concatenate(self._v_b)
+        if len(self._q_b) > 1:  # keep one block: later calls do not concatenate again
+            self._q_b, self._v_b = [np.concatenate(self._q_b)], [np.concatenate(self._v_b)]
+        return self._q_b[0], self._v_b[0]
+
+    @property
+    def state_offset(self):
+        """Sample index of ``state()[0]``."""
+        return self._released
+
+    def release_states(self):
+        """Forget the states of the samples done so far (:meth:`Inverter.release_states`)."""
+        n = sum(q.shape[0] for q in self._q_b)
+        self._q_b, self._v_b = [], []
+        self._released += n
 
 
 def invert_surrogate(params, t, q_r, v_r, a_r, wrench, *, substeps=DEFAULT_SUBSTEPS,

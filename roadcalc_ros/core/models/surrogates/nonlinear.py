@@ -416,7 +416,8 @@ class NonlinearSurrogateInverter(Inverter):
         if u_lin.shape[0] == 0:
             return first, u_lin
         q_b, _ = self._inv.state()
-        qb = q_b[first:first + u_lin.shape[0]]
+        o = first - self._inv.state_offset
+        qb = q_b[o:o + u_lin.shape[0]]
         u, _, lift = _road_from_force(self.params, qb, u_lin)
         self._lift.append(lift)
         self._out = first + u.shape[0]
@@ -431,8 +432,19 @@ class NonlinearSurrogateInverter(Inverter):
         return self._convert(*self._inv.finish())
 
     def state(self):
-        """Surrogate state ``(q_b, v_b)`` (j, 6) of the samples done so far."""
+        """Surrogate state ``(q_b, v_b)`` (j, 6) of the samples done so far (from sample
+        :attr:`state_offset` on)."""
         return self._inv.state()
+
+    @property
+    def state_offset(self):
+        """Sample index of ``state()[0]`` and ``lift_off[0]``."""
+        return self._inv.state_offset
+
+    def release_states(self):
+        """Forget states and lift-off flags of the samples returned so far."""
+        self._inv.release_states()
+        self._lift = []
 
 
 # --------------------------------------------------------------------------

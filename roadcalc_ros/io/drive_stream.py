@@ -1,0 +1,263 @@
+"""Read a long drive window by window (bounded memory), for the streamed ``roadcalc invert``.
+
+:class:`DriveStream` opens a bag, checks its wrench topics as :func:`roadcalc_ros.io.bags.read_drive`
+does (all four wheels, type, type hash, message counts, finite values naming topic, sample and
+channel, increasing uniform stamps shared by the wheels) and yields :class:`DriveWindow` s of
+``window`` samples: the four wrenches and, when the bag has the step-1 reference topics
+(``/truth/chassis/state``, ``/truth/<w>/state``), the chassis pose and spindle ``ry`` angles.
+
+Two passes over the storage, message by message (rosbags), holding only raw messages of the
+current window: the first reads the stamps of ``/spindle/fl/wrench`` (8 bytes per sample: the
+uniformity check and the sample period over the whole drive, as the whole-array reader), the
+second the windows, with all topics in log-time order. Decoding is the whole-array reader's
+(vectorised fixed-layout CDR, verified against the typestore per batch).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from roadcalc_ros import WHEELS
+from roadcalc_ros.io import bags as _b
+from roadcalc_ros.io.bags import BagError, STATE_TYPE, WRENCH_CHANNELS, WRENCH_TYPE, wrench_topic
+from roadcalc_ros.io.truth import CHASSIS_TOPIC, INFO_TOPIC, VECTOR_TYPE, truth_topic
+
+__all__ = ["DriveStream", "DriveWindow", "copy_topics"]
+
+
+@dataclass
+class DriveWindow:
+    """Samples ``first .. first + m - 1`` of a drive."""
+    first: int
+    stamps_ns: np.ndarray            # (m,) int64
+    t: np.ndarray                    # (m,) s
+    wrench: np.ndarray               # (4, m, 6)
+    pose: np.ndarray | None = None   # (m, 6) chassis pose (reference)
+    spin: np.ndarray | None = None   # (m, 4) spindle ry (reference)
+    head: dict | None = None         # first window: chassis velocity, spindle pos/vel, torque
+
+
+def _decode(store, path, topic, msgtype, raws, k, first, wheel=None):
+    """(stamps (m,), floats (m, k)) of raw messages; BagError naming the sample on failure."""
+    fast = _b._decode_fixed(store, raws, msgtype, k) if raws else None
+    if fast is not None:
+        stamps, floats, msg = fast
+        if wheel is not None and getattr(msg, "wheel", wheel) not in ("", wheel):
+            raise BagError(f"{path}: topic {topic} sample {first}: field wheel is {msg.wheel!r}, "
+                           f"expected {wheel!r}")
+        return stamps, floats
+    stamps = np.empty(len(raws), dtype=np.int64)
+    floats = np.empty((len(raws), k))
+    for i, (_, raw) in enumerate(raws):
+        msg = _b._deserialize(store, raw, msgtype, path, topic, first + i)
+        stamps[i] = msg.header.stamp.sec * _b._NS + msg.header.stamp.nanosec
+        floats[i] = np.concatenate([np.ravel(x) for x in _b._float_fields(msg, msgtype)])[:k] \
+            if msgtype != VECTOR_TYPE else (msg.vector.x, msg.vector.y, msg.vector.z)
+    return stamps, floats
+
+
+class DriveStream:
+    """A drive bag read in windows (module docstring).
+
+    Attributes
+    ----------
+    n : int
+        Samples per wheel (metadata.yaml, checked while reading).
+    t0, sample_period : float
+        First stamp [s] and ``(t[-1] - t[0]) / (n - 1)`` [s] (as ``two_step`` computes it).
+    has_reference : bool
+        The bag has ``/truth/chassis/state`` and ``/truth/<w>/state`` with the drive's stamps.
+    has_states : bool
+        The bag holds ``/spindle/<w>/state`` (step 1 done already).
+    topics : dict
+        Every topic and its type.
+    """
+
+    def __init__(self, path, *, use_reference: bool = True):
+        self.path = path = Path(path)
+        reader = _b._open_reader(path)
+        try:
+            self.topics = types = _b._topic_types(reader)
+            present = [w for w in WHEELS if wrench_topic(w) in types]
+            missing = [w for w in WHEELS if w not in present]
+            if missing:
+                raise BagError(f"{path}: topic {wrench_topic(missing[0])} missing (wheels present: "
+                               f"{', '.join(present) or 'none'}; topics in bag: "
+                               f"{', '.join(sorted(types)) or 'none'})")
+            for w in WHEELS:
+                _b._check_type(path, wrench_topic(w), types[wrench_topic(w)], WRENCH_TYPE)
+                _b._check_digest(reader, path, wrench_topic(w))
+            self.counts = {c.topic: 0 for c in reader.connections}
+            for c in reader.connections:
+                self.counts[c.topic] += c.msgcount
+            self.partial = _b._custom_data(reader).get(_b.PARTIAL_KEY)
+        finally:
+            reader.close()
+        self.n = self.counts[wrench_topic("fl")]
+        self.has_states = any(_b.state_topic(w) in types for w in WHEELS)
+        ref = [CHASSIS_TOPIC] + [truth_topic(w, "state") for w in WHEELS]
+        self.has_reference = use_reference and all(
+            types.get(t) == STATE_TYPE and self.counts.get(t) == self.n for t in ref)
+        self.torque_topics = [truth_topic(w, "drive_torque") for w in WHEELS]
+        self.has_torque = self.has_reference and all(
+            types.get(t) == VECTOR_TYPE and self.counts.get(t) == self.n for t in self.torque_topics)
+        self.store = _b.typestore()
+        self._scan_stamps()
+
+    # ---------------------------------------------------------------- pass 1
+    def _messages(self, topics):
+        reader = _b._open_reader(self.path)
+        conns = [c for c in reader.connections if c.topic in topics]
+        seen = {t: 0 for t in topics}
+        current = None
+        try:
+            for conn, logtime, raw in reader.messages(connections=conns):
+                current = conn.topic
+                yield current, logtime, raw
+                seen[current] += 1
+        except BagError:
+            raise
+        except Exception as err:
+            where = (f"after topic {current} sample {seen[current] - 1}" if current
+                     else "before the first message")
+            raise BagError(f"{self.path}: corrupt or truncated storage "
+                           f"({_b._storage_names(self.path)}) {where}: {err}") from None
+        finally:
+            reader.close()
+        for t in topics:
+            if seen[t] != self.counts[t]:
+                raise BagError(f"{self.path}: topic {t}: metadata.yaml counts {self.counts[t]} "
+                               f"messages but the storage yielded {seen[t]} (truncated file, or "
+                               f"metadata QoS/type differing from the MCAP channel)")
+
+    def _scan_stamps(self):
+        topic = wrench_topic("fl")
+        if self.n == 0:
+            raise BagError(f"{self.path}: topic {topic} is empty (0 messages)")
+        parts, batch, got = [], [], 0
+        for _, _, raw in self._messages([topic]):
+            batch.append((0, raw))
+            if len(batch) == 65536:
+                parts.append(_decode(self.store, self.path, topic, WRENCH_TYPE, batch, 6, got)[0])
+                got += len(batch)
+                batch = []
+        if batch:
+            parts.append(_decode(self.store, self.path, topic, WRENCH_TYPE, batch, 6, got)[0])
+        self.stamps_ns = np.concatenate(parts)
+        self.period_ns = _b._check_stamps(self.path, topic, self.stamps_ns)
+        t_ends = _b._ns_to_seconds(self.stamps_ns[[0, -1]])
+        self.t0 = float(t_ends[0])
+        self.sample_period = float((t_ends[1] - t_ends[0]) / (self.n - 1))
+
+    # ---------------------------------------------------------------- pass 2
+    def windows(self, window: int):
+        """Yield :class:`DriveWindow` s of ``window`` samples (the last may be shorter)."""
+        window = int(window)
+        wt = [wrench_topic(w) for w in WHEELS]
+        rt = ([CHASSIS_TOPIC] + [truth_topic(w, "state") for w in WHEELS]) \
+            if self.has_reference else []
+        tt = self.torque_topics if self.has_torque else []
+        topics = wt + rt + tt
+        pending = {t: [] for t in topics}
+        done = 0
+        for topic, logtime, raw in self._messages(topics):
+            pending[topic].append((logtime, raw))
+            if all(len(pending[t]) >= window for t in topics):
+                yield self._window(pending, wt, rt, tt, done, window)
+                done += window
+        rest = self.n - done
+        if rest > 0:
+            yield self._window(pending, wt, rt, tt, done, rest)
+
+    def _window(self, pending, wt, rt, tt, first, m):
+        path, store = self.path, self.store
+        raws = {}
+        for t in pending:
+            if len(pending[t]) < m:
+                raise BagError(f"{path}: topic {t} has {first + len(pending[t])} messages, "
+                               f"{wt[0]} has {first + m}: the topics must share stamps")
+            raws[t], pending[t] = pending[t][:m], pending[t][m:]
+        ref_ns = self.stamps_ns[first:first + m]
+        W = np.empty((4, m, 6))
+        for j, (w, topic) in enumerate(zip(WHEELS, wt)):
+            ns, f = _decode(store, path, topic, WRENCH_TYPE, raws[topic], 6, first, None)
+            self._check(topic, ns, ref_ns, first)
+            bad = ~np.isfinite(f)
+            if bad.any():
+                i, c = np.argwhere(bad)[0]
+                raise BagError(f"{path}: topic {topic}: non-finite wrench {f[i, c]} at sample "
+                               f"{first + i} (wheel {w}, channel {WRENCH_CHANNELS[c]})")
+            W[j] = f
+        win = DriveWindow(first=first, stamps_ns=ref_ns, t=_b._ns_to_seconds(ref_ns), wrench=W)
+        if rt:
+            states = []
+            for topic, who in zip(rt, ("chassis",) + WHEELS):
+                ns, f = _decode(store, path, topic, STATE_TYPE, raws[topic], 18, first, who)
+                self._check(topic, ns, ref_ns, first)
+                bad = ~np.isfinite(f[:, :12])
+                if bad.any():
+                    i, c = np.argwhere(bad)[0]
+                    raise BagError(f"{path}: topic {topic}: non-finite value {f[i, c]} at sample "
+                                   f"{first + i} ({'position' if c < 6 else 'velocity'}[{c % 6}])")
+                states.append(f)
+            win.pose = np.ascontiguousarray(states[0][:, :6])
+            win.spin = np.ascontiguousarray(np.stack([s[:, 4] for s in states[1:]], axis=1))
+            if first == 0:
+                head = {"chassis_pose": states[0][:, :6], "chassis_velocity": states[0][:, 6:12],
+                        "spindle_pos": np.stack([s[:, :6] for s in states[1:]]),
+                        "spindle_vel": np.stack([s[:, 6:12] for s in states[1:]]),
+                        "drive_torque": None}
+                if tt:
+                    tq = [_decode(store, path, t, VECTOR_TYPE, raws[t], 3, first)[1][:, 1]
+                          for t in tt]
+                    head["drive_torque"] = np.sum(np.stack(tq), axis=0)
+                win.head = head
+        return win
+
+    def _check(self, topic, ns, ref_ns, first):
+        tol = _b.UNIFORM_RTOL * self.period_ns + 1.0
+        diff = np.abs(ns - ref_ns) > tol
+        if diff.any():
+            i = int(np.argmax(diff))
+            raise BagError(f"{self.path}: topic {topic} sample {first + i}: stamp "
+                           f"{ns[i] * 1e-9:.9f} s differs from {wrench_topic('fl')} "
+                           f"({ref_ns[i] * 1e-9:.9f} s): the topics must share stamps")
+
+    def last_chassis_speed(self) -> float:
+        """Forward speed of the chassis at the reference's last sample [m/s] (one pass over
+        ``/truth/chassis/state``)."""
+        last = None
+        for _, _, raw in self._messages([CHASSIS_TOPIC]):
+            last = raw
+        _, f = _decode(self.store, self.path, CHASSIS_TOPIC, STATE_TYPE, [(0, last)], 18,
+                       self.n - 1)
+        psi, vx, vy = f[0, 5], f[0, 6], f[0, 7]
+        return float(vx * np.cos(psi) + vy * np.sin(psi))
+
+
+def copy_topics(path, writer, topics) -> dict[str, int]:
+    """Copy the raw messages of ``topics`` (name -> type) from bag ``path`` into an open
+    :class:`~roadcalc_ros.io.bags.BagWriter` (one pass, message by message; CDR bytes as stored)."""
+    path = Path(path)
+    reader = _b._open_reader(path)
+    counts = {t: 0 for t in topics}
+    try:
+        conns = [c for c in reader.connections if c.topic in topics]
+        out = {t: writer._conn(t, m) for t, m in topics.items()}
+        w = writer._writer
+        for conn, logtime, raw in reader.messages(connections=conns):
+            w.write(out[conn.topic], logtime, raw)
+            counts[conn.topic] += 1
+    except BagError:
+        raise
+    except Exception as err:
+        raise BagError(f"{path}: corrupt or truncated storage while copying "
+                       f"{', '.join(topics)}: {err}") from None
+    finally:
+        reader.close()
+    return counts
+
+
+INFO = INFO_TOPIC
