@@ -136,7 +136,9 @@ def main(argv=None) -> int:
         n = make_drive(bag, args.minutes, args.rate, full=args.compare)
         size = sum(f.stat().st_size for f in bag.iterdir()) / 1e6
         dur = n / args.rate
-        print(f"drive: {dur:g} s at {args.rate:g} Hz ({n} samples per wheel, 17 topics, "
+        from roadcalc_ros.io.truth import bag_topics
+        print(f"drive: {dur:g} s at {args.rate:g} Hz ({n} samples per wheel, "
+              f"{len(bag_topics(bag))} topics, "
               f"{size:.0f} MB), written in {time.perf_counter() - t0:.1f} s; load "
               f"{os.getloadavg()[0]:.1f}")
         print(f"{'job':<22}{'wall [s]':>10}{'CPU [s]':>10}{'x real time (CPU)':>19}"

@@ -22,7 +22,7 @@ import numpy as np
 from roadcalc_ros import WHEELS
 from roadcalc_ros.io import bags as _b
 from roadcalc_ros.io.bags import BagError, STATE_TYPE, WRENCH_CHANNELS, WRENCH_TYPE, wrench_topic
-from roadcalc_ros.io.truth import CHASSIS_TOPIC, INFO_TOPIC, VECTOR_TYPE, truth_topic
+from roadcalc_ros.io.truth import CHASSIS_TOPIC, VECTOR_TYPE, truth_topic
 
 __all__ = ["DriveStream", "DriveWindow", "copy_topics"]
 
@@ -259,5 +259,3 @@ def copy_topics(path, writer, topics) -> dict[str, int]:
         reader.close()
     return counts
 
-
-INFO = INFO_TOPIC
