@@ -58,10 +58,24 @@ if [[ $(cat "$STAMPS/build" 2>/dev/null) != "$src_hash" || ! -x $VENV/lib/roadca
     cmake -S . -B build -DCMAKE_INSTALL_PREFIX="$VENV" -DPython3_EXECUTABLE="$VENV/bin/python" \
       -DBUILD_TESTING=OFF > build.log 2>&1 || { cat build.log; exit 1; }
   fi
+  # the install replaces core/ whole: keep the kernels' numba cache (valid while their sources
+  # are unchanged, numba checks the source stamps) across the rebuild
+  kc="$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')/roadcalc_ros/core/kernels/__pycache__"
+  rm -rf "$STAMPS/kernel-cache"; [[ -d $kc ]] && mv "$kc" "$STAMPS/kernel-cache"
   { cmake --build build -j2 && cmake --install build; } >> build.log 2>&1 || { tail -50 build.log; exit 1; }
+  [[ -d $STAMPS/kernel-cache && ! -e $kc && -d ${kc%/__pycache__} ]] && mv "$STAMPS/kernel-cache" "$kc"
   echo "$src_hash" > "$STAMPS/build"
 fi
 "$VENV/bin/python" -c 'import rclpy, roadcalc_ros.msg' || { echo "setup.sh: the installed package does not import" >&2; exit 1; }
+# 3b. compiled kernels (issue 12, numba): warm the on-disk cache of the installed package and of
+#     the source tree (tests import it), so that no run compiles; NUMBA_CACHE_DIR moves the cache.
+for where in installed source; do
+  if [[ $where == source ]]; then pp=$ROOT; else pp=; fi
+  if ! (cd /tmp && PYTHONPATH=$pp "$VENV/bin/python" -m roadcalc_ros.core.kernels --check >/dev/null 2>&1); then
+    log "compiling kernels ($where package; once, about a minute)"
+    (cd /tmp && PYTHONPATH=$pp "$VENV/bin/python" -m roadcalc_ros.core.kernels) || { echo "setup.sh: compiling the kernels failed" >&2; exit 1; }
+  fi
+done
 log "ready: $VENV (roadcalc: $VENV/bin/roadcalc, executables: $VENV/lib/roadcalc_ros/)"
 
 # 4. the main job

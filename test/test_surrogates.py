@@ -172,11 +172,15 @@ def test_registry_selects_the_model_by_its_key(cubic_registered):
         back = S.from_config(sur.to_config())          # round trip through the YAML content
         assert type(back) is model and back.to_config() == sur.to_config()
         assert sur.index() == 2                        # the paper's index-2 DAE (eq. 47)
+    ct = S.from_config(load_yaml(config_dir() / "surrogate_contact.yaml"))   # issue 13
+    back = S.from_config(ct.to_config())
+    assert type(back) is S.ContactSurrogate and back.to_config() == ct.to_config()
+    assert ct.index() == 2
 
 
 def test_registry_names_what_is_wrong(cubic_registered):
     with pytest.raises(ValueError, match=r"model: unknown surrogate model 'contakt' \(known: "
-                                         r"cubic, diagonal, nonlinear\)"):
+                                         r"contact, cubic, diagonal, nonlinear\)"):
         S.from_config(_config(model="contakt"))
     nl = load_yaml(config_dir() / "surrogate_nl.yaml")
     # the old silent case: the nonlinear block read by the diagonal model

@@ -50,6 +50,15 @@ def register(sub) -> None:
     p.add_argument("--surrogate-nl", default=None, metavar="FILE",
                    help="nonlinear surrogate YAML (default config/surrogate_nl.yaml; any "
                         "surrogate model, by the file's model: key)")
+    p.add_argument("--surrogate-contact", default=None, metavar="FILE",
+                   help="contact surrogate YAML (model: contact; default "
+                        "config/surrogate_contact.yaml, the output of roadcalc fit-surrogate)")
+    p.add_argument("--no-contact", action="store_true",
+                   help="study the diagonal and nonlinear surrogates only")
+    p.add_argument("--vehicles", default=",".join(VEHICLES), metavar="LIST",
+                   help="reference and variants, comma-separated names of config/vehicles "
+                        f"(default {','.join(VEHICLES)}; the first must be ref; variants "
+                        "without a shipped bag (var4-var7) need --measure)")
     p.set_defaults(func=run)
 
 
@@ -139,18 +148,29 @@ def run(args) -> int:
     if args.substeps < 1:
         raise UsageError(f"--substeps: must be >= 1, got {args.substeps}")
     t_start = time.perf_counter()
-    vehicles = {v: load_vehicle(v) for v in VEHICLES}
+    names = [v.strip() for v in str(args.vehicles).split(",") if v.strip()]
+    if not names or names[0] != "ref" or len(set(names)) != len(names) or len(names) < 2:
+        raise UsageError(f"--vehicles: expected ref followed by distinct variants, got "
+                         f"{args.vehicles!r}")
+    vehicles = {v: load_vehicle(v) for v in names}
     lin = load_surrogate(args.surrogate)
     nl = load_yaml(args.surrogate_nl or (config_dir() / "surrogate_nl.yaml"))
     for d in (lin, nl):
         d.pop("_source", None)
+    sur = {"linear": lin, "nonlinear": nl}
+    paths = {"linear": args.surrogate or "config/surrogate.yaml",
+             "nonlinear": args.surrogate_nl or "config/surrogate_nl.yaml"}
+    if not args.no_contact:
+        ct = load_yaml(args.surrogate_contact or (config_dir() / "surrogate_contact.yaml"))
+        ct.pop("_source", None)
+        sur["contact"] = ct
+        paths["contact"] = args.surrogate_contact or "config/surrogate_contact.yaml"
     from roadcalc_ros.core.models.surrogates import from_config
-    for path, d in ((args.surrogate or "config/surrogate.yaml", lin),
-                    (args.surrogate_nl or "config/surrogate_nl.yaml", nl)):
+    for label, d in sur.items():
         try:
             from_config(d)                      # any registered model (its model: key)
         except ValueError as exc:
-            raise UsageError(f"{path}: {exc}") from None
+            raise UsageError(f"{paths[label]}: {exc}") from None
     if args.measure:
         drives = _measure(vehicles, args.duration or 10.0)
     else:
@@ -158,11 +178,11 @@ def run(args) -> int:
         if not folder.is_dir():
             raise UsageError(f"{folder}: no such directory (give --bags DIR or --measure)")
         drives = {}
-        for v in VEHICLES:
+        for v in names:
             p = _find_bag(folder, v)
             _say(f"reading {p} ...")
             drives[v] = drive_from_bag(p, v, args.duration)
-    result = run_study(drives, vehicles, {"linear": lin, "nonlinear": nl}, skip=args.skip,
+    result = run_study(drives, vehicles, sur, skip=args.skip,
                        k=args.k, coupled_substeps=args.substeps, align=args.align, progress=_say)
     names = write_study(result, args.output)
     _say(f"wrote {', '.join(names)} to {args.output} ({time.perf_counter() - t_start:.0f} s)")

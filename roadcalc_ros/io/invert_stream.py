@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from roadcalc_ros import WHEELS
-from roadcalc_ros.cli.common import UsageError, move_into_place, tmp_dir
+from roadcalc_ros.io.errors import UsageError
 from roadcalc_ros.io.meta import write_meta
 
 __all__ = ["invert_bag_stream", "STREAM_ABOVE", "DEFAULT_WINDOW", "wants_stream"]
@@ -56,6 +56,7 @@ def invert_bag_stream(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=N
     from roadcalc_ros.io.bags import BagWriter
     from roadcalc_ros.io.drive_stream import DriveStream, copy_topics
     from roadcalc_ros.io.inputs import load_two_step_config
+    from roadcalc_ros.io.offline import move_into_place, tmp_dir
     from roadcalc_ros.io.truth import CHASSIS_TOPIC, INFO_TOPIC, read_truth_info
 
     out = Path(output)

@@ -46,6 +46,10 @@ class StreamTable:
         self._off = 0            # sample index of self._r[0]
         self._n = 0              # samples received
         self.closed = False
+        # not a whole-drive table: the compiled step-1 kernel (core.kernels.system_a, which
+        # indexes one array by absolute half-step) then leaves this stream to the reference
+        # loop, bit-identical to it
+        self.fn = self.at
 
     def extend(self, rows) -> None:
         rows = np.asarray(rows, dtype=float).reshape(-1, self.width)

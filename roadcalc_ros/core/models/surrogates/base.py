@@ -137,6 +137,12 @@ class CoupledTerms:
     acceleration ``aR = a0 + G V``, solved by AB) and the body inertia of eq. 45;
     ``road_force(q_b, u)`` (4, 6) -> (4, 6): ``F_U`` of eq. 45; ``k_road`` (4, 6) when
     ``F_U = K_U (u - qB)`` exactly (AB then runs its scalar fast path), else None.
+
+    A model whose load or state equations are not of eq. 45/46's form (the contact surrogate:
+    the load from slip states, :mod:`.contact`) gives them instead: ``load_state(q_r, v_r,
+    q_b, v_b)`` (4, 6) the load without its ``M~ aR`` term (default eq. 46's
+    ``-K_B (qR - qB) - D_B (vR - vB)``) and ``body_rate(q_r, v_r, q_b, v_b, u) -> (q_b', v_b')``
+    (default ``(v_b, eq. 45)``); AB solves ``(I - M~ G) V = load_state + M~ a0`` either way.
     """
 
     k_body: np.ndarray
@@ -145,6 +151,8 @@ class CoupledTerms:
     mass: np.ndarray
     road_force: Callable[[np.ndarray, np.ndarray], np.ndarray]
     k_road: np.ndarray | None = None
+    load_state: Callable | None = None
+    body_rate: Callable | None = None
 
 
 class Surrogate:
@@ -164,6 +172,8 @@ class Surrogate:
     #: top-level YAML blocks of this model besides ``surrogate`` / ``wheels`` (a file without
     #: ``model:`` that has one of them selects this model)
     config_blocks: ClassVar[tuple[str, ...]] = ()
+    #: the model's YAML has DESIGN's diagonal ``surrogate:`` block (False: only its own blocks)
+    diagonal_block: ClassVar[bool] = True
 
     def __init__(self, params: Mapping[str, Any]):
         if not isinstance(params, Mapping) or any(
@@ -205,6 +215,12 @@ class Surrogate:
         """Start on a known road (4, 6) each: ``vB = vR`` and eq. 45 at rest relative to the
         spindle, ``K_B (qR - qB) + F_U(qB, u0) = M aR`` (a vehicle whose loads are unknown)."""
         raise NotImplementedError
+
+    def moved_state(self, q_b, v_b, dq_r, dv_r) -> tuple[np.ndarray, np.ndarray]:
+        """The body state (4, 6) each moved with the spindles by ``dq_r, dv_r`` (4, 6) (a
+        variant started in the reference's posture): ``qB + dq_r, vB + dv_r`` for a body in
+        spindle coordinates."""
+        return np.asarray(q_b, dtype=float) + dq_r, np.asarray(v_b, dtype=float) + dv_r
 
     def static_compliance(self) -> np.ndarray:
         """(4,) [m/N]: vertical compliance of the surrogate standing on the road, at zero load
