@@ -17,7 +17,16 @@ from __future__ import annotations
 from roadcalc_ros.cli.common import PROG
 from roadcalc_ros.io.meta import META_TOPIC
 # the function lives in io (shared with roadcalc_ros.campaign); the name is kept here for callers
-from roadcalc_ros.io.offline import invert_bag
+from roadcalc_ros.io.offline import invert_bag as _invert_whole
+
+
+def invert_bag(bag, output, *, stream=None, window=None, **kw) -> dict:
+    """``roadcalc invert`` as a function (``io.offline.invert_bag``'s keywords); ``stream``
+    True/False, None: by the drive's length (``io.invert_stream.wants_stream``, issue 10.3)."""
+    from roadcalc_ros.io.invert_stream import invert_bag_stream, wants_stream
+    if wants_stream(bag, stream):
+        return invert_bag_stream(bag, output, window=window, **kw)
+    return _invert_whole(bag, output, **kw)
 
 
 def register(sub) -> None:

@@ -39,14 +39,8 @@ def move_into_place(tmp_bag: Path, out: Path, overwrite: bool) -> None:
 
 
 def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
-               overwrite=False, stream=None, window=None) -> dict:
-    """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...).
-    ``stream``: True/False, None = by the drive's length (``io.invert_stream.wants_stream``)."""
-    from roadcalc_ros.io.invert_stream import invert_bag_stream, wants_stream
-    if wants_stream(bag, stream):
-        return invert_bag_stream(bag, output, vehicle=vehicle, surrogate=surrogate,
-                                 speed_kmh=speed_kmh, overwrite=overwrite, window=window)
-
+               overwrite=False) -> dict:
+    """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
     import numpy as np
 
     from roadcalc_ros.core.method.twostep import two_step
