@@ -17,7 +17,35 @@ from __future__ import annotations
 from roadcalc_ros.cli.common import PROG, UsageError
 from roadcalc_ros.io.meta import META_TOPIC
 # the function lives in io (shared with roadcalc_ros.campaign); the name is kept here for callers
-from roadcalc_ros.io.offline import invert_bag
+from roadcalc_ros.io.offline import invert_bag as _invert_whole
+
+
+def invert_bag(bag, output, *, stream=None, window=None, guide="auto", limits=None,
+               **kw) -> dict:
+    """``roadcalc invert`` as a function (``io.offline.invert_bag``'s keywords); ``stream``
+    True/False, None: by the drive's length (``io.invert_stream.wants_stream``, issue 10.3).
+
+    The streamed path takes its step-1 guidance from ``/truth`` only (so far): it is used when
+    the guidance resolves to the truth (``--guide truth``, or ``auto`` on a virtual measurement
+    without sensors) or to none (a drive with neither, unguided with ``--speed``); otherwise the drive is inverted whole (``--stream`` given explicitly is
+    then refused), because truth must never guide a drive that has sensors unless asked."""
+    from roadcalc_ros.io.invert_stream import invert_bag_stream, wants_stream
+    if wants_stream(bag, stream):
+        setup = _guide_setup(bag, guide)
+        if setup in ("truth", "none"):          # /truth, or unguided with --speed
+            return invert_bag_stream(bag, output, window=window, **kw)
+        if stream:
+            raise UsageError(f"{bag}: --stream supports step 1 guided by /truth only (this drive "
+                             f"is guided by its {setup} sensors with --guide {guide}); "
+                             f"use --no-stream")
+    return _invert_whole(bag, output, guide=guide, limits=limits, **kw)
+
+
+def _guide_setup(bag, guide) -> str:
+    """The step-1 set-up ``--guide`` resolves to on this bag (io.guidance.choose_setup)."""
+    from roadcalc_ros.io.guidance import choose_setup
+    from roadcalc_ros.io.truth import bag_topics
+    return choose_setup(guide, bag_topics(bag), str(bag))
 
 
 def register(sub) -> None:
@@ -34,6 +62,14 @@ def register(sub) -> None:
                    help="driver target speed [km/h] (default: fitted from the drive by the sensor "
                         "guidance, or the bag's /truth/info; needed only for a drive with neither)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
+    # streamed invert (issue 10.3): roadcalc_ros.io.invert_stream
+    p.add_argument("--stream", dest="stream", action="store_true", default=None,
+                   help="read, invert and write window by window (bounded memory; default "
+                   "above 100000 samples per wheel)")
+    p.add_argument("--no-stream", dest="stream", action="store_false",
+                   help="hold the whole drive in memory")
+    p.add_argument("--window", type=int, default=None, metavar="N",
+                   help="samples per window when streaming (default 20000)")
     p.set_defaults(func=run)
 
 
@@ -79,7 +115,7 @@ def guide_text(s) -> str:
 def run(args) -> int:
     s = invert_bag(args.bag, args.output, vehicle=args.vehicle, surrogate=args.surrogate,
                    speed_kmh=args.speed, overwrite=args.overwrite, guide=args.guide,
-                   limits=sensor_limits(args))
+                   limits=sensor_limits(args), stream=args.stream, window=args.window)
     step1 = ("step 1 skipped (states in the input)" if s["step1_skipped"] else "steps 1+2") \
         + guide_text(s)
     print(f"{PROG} invert: {s['samples']} samples x 4 wheels ({s['duration']:.3f} s), {step1}, "
