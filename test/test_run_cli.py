@@ -42,6 +42,22 @@ def test_run_equals_invert(ref_bag, tmp_path):
                                    atol=1e-9 * np.abs(a.profiles[w]).max())
 
 
+def test_sensor_guided_run_checks_theorem2(ref_bag, tmp_path):
+    """The main job as setup.sh runs it: the shipped drive's INS guides step 1 (auto), and the
+    Theorem-2 check drives system AB with the same sensor guidance: the profiles reproduce the
+    measured loads to the bounds of test_theorem2 (forces 1e-3, torques 1e-2 relative RMS)."""
+    import re
+    p = subprocess.run([sys.executable, "-m", "roadcalc_ros.cli", "run", str(ref_bag), "-o",
+                        str(tmp_path / "run"), "--window", "200"], cwd=REPO, env=dict(os.environ),
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert "guided by the ins sensors" in p.stdout, p.stdout
+    m = re.search(r"Theorem 2 .*forces ([0-9.e+-]+), torques ([0-9.e+-]+)", p.stdout)
+    assert m, p.stdout
+    forces, torques = float(m.group(1)), float(m.group(2))
+    assert forces <= 1e-3 and torques <= 1e-2, p.stdout
+
+
 def test_sigint_during_run_leaves_a_valid_partial_bag(ref_bag, tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "roadcalc_ros.cli", "run", str(ref_bag), "-o", str(out),

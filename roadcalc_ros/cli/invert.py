@@ -124,10 +124,12 @@ def run(args) -> int:
     return 0
 
 
-def theorem2_check(profile_bag, *, vehicle="ref", surrogate=None, reference_bag=None) -> str:
+def theorem2_check(profile_bag, *, vehicle="ref", surrogate=None, reference_bag=None,
+                   guidance=None) -> str:
     """Theorem 2 on an inversion output: system AB of ``vehicle`` driven by its profiles
     against its ``/spindle/<w>/wrench``; one line with the largest relative RMS error of the
-    forces and the torques (:func:`roadcalc_ros.core.metrics.rms_error`)."""
+    forces and the torques (:func:`roadcalc_ros.core.metrics.rms_error`).  ``guidance``: step 1's
+    sensor guidance when the output does not record it (``io.offline.simulate_bag``)."""
     import numpy as np
 
     from roadcalc_ros.io.offline import simulate_bag
@@ -138,13 +140,13 @@ def theorem2_check(profile_bag, *, vehicle="ref", surrogate=None, reference_bag=
 
     has_start = META_TOPIC in bag_topics(profile_bag) or CHASSIS_TOPIC in bag_topics(
         reference_bag if reference_bag is not None else profile_bag)
-    if not has_start:
+    if not has_start and not (guidance is not None and guidance.from_sensors):
         # without step 1's start state AB would start with a transient: no meaningful figure
         return (f"Theorem 2: not checked: {profile_bag} holds neither {META_TOPIC} nor "
                 f"{CHASSIS_TOPIC} (step 1's start state); give the input drive as reference_bag")
     drive = read_drive(profile_bag)
     sim = simulate_bag(profile_bag, None, vehicle=vehicle, surrogate=surrogate,
-                       reference_bag=reference_bag)
+                       reference_bag=reference_bag, guidance=guidance)
     W = drive.wrench_array()
     e = np.array([[rms_error(W[j, :, c], sim["wrench"][j, :, c]) for c in range(6)]
                   for j in range(4)])

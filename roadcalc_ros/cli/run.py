@@ -85,11 +85,16 @@ def run(args) -> int:
             print(f"  inversion {n.wheel}: {int(s['samples'])} samples, solve "
                   f"{s['solve_ms_per_window']:.3f} ms/window, latency p50 {s['latency_p50_ms']:.1f} ms, "
                   f"p99 {s['latency_p99_ms']:.1f} ms")
-    if not args.no_check and setup in SETUP_TOPICS:
-        print(f"Theorem 2: not checked (step 1 guided by the {setup} sensors: the guidance record "
-              f"/roadcalc/guide/* that system AB needs is written by roadcalc invert)")
-    elif not args.no_check:
+    if not args.no_check:
         from roadcalc_ros.cli.invert import theorem2_check
+        guidance = None
+        if setup in SETUP_TOPICS:
+            # the vehicle node's guidance, computed offline from the same sensors (it is the
+            # same estimator: live == offline, test_suite_sensors)
+            from roadcalc_ros.io.config import load_vehicle
+            from roadcalc_ros.io.guidance import prepare_guidance
+            guidance = prepare_guidance(args.bag, drive, setup, load_vehicle(args.vehicle),
+                                        limits=sensor_limits(args))
         print(theorem2_check(out, vehicle=args.vehicle, surrogate=args.surrogate or None,
-                             reference_bag=str(args.bag)))
+                             reference_bag=str(args.bag), guidance=guidance))
     return 0

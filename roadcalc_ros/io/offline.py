@@ -121,8 +121,13 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
 
 
 def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference_bag=None,
-                 overwrite=False) -> dict:
+                 overwrite=False, guidance=None) -> dict:
     """``roadcalc simulate`` as a function.
+
+    ``guidance``: the sensor guidance of step 1 (``io.guidance.prepare_guidance`` on the input
+    drive) when the profile bag does not record it (``roadcalc run``'s recorder output): the
+    vehicle is then the one that inverted, started at step 1's start state and guided the same
+    way (Theorem 2).
 
     Returns a dict with ``wrench``, ``pos``, ``vel``, ``acc`` (4, n, 6), ``t``, ``wall``,
     ``same_vehicle``, ``guided``; writes ``output`` when given.
@@ -166,7 +171,9 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
         reference = reference.window(float(drive.t[0]), drive.sample_period, drive.n)
     # the vehicle of the inversion?
     canon = lambda d: json.dumps(d, sort_keys=True, default=str)  # noqa: E731
-    if meta is not None and isinstance(meta.get("vehicle_params"), dict):
+    if guidance is not None and guidance.from_sensors:
+        same = True
+    elif meta is not None and isinstance(meta.get("vehicle_params"), dict):
         same = canon(meta["vehicle_params"]) == canon(json.loads(canon(veh)))
     elif reference is not None:
         from roadcalc_ros.io.truth import read_truth_info
@@ -178,7 +185,9 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     else:
         same = False
     speed = None
-    if meta is not None and meta.get("target_speed") is not None:
+    if guidance is not None and guidance.from_sensors:
+        speed = float(guidance.target_speed)
+    elif meta is not None and meta.get("target_speed") is not None:
         speed = float(meta["target_speed"])
     elif reference is not None and reference.target_speed is not None:
         speed = float(reference.target_speed)
@@ -190,7 +199,9 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     model = VehicleModel(veh, target_speed=speed)
     guide = None
     if same:
-        if meta is not None and meta.get("x0") is not None:
+        if guidance is not None and guidance.from_sensors:
+            x0 = np.asarray(guidance.x0, dtype=float)
+        elif meta is not None and meta.get("x0") is not None:
             x0 = np.asarray(meta["x0"], dtype=float)
         elif W is not None:
             x0 = initial_state(cfg, model, W[:, 0], reference)
@@ -199,7 +210,9 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
                              f"loads recorded")
         recorded = read_guide(profile_bag)
         gparams = ((meta or {}).get("guide") or {}).get("params")
-        if recorded is not None and isinstance(gparams, dict):
+        if guidance is not None and guidance.from_sensors:
+            guide = guidance.guide
+        elif recorded is not None and isinstance(gparams, dict):
             # step 1 was guided by the recorded sensors: the same guidance (/roadcalc/guide/*,
             # io.guidance), as Theorem 2 assumes
             from roadcalc_ros.core.method.step1 import Guide
