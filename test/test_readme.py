@@ -64,7 +64,13 @@ def test_seven_process_recipe_starts_as_written(tmp_path, ref_bag):
     cwd.mkdir()
     (cwd / ".venv").symlink_to(Path(sys.prefix))
     (cwd / "bags").symlink_to(REPO / "bags")
-    script = "set -m\n" + block + "\nwait %1\nst=$?\nkill %2 %3 %4 %5 %6 2>/dev/null\nwait\nexit $st\n"
+    # the recorder's pid right after its line: `wait %1` fails with 127 when the recorder has
+    # already finished and bash has dropped the job; `wait $pid` still gives its exit status
+    lines = block.splitlines()
+    k = next(i for i, ln in enumerate(lines) if "recorder_node" in ln)
+    block = "\n".join(lines[:k + 1] + ["rec_pid=$!"] + lines[k + 1:])
+    script = ("set -m\n" + block + "\nwait $rec_pid\nst=$?\nkill %2 %3 %4 %5 %6 2>/dev/null\n"
+              "wait\nexit $st\n")
     env = user_env(tmp_path)
     p = subprocess.run(["bash", "-c", script], cwd=cwd, env=env, capture_output=True, text=True,
                        timeout=900)
