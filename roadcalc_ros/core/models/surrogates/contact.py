@@ -128,7 +128,7 @@ from typing import Mapping
 import numpy as np
 
 from roadcalc_ros.core.models.surrogates.diagonal import (DEFAULT_STENCIL, DEFAULT_SUBSTEPS, WHEELS,
-                                                          SurrogateParams, _check_series,
+                                                          SurrogateParams, _check_series, _check_window,
                                                           _check_time, _lagrange_weights)
 from roadcalc_ros.core.models.surrogates.base import CoupledTerms, Inverter, Surrogate, register
 from roadcalc_ros.core.models.surrogates.nonlinear import (NonlinearSurrogateInverter,
@@ -689,17 +689,7 @@ class ContactInverter(Inverter):
         """Feed m samples (arrays (m, 6)); return ``(first_index, u (j, 6))``."""
         if self._finished:
             raise ValueError("push: the inverter is finished; create a new one")
-        q_r = np.asarray(q_r, dtype=float)
-        if q_r.ndim != 2:
-            raise ValueError(f"q_r: expected shape (m, 6), got {q_r.shape}")
-        mlen = q_r.shape[0]
-        arrs = []
-        for name, arr in (("q_r", q_r), ("v_r", v_r), ("a_r", a_r), ("wrench", wrench)):
-            try:
-                arrs.append(_check_series(arr, name, mlen))
-            except ValueError as exc:
-                raise ValueError(f"{exc} (window starting at sample {self.samples_received})") \
-                    from None
+        arrs = _check_window(q_r, v_r, a_r, wrench, self.samples_received)
         self._inp = np.concatenate([self._inp, np.stack(arrs, axis=1)])
         first, uz = self._z.push(*arrs)
         self._take(first, uz)

@@ -282,6 +282,22 @@ def _check_series(x, name, n):
     return x
 
 
+def _check_window(q_r, v_r, a_r, wrench, first_sample):
+    """The four (m, 6) input series of an inverter's ``push``; errors name the window's first
+    sample in the drive."""
+    q_r = np.asarray(q_r, dtype=float)
+    if q_r.ndim != 2:
+        raise ValueError(f"q_r: expected shape (m, 6), got {q_r.shape}")
+    m = q_r.shape[0]
+    arrs = []
+    for name, arr in (("q_r", q_r), ("v_r", v_r), ("a_r", a_r), ("wrench", wrench)):
+        try:
+            arrs.append(_check_series(arr, name, m))
+        except ValueError as exc:
+            raise ValueError(f"{exc} (window starting at sample {first_sample})") from None
+    return arrs
+
+
 def _check_params(params):
     if not isinstance(params, SurrogateParams):
         raise ValueError(f"params: expected SurrogateParams, got {type(params).__name__}")
@@ -638,17 +654,7 @@ class SurrogateInverter(Inverter):
         """Feed m samples (arrays (m, 6)); return ``(first_index, u (j, 6))``."""
         if self._finished:
             raise ValueError("push: the inverter is finished; create a new one")
-        q_r = np.asarray(q_r, dtype=float)
-        if q_r.ndim != 2:
-            raise ValueError(f"q_r: expected shape (m, 6), got {q_r.shape}")
-        m = q_r.shape[0]
-        arrs = []
-        for name, arr in (("q_r", q_r), ("v_r", v_r), ("a_r", a_r), ("wrench", wrench)):
-            try:
-                arrs.append(_check_series(arr, name, m))
-            except ValueError as exc:
-                raise ValueError(f"{exc} (window starting at sample {self._n})") from None
-        return self._push(*arrs)
+        return self._push(*_check_window(q_r, v_r, a_r, wrench, self._n))
 
     def _push(self, q_r, v_r, a_r, w):
         m = q_r.shape[0]
