@@ -301,22 +301,11 @@ class Comp3:
         return ((3.0 * q1 - 3.0 * q2) + q3) + acc
 
 
-class Comp2Steep:
+class Comp2Steep(Comp2):
     """Second-order complementary filter with a 1/f^2 tail of the position path:
     y = L^2 p + tau (L + L^2) v  (F_L = 1/(1 + tau s)^2, F_H = 1 - F_L; a rate bias b gives a
     constant error 2 tau b).  For a noisy low-band signal (the accelerometers' gravity
-    reference)."""
-
-    def __init__(self, cutoff_hz: float, h: float):
-        self.l1, self.l2, self.l3, self.l4 = (Lag.at(cutoff_hz, h) for _ in range(4))
-        self.tau = self.l1.tau
-
-    def start(self, p0, v0):
-        p0, v0 = np.asarray(p0, dtype=float), np.asarray(v0, dtype=float)
-        self.l1.start(p0, v0)
-        self.l2.start(p0 - self.tau * v0, v0)
-        self.l3.start(v0)
-        self.l4.start(v0)
+    reference).  The same four lags and start as :class:`Comp2`, combined otherwise."""
 
     def __call__(self, p, v):
         a = self.l2(self.l1(p))
