@@ -183,6 +183,119 @@ def test_measure_refuses_absurd_duration_and_low_rate(tmp_path, capsys):
     assert not (tmp_path / "m").exists()
 
 
+def _ab_equilibrium(surrogate_file):
+    """System AB of ref on a level road in static equilibrium (as core.method.rates.ab_limit
+    linearises it); also the spindle velocities (the road rolls under the car)."""
+    from roadcalc_ros.core.method.coupled import _spindle_pos_vel
+    from roadcalc_ros.core.models.surrogates import from_config
+    from roadcalc_ros.core.models.vehicle import VehicleModel
+    from roadcalc_ros.io.config import config_dir, load_vehicle, load_yaml
+
+    conf = load_yaml(config_dir() / surrogate_file)
+    conf.pop("_source", None)
+    sur = from_config(conf)
+    veh = load_vehicle("ref")
+    model = VehicleModel(veh, target_speed=13.9)
+    x = model.initial_state(13.9)
+    q_r, v_r = _spindle_pos_vel(x)
+    fz = model.static_wheel_loads()[:, 2]
+    u0 = q_r.copy()
+    u0[:, 2] += fz * sur.static_compliance() + sur.static_sag_excess(fz)
+    q_b, v_b = sur.rest_state(q_r, v_r, np.zeros((4, 6)), u0)
+    return veh, sur, model, x, u0, q_b, v_b, v_r
+
+
+@pytest.mark.parametrize("surrogate_file, limits, rates", [
+    ("surrogate.yaml", (353.0, 353.5), ((340.0, False), (352.0, False), (355.0, True))),
+    ("surrogate_nl.yaml", (391.5, 392.5), ((380.0, False), (390.0, False), (395.0, True))),
+])
+def test_rk4_limit_of_system_ab_matches_the_nonlinear_model(surrogate_file, limits, rates):
+    """System AB's linearised limit (353.2 Hz with the shipped diagonal surrogate, its vertical
+    belt; 392.0 Hz with the nonlinear one) separates diverging from working rates of
+    simulate_coupled itself (the RK4 of `simulate`, `run`'s check and the study), started in
+    static equilibrium on a level road rolling at the car's speed, 2 s: 1.5 Hz below the limit
+    the loads grow by kN, 2-3 Hz above they stay within 50 N."""
+    from roadcalc_ros.core.method.coupled import simulate_coupled
+    from roadcalc_ros.core.method.rates import ab_limit
+    from roadcalc_ros.core.numerics.stability import rk4_max_step, rk4_max_steps
+
+    veh, sur, model, x, u0, q_b, v_b, v_r = _ab_equilibrium(surrogate_file)
+    lim = ab_limit(veh, sur)
+    assert limits[0] < lim["min_rate"] < limits[1], lim["min_rate"]
+    # the vectorised step limits are the scalar ones
+    lam = lim["eigenvalues"]
+    assert np.array_equal(rk4_max_steps(lam), [rk4_max_step(v) for v in lam])
+    rng = np.random.default_rng(0)
+    for rate, stable in rates:
+        n = int(2 * rate)
+        t = np.arange(n) / rate
+        u = np.repeat(u0[:, None, :], n, axis=1)
+        u[:, :, 0] += v_r[:, None, 0] * t                       # the road under the rolling car
+        u[:, :, 4] += v_r[:, None, 4] * t                       # ry: the spin (includes it)
+        x1 = x + 1e-6 * rng.standard_normal(x.size)
+        try:
+            with np.errstate(all="ignore"):
+                res = simulate_coupled(model, sur, t, u, x1, q_b, v_b)
+            dev = np.abs(res.wrench - res.wrench[:, :1]).max()
+        except FloatingPointError:                              # "state not finite at t = ..."
+            dev = np.inf
+        # stable: the loads stay within 1 kN of the static ones; unstable: they grow without bound
+        assert (dev < 1e3) == stable, (rate, dev)
+
+
+@pytest.fixture(scope="module")
+def ab_rate_drives(tmp_path_factory):
+    """Virtual measurements just below and just above system AB's minimum rate (353.2 Hz), both
+    above step 1's (136.5 Hz): 0.6 s, no sensors (step 1 guided by the truth)."""
+    root = tmp_path_factory.mktemp("ab_rate")
+    for name, vehicle, rate in (("ref_345", "ref", 345), ("ref_360", "ref", 360),
+                                ("var1_345", "var1", 345)):
+        assert main(["measure", "-o", str(root / name), "--vehicle", vehicle, "--rate", str(rate),
+                     "--duration", "0.6", "--sensors", "none", "--no-progress"]) == 0
+    return root
+
+
+def test_system_ab_refuses_a_drive_below_its_minimum_rate_up_front(ab_rate_drives, tmp_path,
+                                                                   capsys):
+    """`simulate`, `run` (its Theorem-2 check) and `study` refuse a drive sampled below system
+    AB's RK4 limit before integrating: exit 2, one line with the rate, the minimum and why,
+    nothing written; just above it `simulate` works."""
+    d = ab_rate_drives
+    for rate in (345, 360):
+        assert main(["invert", str(d / f"ref_{rate}"), "-o", str(tmp_path / f"inv_{rate}")]) == 0
+    capsys.readouterr()
+    sim = tmp_path / "sim_345"
+    assert main(["simulate", str(tmp_path / "inv_345"), "-o", str(sim), "--vehicle", "ref"]) == 2
+    line = one_line(capsys.readouterr().err)
+    assert line.startswith(f"roadcalc simulate: error: {tmp_path / 'inv_345'}: sample rate 345 Hz "
+                           f"is below the minimum 353.2 Hz of system AB"), line
+    assert "stiffest mode 155 Hz" in line and "q_B z" in line and ">= 354 Hz" in line, line
+    assert not sim.exists()
+    assert main(["simulate", str(tmp_path / "inv_360"), "-o", str(tmp_path / "sim_360"),
+                 "--vehicle", "ref"]) == 0
+    assert read_drive(tmp_path / "sim_360").n == read_drive(d / "ref_360").n
+    capsys.readouterr()
+    # run: refused in its preflight (no node started, nothing at -o); --no-check skips AB
+    out = tmp_path / "run_345"
+    assert main(["run", str(d / "ref_345"), "-o", str(out)]) == 2
+    line = one_line(capsys.readouterr().err)
+    assert "sample rate 345 Hz is below the minimum 353.2 Hz of system AB" in line, line
+    assert "give --no-check" in line and not out.exists()
+    # study: every surrogate (the nonlinear one needs 392 Hz) with its --substeps
+    folder = tmp_path / "bags"
+    folder.mkdir()
+    for name in ("ref_345", "var1_345"):
+        shutil.copytree(d / name, folder / name)
+    study = tmp_path / "study"
+    assert main(["study", "--bags", str(folder), "-o", str(study), "--vehicles", "ref,var1"]) == 2
+    err = capsys.readouterr().err                     # (after its "reading BAG ..." progress)
+    errors = [ln for ln in err.splitlines() if "error" in ln]
+    assert len(errors) == 1 and "Traceback" not in err, err
+    line = errors[0]
+    assert "(linear surrogate): sample rate 345 Hz is below the minimum 353.2 Hz" in line, line
+    assert "or --substeps 2" in line and not study.exists()
+
+
 def test_simulate_of_a_profile_spike_names_topic_sample_and_channel(short_drive, tmp_path, capsys):
     inv = tmp_path / "inv"
     assert main(["invert", str(short_drive / "plain"), "-o", str(inv), "--speed", "50"]) == 0

@@ -212,3 +212,48 @@ def test_two_runs_at_once_on_one_domain_do_not_mix(small_drive, tmp_path):
         assert out.partial is None
         for w in src.wrench:
             np.testing.assert_array_equal(out.wrench[w], src.wrench[w])
+
+
+@pytest.mark.dds
+@pytest.mark.processes
+def test_a_node_started_twice_under_one_name_refuses(tmp_path):
+    """Two processes of one node under one name (``ros2 run`` twice): the later refuses with
+    exit 2 and one line naming the node, the first carries on. The second starts at once, inside
+    the first's own name-check window: the case where a symmetric check (refuse when a second
+    node of the name is seen) let the first refuse and the second take over (nodes/entry.py
+    ``_name_clash``: claims ordered by start time)."""
+    import signal
+    import subprocess
+    import time
+
+    from test_processes import LineWatcher, ros2_run_argv
+
+    ns = f"/twice_{os.getpid()}"
+    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / "log"))
+    window = 6.0                                   # the first one's name-check window [s]
+    first = subprocess.Popen(ros2_run_argv("recorder_node", "-r", f"__ns:={ns}", "-p",
+                                           f"output:={tmp_path / 'a'}"),
+                             env=dict(env, ROADCALC_NAME_CHECK_S=str(window)),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        log = LineWatcher(first)
+        assert log.wait_for("recording 4 streams", 300), log.text()   # logged before its check
+        t_first = time.monotonic()
+        second = subprocess.run(ros2_run_argv("recorder_node", "-r", f"__ns:={ns}", "-p",
+                                              f"output:={tmp_path / 'b'}"),
+                                env=dict(env, ROADCALC_NAME_CHECK_S="60"), capture_output=True,
+                                text=True, timeout=300)
+        assert second.returncode == 2, second.stderr
+        errors = [ln for ln in second.stderr.splitlines() if "error" in ln.lower()]
+        assert len(errors) == 1 and "Traceback" not in second.stderr, second.stderr
+        assert errors[0].startswith("recorder_node: error: a node named "
+                                    f"{ns}/recorder_node is already running"), errors[0]
+        # past the first one's whole window (it saw the second's later claim): still running
+        time.sleep(max(0.0, t_first + window + 3.0 - time.monotonic()))
+        assert first.poll() is None, log.text()
+    finally:
+        first.send_signal(signal.SIGINT)
+        first.wait(timeout=60)
+    assert first.returncode == 130, log.text()                 # interrupted, not refused
+    assert "already running" not in log.text()
+    assert not (tmp_path / "b").exists()

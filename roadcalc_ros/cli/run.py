@@ -59,6 +59,10 @@ def preflight(args):
 
     if drive.states is None:                  # step 1 runs (vehicle_node): RK4 at the sample rate
         check_step1_rate(cfg.vehicle, 1.0 / drive.sample_period, where=str(args.bag))
+    if not args.no_check:                     # the Theorem-2 check runs system AB at that rate
+        from roadcalc_ros.core.method.rates import check_ab_rate
+        check_ab_rate(cfg.vehicle, cfg.surrogate_model, 1.0 / drive.sample_period,
+                      where=str(args.bag), hint="give --no-check, or resample the drive to")
     return drive
 
 

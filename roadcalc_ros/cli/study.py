@@ -223,6 +223,13 @@ def run(args) -> int:
             p = _find_bag(folder, v)
             _say(f"reading {p} ...")
             drives[v] = drive_from_bag(p, v, args.duration)
+    from roadcalc_ros.core.method.rates import check_ab_rate
+    rate = 1.0 / drives["ref"].sample_period
+    for label, d in sur.items():              # issue 14: system AB's RK4 limit, up front
+        for v in names:
+            check_ab_rate(vehicles[v], d, rate, where=f"{_find_bag(folder, 'ref') if folder else '--measure'}"
+                          f" ({label} surrogate)", substeps=args.substeps,
+                          hint="drives sampled at", substeps_option="--substeps")
     step1 = None
     if args.measure:
         if args.guide not in ("auto", "truth"):

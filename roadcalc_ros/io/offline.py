@@ -197,6 +197,11 @@ def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference
     cfg = TwoStepConfig(vehicle=veh, surrogate=sur_cfg, target_speed=speed,
                         vehicle_name=str(vehicle))
     sur = cfg.surrogate_model                     # any surrogate model (its YAML's model:)
+    from roadcalc_ros.core.method.rates import check_ab_rate
+
+    # issue 14: a rate below system AB's RK4 limit is refused before integrating
+    check_ab_rate(veh, sur, 1.0 / drive.sample_period, where=str(profile_bag),
+                  hint="invert a drive sampled at")
     model = VehicleModel(veh, target_speed=speed)
     guide = None
     if same:

@@ -87,6 +87,7 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
     130 / 143 after SIGINT / SIGTERM.
     """
     argv = list(sys.argv if argv is None else argv)
+    started_ns = time.time_ns()         # this process's claim on its node names (_name_clash)
     own_context = context is None
     if own_context:
         context = rclpy.Context()
@@ -112,7 +113,7 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
             for n in nodes:
                 executor.add_node(n)
             if own_context:                   # an executable: one node per name on the domain
-                clash = _name_clash(nodes, executor, stop)
+                clash = _name_clash(nodes, executor, stop, started_ns)
                 if clash:
                     print(f"{prog}: error: {clash}", file=sys.stderr)
                     return 2
@@ -171,18 +172,75 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
 
 #: how long an executable looks for another node of its name before it starts [s]
 NAME_CHECK_S = float(os.environ.get("ROADCALC_NAME_CHECK_S", "3.0"))
+#: hidden topic prefix of the name claims (one publisher per executable node, see _name_clash)
+CLAIM_PREFIX = "/_roadcalc_name_claims"
+#: how long a node of the same name without a claim must stay before it counts [s]
+FOREIGN_GRACE_S = 3.0
 
 
-def _name_clash(nodes, executor, stop) -> str | None:
-    """Another node of the same fully qualified name on this domain (found by discovery within
-    NAME_CHECK_S): the later one refuses, since two would share topics, parameters and logs."""
+def _claim_key(token: str) -> tuple:
+    """Order of two claims: start time [ns], then pid and a random part (never equal)."""
+    stamp, pid, rand = token[1:].split("_")
+    return int(stamp), int(pid), rand
+
+
+def _name_clash(nodes, executor, stop, started_ns: int | None = None) -> str | None:
+    """Another node of the same fully qualified name on this domain, started *earlier* (found
+    by discovery within NAME_CHECK_S): this one refuses, since two would share topics,
+    parameters and logs; the earlier one carries on.
+
+    Looking only for a second node of the name would be symmetric: a node started while the
+    first one is still looking is seen by the first, which then refuses, and the second - started
+    before the first went - finds nobody once it looks and takes over (the cause of the
+    name-clash test that failed under pytest: it started the second process as soon as the first
+    logged its start, inside the first's window). So each node claims its name with a publisher
+    on the hidden topic ``/_roadcalc_name_claims/<ns>/<name>/t<start ns>_<pid>_<random>`` and
+    refuses only for an earlier claim (every node orders the claims alike: exactly one of two
+    started at once carries on). A node of the name without a claim (not a roadcalc executable)
+    counts as earlier once it has been there for FOREIGN_GRACE_S (a node that is going away
+    loses its claim and its graph entry one after the other).
+    """
+    import secrets
+
+    from std_msgs.msg import Empty
+
+    started_ns = time.time_ns() if started_ns is None else started_ns
+    token = f"t{started_ns}_{os.getpid()}_{secrets.token_hex(4)}"
+    mine = _claim_key(token)
+    prefixes = {}
+    for n in nodes:
+        fqn = n.get_fully_qualified_name()
+        prefixes[n] = f"{CLAIM_PREFIX}{fqn}/"
+        n.create_publisher(Empty, f"{CLAIM_PREFIX}{fqn}/{token}", 1)
     t_end = time.monotonic() + NAME_CHECK_S
-    while time.monotonic() < t_end and stop.signum is None:
+    foreign_since = {}
+    while stop.signum is None:
+        now = time.monotonic()
+        if now >= t_end and not foreign_since:      # (a claimless node: wait out its grace)
+            return None
         executor.spin_once(timeout_sec=0.05)
+        topics = None
         for n in nodes:
-            seen = [(name, ns) for name, ns in n.get_node_names_and_namespaces()
-                    if name == n.get_name() and ns == n.get_namespace()]
-            if len(seen) > 1:
+            seen = sum(1 for name, ns in n.get_node_names_and_namespaces()
+                       if name == n.get_name() and ns == n.get_namespace())
+            if topics is None:
+                topics = [t for t, _ in n.get_topic_names_and_types()
+                          if t.startswith(CLAIM_PREFIX + "/")]
+            pre = prefixes[n]
+            claims = [t[len(pre):] for t in topics if t.startswith(pre) and "/" not in t[len(pre):]]
+            others = []
+            for c in claims:
+                try:
+                    if c != token:
+                        others.append(_claim_key(c))
+                except ValueError:
+                    others.append(None)                     # malformed: not ours to order
+            earlier = any(k is None or k < mine for k in others)
+            if seen > len(others) + 1:                      # a node of the name without a claim
+                foreign_since.setdefault(n, now)
+            else:
+                foreign_since.pop(n, None)
+            if earlier or now - foreign_since.get(n, now) >= FOREIGN_GRACE_S:
                 domain = os.environ.get("ROS_DOMAIN_ID", "0")
                 return (f"a node named {n.get_fully_qualified_name()} is already running on "
                         f"ROS_DOMAIN_ID {domain}; give this one another name (--ros-args -r "

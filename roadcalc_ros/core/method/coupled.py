@@ -52,7 +52,7 @@ from roadcalc_ros.core.method.step1 import Guide, Step1Stream
 from roadcalc_ros.core.models.surrogates import WHEELS, as_surrogate
 from roadcalc_ros.core.models.vehicle import VehicleModel, euler_accelerations, rotation_zyx
 
-__all__ = ["CoupledResult", "simulate_coupled", "load_gain", "surrogate_start",
+__all__ = ["CoupledResult", "simulate_coupled", "ab_derivative", "load_gain", "surrogate_start",
            "variant_initial_state", "lagrange_weights"]
 
 _N_A = 69                                 # length of the system-A state (vehicle.py)
@@ -271,6 +271,57 @@ class CoupledResult:
     x_final: np.ndarray
 
 
+def ab_derivative(model: VehicleModel, terms, f_a, na: int):
+    """The derivative of system AB (eqs. 45-46 on system A), numpy path.
+
+    ``terms``: the surrogate's :class:`CoupledTerms`; ``f_a(k2, xa)``: system A's derivative
+    at zero spindle load (with the guidance when there is one) at half-step index ``k2``;
+    ``na``: the length of its state. The AB state is ``z = [xa, qB (24), vB (24)]``. Returns
+    ``f(k2, z, uk) -> (zdot, wrench, qR, vR, aR)`` with ``uk`` (4, 6) the profiles.
+    Used by :func:`simulate_coupled` and by the RK4 limit of system AB
+    (:mod:`roadcalc_ros.core.method.rates`).
+    """
+    KB, DB, MB, Mt = terms.k_body, terms.d_body, terms.mass, terms.hub_mass  # eqs. 45-46
+    KU = terms.k_road                      # linear road spring, or None: terms.road_force
+    road_force = terms.road_force
+    load_state, body_rate = terms.load_state, terms.body_rate    # None: eqs. 45-46 as printed
+    eye6 = np.eye(6)
+    nz = na + 48
+
+    def f(k2, z, uk):
+        """AB derivative and the loads / spindle motion at (half-step index k2, state z)."""
+        xa = z[:na]
+        x = xa[:_N_A]
+        qb = z[na:na + 24].reshape(4, 6)
+        vb = z[na + 24:].reshape(4, 6)
+        qr, vr = _spindle_pos_vel(x)
+        xd0 = f_a(k2, xa)                                        # zero spindle load
+        a0 = _spindle_acc(x, xd0[:_N_A])
+        G = load_gain(model, x)
+        # eq. 46 with aR = a0 + G V: (I - M~ G) V = -K_B (qR - qB) - D_B (vR - vB) + M~ a0
+        if load_state is not None:                               # a model's own load law
+            c = load_state(qr, vr, qb, vb) + Mt * a0
+        else:
+            c = -KB * (qr - qb) - DB * (vr - vb) + Mt * a0
+        w = np.linalg.solve(eye6[None] - Mt[:, :, None] * G, c[:, :, None])[:, :, 0]
+        zd = np.empty(nz)
+        zd[:na] = xd0
+        zd[:_N_A] = _apply_load(model, x, xd0[:_N_A], w)
+        zd[na:na + 24] = vb.ravel()
+        # eq. 45: M qB'' = K_B (qR - qB) + D_B (vR - vB) + F_U(qB, u)
+        if body_rate is not None:                                # a model's own state rate
+            dq, dv = body_rate(qr, vr, qb, vb, uk)
+            zd[na:na + 24] = dq.ravel()
+            zd[na + 24:] = dv.ravel()
+        elif KU is not None:
+            zd[na + 24:] = ((KB * (qr - qb) + DB * (vr - vb) - KU * (qb - uk)) / MB).ravel()
+        else:
+            zd[na + 24:] = ((KB * (qr - qb) + DB * (vr - vb) + road_force(qb, uk)) / MB).ravel()
+        return zd, w, qr, vr, a0 + np.einsum("jab,jb->ja", G, w)
+
+    return f
+
+
 def simulate_coupled(model: VehicleModel, surrogate, t, u, x0, q_b0, v_b0, *,
                      guide: Guide | None = None, stencil: int = 8, substeps: int = 1,
                      progress=None, _impl: str = "scalar") -> CoupledResult:
@@ -345,9 +396,6 @@ def simulate_coupled(model: VehicleModel, surrogate, t, u, x0, q_b0, v_b0, *,
     terms = sur.coupled_terms()
     KB, DB, MB, Mt = terms.k_body, terms.d_body, terms.mass, terms.hub_mass  # eqs. 45-46
     KU = terms.k_road                      # linear road spring, or None: terms.road_force
-    road_force = terms.road_force
-    load_state, body_rate = terms.load_state, terms.body_rate    # None: eqs. 45-46 as printed
-    eye6 = np.eye(6)
     zero_w = np.zeros((4, 6))
 
     # system A (optionally guided exactly as step 1: its right-hand side incl. the guidance)
@@ -369,36 +417,7 @@ def simulate_coupled(model: VehicleModel, surrogate, t, u, x0, q_b0, v_b0, *,
     na = xa0.size
     nz = na + 48
 
-    def f(k2, z, uk):
-        """AB derivative and the loads / spindle motion at (half-step index k2, state z)."""
-        xa = z[:na]
-        x = xa[:_N_A]
-        qb = z[na:na + 24].reshape(4, 6)
-        vb = z[na + 24:].reshape(4, 6)
-        qr, vr = _spindle_pos_vel(x)
-        xd0 = f_a(k2, xa)                                        # zero spindle load
-        a0 = _spindle_acc(x, xd0[:_N_A])
-        G = load_gain(model, x)
-        # eq. 46 with aR = a0 + G V: (I - M~ G) V = -K_B (qR - qB) - D_B (vR - vB) + M~ a0
-        if load_state is not None:                               # a model's own load law
-            c = load_state(qr, vr, qb, vb) + Mt * a0
-        else:
-            c = -KB * (qr - qb) - DB * (vr - vb) + Mt * a0
-        w = np.linalg.solve(eye6[None] - Mt[:, :, None] * G, c[:, :, None])[:, :, 0]
-        zd = np.empty(nz)
-        zd[:na] = xd0
-        zd[:_N_A] = _apply_load(model, x, xd0[:_N_A], w)
-        zd[na:na + 24] = vb.ravel()
-        # eq. 45: M qB'' = K_B (qR - qB) + D_B (vR - vB) + F_U(qB, u)
-        if body_rate is not None:                                # a model's own state rate
-            dq, dv = body_rate(qr, vr, qb, vb, uk)
-            zd[na:na + 24] = dq.ravel()
-            zd[na + 24:] = dv.ravel()
-        elif KU is not None:
-            zd[na + 24:] = ((KB * (qr - qb) + DB * (vr - vb) - KU * (qb - uk)) / MB).ravel()
-        else:
-            zd[na + 24:] = ((KB * (qr - qb) + DB * (vr - vb) + road_force(qb, uk)) / MB).ravel()
-        return zd, w, qr, vr, a0 + np.einsum("jab,jb->ja", G, w)
+    f = ab_derivative(model, terms, f_a, na)
 
     # scalar twin of f (same equations on floats: several times faster for 4 small wheels)
     if KU is None:                         # a nonlinear road force: the numpy path

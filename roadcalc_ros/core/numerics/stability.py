@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rk4_amplification", "rk4_max_step", "jacobian", "rk4_limit", "REAL_AXIS",
-           "IMAG_AXIS"]
+__all__ = ["rk4_amplification", "rk4_max_step", "rk4_max_steps", "jacobian", "rk4_limit",
+           "REAL_AXIS", "IMAG_AXIS"]
 
 #: where the RK4 stability region meets the negative real axis and the imaginary axis
 REAL_AXIS = -2.785293563405282
@@ -52,6 +52,32 @@ def rk4_max_step(lam: complex, *, tol: float = 1e-10) -> float:
     return float(lo)
 
 
+def rk4_max_steps(lams, *, tol: float = 1e-10) -> np.ndarray:
+    """:func:`rk4_max_step` of each eigenvalue, vectorised (the same scan and bisection, so the
+    same numbers; a model with ~100 states needs it in milliseconds, not a second)."""
+    lam = np.asarray(lams, dtype=complex).ravel()
+    r = np.abs(lam)
+    out = np.full(lam.size, np.inf)
+    ok = (r > 0.0) & ~(lam.real > 1e-9 * r)
+    lam, r = lam[ok], r[ok]
+    if lam.size == 0:
+        return out
+    s = np.linspace(0.0, 1.0, 3001)[1:][None, :] * (3.0 / r)[:, None]     # (m, 3000) as above
+    bad = rk4_amplification(s * lam[:, None]) > 1.0 + tol
+    anybad = bad.any(axis=1)
+    i = np.argmax(bad, axis=1)
+    rows = np.arange(lam.size)
+    lo = np.where(i > 0, s[rows, np.maximum(i - 1, 0)], 0.0)
+    hi = s[rows, i]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        up = rk4_amplification(mid * lam) > 1.0 + tol
+        hi = np.where(up, mid, hi)
+        lo = np.where(up, lo, mid)
+    out[np.flatnonzero(ok)] = np.where(anybad, lo, s[:, -1])
+    return out
+
+
 def jacobian(f, x0, *, rel: float = 1e-6) -> np.ndarray:
     """Central-difference Jacobian of ``f`` at ``x0``."""
     x0 = np.asarray(x0, dtype=float)
@@ -70,7 +96,7 @@ def rk4_limit(f, x0) -> dict:
     """RK4 step limit of ``x' = f(x)`` linearised at ``x0``: ``h_max`` [s], ``min_rate``
     [Hz] = 1 / h_max, the limiting eigenvalue and all eigenvalues."""
     lam = np.linalg.eigvals(jacobian(f, x0))
-    steps = np.array([rk4_max_step(v) for v in lam])
+    steps = rk4_max_steps(lam)
     k = int(np.argmin(steps))
     return {"h_max": float(steps[k]), "min_rate": float(1.0 / steps[k]), "eigenvalue": complex(lam[k]),
             "eigenvalues": lam}
