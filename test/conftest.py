@@ -54,3 +54,15 @@ def uniq(name: str) -> str:
     """A node namespace unique to this test process (several test runs may share a machine and,
     by chance, a domain id)."""
     return f"/{name}_{os.getpid()}"
+
+
+@pytest.fixture(scope="session")
+def ref_inverted_truth(tmp_path_factory, ref_bag) -> Path:
+    """``roadcalc invert`` of the shipped reference drive guided by its truth (the paper's
+    verification run), computed once per session and shared read-only (test_golden,
+    test_run_cli): a 10 s inversion is among the suite's costliest steps."""
+    from roadcalc_ros.cli.invert import invert_bag
+
+    out = tmp_path_factory.mktemp("ref_inverted_truth") / "inv"
+    invert_bag(ref_bag, out, guide="truth")
+    return out

@@ -63,8 +63,10 @@ def _invert_meta(path) -> dict:
     return meta
 
 
-def collect(tmp: Path) -> dict:
-    """Run invert, simulate (var1, ref) and the 3 s study; the numbers to compare."""
+def collect(tmp: Path, inv: Path | None = None) -> dict:
+    """Run invert, simulate (var1, ref) and the 3 s study; the numbers to compare. ``inv``: the
+    truth-guided inversion of the reference drive when already made (conftest's
+    ``ref_inverted_truth``, the same call)."""
     from roadcalc_ros.cli.invert import invert_bag
     from roadcalc_ros.cli.simulate import simulate_bag
     from roadcalc_ros.cli.study import VEHICLES, drive_from_bag
@@ -73,8 +75,9 @@ def collect(tmp: Path) -> dict:
     from roadcalc_ros.io.config import config_dir, load_surrogate, load_vehicle, load_yaml
 
     out: dict = {}
-    inv = tmp / "inv"
-    invert_bag(_bag("ref"), inv, guide="truth")   # the recorded run: guided by the truth
+    if inv is None:
+        inv = tmp / "inv"
+        invert_bag(_bag("ref"), inv, guide="truth")   # the recorded run: guided by the truth
     d = read_drive(inv)
     out["invert"] = {"pos": _summary(_wheels(d.states, 0), STRIDE),
                      "vel": _summary(_wheels(d.states, 1), 2 * STRIDE),
@@ -193,8 +196,9 @@ def test_compare_catches_a_change():
 
 
 @pytest.fixture(scope="module")
-def outputs(tmp_path_factory):
-    return collect(tmp_path_factory.mktemp("golden"))
+def outputs(tmp_path_factory, ref_inverted_truth, ref_bag):
+    assert ref_bag == _bag("ref")
+    return collect(tmp_path_factory.mktemp("golden"), ref_inverted_truth)
 
 
 @pytest.fixture(scope="module")

@@ -19,13 +19,9 @@ pytestmark = pytest.mark.dds
 REPO = Path(__file__).resolve().parents[1]
 
 
-def test_run_equals_invert(ref_bag, tmp_path):
+def test_run_equals_invert(ref_bag, ref_inverted_truth, tmp_path):
     env = dict(os.environ)
-    inv, run = tmp_path / "inv", tmp_path / "run"
-    p = subprocess.run([sys.executable, "-m", "roadcalc_ros.cli", "invert", str(ref_bag), "-o", str(inv),
-                        "--guide", "truth"],
-                       cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stderr
+    inv, run = ref_inverted_truth, tmp_path / "run"     # `roadcalc invert BAG --guide truth`
     p = subprocess.run([sys.executable, "-m", "roadcalc_ros.cli", "run", str(ref_bag), "-o", str(run),
                         "--window", "64", "--no-check", "--guide", "truth"], cwd=REPO, env=env, capture_output=True,
                        text=True, timeout=600)
