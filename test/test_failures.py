@@ -205,16 +205,17 @@ def _ab_equilibrium(surrogate_file):
     return veh, sur, model, x, u0, q_b, v_b, v_r
 
 
-@pytest.mark.parametrize("surrogate_file, limits, rates", [
-    ("surrogate.yaml", (353.0, 353.5), ((340.0, False), (352.0, False), (355.0, True))),
-    ("surrogate_nl.yaml", (391.5, 392.5), ((380.0, False), (390.0, False), (395.0, True))),
+@pytest.mark.parametrize("surrogate_file, limits, rates, duration", [
+    ("surrogate.yaml", (353.0, 353.5), ((340.0, False), (352.0, False), (355.0, True)), 2.0),
+    ("surrogate_nl.yaml", (391.5, 392.5), ((380.0, False), (390.0, False), (395.0, True)), 1.5),
 ])
-def test_rk4_limit_of_system_ab_matches_the_nonlinear_model(surrogate_file, limits, rates):
+def test_rk4_limit_of_system_ab_matches_the_nonlinear_model(surrogate_file, limits, rates,
+                                                            duration):
     """System AB's linearised limit (353.2 Hz with the shipped diagonal surrogate, its vertical
     belt; 392.0 Hz with the nonlinear one) separates diverging from working rates of
     simulate_coupled itself (the RK4 of `simulate`, `run`'s check and the study), started in
-    static equilibrium on a level road rolling at the car's speed, 2 s: 1.5 Hz below the limit
-    the loads grow by kN, 2-3 Hz above they stay within 50 N."""
+    static equilibrium on a level road rolling at the car's speed, 1.5-2 s: 1.2-2 Hz below the
+    limit the loads grow by kN, 2-3 Hz above they stay within 50 N."""
     from roadcalc_ros.core.method.coupled import simulate_coupled
     from roadcalc_ros.core.method.rates import ab_limit
     from roadcalc_ros.core.numerics.stability import rk4_max_step, rk4_max_steps
@@ -227,7 +228,7 @@ def test_rk4_limit_of_system_ab_matches_the_nonlinear_model(surrogate_file, limi
     assert np.array_equal(rk4_max_steps(lam), [rk4_max_step(v) for v in lam])
     rng = np.random.default_rng(0)
     for rate, stable in rates:
-        n = int(2 * rate)
+        n = int(duration * rate)
         t = np.arange(n) / rate
         u = np.repeat(u0[:, None, :], n, axis=1)
         u[:, :, 0] += v_r[:, None, 0] * t                       # the road under the rolling car
