@@ -401,8 +401,9 @@ def simulate_coupled(model: VehicleModel, surrogate, t, u, x0, q_b0, v_b0, *,
         return zd, w, qr, vr, a0 + np.einsum("jab,jb->ja", G, w)
 
     # scalar twin of f (same equations on floats: several times faster for 4 small wheels)
+    impl = _impl
     if KU is None:                         # a nonlinear road force: the numpy path
-        _impl = "numpy"
+        impl = "numpy"
     KBl, DBl, KUl, MBl, Mtl = (a.tolist() for a in (KB, DB, np.zeros((4, 6)) if KU is None
                                                      else KU, MB, Mt))
     mul = model.m_u.tolist()
@@ -502,7 +503,7 @@ def simulate_coupled(model: VehicleModel, surrogate, t, u, x0, q_b0, v_b0, *,
             return zd, W_, Q_, V_, A_
         return zd
 
-    if _impl == "numpy":
+    if impl == "numpy":
         def f_stage(k2, z, uk):
             return f(k2, z, uk)[0]
         f_full = f
@@ -513,16 +514,49 @@ def simulate_coupled(model: VehicleModel, surrogate, t, u, x0, q_b0, v_b0, *,
             return f_fast(k2, z, uk, True)
 
     z0 = np.concatenate((xa0, q_b0.ravel(), v_b0.ravel()))
-    if _impl == "scalar":                   # issue 12: the compiled twin of f_fast + integrate_ab
+    kind, law = _kernel_law(sur, Mt) if impl == "numpy" else (0, None)
+    if _impl == "scalar" and (impl == "scalar" or kind):
+        # issue 12: the compiled twin of f_fast (diagonal surrogate) or of f (nonlinear and
+        # contact surrogate) + integrate_ab
         from roadcalc_ros.core import kernels
         km = kernels.ready("system_ab")
+        mats = (KB, DB, sur._stack("k_road") if kind == 1 else KU, MB, Mt)
         res = None if km is None else km.simulate(
-            model, s1, (KB, DB, KU, MB, Mt), t, h, u, z0, na, _N_A, substeps, stencil, progress,
-            "simulate_coupled", CoupledResult, _interpolate)
+            model, s1, mats, t, h, u, z0, na, _N_A, substeps, stencil, progress,
+            "simulate_coupled", CoupledResult, _interpolate, kind=kind, law=law)
         if res is not None:
             return res
     return integrate_ab(f_full, f_stage, t, h, u, z0, n_a=na, n_state=_N_A, substeps=substeps,
                         stencil=stencil, progress=progress, name="simulate_coupled")
+
+
+def _kernel_law(sur, hub_mass):
+    """``(kind, law)`` of a surrogate whose numpy stage function ``f`` has a compiled twin
+    (kernels/system_ab.py, issue 12): ``(1, (4, 3) k0, c, lift per wheel)`` the nonlinear
+    surrogate's vertical road spring, ``(2, (4, 36))`` the contact surrogate's parameters (the
+    kernel's layout), ``(0, None)`` a model only the numpy path knows.  Exact classes only: a
+    subclass may change the laws."""
+    from roadcalc_ros.core.models.surrogates.contact import ContactSurrogate
+    from roadcalc_ros.core.models.surrogates.nonlinear import NonlinearSurrogate
+    if type(sur) is NonlinearSurrogate:
+        ps = [sur.params[w] for w in WHEELS]
+        return 1, np.array([[p.k0, p.progressive, float(p.lift_off)] for p in ps])
+    if type(sur) is ContactSurrogate and not np.any(np.asarray(hub_mass)[:, [0, 1, 3, 4, 5]]):
+        rows = []
+        for w in WHEELS:
+            p = sur.params[w]
+            v = p.values
+            vt, r, rd, m = v["vertical"], v["radius"], v["road"], v["moments"]
+            lo, la = v["longitudinal"], v["lateral"]
+            rows.append([vt["k_body"], vt["d_body"], rd["load_floor"], r["c1"], r["c1"] ** 2,
+                         4.0 * r["c2"], p.r0, r["fz0"] / r["c1"], r["dreff"], r["breff"],
+                         r["freff"], p.fz0, rd["speed_floor"], *lo["kx"], *la["ky"],
+                         la["camber"], m["mx_fy"], m["mx_camber"], m["rolling"], m["omega_eps"],
+                         m["trail"], m["trail_load"], m["mz_camber"], m["twist"], rd["filter"],
+                         lo["sigma"], la["sigma"], p.vertical.k0, p.vertical.progressive,
+                         float(p.vertical.lift_off), vt["mass"], vt["hub_mass"]])
+        return 2, np.array(rows, dtype=float)
+    return 0, None
 
 
 def integrate_ab(f_full, f_stage, t, h, u, z0, *, n_a, n_state, substeps, stencil, progress=None,
