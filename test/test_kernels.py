@@ -274,3 +274,47 @@ def test_background_load_runs_the_reference_meanwhile(drive):
                                       np.concatenate([p[i] for p in whole], axis=1))
     with kernel_mode("numpy"):
         assert kernels.ready("system_a") is None
+
+
+@pytest.mark.parametrize("config,guided", [("surrogate_nl.yaml", False),
+                                           ("surrogate_nl.yaml", True),
+                                           ("surrogate_contact.yaml", False)])
+def test_system_ab_nonlinear_and_contact_compiled_equals_reference(drive, config, guided):
+    """System AB with the nonlinear and the contact surrogate (the study's, `roadcalc study`) on
+    the drive's profiles of that model: the compiled stage function == coupled's numpy stage
+    function ``f`` bit for bit (OpenBLAS's dgemm and dgesv repeated), every output, and the
+    variants' start (variant_initial_state + rest_state) as the study runs it."""
+    from roadcalc_ros.core.method.coupled import (_spindle_pos_vel, simulate_coupled,
+                                                  variant_initial_state)
+    from roadcalc_ros.core.method.twostep import make_guide, make_model
+    from roadcalc_ros.core.models.surrogates import from_config
+    from roadcalc_ros.core.models.vehicle import VehicleModel
+    from roadcalc_ros.io.config import config_dir
+    res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
+    c = dict(load_surrogate(config_dir() / config))
+    c.pop("_source", None)
+    sur = from_config(c)
+    with kernel_mode("numpy"):
+        r = two_step(cfg, res.t, res.wrench, reference=ref)
+        inv = sur.invert(res.t, r.pos, r.vel, r.acc, res.wrench, substeps=cfg.substeps,
+                         stencil=cfg.stencil)
+    runs = [(make_model(cfg, ref), r.x0, inv.q_b[:, 0], inv.v_b[:, 0])]
+    if not guided:                      # a variant as the study starts it
+        var = VehicleModel(load_vehicle("var2"), target_speed=50.0 / 3.6)
+        x0 = variant_initial_state(var, sur, r.pos[:, 0], r.vel[:, 0], inv.u[:, 0], 0.0)
+        q0, v0 = sur.rest_state(*_spindle_pos_vel(x0), np.zeros((4, 6)), inv.u[:, 0])
+        runs.append((var, x0, q0, v0))
+    for m, x0, q0, v0 in runs:
+        out = {}
+        for mode in ("numpy", "compiled"):
+            seen = []
+            with kernel_mode(mode):
+                out[mode] = (simulate_coupled(m, sur, res.t, inv.u, x0, q0, v0,
+                                              guide=make_guide(cfg, ref) if guided else None,
+                                              progress=seen.append), seen)
+        (a, pa), (b, pb) = out["numpy"], out["compiled"]
+        assert pb == pa and len(pa) >= 19
+        # a real run (the variant's start transient reaches the lift-off branch)
+        assert a.wrench[:, :, 2].mean() > 2000.0 and np.abs(a.wrench[:, :, 0]).max() > 10.0
+        for k in ("wrench", "pos", "vel", "acc", "q_b", "v_b", "x_final"):
+            np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)
