@@ -302,7 +302,8 @@ def rainflow_cycles(x):
     """Rainflow cycle count of a load history (ASTM E1049-85, §5.4.4).
 
     Counting is done by ``rainflow.count_cycles`` (library ``rainflow`` 3.2), fed with the
-    turning points of ``x``.
+    turning points of ``x`` (compiled: the same counting as a numba kernel,
+    ``core/kernels/rainflow.py``, equal cycles; ``ROADCALC_KERNELS=numpy`` runs the library).
 
     Parameters
     ----------
@@ -337,8 +338,20 @@ def rainflow_cycles(x):
         # reversals() drops the last point of a 2-point series, so count it here.
         rng = abs(pts[1] - pts[0])
         return [(float(rng), 0.5)] if rng > 0.0 else []
-    return [(float(rng), float(cnt)) for rng, cnt in rainflow.count_cycles(pts)
-            if rng > 0.0]
+    from roadcalc_ros.core import kernels
+    km = kernels.ready("rainflow")
+    if km is None:
+        return [(float(rng), float(cnt)) for rng, cnt in rainflow.count_cycles(pts)
+                if rng > 0.0]
+    # issue 12: the library's counting compiled (kernels/rainflow.py, the same cycles), summed
+    # per range as count_cycles does (the counts are halves: exact in any order)
+    p = np.asarray(pts, dtype=float)
+    rng, cnt = np.empty(p.size), np.empty(p.size)
+    m = km.cycles(p, rng, cnt)
+    u, inv = np.unique(rng[:m], return_inverse=True)
+    tot = np.zeros(u.size)
+    np.add.at(tot, inv, cnt[:m])
+    return [(r, c) for r, c in zip(u.tolist(), tot.tolist()) if r > 0.0]
 
 
 def _check_k(k):
