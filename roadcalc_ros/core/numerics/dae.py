@@ -409,11 +409,14 @@ def _newton(fun, t, y, h, Z0, mmul, scale, fnewt, lu_r, lu_c, faccon):
         nfev += 3
         if not np.all(np.isfinite(F)):
             return "nonfinite", Z, newt, theta, faccon, nfev, 0.5
-        # right-hand sides of the real and complex systems
-        MW0 = mmul(W[0])
-        MW12 = mmul(W[1] + 1j * W[2])
+        # right-hand sides of the real and complex systems; the complex one in real
+        # arithmetic as RADAU5 does (so the compiled loop, kernels/dae.py, repeats it exactly)
+        MW0, MW1, MW2 = mmul(W[0]), mmul(W[1]), mmul(W[2])
+        ah, bh = ALPHA / h, BETA / h
         rhs_r = TI_REAL @ F - GAMMA / h * MW0
-        rhs_c = TI_COMPLEX @ F - MU_COMPLEX / h * MW12
+        rhs_c = np.empty(n, dtype=complex)
+        rhs_c.real = TI[1] @ F - (ah * MW1 - bh * MW2)
+        rhs_c.imag = TI[2] @ F - (ah * MW2 + bh * MW1)
         dW0 = scipy.linalg.lu_solve(lu_r, rhs_r, check_finite=False)
         dWc = scipy.linalg.lu_solve(lu_c, rhs_c, check_finite=False)
         dW = np.stack([dW0, dWc.real, dWc.imag])
@@ -601,6 +604,27 @@ def solve_dae(
     nfev += nf
     njev, nlu = 1, 0
     _check_consistency(y0, f0, J, M)
+    km = _compiled_loop(fun, jac)
+    if km is not None:               # issue 12: the loop below as a numba kernel
+        st, t_fail, h_abs, t, y, rec_t, rec_h, rec_y, rec_Q, counts = km.radau(
+            fun, km.no_jac if jac is None else jac, jac is not None, t0, t_end, y0,
+            np.ascontiguousarray(f0, dtype=float), np.ascontiguousarray(J, dtype=float),
+            np.ascontiguousarray(M), is_diag, np.asarray(idx_exp, dtype=np.int64), rtol_i,
+            np.ascontiguousarray(np.broadcast_to(atol_i, (n,)), dtype=float), fnewt, h_abs,
+            max_step, int(max_steps), C, T, TI, P, E, np.array([GAMMA, ALPHA, BETA]),
+            np.array([NEWTON_MAXITER, SAFE, FAC_MIN_QUOT, FAC_MAX_QUOT, THET, QUOT1, QUOT2, 2.0]))
+        nfev, njev, nlu, nsteps, naccept, nreject = (int(c) for c in counts)
+        nfev += nf
+        status = 0 if st == km.OK else -1
+        t_fail = None if st == km.OK else float(t_fail)
+        message = {km.OK: "the end of t_span was reached",
+                   km.TOO_SMALL: f"step size too small (h = {h_abs:.3g} s) at t = {t:.9g} s",
+                   km.MAX_STEPS: f"more than max_steps = {max_steps} steps at t = {t:.9g} s",
+                   km.SINGULAR: f"iteration matrix repeatedly singular at t = {t:.9g} s",
+                   km.NONFINITE: f"non-finite solution or right-hand side at t = {t:.9g} s"}[st]
+        return _result(t0, t_end, y0, n, direction, t_eval, status, message, t_fail, t, y,
+                       list(rec_t), list(rec_h), list(rec_y), list(rec_Q), nfev, njev, nlu,
+                       nsteps, naccept, nreject)
     caljac = True
     first = True
     reject = False
@@ -740,6 +764,24 @@ def solve_dae(
                 njev += 1
                 caljac = True
 
+    return _result(t0, t_end, y0, n, direction, t_eval, status, message, t_fail, t, y, rec_t,
+                   rec_h, rec_y, rec_Q, nfev, njev, nlu, nsteps, naccept, nreject)
+
+
+def _compiled_loop(fun, jac):
+    """The kernel module of solve_dae's loop when ``fun`` (and ``jac``, if given) are numba
+    ``@njit`` functions and the compiled kernels are on; else None (the Python loop)."""
+    def jitted(f):
+        return type(f).__module__.startswith("numba") and hasattr(f, "py_func")
+    if not jitted(fun) or (jac is not None and not jitted(jac)):
+        return None
+    from roadcalc_ros.core import kernels
+    return kernels.ready("dae")
+
+
+def _result(t0, t_end, y0, n, direction, t_eval, status, message, t_fail, t, y, rec_t, rec_h,
+            rec_y, rec_Q, nfev, njev, nlu, nsteps, naccept, nreject):
+    """DaeResult from the accepted steps (both loops)."""
     sol = DaeSolution(rec_t, rec_h, np.array(rec_y).reshape(-1, n),
                       np.array(rec_Q).reshape(-1, n, 3)) if rec_h else None
     if t_eval is None:

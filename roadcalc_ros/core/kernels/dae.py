@@ -1,0 +1,505 @@
+"""``solve_dae``'s integration loop (``core/numerics/dae.py``, RADAU5) as a numba kernel.
+
+:func:`radau` repeats ``solve_dae``'s loop after its input checks: the simplified Newton
+iteration on the transformed collocation system, the real and the complex LU of
+``(gamma/h M - J)`` and ``((alpha + i beta)/h M - J)`` (here a partial-pivoting LU of the
+kernel's own instead of LAPACK's getrf: equal to rounding), Hairer's error estimate, the
+Gustafsson step-size control and the Jacobian reuse, in the same order with the same
+constants, so the steps are the reference's and the solution agrees to rounding
+(``test/test_dae_testset.py``).  The right-hand side ``fun(t, y) -> (n,)`` and the Jacobian
+``jac(t, y) -> (n, n)`` are numba-compiled functions (``@numba.njit``), called from the loop
+without Python; each one compiles its own specialisation on first use (cached on disk when
+numba can).
+
+Constants (``C, T, TI, P, E, GAMMA, ALPHA, BETA`` and RADAU5's controls) are passed in from
+``dae.py``, so there is one definition of each.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+
+import numpy as np
+from numba import njit, types
+from numba.extending import intrinsic
+
+from ._jit import kernel
+
+# the loop calls LAPACK through ctypes pointers and a right-hand side passed in: compiled per
+# process (numba cannot cache either across processes)
+_uncached = njit(cache=False, nogil=True, fastmath=False, error_model="python")
+
+# status codes of radau() (dae.py words the messages)
+OK, TOO_SMALL, MAX_STEPS, SINGULAR, NONFINITE = 0, 1, 2, 3, 4
+EPS = np.finfo(float).eps
+
+
+def _lapack(name, nargs):
+    """scipy's LAPACK routine ``name`` (the library scipy.linalg.lu_factor / lu_solve call)."""
+    from numba.extending import get_cython_function_address
+    vp = ctypes.c_void_p
+    return ctypes.CFUNCTYPE(None, *([vp] * nargs))(
+        get_cython_function_address("scipy.linalg.cython_lapack", name))
+
+
+_dgetrf, _zgetrf = _lapack("dgetrf", 6), _lapack("zgetrf", 6)
+_dgetrs, _zgetrs = _lapack("dgetrs", 9), _lapack("zgetrs", 9)
+_TRANS_N = np.array([ord("N")], dtype=np.uint8)
+
+
+@_uncached
+def _lu(A, piv, real):
+    """LAPACK getrf of the Fortran-ordered A in place (scipy.linalg.lu_factor); ok as
+    dae._factor's test (non-zero, finite diagonal)."""
+    n = A.shape[0]
+    nn = np.array([n], dtype=np.int32)
+    info = np.zeros(1, dtype=np.int32)
+    if real:
+        _dgetrf(nn.ctypes, nn.ctypes, A.ctypes, nn.ctypes, piv.ctypes, info.ctypes)
+    else:
+        _zgetrf(nn.ctypes, nn.ctypes, A.ctypes, nn.ctypes, piv.ctypes, info.ctypes)
+    ok = True
+    for i in range(n):
+        d = A[i, i]
+        if d == 0:
+            ok = False
+    for i in range(n):
+        for j in range(n):
+            v = A[i, j]
+            if not (math.isfinite(v.real) and math.isfinite(v.imag)):
+                ok = False
+    return ok
+
+
+@_uncached
+def _lu_solve(A, piv, b, real):
+    """LAPACK getrs with the factors of :func:`_lu` (scipy.linalg.lu_solve), b overwritten."""
+    n = A.shape[0]
+    nn = np.array([n], dtype=np.int32)
+    one = np.array([1], dtype=np.int32)
+    info = np.zeros(1, dtype=np.int32)
+    if real:
+        _dgetrs(_TRANS_N.ctypes, nn.ctypes, one.ctypes, A.ctypes, nn.ctypes, piv.ctypes,
+                b.ctypes, nn.ctypes, info.ctypes)
+    else:
+        _zgetrs(_TRANS_N.ctypes, nn.ctypes, one.ctypes, A.ctypes, nn.ctypes, piv.ctypes,
+                b.ctypes, nn.ctypes, info.ctypes)
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (llvm.fma): OpenBLAS's dgemm kernel accumulates so."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(args[0], args[1], args[2])
+    return sig, codegen
+
+
+@kernel
+def _pairwise(a, lo, n):
+    """numpy's pairwise sum of a[lo:lo + n] (np.add.reduce / np.mean of a contiguous array)."""
+    if n < 8:
+        r = 0.0
+        for i in range(n):
+            r += a[lo + i]
+        return r
+    if n <= 128:
+        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+        i = 8
+        while i < n - n % 8:
+            r0 += a[lo + i]
+            r1 += a[lo + i + 1]
+            r2 += a[lo + i + 2]
+            r3 += a[lo + i + 3]
+            r4 += a[lo + i + 4]
+            r5 += a[lo + i + 5]
+            r6 += a[lo + i + 6]
+            r7 += a[lo + i + 7]
+            i += 8
+        r = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            r += a[lo + i]
+            i += 1
+        return r
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise(a, lo, n2) + _pairwise(a, lo + n2, n - n2)
+
+
+@kernel
+def _mmul(M, is_diag, x, out):
+    n = x.size
+    if is_diag:
+        for i in range(n):
+            out[i] = M[i, i] * x[i]
+    else:
+        for i in range(n):
+            s = 0.0 * x[0]
+            for j in range(n):
+                s += M[i, j] * x[j]
+            out[i] = s
+
+
+@_uncached
+def _jac_fd(fun, t, y, f, J):
+    """Forward differences as dae._make_jac (RADAU5's increment)."""
+    n = y.size
+    yp = y.copy()
+    for j in range(n):
+        delta = math.sqrt(EPS * max(1e-5, abs(y[j])))
+        yp[j] = y[j] + delta
+        dy = yp[j] - y[j]
+        fj = fun(t, yp)
+        for i in range(n):
+            J[i, j] = (fj[i] - f[i]) / dy
+        yp[j] = y[j]
+    return n
+
+
+@kernel
+def _rms_scaled(x, scale, sq):
+    """dae._rms(x / scale): sqrt(mean(v * v)), numpy's pairwise sum."""
+    n = x.size
+    for i in range(n):
+        v = x[i] / scale[i]
+        sq[i] = v * v
+    return math.sqrt(_pairwise(sq, 0, n) / n)
+
+
+@_uncached
+def radau(fun, jac, use_jac, t0, t_end, y0, f0, J, M, is_diag, idx_exp, rtol_i, atol_i, fnewt,
+          h_abs, max_step, max_steps, CN, TM, TIM, PM, EV, consts, ctrl):
+    """The loop of solve_dae from its first step (f0 = fun(t0, y0) and J at t0 given).
+
+    ``consts`` = (GAMMA, ALPHA, BETA), ``ctrl`` = (NEWTON_MAXITER, SAFE, FAC_MIN_QUOT,
+    FAC_MAX_QUOT, THET, QUOT1, QUOT2, 2.0).  Returns (status, t_fail, h_abs, t, y, rec_t, rec_h,
+    rec_y, rec_Q, counts) with counts = (nfev, njev, nlu, nsteps, naccept, nreject), nfev
+    counting f0 but not the start Jacobian's evaluations."""
+    n = y0.size
+    GAMMA, ALPHA, BETA = consts[0], consts[1], consts[2]
+    NIT = int(ctrl[0])
+    SAFE, FMIN, FMAX, THET, QUOT1, QUOT2 = ctrl[1], ctrl[2], ctrl[3], ctrl[4], ctrl[5], ctrl[6]
+    TWO = ctrl[7]          # 2.0 not known at compile time: x ** TWO calls pow() as Python does
+                           # (LLVM turns x ** 2.0 into x * x, which pow() is not always)
+    MU = complex(ALPHA, BETA)
+    direction = 1.0 if t_end > t0 else -1.0
+    span = abs(t_end - t0)
+    t = t0
+    y = y0.copy()
+    f0 = f0.copy()
+    J = J.copy()
+    nfev = 1
+    njev = 1
+    nlu = 0
+    caljac = True
+    first = True
+    reject = False
+    faccon = 1.0
+    theta = 1.0
+    h_acc = -1.0
+    err_acc = 0.0
+    Er = np.empty((n, n)).T                       # Fortran order for LAPACK
+    Ec = np.empty((n, n), dtype=np.complex128).T
+    piv_r = np.empty(n, dtype=np.int32)
+    piv_c = np.empty(n, dtype=np.int32)
+    lu_h = 0.0
+    need_lu = True
+    nsteps = 0
+    naccept = 0
+    nreject = 0
+    n_singular = 0
+    have_prev = False
+    p_t, p_h = 0.0, 0.0
+    p_y = np.zeros(n)
+    p_Q = np.zeros((n, 3))
+    cap = 64
+    rec_t = np.empty(cap)
+    rec_h = np.empty(cap)
+    rec_y = np.empty((cap, n))
+    rec_Q = np.empty((cap, n, 3))
+    nrec = 0
+    status = -1
+    t_fail = 0.0
+    Z = np.zeros((3, n))
+    Z0 = np.zeros((3, n))
+    W = np.zeros((3, n))
+    F = np.zeros((3, n))
+    dW = np.zeros((3, n))
+    scale = np.empty(n)
+    yz = np.empty(n)
+    mw0 = np.empty(n)
+    rr = np.empty(n)
+    rc = np.empty(n, dtype=np.complex128)
+    mw1 = np.empty(n)
+    mw2 = np.empty(n)
+    sq3 = np.empty(3 * n)
+    ez = np.empty(n)
+    mze = np.empty(n)
+    err = np.empty(n)
+    last = False
+    while status < 0:
+        remaining = abs(t_end - t)
+        if h_abs >= remaining or 1.1 * h_abs >= remaining:
+            h_abs = remaining
+            last = True
+        else:
+            last = False
+        h = direction * h_abs
+        if h_abs < 10.0 * EPS * max(abs(t), 1e-6 * span):
+            status = TOO_SMALL
+            t_fail = t
+            break
+        if nsteps >= max_steps:
+            status = MAX_STEPS
+            t_fail = t
+            break
+        if need_lu or h != lu_h:
+            gr = GAMMA / h
+            mc = MU / h
+            for i in range(n):
+                for j in range(n):
+                    Er[i, j] = gr * M[i, j] - J[i, j]
+                    Ec[i, j] = complex(mc.real * M[i, j] - J[i, j], mc.imag * M[i, j] - 0.0)
+            ok = _lu(Er, piv_r, True)
+            ok = _lu(Ec, piv_c, False) and ok
+            lu_h = h
+            nlu += 1
+            if not ok:
+                n_singular += 1
+                if n_singular >= 5:
+                    status = SINGULAR
+                    t_fail = t
+                    break
+                h_abs *= 0.5
+                reject = True
+                continue
+            need_lu = False
+        nsteps += 1
+        for k in range(n):
+            scale[k] = (atol_i[k] + rtol_i * abs(y[k])) / h_abs ** float(idx_exp[k])
+        if not have_prev:
+            for i in range(3):
+                for k in range(n):
+                    Z0[i, k] = 0.0
+        else:
+            # (y_o + Q_o @ [x, x^2, x^3]).T - y, the matmul as dgemm
+            for i in range(3):
+                x = (t + h * CN[i] - p_t) / p_h
+                x2, x3 = x * x, x ** 3.0
+                for k in range(n):
+                    Z0[i, k] = (p_y[k] + _fma(p_Q[k, 2], x3, _fma(p_Q[k, 1], x2, p_Q[k, 0] * x))
+                                ) - y[k]
+        # ---- simplified Newton iteration (dae._newton)
+        for i in range(3):
+            for k in range(n):
+                W[i, k] = _fma(TIM[i, 2], Z0[2, k], _fma(TIM[i, 1], Z0[1, k], TIM[i, 0] * Z0[0, k]))
+                Z[i, k] = Z0[i, k]
+        faccon = max(faccon, EPS) ** 0.8
+        theta = THET
+        dyno_old = -1.0
+        thq_old = 0.0
+        st = 3                                   # 0 ok, 1 slow, 2 nonfinite, 3 diverged
+        hfac = 0.5
+        n_iter = NIT
+        for newt in range(1, NIT + 1):
+            fin = True
+            for i in range(3):
+                for k in range(n):
+                    yz[k] = y[k] + Z[i, k]
+                fi = fun(t + h * CN[i], yz)
+                for k in range(n):
+                    F[i, k] = fi[k]
+                    if not math.isfinite(fi[k]):
+                        fin = False
+            nfev += 3
+            if not fin:
+                st, n_iter, hfac = 2, newt, 0.5
+                break
+            _mmul(M, is_diag, W[0], mw0)
+            _mmul(M, is_diag, W[1], mw1)
+            _mmul(M, is_diag, W[2], mw2)
+            gr = GAMMA / h
+            ah, bh = ALPHA / h, BETA / h
+            for k in range(n):
+                rr[k] = ((TIM[0, 0] * F[0, k] + TIM[0, 1] * F[1, k]) + TIM[0, 2] * F[2, k]) \
+                    - gr * mw0[k]
+                rc[k] = complex(((TIM[1, 0] * F[0, k] + TIM[1, 1] * F[1, k])
+                                 + TIM[1, 2] * F[2, k]) - (ah * mw1[k] - bh * mw2[k]),
+                                ((TIM[2, 0] * F[0, k] + TIM[2, 1] * F[1, k])
+                                 + TIM[2, 2] * F[2, k]) - (ah * mw2[k] + bh * mw1[k]))
+            _lu_solve(Er, piv_r, rr, True)
+            _lu_solve(Ec, piv_c, rc, False)
+            for k in range(n):
+                dW[0, k] = rr[k]
+                dW[1, k] = rc[k].real
+                dW[2, k] = rc[k].imag
+            for i in range(3):
+                for k in range(n):
+                    v = dW[i, k] / scale[k]
+                    sq3[i * n + k] = v * v
+            dyno = math.sqrt(_pairwise(sq3, 0, 3 * n) / (3 * n))
+            if not math.isfinite(dyno):
+                st, n_iter, hfac = 2, newt, 0.5
+                break
+            if dyno_old >= 0.0 and newt < NIT:
+                thq = dyno / dyno_old
+                theta = thq if newt == 2 else math.sqrt(thq * thq_old)
+                thq_old = thq
+                if theta < 0.99:
+                    faccon = theta / (1.0 - theta)
+                    dyth = faccon * dyno * theta ** float(NIT - 1 - newt) / fnewt
+                    if dyth >= 1.0:
+                        qnewt = max(1e-4, min(20.0, dyth))
+                        hfac = 0.8 * qnewt ** (-1.0 / (4.0 + NIT - 1 - newt))
+                        st, n_iter = 1, newt
+                        break
+                else:
+                    st, n_iter, hfac = 3, newt, 0.5
+                    break
+            dyno_old = max(dyno, EPS)
+            for i in range(3):
+                for k in range(n):
+                    W[i, k] = W[i, k] + dW[i, k]
+            for i in range(3):
+                for k in range(n):
+                    Z[i, k] = _fma(TM[i, 2], W[2, k], _fma(TM[i, 1], W[1, k], TM[i, 0] * W[0, k]))
+            if faccon * dyno <= fnewt:
+                st, n_iter, hfac = 0, newt, 1.0
+                break
+        if st != 0:
+            nreject += 1
+            h_abs *= hfac
+            reject = True
+            need_lu = True
+            if not caljac:
+                if use_jac:
+                    J = jac(t, y)
+                else:
+                    nfev += _jac_fd(fun, t, y, f0, J)
+                njev += 1
+                caljac = True
+            continue
+        n_singular = 0
+        # ---- error estimate (dae._error_estimate)
+        for k in range(n):
+            ez[k] = (EV[0] * Z[0, k] + EV[1] * Z[1, k]) + EV[2] * Z[2, k]
+        _mmul(M, is_diag, ez, mze)
+        for k in range(n):
+            mze[k] = mze[k] / h
+            err[k] = f0[k] + mze[k]
+        _lu_solve(Er, piv_r, err, True)
+        errn = max(_rms_scaled(err, scale, sq3), 1e-10)
+        if errn >= 1.0 and (first or reject):
+            for k in range(n):
+                yz[k] = y[k] + err[k]
+            f1 = fun(t, yz)
+            nfev += 1
+            for k in range(n):
+                err[k] = f1[k] + mze[k]
+            _lu_solve(Er, piv_r, err, True)
+            errn = max(_rms_scaled(err, scale, sq3), 1e-10)
+        if not math.isfinite(errn):
+            errn = np.inf
+        fac = min(SAFE, SAFE * (2 * NIT + 1) / (n_iter + 2 * NIT))
+        quot = max(FMIN, min(FMAX, errn ** 0.25 / fac))
+        h_new = h_abs / quot
+        if errn < 1.0:
+            first = False
+            naccept += 1
+            if h_acc >= 0.0:
+                facgus = (h_acc / h_abs) * (errn ** TWO / err_acc) ** 0.25 / SAFE
+                facgus = max(FMIN, min(FMAX, facgus))
+                quot = max(quot, facgus)
+                h_new = h_abs / quot
+            h_acc = h_abs
+            err_acc = max(1e-2, errn)
+            if nrec == cap:
+                cap *= 2
+                a1 = np.empty(cap)
+                a1[:nrec] = rec_t[:nrec]
+                rec_t = a1
+                a2 = np.empty(cap)
+                a2[:nrec] = rec_h[:nrec]
+                rec_h = a2
+                a3 = np.empty((cap, n))
+                a3[:nrec] = rec_y[:nrec]
+                rec_y = a3
+                a4 = np.empty((cap, n, 3))
+                a4[:nrec] = rec_Q[:nrec]
+                rec_Q = a4
+            for k in range(n):
+                for j in range(3):
+                    p_Q[k, j] = _fma(Z[2, k], PM[2, j], _fma(Z[1, k], PM[1, j], Z[0, k] * PM[0, j]))
+            rec_t[nrec] = t
+            rec_h[nrec] = h
+            rec_y[nrec] = y
+            rec_Q[nrec] = p_Q
+            nrec += 1
+            have_prev = True
+            p_t, p_h = t, h
+            p_y[:] = y
+            y = y + Z[2]
+            t = t_end if last else t + h
+            f0 = fun(t, y).copy()
+            nfev += 1
+            bad = False
+            for k in range(n):
+                if not (math.isfinite(y[k]) and math.isfinite(f0[k])):
+                    bad = True
+            if bad:
+                status = NONFINITE
+                t_fail = t
+                break
+            if last:
+                status = OK
+                break
+            h_new = min(h_new, max_step)
+            if reject:
+                h_new = min(h_new, h_abs)
+            reject = False
+            caljac = False
+            if theta <= THET:
+                qt = h_new / h_abs
+                if QUOT1 <= qt <= QUOT2:
+                    continue
+                h_abs = h_new
+                need_lu = True
+            else:
+                if use_jac:
+                    J = jac(t, y)
+                else:
+                    nfev += _jac_fd(fun, t, y, f0, J)
+                njev += 1
+                caljac = True
+                h_abs = h_new
+                need_lu = True
+        else:
+            reject = True
+            nreject += 1
+            h_abs = 0.1 * h_abs if first else h_new
+            need_lu = True
+            if not caljac:
+                if use_jac:
+                    J = jac(t, y)
+                else:
+                    nfev += _jac_fd(fun, t, y, f0, J)
+                njev += 1
+                caljac = True
+    counts = np.array([nfev, njev, nlu, nsteps, naccept, nreject], dtype=np.int64)
+    return (status, t_fail, h_abs, t, y, rec_t[:nrec].copy(), rec_h[:nrec].copy(),
+            rec_y[:nrec].copy(), rec_Q[:nrec].copy(), counts)
+
+
+@kernel
+def no_jac(t, y):
+    """Stands for ``jac=None`` (forward differences run instead)."""
+    return np.zeros((y.size, y.size))
+
+
+ENTRIES = ()          # specialised per right-hand side on first use (not warmed by setup.sh)
+
+
+def warm():
+    """Nothing to warm: every right-hand side compiles its own specialisation."""
