@@ -91,3 +91,32 @@ def test_inconsistent_transistor_y0_is_caught():
     y0[1] += 1e-3
     with pytest.raises(ValueError, match="left null space of mass"):
         solve_dae(pr["fun"], pr["t_span"], y0, mass=pr["mass"])
+
+
+def test_compiled_loop_equals_python_loop_on_the_car_axis():
+    """solve_dae with a numba-compiled right-hand side runs its compiled loop
+    (core/kernels/dae.py): on the car axis (index 3) at rtol = atol = 1e-6 and 1e-8 it takes
+    the Python loop's steps and gives its solution bit for bit when both call the same rhs
+    (the Python loop through a plain-Python wrapper); against the numpy rhs (which differs in
+    the last bit of its squares) the same numbers of steps, evaluations and LU decompositions,
+    the solution to 1e-6 relative (the index-3 multipliers amplify rounding) and the same
+    accuracy against the Test Set reference."""
+    from roadcalc_ros.core import kernels
+    pr = tp.caraxis()
+    fc = tp.caraxis_compiled()
+    assert kernels.enabled()
+    for tol in (1e-6, 1e-8):
+        def run(f):
+            return solve_dae(f, pr["t_span"], pr["y0"], mass=pr["mass"], index=pr["var_index"],
+                             rtol=tol, atol=tol)
+        c, w, p = run(fc), run(lambda t, y: fc(t, y)), run(pr["fun"])
+        assert c.success and c.message == w.message
+        for k in ("nfev", "njev", "nlu", "nsteps", "naccept", "nreject"):
+            assert getattr(c, k) == getattr(w, k) == getattr(p, k), k
+        np.testing.assert_array_equal(c.t, w.t)
+        np.testing.assert_array_equal(c.y, w.y)
+        np.testing.assert_array_equal(c.sol(np.linspace(0.0, 3.0, 7)), w.sol(np.linspace(0.0, 3.0, 7)))
+        assert np.abs(c.y[:, -1] - p.y[:, -1]).max() <= 1e-6 * np.abs(p.y).max()
+        assert abs(tp.mescd(c.y[:, -1], pr["ref"], tol, tol)
+                   - tp.mescd(p.y[:, -1], pr["ref"], tol, tol)) < 0.01
+    assert c.nsteps > 400

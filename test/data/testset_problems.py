@@ -231,3 +231,33 @@ def caraxis():
 
 
 PROBLEMS = {"transistor": transistor, "fekete": fekete, "caraxis": caraxis}
+
+
+def caraxis_compiled():
+    """The car axis right-hand side as a numba ``@njit`` function (solve_dae then runs its
+    compiled loop, core/kernels/dae.py); the same arithmetic as :func:`_caraxis_f` except that
+    ``x ** 2`` is ``x * x`` here (numpy's scalar power calls pow(), which differs from the
+    product in the last bit now and then)."""
+    import numba
+
+    eps, mass, L, L0, rb, w, g = _EPS, _MASS, _L, _L0, _RB, _W, _G
+
+    @numba.njit(cache=False)
+    def f(t, y):
+        yb = rb * np.sin(w * t)
+        xb = np.sqrt(L * L - yb * yb)
+        xl, yl, xr, yr = y[0], y[1], y[2], y[3]
+        lam1, lam2 = y[8], y[9]
+        Ll = np.sqrt(xl * xl + yl * yl)
+        Lr = np.sqrt((xr - xb) ** 2 + (yr - yb) ** 2)
+        mg = mass * eps * eps * g / 2.0
+        out = np.empty(10)
+        out[0], out[1], out[2], out[3] = y[4], y[5], y[6], y[7]
+        out[4] = (L0 - Ll) * xl / Ll + lam1 * xb + 2.0 * lam2 * (xl - xr)
+        out[5] = (L0 - Ll) * yl / Ll + lam1 * yb + 2.0 * lam2 * (yl - yr) - mg
+        out[6] = (L0 - Lr) * (xr - xb) / Lr - 2.0 * lam2 * (xl - xr)
+        out[7] = (L0 - Lr) * (yr - yb) / Lr - 2.0 * lam2 * (yl - yr) - mg
+        out[8] = xb * xl + yb * yl
+        out[9] = (xl - xr) ** 2 + (yl - yr) ** 2 - L * L
+        return out
+    return f

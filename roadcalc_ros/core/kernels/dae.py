@@ -96,9 +96,10 @@ def _fma(typingctx, a, b, c):
     return sig, codegen
 
 
-@kernel
+@_uncached
 def _pairwise(a, lo, n):
-    """numpy's pairwise sum of a[lo:lo + n] (np.add.reduce / np.mean of a contiguous array)."""
+    """numpy's pairwise sum of a[lo:lo + n] (np.add.reduce / np.mean of a contiguous array).
+    Not cached: numba cannot load a recursive function from its cache."""
     if n < 8:
         r = 0.0
         for i in range(n):
@@ -158,7 +159,7 @@ def _jac_fd(fun, t, y, f, J):
     return n
 
 
-@kernel
+@_uncached
 def _rms_scaled(x, scale, sq):
     """dae._rms(x / scale): sqrt(mean(v * v)), numpy's pairwise sum."""
     n = x.size
