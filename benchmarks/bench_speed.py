@@ -1,10 +1,11 @@
 """Issue 12's table: every hot path on the numpy reference path (before) and compiled (after),
 side by side in one run, plus a roofline estimate of the compiled kernels.
 
-Rows: step 1 alone, system AB (diagonal surrogate), the virtual measurement (default chain:
-4 substeps, 150 Hz FIR), the surrogate inversion (4 wheels), ``roadcalc invert`` of the 10 s
-reference drive (wall incl. process start), ``roadcalc run`` burst (one process), node ready
-times.  "before" runs with ``ROADCALC_KERNELS=numpy``, "after" with the compiled kernels (cache
+Rows: step 1 alone, system AB (diagonal, nonlinear and contact surrogate), the virtual
+measurement (default chain: 4 substeps, 150 Hz FIR), the surrogate inversion (4 wheels),
+``solve_dae`` on the Test Set car axis (Python loop and rhs vs compiled loop and numba rhs),
+``roadcalc study`` and ``roadcalc invert`` of the 10 s reference drive (wall incl. process
+start), ``roadcalc run`` burst (one process), node ready times.  "before" runs with ``ROADCALC_KERNELS=numpy``, "after" with the compiled kernels (cache
 warm: ./setup.sh warms it).  On a shared machine compare the two columns of one row.
 
 Roofline: flops per sample counted from the kernels' source (arithmetic operators, each libm
@@ -94,6 +95,20 @@ def bench_core(span):
     ta, _ = timed(ab, "compiled", 3)
     row("system AB, diagonal surrogate, RTF", tb / span, ta / span, "(study ≤ 8 s)")
 
+    # the study's nonlinear and contact surrogates (their numpy stage function is the reference)
+    from roadcalc_ros.core.models.surrogates import from_config
+    from roadcalc_ros.io.config import config_dir, load_surrogate
+    for label, name in (("nonlinear", "surrogate_nl.yaml"), ("contact", "surrogate_contact.yaml")):
+        c = dict(load_surrogate(config_dir() / name))
+        c.pop("_source", None)
+        sur = from_config(c)
+        iv = sur.invert(t, r.pos, r.vel, r.acc, w, substeps=cfg.substeps, stencil=cfg.stencil)
+        ab = lambda: simulate_coupled(m, sur, t, iv.u, r.x0, iv.q_b[:, 0], iv.v_b[:, 0])  # noqa: E731
+        tb, a = timed(ab, "numpy")
+        ta, b = timed(ab, "compiled", 3)
+        assert np.array_equal(a.wrench, b.wrench)          # bit-identical (test_kernels)
+        row(f"system AB, {label} surrogate, RTF", tb / span, ta / span, "(study ≤ 8 s)")
+
     def inv():
         for j, wh in enumerate(WHEELS):
             iv = make_inverter(cfg, wh, 1e-3)
@@ -117,6 +132,47 @@ def bench_measure(duration):
     ta, _ = timed(f, "compiled", 2)
     row(f"virtual measurement, 4 substeps + FIR ({duration:g} s), RTF", tb / duration,
         ta / duration, "≤ 0.2")
+
+
+def bench_dae():
+    """solve_dae on the Test Set car axis, rtol = atol = 1e-8 (Hairer's RADAU5: 418 steps,
+    1.1 ms here, issue 12): the Python loop with the numpy rhs vs the compiled loop with a
+    numba rhs (test/data/testset_problems.py), best of 5 after a warm-up call."""
+    import importlib.util
+    from roadcalc_ros.core.numerics.dae import solve_dae
+    spec = importlib.util.spec_from_file_location("testset_problems",
+                                                  ROOT / "test" / "data" / "testset_problems.py")
+    tp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tp)
+    pr = tp.caraxis()
+    fc = tp.caraxis_compiled()
+
+    def run(f):
+        return solve_dae(f, pr["t_span"], pr["y0"], mass=pr["mass"], index=pr["var_index"],
+                         rtol=1e-8, atol=1e-8)
+    t0 = time.perf_counter()
+    run(fc)                                                   # compiles the loop for fc
+    print(f"  (solve_dae: compiling the loop for a new rhs {time.perf_counter() - t0:.1f} s)")
+    tb, rb = timed(lambda: run(pr["fun"]), "numpy", 5)
+    ta, ra = timed(lambda: run(fc), "compiled", 5)
+    fortran = 1.1e-3
+    row(f"solve_dae, car axis, rtol = atol = 1e-8 ({ra.nsteps} steps), ms "
+        f"(× Fortran RADAU5 1.1 ms: {tb / fortran:.0f} / {ta / fortran:.1f})", 1e3 * tb,
+        1e3 * ta, "≤ 10× Fortran (11 ms) compiled rhs, ≤ 50× (55 ms) Python rhs", " ms")
+
+
+def bench_study(duration):
+    exe = Path(sys.prefix) / "bin" / "roadcalc"
+    with tempfile.TemporaryDirectory() as tmp:
+        res = {}
+        for mode in ("numpy", "compiled"):
+            t0 = time.perf_counter()
+            subprocess.run([str(exe), "study", "-o", f"{tmp}/st_{mode}", "--bags",
+                            str(ROOT / "bags"), "--duration", f"{duration:g}"], env=_env(mode),
+                           check=True, capture_output=True, cwd=tmp)
+            res[mode] = time.perf_counter() - t0
+        row(f"roadcalc study ({duration:g} s drives), wall incl. process start, s", res["numpy"],
+            res["compiled"], "≤ 8 s", " s")
 
 
 def _env(mode):
@@ -391,6 +447,8 @@ def main():
     ap.add_argument("--span", type=float, default=2.0, help="seconds of the reference drive")
     ap.add_argument("--measure-duration", type=float, default=0.5)
     ap.add_argument("--skip-cli", action="store_true", help="skip the roadcalc subprocess rows")
+    ap.add_argument("--study-duration", type=float, default=10.0,
+                    help="seconds of the drives of the roadcalc study row (0: skip it)")
     ap.add_argument("--live-span", type=float, default=2.0, help="seconds of live (rate 1) replay")
     ap.add_argument("--live-windows", type=int, nargs="*", default=[1, 10, 50])
     args = ap.parse_args()
@@ -400,7 +458,10 @@ def main():
           f"{', '.join(kernels.load())}", flush=True)
     bench_core(args.span)
     bench_measure(args.measure_duration)
+    bench_dae()
     if not args.skip_cli:
+        if args.study_duration > 0:
+            bench_study(args.study_duration)
         bench_cli()
         bench_nodes()
     if args.live_windows:
