@@ -288,6 +288,9 @@ def _read_raw(reader: Reader, path: Path, topics: Iterable[str]) -> dict[str, li
     out: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
     if not conns:  # rosbags reads every connection when given none
         return out
+    fast = _read_raw_fast(reader, path, topics, conns) if _FAST_PATH else None
+    if fast is not None:
+        return fast
     current = None
     try:
         for conn, logtime, raw in reader.messages(connections=conns):
@@ -307,6 +310,21 @@ def _read_raw(reader: Reader, path: Path, topics: Iterable[str]) -> dict[str, li
                 f"yielded {len(out[topic])} (truncated file, or metadata QoS/type differing from "
                 "the MCAP channel)" + _REPAIR_HINT.format(path=path)
             )
+    return out
+
+
+def _read_raw_fast(reader: Reader, path: Path, topics: list[str], conns):
+    """:func:`_read_raw` through :mod:`roadcalc_ros.io.mcapfast` (numpy over the chunks and
+    their message index), or None when it does not apply: rosbags then reads message by
+    message (and reports what is damaged)."""
+    from roadcalc_ros.io.mcapfast import read_raw
+
+    out = read_raw(reader, topics, conns)
+    if out is None:
+        return None
+    for topic in topics:
+        if len(out[topic]) != sum(c.msgcount for c in conns if c.topic == topic):
+            return None         # rosbags reads it again and says what is wrong
     return out
 
 
@@ -406,11 +424,17 @@ def _decode_fixed(store, raws, msgtype: str, k: int):
     Returns ``(stamps_ns (n,), floats (n, k), first message)`` or None when the layout differs
     (the caller then deserialises message by message).
     """
-    size = len(raws[0][1])
+    rows = getattr(raws, "rows", None)     # io.mcapfast.RawMessages: the bytes as an array
+    size = rows.shape[1] if rows is not None else len(raws[0][1])
     start = size - 8 * k
-    if start < 12 or sys.byteorder != "little" or any(len(raw) != size for _, raw in raws):
+    if start < 12 or sys.byteorder != "little":
         return None
-    buf = np.frombuffer(b"".join(raw for _, raw in raws), dtype=np.uint8).reshape(len(raws), size)
+    if rows is not None:
+        buf = rows
+    else:
+        if any(len(raw) != size for _, raw in raws):
+            return None
+        buf = np.frombuffer(b"".join(raw for _, raw in raws), dtype=np.uint8).reshape(len(raws), size)
     if buf[0, 1] != 1 or not (buf[:, 12:start] == buf[0, 12:start]).all() or not (buf[:, :4] == buf[0, :4]).all():
         return None
     stamps = (buf[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64) * _NS
@@ -1087,13 +1111,15 @@ class BagWriter:
             buf[:, 8:12] = (ns % _NS).astype("<u4").view(np.uint8).reshape(n, 4)
             buf[:, start:] = np.ascontiguousarray(floats, dtype="<f8").view(np.uint8).reshape(n, 8 * k)
             if buf[-1].tobytes() == bytes(ser(build(n - 1), msgtype)) and buf[0].tobytes() == template.tobytes():
-                rows = memoryview(buf.tobytes())
+                rows = buf
         if rows is None:  # layout not as assumed: the typestore for every message
             for i, stamp in enumerate(ns.tolist()):
                 write(conn, stamp, ser(build(i), msgtype))
             return
-        for i, stamp in enumerate(ns.tolist()):
-            write(conn, stamp, rows[i * size:(i + 1) * size])
+        # MCAP records built with numpy straight into rosbags' chunk: the same bytes as
+        # rosbags' write per message (io.msgbatch; test_fast_path_bytes_equal_typestore)
+        from roadcalc_ros.io.msgbatch import write_rows
+        write_rows(self, conn, ns, rows)
 
     # -- wrenches -----------------------------------------------------------------------------
     def append_wrenches(self, wheel: str, t, wrench) -> None:
@@ -1363,8 +1389,8 @@ class BagWriter:
             if arr.shape != (n,):
                 raise BagError(f"{where}: shape {arr.shape}, expected ({n},) or a constant")
             self._finite(where, arr)
-            vals = [conv(v) for v in arr.tolist()]
-            return lambda i: vals[i]
+            # converted when asked for (a fixed-layout type asks for two samples only)
+            return lambda i: conv(arr[i].item())
         sub, count = detail
         if sub[0] != Nodetype.BASE or sub[1][0] == "string":
             raise BagError(f"{where}: only arrays/sequences of numbers are supported")
@@ -1378,8 +1404,19 @@ class BagWriter:
                 arr = np.broadcast_to(arr, (n, arr.shape[0]))
             if arr.ndim != 2 or arr.shape[0] != n:
                 raise BagError(f"{where}: shape {arr.shape}, expected ({n}, k) or (k,)")
-            rows = list(np.ascontiguousarray(arr))
+            arr = np.ascontiguousarray(arr)
+            # the checks of the per-row loop below at once (same messages: the first bad row)
+            if n and ((node == Nodetype.ARRAY and arr.shape[1] != count)
+                      or (node == Nodetype.SEQUENCE and count and arr.shape[1] > count)):
+                rows = [arr[0]]
+            elif self.validate and arr.dtype.kind == "f" and not np.isfinite(arr).all():
+                i = int(np.argmax(~np.isfinite(arr).all(axis=1)))
+                rows = [None] * i + [arr[i]]
+            else:
+                return lambda i: arr[i]
         for i, r in enumerate(rows):
+            if r is None:
+                continue
             if node == Nodetype.ARRAY and r.shape[0] != count:
                 raise BagError(f"{where}: sample {i} has {r.shape[0]} values, the field holds {count}")
             if node == Nodetype.SEQUENCE and count and r.shape[0] > count:
