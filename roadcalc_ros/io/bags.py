@@ -169,6 +169,51 @@ def typestore():
 
 
 # --------------------------------------------------------------------------------------------
+# rosbags' metadata.yaml parsing, memoised
+# --------------------------------------------------------------------------------------------
+class _MemoYAML:
+    """ruamel's ``YAML(typ=...)`` as rosbags uses it, with ``load`` of a text memoised (a deep
+    copy of the first result).  rosbags parses metadata.yaml, and each topic's QoS text again,
+    on every open (about 0.07 s for a drive's 30 topics, pure-Python ruamel); one ``roadcalc
+    invert`` opens its input some eight times.  The result is that of ruamel itself; an error
+    is raised (and not memoised) as before."""
+
+    _memo: dict = {}
+    _MAX = 64
+
+    def __init__(self, *args, **kwargs):
+        from ruamel.yaml import YAML
+        self._key = (args, tuple(sorted(kwargs.items())))
+        self._yaml = YAML(*args, **kwargs)
+
+    def load(self, stream):
+        import copy
+        if not isinstance(stream, str):
+            return self._yaml.load(stream)
+        key = (self._key, stream)
+        if key not in self._memo:
+            value = self._yaml.load(stream)
+            if len(self._memo) >= self._MAX:
+                self._memo.clear()
+            self._memo[key] = value
+        return copy.deepcopy(self._memo[key])
+
+    def __getattr__(self, name):        # dump and the rest: ruamel's
+        return getattr(self._yaml, name)
+
+
+def _memoise_rosbags_yaml() -> None:
+    import rosbags.rosbag2.metadata as _meta
+    import rosbags.rosbag2.reader as _reader
+    for mod in (_reader, _meta):
+        if getattr(mod, "YAML", None) is not _MemoYAML:
+            mod.YAML = _MemoYAML
+
+
+_memoise_rosbags_yaml()
+
+
+# --------------------------------------------------------------------------------------------
 # stamps
 # --------------------------------------------------------------------------------------------
 def _seconds_to_ns(t: np.ndarray) -> np.ndarray:
@@ -754,6 +799,111 @@ def read_topics_arrays(path, topics, *, msgtypes: Mapping[str, str] | None = Non
             for topic in topics}
 
 
+def _set_leaf(msg, path: str, value) -> None:
+    parts = path.split(".")
+    for p in parts[:-1]:
+        msg = getattr(msg, p)
+    setattr(msg, parts[-1], value)
+
+
+def _probed_topic_arrays(store, raws, msgtype, leaves, header):
+    """The message-by-message result of :func:`_decode_topic` with numpy, for a topic whose
+    messages share one CDR layout that is not in :data:`_FIXED_FIELDS` (e.g. JointState with
+    constant names): message 0 is deserialised, each float64 it holds (scalars, arrays,
+    sequences) is located in its bytes by serialising a probe with that value changed
+    (io.msgbatch does the same to write), every other byte (strings, lengths, integers) must be
+    equal in all messages, and the last message is checked against the typestore.  None when
+    any of this does not hold (the caller deserialises every message)."""
+    import copy
+
+    from roadcalc_ros.io.msgbatch import _probe_values
+
+    n = len(raws)
+    if n == 0 or sys.byteorder != "little":
+        return None
+    rows = getattr(raws, "rows", None)
+    if rows is None:
+        size = len(raws[0][1])
+        if any(len(raw) != size for _, raw in raws):
+            return None
+        rows = np.frombuffer(b"".join(raw for _, raw in raws), dtype=np.uint8).reshape(n, size)
+    size = rows.shape[1]
+    if size < 12 or rows[0, 1] != 1:              # CDR little-endian
+        return None
+    try:
+        ser = store.serialize_cdr
+        msg0 = store.deserialize_cdr(rows[0].tobytes(), msgtype)
+        last = store.deserialize_cdr(rows[-1].tobytes(), msgtype)
+        if bytes(ser(msg0, msgtype)) != rows[0].tobytes():
+            return None
+        template = rows[0]
+        variable = np.zeros(size, dtype=bool)
+        if header:
+            variable[4:12] = True
+        slots = {}                                 # leaf -> byte offsets of its float64
+        for key, desc in leaves:
+            node, detail = desc
+            value = _getter(key)(msg0)
+            if node == Nodetype.BASE and detail[0] == "float64":
+                probes = [(None, float(value))]
+            elif node in (Nodetype.ARRAY, Nodetype.SEQUENCE) and detail[0][0] == Nodetype.BASE \
+                    and detail[0][1][0] == "float64":
+                probes = list(enumerate(np.asarray(value, dtype=np.float64).tolist()))
+            else:
+                continue
+            offs = []
+            for j, v in probes:
+                probe = copy.deepcopy(msg0)
+                pv = _probe_values(v)
+                if j is None:
+                    _set_leaf(probe, key, pv)
+                else:
+                    arr = np.array(value, dtype=np.float64)
+                    arr[j] = pv
+                    _set_leaf(probe, key, arr)
+                other = np.frombuffer(bytes(ser(probe, msgtype)), dtype=np.uint8)
+                if other.shape != template.shape:
+                    return None
+                diff = np.flatnonzero(other != template)
+                pos = bytes(other).find(np.float64(pv).tobytes(), max(0, int(diff[0]) - 7)) \
+                    if diff.size else -1
+                if pos < 0 or not (pos <= diff[0] and diff[-1] < pos + 8) or variable[pos:pos + 8].any():
+                    return None
+                variable[pos:pos + 8] = True
+                offs.append(pos)
+            slots[key] = offs
+        if not (rows[:, ~variable] == template[~variable]).all():
+            return None
+        if header:
+            stamps = (rows[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64) * _NS
+                      + rows[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64))
+            for i, msg in ((0, msg0), (-1, last)):
+                if stamps[i] != msg.header.stamp.sec * _NS + msg.header.stamp.nanosec:
+                    return None
+        else:
+            stamps = np.asarray(raws.ns if hasattr(raws, "ns") else [k for k, _ in raws], dtype=np.int64)
+        fields: dict[str, Any] = {}
+        for key, desc in leaves:
+            if key in slots:
+                offs = slots[key]
+                vals = np.empty((n, len(offs)), dtype=np.float64)
+                for j, pos in enumerate(offs):
+                    vals[:, j] = rows[:, pos:pos + 8].copy().view("<f8")[:, 0]
+                arr = vals[:, 0] if desc[0] == Nodetype.BASE else vals
+                ref = np.asarray(_getter(key)(last), dtype=np.float64)
+                if not np.array_equal(arr[-1], ref, equal_nan=True):
+                    return None
+                fields[key] = np.ascontiguousarray(arr)
+            else:
+                v0, vl = _getter(key)(msg0), _getter(key)(last)
+                if not np.array_equal(np.asarray(v0), np.asarray(vl)):
+                    return None
+                fields[key] = np.asarray([v0] * n) if n else np.empty((0, 0))
+        return stamps, fields
+    except Exception:
+        return None
+
+
 def _decode_topic(store, path, topic, found, raws):
     """(t, fields) of one topic's raw messages (fast path for the per-sample types)."""
     fast = _fast_topic_arrays(store, raws, found)
@@ -761,6 +911,9 @@ def _decode_topic(store, path, topic, found, raws):
         return _ns_to_seconds(fast[0]), fast[1]
     header = _has_header(store, found)
     leaves = [(p, d) for p, d in _leaves(store, found) if not (header and p.startswith("header.stamp."))]
+    probed = _probed_topic_arrays(store, raws, found, leaves, header) if _FAST_PATH else None
+    if probed is not None:
+        return _ns_to_seconds(probed[0]), probed[1]
     getters = [_getter(p) for p, _ in leaves]
     columns: list[list] = [[] for _ in leaves]
     stamps = np.empty(len(raws), dtype=np.int64)
