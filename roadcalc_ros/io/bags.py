@@ -806,18 +806,65 @@ def _set_leaf(msg, path: str, value) -> None:
     setattr(msg, parts[-1], value)
 
 
-def _probed_topic_arrays(store, raws, msgtype, leaves, header):
-    """The message-by-message result of :func:`_decode_topic` with numpy, for a topic whose
-    messages share one CDR layout that is not in :data:`_FIXED_FIELDS` (e.g. JointState with
-    constant names): message 0 is deserialised, each float64 it holds (scalars, arrays,
-    sequences) is located in its bytes by serialising a probe with that value changed
-    (io.msgbatch does the same to write), every other byte (strings, lengths, integers) must be
-    equal in all messages, and the last message is checked against the typestore.  None when
-    any of this does not hold (the caller deserialises every message)."""
+def _float_slots(store, msgtype: str, msg0, leaves, header: bool):
+    """The CDR bytes of ``msg0`` (uint8 array), the byte offsets of every float64 it holds per
+    leaf (scalars, arrays, sequences: found by serialising a probe with that value changed, as
+    io.msgbatch does) and the mask of the bytes that vary (those floats, and the stamp when the
+    type has a header), or None when the layout does not allow it."""
     import copy
 
     from roadcalc_ros.io.msgbatch import _probe_values
 
+    ser = store.serialize_cdr
+    template = np.frombuffer(bytes(ser(msg0, msgtype)), dtype=np.uint8)
+    size = template.shape[0]
+    if size < 12 or template[1] != 1:              # CDR little-endian
+        return None
+    variable = np.zeros(size, dtype=bool)
+    if header:
+        variable[4:12] = True
+    slots = {}                                     # leaf -> byte offsets of its float64
+    for key, desc in leaves:
+        node, detail = desc
+        value = _getter(key)(msg0)
+        if node == Nodetype.BASE and detail[0] == "float64":
+            probes = [(None, float(value))]
+        elif node in (Nodetype.ARRAY, Nodetype.SEQUENCE) and detail[0][0] == Nodetype.BASE \
+                and detail[0][1][0] == "float64":
+            probes = list(enumerate(np.asarray(value, dtype=np.float64).tolist()))
+        else:
+            continue
+        offs = []
+        for j, v in probes:
+            probe = copy.deepcopy(msg0)
+            pv = _probe_values(v)
+            if j is None:
+                _set_leaf(probe, key, pv)
+            else:
+                arr = np.array(value, dtype=np.float64)
+                arr[j] = pv
+                _set_leaf(probe, key, arr)
+            other = np.frombuffer(bytes(ser(probe, msgtype)), dtype=np.uint8)
+            if other.shape != template.shape:
+                return None
+            diff = np.flatnonzero(other != template)
+            pos = bytes(other).find(np.float64(pv).tobytes(), max(0, int(diff[0]) - 7)) \
+                if diff.size else -1
+            if pos < 0 or not (pos <= diff[0] and diff[-1] < pos + 8) or variable[pos:pos + 8].any():
+                return None
+            variable[pos:pos + 8] = True
+            offs.append(pos)
+        slots[key] = offs
+    return template, slots, variable
+
+
+def _probed_topic_arrays(store, raws, msgtype, leaves, header):
+    """The message-by-message result of :func:`_decode_topic` with numpy, for a topic whose
+    messages share one CDR layout that is not in :data:`_FIXED_FIELDS` (e.g. JointState with
+    constant names): message 0 is deserialised, its float64 located in its bytes
+    (:func:`_float_slots`), every other byte (strings, lengths, integers) must be equal in all
+    messages, and the last message is checked against the typestore.  None when any of this
+    does not hold (the caller deserialises every message)."""
     n = len(raws)
     if n == 0 or sys.byteorder != "little":
         return None
@@ -827,51 +874,15 @@ def _probed_topic_arrays(store, raws, msgtype, leaves, header):
         if any(len(raw) != size for _, raw in raws):
             return None
         rows = np.frombuffer(b"".join(raw for _, raw in raws), dtype=np.uint8).reshape(n, size)
-    size = rows.shape[1]
-    if size < 12 or rows[0, 1] != 1:              # CDR little-endian
-        return None
     try:
-        ser = store.serialize_cdr
         msg0 = store.deserialize_cdr(rows[0].tobytes(), msgtype)
         last = store.deserialize_cdr(rows[-1].tobytes(), msgtype)
-        if bytes(ser(msg0, msgtype)) != rows[0].tobytes():
+        found = _float_slots(store, msgtype, msg0, leaves, header)
+        if found is None:
             return None
-        template = rows[0]
-        variable = np.zeros(size, dtype=bool)
-        if header:
-            variable[4:12] = True
-        slots = {}                                 # leaf -> byte offsets of its float64
-        for key, desc in leaves:
-            node, detail = desc
-            value = _getter(key)(msg0)
-            if node == Nodetype.BASE and detail[0] == "float64":
-                probes = [(None, float(value))]
-            elif node in (Nodetype.ARRAY, Nodetype.SEQUENCE) and detail[0][0] == Nodetype.BASE \
-                    and detail[0][1][0] == "float64":
-                probes = list(enumerate(np.asarray(value, dtype=np.float64).tolist()))
-            else:
-                continue
-            offs = []
-            for j, v in probes:
-                probe = copy.deepcopy(msg0)
-                pv = _probe_values(v)
-                if j is None:
-                    _set_leaf(probe, key, pv)
-                else:
-                    arr = np.array(value, dtype=np.float64)
-                    arr[j] = pv
-                    _set_leaf(probe, key, arr)
-                other = np.frombuffer(bytes(ser(probe, msgtype)), dtype=np.uint8)
-                if other.shape != template.shape:
-                    return None
-                diff = np.flatnonzero(other != template)
-                pos = bytes(other).find(np.float64(pv).tobytes(), max(0, int(diff[0]) - 7)) \
-                    if diff.size else -1
-                if pos < 0 or not (pos <= diff[0] and diff[-1] < pos + 8) or variable[pos:pos + 8].any():
-                    return None
-                variable[pos:pos + 8] = True
-                offs.append(pos)
-            slots[key] = offs
+        template, slots, variable = found
+        if template.shape[0] != rows.shape[1] or not (template == rows[0]).all():
+            return None
         if not (rows[:, ~variable] == template[~variable]).all():
             return None
         if header:
@@ -898,7 +909,7 @@ def _probed_topic_arrays(store, raws, msgtype, leaves, header):
                 v0, vl = _getter(key)(msg0), _getter(key)(last)
                 if not np.array_equal(np.asarray(v0), np.asarray(vl)):
                     return None
-                fields[key] = np.asarray([v0] * n) if n else np.empty((0, 0))
+                fields[key] = np.asarray([v0] * n)
         return stamps, fields
     except Exception:
         return None
@@ -1500,10 +1511,61 @@ class BagWriter:
         ns = self._stamps(topic, t)
         conn = self._conn(topic, msgtype)
         ser, write = self._store.serialize_cdr, self._writer.write
-        msgs = [ser(build(i, self._header(k, "")), msgtype) for i, k in enumerate(ns.tolist())]
+        built = [build(i, self._header(k, "")) for i, k in enumerate(ns.tolist())]
+        rows = self._encode_built(msgtype, built, ns) if _FAST_PATH and built else None
+        if rows is not None:          # one layout: numpy rows, the same bytes
+            self._commit(topic, ns)
+            from roadcalc_ros.io.msgbatch import write_rows
+            write_rows(self, conn, ns, rows)
+            return
+        msgs = [ser(m, msgtype) for m in built]
         self._commit(topic, ns)
         for k, raw in zip(ns.tolist(), msgs):
             write(conn, k, raw)
+
+    def _encode_built(self, msgtype: str, msgs: list, ns: np.ndarray):
+        """CDR rows (n, size) of the built messages ``msgs`` when they share one layout (every
+        field but the stamp and the float64 equal to message 0's; :func:`_float_slots`),
+        checked against the typestore on the first and the last; None otherwise."""
+        store = self._store
+        if sys.byteorder != "little" or not _has_header(store, msgtype):
+            return None
+        try:
+            leaves = [(p, d) for p, d in _leaves(store, msgtype) if not p.startswith("header.stamp.")]
+            found = _float_slots(store, msgtype, msgs[0], leaves, True)
+            if found is None:
+                return None
+            template, slots, _ = found
+            n = len(msgs)
+            buf = np.tile(template, (n, 1))
+            for key, desc in leaves:
+                get = _getter(key)
+                v0 = get(msgs[0])
+                if key in slots:
+                    offs = slots[key]
+                    if desc[0] == Nodetype.BASE:
+                        vals = np.array([get(m) for m in msgs], dtype="<f8").reshape(n, 1)
+                    else:
+                        cols = [get(m) for m in msgs]
+                        if any(len(c) != len(offs) for c in cols):
+                            return None
+                        vals = np.array(cols, dtype="<f8").reshape(n, len(offs))
+                    for j, pos in enumerate(offs):
+                        buf[:, pos:pos + 8] = vals[:, j:j + 1].view(np.uint8)
+                elif isinstance(v0, np.ndarray):
+                    if any(not np.array_equal(get(m), v0) for m in msgs):
+                        return None
+                elif any(get(m) != v0 for m in msgs):
+                    return None
+            buf[:, 4:8] = (ns // _NS).astype("<i4").view(np.uint8).reshape(n, 4)
+            buf[:, 8:12] = (ns % _NS).astype("<u4").view(np.uint8).reshape(n, 4)
+            ser = store.serialize_cdr
+            for i in {0, n - 1}:
+                if buf[i].tobytes() != bytes(ser(msgs[i], msgtype)):
+                    return None
+            return buf
+        except Exception:
+            return None
 
     @staticmethod
     def _fixed_floats(msgtype: str, fields: Mapping[str, Any], n: int):

@@ -38,6 +38,19 @@ def move_into_place(tmp_bag: Path, out: Path, overwrite: bool) -> None:
     tmp_bag.rename(out)      # written as <tmp>/<out.name>: file names match the directory
 
 
+def preload_kernels(names) -> None:
+    """Load the compiled kernels ``names`` from numba's cache in a daemon thread while this
+    one reads the bag: a first use waits for it (``kernels.get`` holds their lock), so the
+    compiled path runs as without it (nothing here in numpy mode)."""
+    import threading
+
+    from roadcalc_ros.core import kernels
+
+    if kernels.enabled():
+        threading.Thread(target=kernels.load, args=(tuple(names),), name="roadcalc-kernels",
+                         daemon=True).start()
+
+
 def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
                overwrite=False, guide="auto", limits=None) -> dict:
     """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
@@ -55,6 +68,7 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
     if speed_kmh is not None and not (np.isfinite(speed_kmh) and speed_kmh >= 0):
         raise UsageError(f"--speed must be a finite number >= 0 [km/h], got {speed_kmh}")
     wall0 = time.perf_counter()
+    preload_kernels(("system_a", "sample_map"))   # while the bag is read (issue 12)
     drive = read_drive(bag)
     if drive.n < 8:
         raise UsageError(f"{bag}: {drive.n} samples, the inversion needs at least 8")
