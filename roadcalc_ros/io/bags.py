@@ -1106,6 +1106,7 @@ class BagWriter:
         except Exception as err:
             raise BagError(f"{self.path}: cannot create bag: {err}") from None
         self._conns: dict[str, Any] = {}
+        self._templates: dict[int, np.ndarray] = {}   # verified CDR template per connection
         self._types: dict[str, str] = {}
         self._last: dict[str, int] = {}
         self._partial: list[str] = []
@@ -1250,7 +1251,8 @@ class BagWriter:
     def _header(self, ns: int, frame_id: str):
         return self._Header(stamp=self._Time(sec=ns // _NS, nanosec=ns % _NS), frame_id=frame_id)
 
-    def _write_fixed(self, conn, msgtype: str, ns: np.ndarray, floats: np.ndarray, build) -> None:
+    def _write_fixed(self, conn, msgtype: str, ns: np.ndarray, floats: np.ndarray, build,
+                     cache: bool = False) -> None:
         """Write ``n`` messages whose CDR layout is fixed: a ``std_msgs/Header`` first (constant
         frame_id), constant strings, then the float64 values ``floats`` (n, k) last.
 
@@ -1264,7 +1266,9 @@ class BagWriter:
         if n == 0:
             return
         ser, write = self._store.serialize_cdr, self._writer.write
-        template = np.frombuffer(bytes(ser(build(0), msgtype)), dtype=np.uint8)
+        known = self._templates.get(conn.id) if cache and _FAST_PATH else None
+        template = known if known is not None else \
+            np.frombuffer(bytes(ser(build(0), msgtype)), dtype=np.uint8)
         size, k = template.shape[0], floats.shape[1]
         start = size - 8 * k
         rows = None
@@ -1274,8 +1278,14 @@ class BagWriter:
             buf[:, 4:8] = (ns // _NS).astype("<i4").view(np.uint8).reshape(n, 4)
             buf[:, 8:12] = (ns % _NS).astype("<u4").view(np.uint8).reshape(n, 4)
             buf[:, start:] = np.ascontiguousarray(floats, dtype="<f8").view(np.uint8).reshape(n, 8 * k)
-            if buf[-1].tobytes() == bytes(ser(build(n - 1), msgtype)) and buf[0].tobytes() == template.tobytes():
+            if known is not None:
+                # a topic of the append_* methods: its constant part (frame_id, wheel) depends
+                # on the topic alone, verified on the topic's first batch
                 rows = buf
+            elif buf[-1].tobytes() == bytes(ser(build(n - 1), msgtype)) and buf[0].tobytes() == template.tobytes():
+                rows = buf
+                if cache:
+                    self._templates[conn.id] = template
         if rows is None:  # layout not as assumed: the typestore for every message
             for i, stamp in enumerate(ns.tolist()):
                 write(conn, stamp, ser(build(i), msgtype))
@@ -1319,7 +1329,7 @@ class BagWriter:
                 wrench=Wr(force=V(x=row[0], y=row[1], z=row[2]), torque=V(x=row[3], y=row[4], z=row[5])),
             )
 
-        self._write_fixed(conn, WRENCH_TYPE, ns, arr, build)
+        self._write_fixed(conn, WRENCH_TYPE, ns, arr, build, cache=True)
 
     def write_wrenches(self, t, wrench) -> None:
         """Write all four wheels' spindle loads (``/spindle/<w>/wrench``, WrenchStamped).
@@ -1368,7 +1378,7 @@ class BagWriter:
             return S(header=self._header(int(ns[i]), frame), wheel=wheel,
                      position=p[i], velocity=v[i], acceleration=a[i])
 
-        self._write_fixed(conn, STATE_TYPE, ns, np.hstack([p, v, a]), build)
+        self._write_fixed(conn, STATE_TYPE, ns, np.hstack([p, v, a]), build, cache=True)
 
     def write_states(self, t, pos, vel, acc) -> None:
         """Write all four wheels' spindle motion (``/spindle/<w>/state``).
@@ -1409,7 +1419,7 @@ class BagWriter:
         def build(i):
             return R(header=self._header(int(ns[i]), frame), wheel=wheel, displacement=d[i])
 
-        self._write_fixed(conn, PROFILE_TYPE, ns, d, build)
+        self._write_fixed(conn, PROFILE_TYPE, ns, d, build, cache=True)
 
     def write_profiles(self, t, u) -> None:
         """Write all four wheels' virtual road profiles (``/road/<w>/profile``).

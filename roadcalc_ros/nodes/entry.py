@@ -108,7 +108,7 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
             except USER_ERRORS as exc:
                 print(f"{prog}: error: {exc}", file=sys.stderr)
                 return 2
-            executor = SingleThreadedExecutor(context=context)
+            executor = make_executor(context)
             for n in nodes:
                 executor.add_node(n)
             if own_context:                   # an executable: one node per name on the domain
@@ -167,6 +167,15 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
                 status = stop.status
             _teardown(executor, nodes, context if own_context else None, prog)
     return status
+
+
+def make_executor(context):
+    """The executor of a run: rclpy's SingleThreadedExecutor, or with
+    ``ROADCALC_EXECUTOR=events`` rclpy's (experimental, C++) EventsExecutor."""
+    if os.environ.get("ROADCALC_EXECUTOR", "").strip().lower() == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 #: how long an executable looks for another node of its name before it starts [s]
