@@ -126,27 +126,53 @@ def _env(mode):
     return e
 
 
+def _child_cpu() -> float:
+    import resource
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _timed_run(cmd, env, cwd):
+    """(wall, CPU user+sys) of a subprocess [s]: on a shared machine the CPU time is the
+    figure that the load does not inflate much."""
+    t0, c0 = time.perf_counter(), _child_cpu()
+    subprocess.run(cmd, env=env, check=True, capture_output=True, cwd=cwd)
+    return time.perf_counter() - t0, _child_cpu() - c0
+
+
 def bench_cli():
     exe = Path(sys.prefix) / "bin" / "roadcalc"
     with tempfile.TemporaryDirectory() as tmp:
         res = {}
         for mode in ("numpy", "compiled"):
-            t0 = time.perf_counter()
-            subprocess.run([str(exe), "invert", str(BAG), "-o", f"{tmp}/inv_{mode}"], env=_env(mode),
-                           check=True, capture_output=True, cwd=tmp)
-            res[mode] = time.perf_counter() - t0
-        row("roadcalc invert, 10 s drive, wall incl. process start, s", res["numpy"],
-            res["compiled"], "≤ 1.0 s", " s")
+            res[mode] = _timed_run([str(exe), "invert", str(BAG), "-o", f"{tmp}/inv_{mode}"],
+                                   _env(mode), tmp)
+        row("roadcalc invert, 10 s drive, wall incl. process start, s", res["numpy"][0],
+            res["compiled"][0], "≤ 1.0 s", " s")
+        row("roadcalc invert, 10 s drive, CPU (user+sys) incl. process start, s",
+            res["numpy"][1], res["compiled"][1], "≤ 1.0 s", " s")
         for window in (50, 1000):
             res = {}
-            for mode in ("numpy", "compiled"):
-                t0 = time.perf_counter()
-                subprocess.run([str(exe), "run", str(BAG), "-o", f"{tmp}/run_{mode}_{window}",
-                                "--window", str(window), "--rate", "0", "--no-check"],
-                               env=_env(mode), check=True, capture_output=True, cwd=tmp)
-                res[mode] = 10.0 / (time.perf_counter() - t0)
+            for mode in ("numpy", "compiled", "events"):
+                env = _env("compiled" if mode == "events" else mode)
+                if mode == "events":
+                    env["ROADCALC_EXECUTOR"] = "events"
+                wall, cpu = _timed_run([str(exe), "run", str(BAG), "-o",
+                                        f"{tmp}/run_{mode}_{window}", "--window", str(window),
+                                        "--rate", "0", "--no-check"], env, tmp)
+                res[mode] = (10.0 / wall, 10.0 / cpu)
             row(f"roadcalc run, burst, one process, window {window}, × real time "
-                f"(wall incl. start-up)", res["numpy"], res["compiled"], "≥ 20×", "×")
+                f"(wall incl. start-up)", res["numpy"][0], res["compiled"][0], "≥ 20×", "×")
+            row(f"roadcalc run, burst, one process, window {window}, × real time "
+                f"(per CPU second incl. start-up)", res["numpy"][1], res["compiled"][1], "≥ 20×",
+                "×")
+            # before = the default SingleThreadedExecutor, after = rclpy's EventsExecutor
+            row(f"roadcalc run, burst, window {window}, compiled: SingleThreadedExecutor vs "
+                f"ROADCALC_EXECUTOR=events, × real time (wall)", res["compiled"][0],
+                res["events"][0], "≥ 20×", "×")
+            row(f"roadcalc run, burst, window {window}, compiled: SingleThreadedExecutor vs "
+                f"ROADCALC_EXECUTOR=events, × real time per CPU second", res["compiled"][1],
+                res["events"][1], "≥ 20×", "×")
 
 
 def node_ready(exe, mode, *args):

@@ -77,9 +77,18 @@ def run(args) -> int:
     from roadcalc_ros.io.sensors import read_sensors
     from roadcalc_ros.io.truth import bag_topics
     setup = choose_setup(args.guide, bag_topics(args.bag), args.bag)
+    guidance = None
     if setup in SETUP_TOPICS:             # the sensors' input checks, as roadcalc invert
-        read_sensors(args.bag, topics=SETUP_TOPICS[setup], limits=sensor_limits(args),
-                     t=drive.t, wrench=drive.wrench_array())
+        if args.speed is None:
+            # the checks and the driver's target speed fitted from the drive (issue 12: once
+            # here, so that vehicle_node need not fit it again; also the Theorem-2 check's)
+            from roadcalc_ros.io.config import load_vehicle
+            from roadcalc_ros.io.guidance import prepare_guidance
+            guidance = prepare_guidance(args.bag, drive, setup, load_vehicle(args.vehicle),
+                                        limits=sensor_limits(args))
+        else:
+            read_sensors(args.bag, topics=SETUP_TOPICS[setup], limits=sensor_limits(args),
+                         t=drive.t, wrench=drive.wrench_array())
     elif setup == "none" and args.speed is None:
         raise UsageError(f"{args.bag}: no sensor topics, no /truth and no --speed: the chassis "
                          f"motion is unknown (give --speed KMH to run step 1 unguided)")
@@ -92,7 +101,9 @@ def run(args) -> int:
                                rate=args.rate, vehicle=args.vehicle, surrogate=args.surrogate,
                                overwrite=args.overwrite, namespace=f"/roadcalc_{os.getpid()}",
                                guide=setup if setup != "none" else "auto",
-                               target_speed=0.0 if args.speed is None else args.speed / 3.6)
+                               target_speed=(args.speed / 3.6 if args.speed is not None else
+                                             guidance.target_speed if guidance is not None
+                                             else 0.0))
         return nodes
 
     context = rclpy.Context()
@@ -124,8 +135,7 @@ def run(args) -> int:
                   f"p99 {s['latency_p99_ms']:.1f} ms")
     if not args.no_check:
         from roadcalc_ros.cli.invert import theorem2_check
-        guidance = None
-        if setup in SETUP_TOPICS:
+        if setup in SETUP_TOPICS and guidance is None:
             # the vehicle node's guidance, computed offline from the same sensors (it is the
             # same estimator: live == offline, test_suite_sensors)
             from roadcalc_ros.io.config import load_vehicle
