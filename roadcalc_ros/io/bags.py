@@ -813,7 +813,7 @@ def _float_slots(store, msgtype: str, msg0, leaves, header: bool):
     type has a header), or None when the layout does not allow it."""
     import copy
 
-    from roadcalc_ros.io.msgbatch import _probe_values
+    from roadcalc_ros.io.mcapwrite import _probe_values
 
     ser = store.serialize_cdr
     template = np.frombuffer(bytes(ser(msg0, msgtype)), dtype=np.uint8)
@@ -1292,7 +1292,7 @@ class BagWriter:
             return
         # MCAP records built with numpy straight into rosbags' chunk: the same bytes as
         # rosbags' write per message (io.msgbatch; test_fast_path_bytes_equal_typestore)
-        from roadcalc_ros.io.msgbatch import write_rows
+        from roadcalc_ros.io.mcapwrite import write_rows
         write_rows(self, conn, ns, rows)
 
     # -- wrenches -----------------------------------------------------------------------------
@@ -1525,7 +1525,7 @@ class BagWriter:
         rows = self._encode_built(msgtype, built, ns) if _FAST_PATH and built else None
         if rows is not None:          # one layout: numpy rows, the same bytes
             self._commit(topic, ns)
-            from roadcalc_ros.io.msgbatch import write_rows
+            from roadcalc_ros.io.mcapwrite import write_rows
             write_rows(self, conn, ns, rows)
             return
         msgs = [ser(m, msgtype) for m in built]
