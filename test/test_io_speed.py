@@ -124,7 +124,8 @@ def test_write_messages_and_appends_write_the_typestores_bytes(tmp_path, monkeyp
     assert (tmp_path / "fast/x/x.mcap").read_bytes() == (tmp_path / "slow/x/x.mcap").read_bytes()
 
 
-def test_live_step1_callable_guide_is_compiled_and_bit_identical(monkeypatch):
+@pytest.mark.parametrize("chunk", [1, 3, 50])
+def test_live_step1_callable_guide_is_compiled_and_bit_identical(monkeypatch, chunk):
     """Step 1 with GuidanceTable callables (vehicle_node's sensor guidance): the compiled loop
     runs (no Python rhs call) and equals the reference path (ROADCALC_KERNELS=numpy)."""
     from roadcalc_ros.core import kernels
@@ -138,7 +139,7 @@ def test_live_step1_callable_guide_is_compiled_and_bit_identical(monkeypatch):
         pytest.skip("numba not installed: no compiled path to compare")
     drive = read_drive(DRIVE)
     g = prepare_guidance(DRIVE, drive, "ins", load_vehicle("ref"))
-    n = 600
+    n = 600 if chunk >= 50 else 120
     W = drive.wrench_array()[:, :n]
     ref, spin = g.guide.reference[:n], g.guide.spin_reference[:n]
 
@@ -152,8 +153,8 @@ def test_live_step1_callable_guide_is_compiled_and_bit_identical(monkeypatch):
                         reference=table.pose, spin_reference=table.spin)
         s = S.Step1Stream(g.model, drive.sample_period, g.x0, guide=guide, t0=float(drive.t[0]))
         out, fed = [], 0
-        for k0 in range(0, n, 50):
-            table.extend(ref[k0:k0 + 50], spin[k0:k0 + 50])
+        for k0 in range(0, n, chunk):
+            table.extend(ref[k0:k0 + chunk], spin[k0:k0 + chunk])
             out.append(s.push(W[:, fed:table.n_rows]))
             fed = table.n_rows
             table.release(s.n_emitted)

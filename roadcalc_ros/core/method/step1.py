@@ -464,11 +464,14 @@ def _compiled_step1_callable(m, stream, k_start, k_stop, X, XD):
     """The compiled loop for a Guide whose references are callables (the live sensor guidance,
     ``core.method.estimate.GuidanceTable``): the callables are evaluated here, in the reference
     path's order (per half step: pose, then spin), at exactly the half steps the loop reads,
-    into tables indexed by the half step as the kernel reads them (rows it does not read stay
-    unset: ``np.empty`` costs nothing for them); the kernel then runs as with array references,
-    so the result equals the reference path bit for bit.  A reference that cannot answer raises
-    its error before any step, as it would at that half step (the stream is left unchanged in
-    both cases)."""
+    into small tables; the kernel then runs as with array references, so the result equals the
+    reference path bit for bit.  A reference that cannot answer raises its error before any
+    step, as it would at that half step (the stream is left unchanged in both cases).
+
+    The kernel reads its tables at the half step k2 = 2 k; the sample indices it is given are
+    shifted by ``base`` = k_start - 4 (with n and the window offset alike: the same samples, the
+    same branches, since k - base >= 4 is never the first sample and n - base >= 4), so the
+    tables hold only the rows from 2 base on."""
     gf = stream._gf
     args = getattr(stream, "_kernel_live", None)
     if args is None:
@@ -480,38 +483,39 @@ def _compiled_step1_callable(m, stream, k_start, k_stop, X, XD):
     n = stream.n_received
     k_last = k_stop - 1
     k2_max = 2 * k_last + 2 if k_last + 1 < n else 2 * k_last
+    base = k_start - 4 if k_start >= 4 else 0
+    b2 = 2 * base
     guide_on = bool(gf.active)
     spin_on = gf.spin_ref is not None
     ref_const = gf.ref is None
     pose_tab = gf._ref_tab if guide_on and not ref_const else None
     spin_tab = gf._spin_tab if spin_on else None
+
+    def table(tab, width):
+        if tab is None:
+            return np.zeros((1, 2 * width)), False
+        if tab.fn is None:            # an array reference: its rows from 2 base on (a view)
+            return np.ascontiguousarray(tab.tab[b2:], dtype=float), False
+        return np.empty((k2_max + 1 - b2, 2 * width)), True
+
     if ref_const:
-        rtab = np.concatenate((gf.pose0, np.zeros(6)))[None, :].astype(float)
-    elif pose_tab is not None and pose_tab.fn is None:
-        rtab = np.ascontiguousarray(pose_tab.tab, dtype=float)
+        rtab, fill_pose = np.concatenate((gf.pose0, np.zeros(6)))[None, :].astype(float), False
     else:
-        rtab = np.empty((k2_max + 1, 12)) if pose_tab is not None else np.zeros((1, 12))
-    if spin_tab is None:
-        stab = np.zeros((1, 8))
-    elif spin_tab.fn is None:
-        stab = np.ascontiguousarray(spin_tab.tab, dtype=float)
-    else:
-        stab = np.empty((k2_max + 1, 8))
-    fill_pose = pose_tab is not None and pose_tab.fn is not None
-    fill_spin = spin_tab is not None and spin_tab.fn is not None
+        rtab, fill_pose = table(pose_tab, 6)
+    stab, fill_spin = table(spin_tab, 4)
     for k2 in range(2 * k_start, k2_max + 1):
         if fill_pose:
-            rtab[k2] = pose_tab.at(k2)
+            rtab[k2 - b2] = pose_tab.at(k2)
         if fill_spin:
-            stab[k2] = spin_tab.at(k2)
-    if (pose_tab is not None and not fill_pose and k2_max >= rtab.shape[0]) or \
-            (spin_tab is not None and not fill_spin and k2_max >= stab.shape[0]):
+            stab[k2 - b2] = spin_tab.at(k2)
+    if (pose_tab is not None and not fill_pose and k2_max - b2 >= rtab.shape[0]) or \
+            (spin_tab is not None and not fill_spin and k2_max - b2 >= stab.shape[0]):
         return None            # an array reference too short: the reference path says so
     W = np.ascontiguousarray(stream._w, dtype=float)
     x0 = np.ascontiguousarray(stream._x, dtype=float)
-    return m.step1_advance(W, x0, int(k_start), int(k_stop), int(n), int(stream._off),
-                           float(stream.h), sc, r0, wp, guide_on, K, C, rtab, ref_const,
-                           spin_on, Ks, Cs, Ki, stab, X, XD)
+    return m.step1_advance(W, x0, int(k_start - base), int(k_stop - base), int(n - base),
+                           int(stream._off - base), float(stream.h), sc, r0, wp, guide_on, K, C,
+                           rtab, ref_const, spin_on, Ks, Cs, Ki, stab, X, XD)
 
 
 @dataclass
