@@ -201,6 +201,12 @@ class _MemoYAML:
     def __getattr__(self, name):        # dump and the rest: ruamel's
         return getattr(self._yaml, name)
 
+    def __setattr__(self, name, value):  # settings go to ruamel's object
+        if name.startswith("_"):
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self._yaml, name, value)
+
 
 def _memoise_rosbags_yaml() -> None:
     import rosbags.rosbag2.metadata as _meta
