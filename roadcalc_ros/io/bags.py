@@ -33,7 +33,11 @@ Speed: the three per-sample types have a fixed CDR layout per topic (constant fr
 wheel strings, then float64 values), so they are encoded and decoded for a whole batch at once
 with numpy from a template that the typestore serialised; each batch is verified against the
 typestore (first and last message) and falls back to message-by-message serialisation when the
-layout is not as assumed. ``benchmarks/bench_bags.py`` measures it.
+layout is not as assumed. Whole topics are read with numpy from the MCAP chunks and their message
+index (:mod:`roadcalc_ros.io.mcapfast`; rosbags reads whatever that declines) and batches are
+written as numpy-built MCAP records (:mod:`roadcalc_ros.io.mcapwrite`), the bytes of rosbags'
+own ``write``; rosbags' metadata.yaml parse is memoised per text (:class:`_MemoYAML`).
+``benchmarks/bench_bags.py`` measures it.
 
 Errors: every failure to read or write raises :class:`BagError` (a ``ValueError``) whose message
 names the file, the topic and the sample index where applicable.
