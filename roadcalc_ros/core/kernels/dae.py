@@ -493,6 +493,19 @@ def radau(fun, jac, use_jac, t0, t_end, y0, f0, J, M, is_diag, idx_exp, rtol_i, 
             rec_y[:nrec].copy(), rec_Q[:nrec].copy(), counts)
 
 
+_seen = set()
+
+
+def notice(fun, jac):
+    """Say on stderr that the loop compiles, the first time a (fun, jac) pair runs here."""
+    import sys
+    key = (type(fun), id(fun), id(jac))
+    if key not in _seen:
+        _seen.add(key)
+        print(f"roadcalc: compiling solve_dae's loop for {getattr(fun, '__name__', 'fun')} "
+              f"(once per process)", file=sys.stderr, flush=True)
+
+
 @kernel
 def no_jac(t, y):
     """Stands for ``jac=None`` (forward differences run instead)."""

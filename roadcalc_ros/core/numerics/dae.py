@@ -606,6 +606,7 @@ def solve_dae(
     _check_consistency(y0, f0, J, M)
     km = _compiled_loop(fun, jac)
     if km is not None:               # issue 12: the loop below as a numba kernel
+        km.notice(fun, jac)
         st, t_fail, h_abs, t, y, rec_t, rec_h, rec_y, rec_Q, counts = km.radau(
             fun, km.no_jac if jac is None else jac, jac is not None, t0, t_end, y0,
             np.ascontiguousarray(f0, dtype=float), np.ascontiguousarray(J, dtype=float),
