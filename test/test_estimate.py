@@ -224,7 +224,8 @@ def test_streaming_equals_batch_bit_for_bit(drive, setup):
         assert ref.shape == (n, 6)
         np.testing.assert_array_equal(ref, info["reference"], err_msg=f"window {win}")
         np.testing.assert_array_equal(spin, info["spin_reference"], err_msg=f"window {win}")
-        x0 = E.initial_state_from_guidance(model, w[:, 0], s.first)
+        x0 = E.initial_state_from_guidance(model, w[:, 0], s.first,
+                                           start=s.start_fit_input(w, ref, spin))
         np.testing.assert_array_equal(x0, info["x0"])
 
 
@@ -335,3 +336,56 @@ def test_band_error_metric():
     assert band_error(ref, ref + slow + fast, H, skip=5.0, trim=5.0) <= 1e-3
     assert band_error(ref, ref + slow + fast, H, trim=0.0) > 5e-3     # end transients counted
     assert band_error(ref, 1.1 * ref, H, skip=5.0, trim=5.0) == pytest.approx(0.1, rel=2e-3)
+
+
+def _deflections(x):
+    """Carriers' positions relative to the chassis CG in chassis axes, z (4,) [m], and their
+    relative vertical velocities (4,) [m/s] (the chassis' rotation taken out)."""
+    from roadcalc_ros.core.models.vehicle import rotation_zyx
+    P, V = x[0:15].reshape(5, 3), x[30:45].reshape(5, 3)
+    R0 = rotation_zyx(x[15:18])
+    w0 = R0 @ x[45:48]
+    r = (P[1:] - P[0]) @ R0
+    v = (V[1:] - V[0] - np.cross(w0, P[1:] - P[0])) @ R0
+    return r[:, 2], v[:, 2]
+
+
+@pytest.mark.parametrize("setup", ["ins", "imu"])
+@pytest.mark.parametrize("k0", [0, 700])
+def test_start_state_fit_finds_the_suspension_state(drive, setup, k0):
+    """The quasi-static start (carriers at rest relative to the chassis under the first loads)
+    puts the dampers' share of the load into the springs; fitted to the chassis motion the
+    inertial sensors see over 0.5 s, the deflections' heave, roll and pitch modes (orthonormal
+    coefficients) come within 10 mm of the truth's and at least 3x closer than the
+    quasi-static ones (37-52 mm off; measured 4.2-14x), from two start samples of the drive;
+    the warp mode is not fitted."""
+    from roadcalc_ros.core.method.step1 import state_from_truth
+    t, w, c, veh = drive
+    t, w = t[k0:k0 + 1500], w[:, k0:k0 + 1500]
+    cut = (t, w, {k: v[..., k0:k0 + 1500, :] if k in ("sp", "sv", "T") and v.ndim == 3 else
+                  (v[:, k0:k0 + 1500] if k == "T" else v[k0:k0 + 1500]) for k, v in c.items()},
+           veh)
+    rec = _sensors(cut)
+    guide, info = E.guidance_from_sensors(rec, t, w, veh, setup)
+    model = info["model"]
+    s = E.SensorGuideStream(model, float(t[0]), H, setup)
+    s.push(w, odom=rec.odom if setup == "ins" else None, imu=rec.imu, joints=rec.joints)
+    s.finish()
+    x_qs = E.initial_state_from_guidance(model, w[:, 0], s.first)
+    x_fit = info["x0"]
+    cc = cut[2]
+    x_true = state_from_truth(model, cc["pose"][0], cc["vel"][0], cc["sp"][:, 0], cc["sv"][:, 0],
+                              float(np.sum(cc["T"][:, 0])))
+    d_true = _deflections(x_true)[0]
+    e_qs = _deflections(x_qs)[0] - d_true
+    e_fit = _deflections(x_fit)[0] - d_true
+    # heave, roll, pitch modes (the fitted ones) and the warp mode (no chassis coordinate
+    # moves with it: left at its quasi-static value)
+    m_qs, m_fit = E._MODES @ e_qs, E._MODES @ e_fit
+    warp = np.array([0.5, -0.5, -0.5, 0.5])
+    assert np.max(np.abs(m_fit)) < 1e-2, (m_qs, m_fit)
+    assert np.linalg.norm(m_fit) * 3.0 < np.linalg.norm(m_qs), (m_qs, m_fit)
+    assert warp @ e_fit == pytest.approx(warp @ e_qs, abs=1e-9)
+    # the fit off: the quasi-static start
+    g2, i2 = E.guidance_from_sensors(rec, t, w, veh, setup, config={"start_fit": 0})
+    np.testing.assert_allclose(i2["x0"], x_qs, rtol=0, atol=1e-9)

@@ -64,11 +64,12 @@ def spin(ex, cond, timeout=300.0):
 
 
 @pytest.mark.parametrize("setup,window,ahead", [("ins", 13, None), ("imu", 50, None),
-                                                ("wheels", 1, None), ("ins", 400, 300),
+                                                ("wheels", 1, None), ("ins", 700, 600),
                                                 ("auto", 50, None)])
 def test_live_sensor_guidance_equals_offline(ros_context, stripped, offline, tmp_path, setup,
                                              window, ahead):
-    """(ins/400: a window longer than max_ahead, which the replay's credit once never sent)"""
+    """(ins/700: a window longer than max_ahead, which the replay's credit once never sent;
+    max_ahead above the start-state fit's 0.5 s, for which the vehicle node waits once)"""
     nodes = build_suite(ros_context, bag=str(stripped), output=str(tmp_path / "out"),
                         namespace=uniq(f"sensors_{setup}_{window}"), window=window, guide=setup,
                         max_ahead=ahead)

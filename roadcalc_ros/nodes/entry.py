@@ -308,7 +308,8 @@ def build_suite(context, *, bag: str, output: str, namespace: str = "", window: 
         max_ahead = 2000
         if sensor_topics_in(bag_topics(bag)) and guide != "truth":
             h = read_drive(bag).sample_period
-            lag = int(math.ceil(float(estimator_config()["start_window"]) / h)) + 2 * int(window)
+            c = estimator_config()
+            lag = int(math.ceil(max(c["start_window"], c["start_fit"]) / h)) + 2 * int(window)
             max_ahead = max(max_ahead, lag + 100)
     nodes += [InversionNode(**kw, wheel=w, parameter_overrides=common) for w in ("fl", "fr", "rl", "rr")]
     nodes.append(ReplayNode(**kw, parameter_overrides=[

@@ -114,6 +114,7 @@ __all__ = ["ESTIMATOR_DEFAULTS", "SETUPS", "Lag", "Integrator", "Accumulator", "
            "Comp2Steep", "Comp3", "Comp3Steep", "Smooth2",
            "SensorGuideStream", "guidance_from_sensors", "fit_target_speed",
            "default_rolling_radius", "estimator_config", "initial_state_from_guidance",
+           "fit_start_state", "start_fit_rows",
            "step1_reference", "GuidanceTable"]
 
 SETUPS = ("ins", "imu", "wheels")
@@ -129,6 +130,7 @@ ESTIMATOR_DEFAULTS = {
     "spin_cutoff": 2.0,            # Hz, spin: encoder below, load-driven wheel above
     "speed_cutoff": 0.1,           # Hz, forward speed: sensors below, loads (Newton) above
     "start_window": 1.0,           # s, imu/wheels: initial heave (roll, pitch) rates from it
+    "start_fit": 0.5,              # s, ins/imu: suspension start state fitted over it (0: off)
     "drive_torque_cutoff": 0.5,    # Hz, the driver's torque from the rear My (ramp-preserving)
     "rolling_radius": None,        # m; None: default_rolling_radius(model)
     "horizontal_bandwidth": 0.2,   # Guide, Hz
@@ -139,7 +141,8 @@ ESTIMATOR_DEFAULTS = {
 
 def estimator_config(config=None) -> dict:
     """:data:`ESTIMATOR_DEFAULTS` overlaid with ``config`` (validated; ValueError names the key).
-    Every value is a number > 0, except ``rolling_radius`` (None: default) and
+    Every value is a number > 0, except ``rolling_radius`` (None: default), ``start_fit``
+    (0 switches the start-state fit off) and
     ``wheels.load_attitude`` (0/1 or bool: roll/pitch of the wheels set-up from the loads)."""
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in ESTIMATOR_DEFAULTS.items()}
     for k, v in (config or {}).items():
@@ -162,6 +165,9 @@ def estimator_config(config=None) -> dict:
                 out[k][kk] = float(vv)
         elif k == "rolling_radius" and v is None:
             out[k] = None
+        elif k == "start_fit" and not isinstance(v, bool) and isinstance(v, (int, float)) \
+                and v == 0:
+            out[k] = 0.0
         else:
             _pos(k, v)
             out[k] = float(v)
@@ -863,6 +869,28 @@ class SensorGuideStream:
         return self._xacc(np.column_stack((np.cos(psi) * dS, np.sin(psi) * dS)))
 
     # ------------------------------------------------------------------ outputs
+    @property
+    def start_fit_window(self) -> float:
+        """Seconds of the start-state fit (:func:`fit_start_state`; 0: none, set-up wheels)."""
+        return float(self.cfg["start_fit"]) if self.setup in ("ins", "imu") else 0.0
+
+    def start_fit_input(self, wrench, reference, spin_reference):
+        """The ``start`` argument of :func:`initial_state_from_guidance` from the first
+        samples of the drive (wrench (4, m, 6), guidance rows (m, 6), (m, 4); m at least
+        ``start_fit_rows(self.start_fit_window, self.h)`` unless the drive is shorter), or None
+        when the set-up has no fit."""
+        win = self.start_fit_window
+        if win <= 0.0:
+            return None
+        m = start_fit_rows(win, self.h)
+        proto = self.guide(np.zeros((2, 6)), np.zeros((2, 4)))
+        return {"h": self.h, "window": win, "wrench": np.asarray(wrench)[:, :m],
+                "reference": np.asarray(reference)[:m],
+                "spin_reference": np.asarray(spin_reference)[:m],
+                "guide": {"horizontal_bandwidth": proto.horizontal_bandwidth,
+                          "vertical_bandwidth": proto.vertical_bandwidth,
+                          "spin_bandwidth": proto.spin_bandwidth}}
+
     def guide(self, reference, spin_reference) -> Guide:
         """The set-up's :class:`Guide` with given reference arrays."""
         c = self.cfg
@@ -871,11 +899,53 @@ class SensorGuideStream:
                      spin_reference=spin_reference, spin_bandwidth=c["spin_bandwidth"])
 
 
-def initial_state_from_guidance(model: VehicleModel, wrench0, first: dict) -> np.ndarray:
-    """System-A start state consistent with the guidance's first row: the equilibrium start
-    with the first measured loads (``VehicleModel.initial_state``) at the estimated speed,
-    rotated to the reference attitude and moved to the reference position; the wheels' spin
-    angle such that the spindle ry equals the spin reference, spin rates from the encoders."""
+def initial_state_from_guidance(model: VehicleModel, wrench0, first: dict, *,
+                                start: dict | None = None) -> np.ndarray:
+    """System-A start state consistent with the guidance's first row, and (``start`` given)
+    with the guidance's and the loads' first ``start_fit`` seconds.
+
+    What comes from which signal:
+
+    * chassis pose and its rates: the guidance's first row (``first``: the estimator's
+      reference, i.e. the INS / IMU / encoders at the first sample), rotated and moved there;
+    * wheel spin angles and rates: the spin reference and the encoders (``first``);
+    * driver integrator: the first drive torque -(My_rl + My_rr) at the fitted target speed;
+    * suspension (the carriers' position and velocity relative to the chassis): first the
+      quasi-static equilibrium under the first measured loads (``VehicleModel.initial_state``:
+      each carrier at rest relative to the chassis point it sits at, so spindle load + carrier
+      weight = suspension force and the spring / bump-stop characteristic gives the
+      deflection).  That is not the car's state: at 50 km/h the carriers move relative to the
+      chassis at ~0.2 m/s, and the damper carries part of the load (c v ~ 0.5-1 kN), which
+      the quasi-static solve puts into the spring: the deflections come out 10-25 mm off on
+      the shipped drive.  The relative velocity is not observable from one sample of loads
+      (the carriers' equation m_u d'' + c d' + k d = f(t) has a decaying free solution for any
+      start), but it is from the chassis' measured motion over the next tenths of a second:
+      a wrong start puts a suspension-force pulse of the carriers' time constants (c/k ~ 0.1
+      s, m_u/c ~ 0.01 s) on the chassis, which the inertial sensors see and the load-driven
+      model does not.  So with ``start`` (:func:`fit_start_state`) the four carriers' vertical
+      deflections and relative vertical velocities (chassis axes) are fitted by Gauss-Newton
+      so that step 1 over the start window follows the guidance's heave, roll and pitch,
+      each detrended (mean and slope over the window removed: what is left of the
+      reference's low-band errors, the INS position noise of the first sample, the IMU set-up's
+      start velocity, is an offset and a slope there; the pulse is not).  Fitted are the
+      heave, roll and pitch modes of the deflections and relative velocities (6 numbers);
+      the warp mode (fl + rr - fr - rl) moves no chassis coordinate and keeps its
+      quasi-static value (a weak prior keeps the fit away from the unobservable).  Set-ups ``ins`` and ``imu`` only: the wheels-only reference is
+      itself the rigid car's motion from the loads (it has no information on the carriers'
+      relative motion), so it keeps the quasi-static start.
+
+    Parameters
+    ----------
+    model : VehicleModel
+        With the driver's target speed.
+    wrench0 : (4, 6) first measured spindle loads
+    first : dict
+        :attr:`SensorGuideStream.first`.
+    start : dict, optional
+        ``h`` (sample period), ``wrench`` (4, m, 6), ``reference`` (m, 6), ``spin_reference``
+        (m, 4) of the first m >= :func:`start_fit_rows` samples, ``guide`` (Guide keywords:
+        bandwidths), ``window`` [s]; see :func:`fit_start_state`.
+    """
     x = model.initial_state(float(first["speed"]), np.asarray(wrench0, dtype=float))
     ref = np.asarray(first["reference"], dtype=float)
     P = x[0:15].reshape(5, 3).copy()
@@ -897,7 +967,104 @@ def initial_state_from_guidance(model: VehicleModel, wrench0, first: dict) -> np
     x[45:60] = np.einsum("nji,j->ni", Rb, w_road).ravel()
     x[60:64] = np.asarray(first["spin"]) - eta[1:, 1]
     x[64:68] = np.asarray(first["spin_rate"])
+    if start is not None and float(start.get("window", 0.0)) > 0.0:
+        x = fit_start_state(model, x, float(start["h"]), start["wrench"], start["reference"],
+                            start["spin_reference"], start.get("guide") or {},
+                            window=float(start["window"]))[0]
     return x
+
+
+#: start-state fit (:func:`fit_start_state`): Gauss-Newton steps (chord: one Jacobian), the
+#: finite-difference steps of the deflection [m] and relative velocity [m/s], the interval of
+#: the residual's samples [s] and the prior's scales [m, m/s] (against the unobservable warp)
+_FIT = {"iterations": 2, "steps": (1e-3, 1e-2), "every": 0.02, "prior": (0.05, 0.5),
+        "prior_weight": 1e-5}
+
+
+def start_fit_rows(window: float, h: float) -> int:
+    """Samples (guidance rows and wrench samples) :func:`fit_start_state` needs for a fit
+    over ``window`` seconds at sample period ``h`` (0 when the fit is off)."""
+    if not window > 0.0:
+        return 0
+    return int(round(window / h)) + 3
+
+
+#: the fitted suspension modes (rows: heave, roll, pitch; columns fl fr rl rr): orthonormal,
+#: orthogonal to the warp (1, -1, -1, 1) / 2, which moves no chassis coordinate
+_MODES = 0.5 * np.array([[1.0, 1.0, 1.0, 1.0], [1.0, -1.0, 1.0, -1.0], [1.0, 1.0, -1.0, -1.0]])
+
+
+def _shift_carriers(x0, p):
+    """x0 with the carriers moved along the chassis z axis by the deflection modes p[:3] and
+    their velocities relative to the chassis changed by the modes p[3:] (:data:`_MODES`)."""
+    x = x0.copy()
+    ez = rotation_zyx(x0[15:18])[:, 2]
+    dz, dv = p[:3] @ _MODES, p[3:] @ _MODES
+    for j in range(4):
+        x[3 + 3 * j:6 + 3 * j] += dz[j] * ez
+        x[33 + 3 * j:36 + 3 * j] += dv[j] * ez
+    return x
+
+
+def fit_start_state(model: VehicleModel, x0, h: float, wrench, reference, spin_reference,
+                    guide: dict, *, window: float = 0.5):
+    """The carriers' vertical deflections and relative velocities of the start state fitted
+    to the guidance over the first ``window`` seconds (:func:`initial_state_from_guidance`
+    says why).  Returns ``(x0, p)``: the state and the 6 corrections along the chassis z axis
+    (heave, roll, pitch modes of the four deflections [m], then of the relative velocities
+    [m/s], :data:`_MODES`; the warp mode is left as it is).
+
+    Residual: step 1 (the set-up's Guide with ``reference[:m]``, ``spin_reference[:m]``) from
+    the corrected state, its chassis heave, roll x half track, pitch x half wheelbase [m]
+    against the reference every 0.02 s over the window, each detrended; Jacobian by forward
+    differences once (chord iterations, the response is near linear), two steps.  Cost: 9
+    step-1 runs over the window (about 0.05 s of CPU for 0.5 s at 1 kHz); a drive shorter than
+    the window is fitted over what there is (at least 10 samples, else ``x0`` unchanged).
+    """
+    from roadcalc_ros.core.method.step1 import Step1Stream
+    w = np.asarray(wrench, dtype=float)
+    ref = np.asarray(reference, dtype=float)
+    spin = np.asarray(spin_reference, dtype=float)
+    m = min(int(round(window / h)), w.shape[1] - 3, ref.shape[0] - 3, spin.shape[0] - 3)
+    if m < 10:
+        return np.asarray(x0, dtype=float).copy(), np.zeros(6)
+    g = Guide(reference=ref[:m + 3], spin_reference=spin[:m + 3], **dict(guide))
+    every = max(1, int(round(_FIT["every"] / h)))
+    ks = np.arange(every, m + 1, every)
+    track = float(abs(model.r0[0, 1] - model.r0[1, 1]))
+    base = float(abs(model.r0[0, 0] - model.r0[2, 0]))
+    scale = np.array([1.0, 0.5 * track, 0.5 * base])
+    target = ref[ks][:, 2:5] * scale
+    A = np.column_stack((np.ones(ks.size), (ks - ks[0]) / float(m)))
+    P = np.eye(ks.size) - A @ np.linalg.pinv(A)          # detrending projector
+
+    def resid(p):
+        s = Step1Stream(model, h, _shift_carriers(x0, p), guide=g, t0=0.0)
+        s.push(w[:, :3])
+        out = np.empty((ks.size, 3))
+        for i, k in enumerate(ks):
+            s.push(w[:, s.n_received:k + 2])
+            x = s.state
+            out[i] = x[[2, 15, 16]] * scale
+        return (P @ (out - target)).ravel()
+
+    prior = 1.0 / np.repeat(np.asarray(_FIT["prior"], dtype=float), 3)
+    lam = _FIT["prior_weight"]
+    steps = np.repeat(np.asarray(_FIT["steps"], dtype=float), 3)
+    p = np.zeros(6)
+    r = resid(p)
+    J = np.empty((r.size, 6))
+    for j in range(6):
+        dp = np.zeros(6)
+        dp[j] = steps[j]
+        J[:, j] = (resid(dp) - r) / steps[j]
+    Ja = np.vstack((J, lam * np.diag(prior)))
+    pinv = np.linalg.pinv(Ja)
+    for it in range(_FIT["iterations"]):
+        if it:
+            r = resid(p)
+        p = p - pinv @ np.concatenate((r, lam * prior * p))
+    return _shift_carriers(x0, p), p
 
 
 def fit_target_speed(t, speed, torque, model: VehicleModel) -> float:
@@ -1008,8 +1175,8 @@ def guidance_from_sensors(records: SensorRecords, t, wrench, model, setup: str =
     speed = np.asarray(s.speed)
     vt = fit_target_speed(t, speed, -(w[2, :, 4] + w[3, :, 4]), model)
     m2 = VehicleModel(model.params, target_speed=vt)
-    x0 = initial_state_from_guidance(m2, w[:, 0], s.first)
     guide = s.guide(ref, spin)
+    x0 = initial_state_from_guidance(m2, w[:, 0], s.first, start=s.start_fit_input(w, ref, spin))
     summary = {"setup": setup, "target_speed": vt, "target_speed_kmh": vt * 3.6,
                "rolling_radius": s.rolling_radius, "samples": int(n),
                "mean_speed": float(speed.mean()),
@@ -1113,6 +1280,13 @@ class GuidanceTable:
     def close(self):
         """No more rows: the last row's rate becomes the one-sided difference."""
         self.closed = True
+
+    def head(self, m: int):
+        """Copies of the first ``m`` rows (reference (m, 6), spin (m, 4)) while none has been
+        released (the start-state fit, :meth:`SensorGuideStream.start_fit_input`)."""
+        if self._off:
+            raise ValueError("GuidanceTable.head: rows already released")
+        return self._pose[:m].copy(), self._spin[:m].copy()
 
     def release(self, before: int):
         """Forget rows before index ``before - 1`` (step 1 has passed them)."""

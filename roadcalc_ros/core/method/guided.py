@@ -13,7 +13,8 @@ and any batching of the sensor messages.
 Step 1 of sample k needs the reference up to sample k + 2 (its RK4 step ends at k + 1, whose
 rate is a central difference), so wrench samples are passed on to step 1 only as far as the
 guidance has rows: the stream lags the estimator's lag (one sensor period: a row waits for a
-stamp at or after its time from every sensor in use) plus step 1's two samples.
+stamp at or after its time from every sensor in use) plus step 1's two samples; at the start
+once, until the start-state fit's window (``start_fit``, 0.5 s) of rows and loads is in.
 
 What a live stream cannot know before the end: the driver's target speed, which the offline
 pass fits from the whole drive.  It is a parameter here (``target_speed``; give the offline
@@ -25,7 +26,8 @@ import numpy as np
 
 from .step1 import Guide, Step1Stream
 from ..models.vehicle import VehicleModel
-from .estimate import GuidanceTable, SensorGuideStream, initial_state_from_guidance
+from .estimate import (GuidanceTable, SensorGuideStream, initial_state_from_guidance,
+                       start_fit_rows)
 
 __all__ = ["SensorStep1Stream"]
 
@@ -83,7 +85,15 @@ class SensorStep1Stream:
         if self.s1 is None:
             if self.table.n_rows == 0:
                 return self._empty()
-            self.x0 = initial_state_from_guidance(self.model, self._w0, self.gs.first)
+            # the start-state fit needs its window of guidance rows and loads (the start of a
+            # live stream waits for them once, offline the same rows are used)
+            need = start_fit_rows(self.gs.start_fit_window, self.h)
+            if not final and (self.table.n_rows < need or self.n_received < need):
+                return self._empty()
+            ref, spin = self.table.head(need)
+            self.x0 = initial_state_from_guidance(
+                self.model, self._w0, self.gs.first,
+                start=self.gs.start_fit_input(self._w, ref, spin))
             self.s1 = Step1Stream(self.model, self.h, self.x0, guide=self.guide, t0=self.t0)
         given = self.s1.n_received
         upto = self.n_received if final else min(self.n_received, self.table.n_rows)
