@@ -15,16 +15,23 @@ sensors are used (core.method.estimate.guidance_from_sensors).  Printed, one row
   var1-3 with the reference's virtual road, mean / max over the 12 wheel-variant pairs, its
   worst ratio to the truth-guided study, and how many pairs beat the baseline (the reference's
   loads reused; its mean Fz error is printed too);
-* step-1 cost: estimator + guided step 1 CPU time (process time: the machine is shared), and
-  its ratio to truth-guided step 1.
+* step-1 cost: estimator + guided step 1 CPU time (process time: the machine is shared; the
+  minimum of ``--repeat`` runs after a warm-up), and its ratio to truth-guided step 1; a
+  second table gives them side by side with the start-state fit's share (a fixed cost per
+  drive: 0.5 s of step 1, nine times).
 
     .venv/bin/python benchmarks/bench_sensors.py [--duration 10] [--setups truth,ins,imu,wheels]
-                                                 [--json out/bench_sensors.json]
+                                                 [--drives DIR] [--seed 0] [--repeat 3]
+                                                 [--no-study] [--json out/bench_sensors.json]
+
+``--drives DIR``: another set of drives ``DIR/ref``, ``DIR/var1..3`` (e.g. ``roadcalc measure
+-o DIR/var1 --vehicle var1 --seed 7``), to check that a change is not tuned to the shipped road.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import pathlib
 import sys
@@ -53,10 +60,10 @@ BAGS = {"ref": "ref_isoC_50kmh_10s", "var1": "var1_isoC_50kmh_10s",
         "var2": "var2_isoC_50kmh_10s", "var3": "var3_isoC_50kmh_10s"}
 
 
-def load(n):
+def load(n, where=None):
     drives, truths = {}, {}
     for name, bag in BAGS.items():
-        path = REPO / "bags" / bag
+        path = REPO / "bags" / bag if where is None else pathlib.Path(where) / name
         d = read_drive(path)
         t, tr = read_truth(path, parts=["chassis", "state", "drive_torque", "road"])
         truths[name] = (t[:n], tr)
@@ -82,10 +89,15 @@ def main(argv=None):
     ap.add_argument("--no-study", action="store_true", help="skip the invariance study")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="write the figures as JSON")
+    ap.add_argument("--drives", help="directory with the drives ref, var1, var2, var3 (e.g. "
+                    "made by roadcalc measure --vehicle NAME --seed N; default: the shipped "
+                    "bags)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="timed runs of step 1 and of the estimator (the minimum is printed)")
     a = ap.parse_args(argv)
     setups = a.setups.split(",")
     n = int(round(a.duration * 1000)) + 1
-    drives, truths = load(n)
+    drives, truths = load(n, a.drives)
     ref = drives["ref"]
     t, w, h = ref.t, ref.wrench, ref.sample_period
     tr = truths["ref"][1]
@@ -102,6 +114,10 @@ def main(argv=None):
     k05 = int(round(0.5 / h))
     rows = {}
     study_truth = None
+    # warm-up (kernels loaded, caches filled) before anything is timed
+    m0 = VehicleModel(veh, target_speed=50.0 / 3.6)
+    run_step1(m0, h, m0.initial_state(50.0 / 3.6, w[:, 0]),
+              Guide(reference=ref.chassis_pose[:200]), w[:, :200])
     for setup in setups:
         row = {}
         wall0 = time.perf_counter()
@@ -114,9 +130,25 @@ def main(argv=None):
             study_ref, gkw = ref, {}
             t_est = 0.0
         else:
-            t_e = time.process_time()
-            guide, info = E.guidance_from_sensors(rec, t, w, veh, setup)
-            t_est = time.process_time() - t_e
+            t_est = math.inf
+            for _ in range(max(1, a.repeat)):
+                t_e = time.process_time()
+                guide, info = E.guidance_from_sensors(rec, t, w, veh, setup)
+                t_est = min(t_est, time.process_time() - t_e)
+            # of which the start-state fit (ins, imu)
+            t_fit = 0.0
+            fit_in = None
+            if setup in ("ins", "imu"):
+                s0 = E.SensorGuideStream(info["model"], float(t[0]), h, setup)
+                fit_in = s0.start_fit_input(w, info["reference"], info["spin_reference"])
+            if fit_in is not None:
+                x_qs = info["x0"]
+                t_f = time.process_time()
+                E.fit_start_state(info["model"], x_qs, h, fit_in["wrench"], fit_in["reference"],
+                                  fit_in["spin_reference"], fit_in["guide"],
+                                  window=fit_in["window"])
+                t_fit = time.process_time() - t_f
+            row["start_fit_s"] = t_fit
             model, x0, gkw = info["model"], info["x0"], info["guide_kwargs"]
             r1 = E.step1_reference(info, t, truth_spindle_pos=ref.spindle_pos)
             study_ref = StudyDrive(name="ref", t=t, wrench=w, chassis_pose=r1.chassis_pose,
@@ -125,9 +157,11 @@ def main(argv=None):
                                    drive_torque=r1.drive_torque, road_height=ref.road_height,
                                    target_speed=r1.target_speed)
             row["target_speed_kmh"] = info["target_speed"] * 3.6
-        t_s = time.process_time()
-        pos, vel, acc = run_step1(model, h, x0, guide, w)
-        t_step1 = time.process_time() - t_s
+        t_step1 = math.inf
+        for _ in range(max(1, a.repeat)):
+            t_s = time.process_time()
+            pos, vel, acc = run_step1(model, h, x0, guide, w)
+            t_step1 = min(t_step1, time.process_time() - t_s)
         row["step1_s"], row["estimator_s"] = t_step1, t_est
         row["z_band"] = float(band_error(sp_true[:, :, 2], pos[:, :, 2], h, skip=1.5).mean())
         row["xacc_band"] = float(band_error(sa_true[:, :, 0], acc[:, :, 0], h, (2.0, 50.0),
@@ -171,8 +205,9 @@ def main(argv=None):
         rows[setup] = row
         print(f"[{setup}] done in {row['wall_s']:.1f} s", file=sys.stderr, flush=True)
     tr1 = rows.get("truth", {}).get("step1_s")
-    print(f"\nreference drive, {a.duration:g} s; sensors from its truth (seed {a.seed}, "
-          f"config/sensors.yaml); band errors after 1.5 s; diagonal surrogate\n")
+    print(f"\n{'reference drive' if a.drives is None else a.drives + '/ref'}, {a.duration:g} s; "
+          f"sensors from its truth (seed {a.seed}, config/sensors.yaml); band errors after "
+          f"1.5 s; diagonal surrogate\n")
     print("| set-up | z 0.5-50 Hz | x acc 2-50 Hz | ry acc 2-50 Hz | u_z r raw / band | "
           "Thm 2 Fz / Fx | var1-3 Fz mean / max | worst ratio to truth | pairs won | "
           "step 1 + estimator CPU [s] (x truth) | target speed |")
@@ -190,6 +225,17 @@ def main(argv=None):
               f"{100 * r['ryacc_band']:.2f} % | {r['uz_corr_raw']:.3f} / "
               f"{r['uz_corr_band']:.3f} | {r['thm2_Fz']:.1e} / {r['thm2_Fx']:.1e} | {study} | "
               f"{worst} | {won} | {cost:.2f}{ratio} | {vt} |")
+    if tr1:
+        print(f"\nstep-1 cost side by side (issue 9: with sensors at most 1.2x step 1 guided by "
+              f"truth), CPU process time, min of {max(1, a.repeat)} runs, {a.duration:g} s drive\n")
+        print("| set-up | step 1 [s] | estimator [s] | of which start fit [s] | total [s] | "
+              "x truth | total without the start fit, x truth |")
+        print("|---|---|---|---|---|---|---|")
+        for s_, r in rows.items():
+            tot = r["step1_s"] + r["estimator_s"]
+            fit = r.get("start_fit_s", 0.0)
+            print(f"| {s_} | {r['step1_s']:.3f} | {r['estimator_s']:.3f} | {fit:.3f} | "
+                  f"{tot:.3f} | {tot / tr1:.2f}x | {(tot - fit) / tr1:.2f}x |")
     if rows and "baseline_Fz_mean" in next(iter(rows.values())):
         print(f"\nbaseline (reference loads reused): mean Fz error "
               f"{100 * next(iter(rows.values()))['baseline_Fz_mean']:.2f} %")

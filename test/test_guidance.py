@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from drive_cuts import cut_truth, ref_cut  # noqa: E402
 
 N_SHORT = 3001          # 3 s: the inversions
-N_LONG = 5001           # 5 s: the input checks (the clock check needs >= 4 s of overlap)
+N_LONG = 5001           # 5 s: the input checks (the clock check needs >= 2.5 s of overlap)
 
 
 def _sim_records(t, truth, sensors=("ins", "imu", "wheels"), config=None, seed=0):
@@ -307,3 +307,51 @@ def test_measure_records_the_chosen_sensors(tmp_path, capsys):
     assert main(["measure", "-o", str(tmp_path / "y"), "--duration", "0.1", "--sensor-errors", str(errs)]) == 2
     assert "imu.rate' must be > 0" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+@pytest.mark.parametrize("span", [2.5, 3.0])
+def test_clock_check_on_short_drives(drive_long, span):
+    """Drives of 2.5-4 s are clock-checked in the band 2/T-2.5 Hz: no offset reads under 10
+    ms, within the 20 ms tolerance (measured up to 7.7 ms on 2.5 s slices: the band's bias),
+    and +/-60 ms offsets are refused with their size (within 30 ms), from two start times."""
+    import re
+    from roadcalc_ros.io.sensors import SensorError, SensorReport, check_clocks
+    t, W, truth, rec = drive_long
+    for t0 in (1.0, 2.0):
+        k0, k1 = int(round(t0 * 1000)), int(round((t0 + span) * 1000)) + 1
+        tt, ww = t[k0:k1], W[:, k0:k1]
+        m = rec.imu
+        for off in (0.0, 0.06, -0.06):
+            sel = (m.t + off >= tt[0] - 0.006) & (m.t + off <= tt[-1] + 0.006)
+            r = SensorRecords(imu=ImuRecord(t=m.t[sel] + off, gyro=m.gyro[sel],
+                                            accel=m.accel[sel]))
+            rep = SensorReport()
+            if off == 0.0:
+                out = check_clocks("bag", r, tt, ww, 0.02, rep)
+                assert abs(out[IMU_TOPIC]) < 0.01, (t0, span, out)
+                assert not rep.clock_skipped
+            else:
+                with pytest.raises(SensorError, match="clock offset") as ei:
+                    check_clocks("bag", r, tt, ww, 0.02, rep)
+                got = float(re.search(r"clock offset ([+-][\d.]+) ms", str(ei.value)).group(1))
+                assert abs(got * 1e-3 - off) < 0.03, (t0, span, off, got)
+
+
+def test_clock_check_skipped_below_its_minimum_says_so(drive_long, tmp_path, capsys):
+    """Under CLOCK_MIN_SPAN (2.5 s) of overlap the clocks are not checked; the invert summary
+    line and the guide record say so and why (a 1.5 s drive)."""
+    from roadcalc_ros.io.meta import read_meta
+    from roadcalc_ros.io.sensors import CLOCK_MIN_SPAN
+    assert CLOCK_MIN_SPAN == 2.5
+    t, W, truth, rec = drive_long
+    n = 1501
+    short = SensorRecords(odom=_cut(rec.odom, t[n - 1]), imu=_cut(rec.imu, t[n - 1]),
+                          joints=_cut(rec.joints, t[n - 1]))
+    bag = _write(tmp_path / "short", t[:n], W[:, :n], short)
+    capsys.readouterr()
+    assert _invert(bag, tmp_path / "out", "--guide", "ins") == 0
+    line = capsys.readouterr().out
+    assert (f"clock check skipped ({IMU_TOPIC}: 1.50 s of overlap with the loads, the "
+            f"cross-correlation needs 2.5 s; {ODOM_TOPIC}: 1.50 s") in line, line
+    g = read_meta(tmp_path / "out")["guide"]
+    assert set(g["clock_skipped"]) == {ODOM_TOPIC, IMU_TOPIC} and not g["clock_offset"]

@@ -107,8 +107,11 @@ def guide_text(s) -> str:
         n = sum(b.values())
         bridged = (f", {n} sensor samples bridged ("
                    + ", ".join(f"{t} {k}" for t, k in b.items() if k) + ")") if n else ""
+        sk = s.get("clock_skipped") or {}
+        clock = ("; clock check skipped (" + "; ".join(f"{t}: {why}" for t, why in sk.items())
+                 + ")") if sk else ""
         return (f", guided by the {g} sensors (target speed {s['target_speed'] * 3.6:.2f} km/h "
-                f"fitted){bridged}")
+                f"fitted){bridged}{clock}")
     return {"truth": ", guided by /truth", "none": ", unguided (no sensors, no truth)"}[g]
 
 

@@ -74,6 +74,7 @@ class Guidance:
     summary: dict = field(default_factory=dict)
     bridged: dict = field(default_factory=dict)
     clock_offset: dict = field(default_factory=dict)
+    clock_skipped: dict = field(default_factory=dict)
 
     @property
     def from_sensors(self) -> bool:
@@ -133,7 +134,8 @@ def prepare_guidance(bag, drive, guide: str, vehicle: dict, *, limits: SensorLim
     return Guidance(setup=info.get("setup", setup), guide=g, model=info["model"],
                     x0=np.asarray(info["x0"], dtype=float),
                     target_speed=float(info["target_speed"]), summary=summary,
-                    bridged=dict(report.bridged), clock_offset=dict(report.clock_offset))
+                    bridged=dict(report.bridged), clock_offset=dict(report.clock_offset),
+                    clock_skipped=dict(report.clock_skipped))
 
 
 def run_step1(model, h: float, x0, guide, t, wrench):

@@ -98,7 +98,8 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
     if sensors:                                       # (truth: the record as before)
         meta["guide"] = {"setup": guidance.setup, "params": guide_params(guidance.guide),
                          "summary": guidance.summary, "bridged": guidance.bridged,
-                         "clock_offset": guidance.clock_offset}
+                         "clock_offset": guidance.clock_offset,
+                         "clock_skipped": guidance.clock_skipped}
     with AtomicOutput(out, overwrite=overwrite) as dest:   # locked temporary, renamed
         with BagWriter(dest.path) as wr:
             wr.write_wrenches(drive.t, W)
@@ -116,6 +117,7 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
             "residual_max": float(np.abs(res.residual).max()),
             "guide": None if guidance is None else guidance.setup,
             "bridged": {} if guidance is None else dict(guidance.bridged),
+            "clock_skipped": {} if guidance is None else dict(guidance.clock_skipped),
             "target_speed": speed}
 
 

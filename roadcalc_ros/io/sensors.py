@@ -42,7 +42,14 @@ bag, topic and sample or time:
 * clocks: the lag between the chassis acceleration of the IMU (and of the odometry's twist) and
   Newton on the spindle loads (sum of the four vertical forces), found by cross-correlation in
   the 0.3-2.5 Hz band, must be within ``clock_tolerance``.  The clocks are checked before the
-  streams' start and end, so an offset is reported as such and not as a late start.
+  streams' start and end, so an offset is reported as such and not as a late start.  Drives
+  shorter than 4 s (of overlap) are checked in the band 2/T-2.5 Hz (at least two periods of
+  its lowest frequency in the drive) for lags up to 0.2 T; below :data:`CLOCK_MIN_SPAN` (2.5
+  s: the band would be narrower than 0.8-2.5 Hz, the correlation's side lobes, 0.4-1 s apart,
+  nearly as high as its peak, and the band's bias too close to the tolerance - measured on the
+  shipped drive at no offset: 1 s slices 10-20 ms, 2 s up to 13 ms, 2.5 s up to 8 ms)
+  the check is skipped, and the report says so (:attr:`SensorReport.clock_skipped`, the
+  ``invert`` summary line and its guide record).
 """
 from __future__ import annotations
 
@@ -59,7 +66,7 @@ from roadcalc_ros.io.bags import BagError, BagWriter, read_topics_arrays
 
 __all__ = [
     "IMU_TOPIC", "IMU_TYPE", "JOINTS_TOPIC", "JOINTS_TYPE", "ODOM_TOPIC", "ODOM_TYPE",
-    "SENSOR_TOPICS", "SensorError", "SensorLimits", "SensorReport", "check_clocks",
+    "SENSOR_TOPICS", "CLOCK_MIN_SPAN", "SensorError", "SensorLimits", "SensorReport", "check_clocks",
     "check_coverage", "euler_to_quat", "quat_to_euler", "read_sensors", "sensor_topics_in",
     "write_sensors",
 ]
@@ -75,6 +82,8 @@ SENSOR_TOPICS = {ODOM_TOPIC: ODOM_TYPE, IMU_TOPIC: IMU_TYPE, JOINTS_TOPIC: JOINT
 #: which record of SensorRecords each topic fills
 _RECORD = {ODOM_TOPIC: "odom", IMU_TOPIC: "imu", JOINTS_TOPIC: "joints"}
 G = 9.80665
+#: shortest overlap of a chassis sensor with the loads [s] for the clock check (module text)
+CLOCK_MIN_SPAN = 2.5
 
 
 class SensorError(BagError):
@@ -112,10 +121,12 @@ class SensorLimits:
 
 @dataclass
 class SensorReport:
-    """What the checks found: bridged samples per topic, clock offsets [s] per topic."""
+    """What the checks found: bridged samples per topic, clock offsets [s] per topic, and the
+    topics whose clock could not be checked (why)."""
     bridged: dict[str, int] = field(default_factory=dict)
     gaps: dict[str, int] = field(default_factory=dict)
     clock_offset: dict[str, float] = field(default_factory=dict)
+    clock_skipped: dict[str, str] = field(default_factory=dict)
 
     @property
     def bridged_total(self) -> int:
@@ -123,7 +134,8 @@ class SensorReport:
 
     def as_dict(self) -> dict:
         return {"bridged": dict(self.bridged), "gaps": dict(self.gaps),
-                "clock_offset": {k: float(v) for k, v in self.clock_offset.items()}}
+                "clock_offset": {k: float(v) for k, v in self.clock_offset.items()},
+                "clock_skipped": dict(self.clock_skipped)}
 
 
 # --------------------------------------------------------------------------------------------
@@ -464,17 +476,24 @@ def clock_lag(t, reference, ts, signal, *, max_lag: float = 1.0) -> tuple[float,
     peak's normalised correlation, by cross-correlation in the 0.3-2.5 Hz band (the body's
     motion: above it the wheel carriers' dynamics put a frequency-dependent phase between the
     loads and the chassis; measured bias on the shipped drive 1-3 ms, 5-8 ms at 50 ms offsets).
+    An overlap T under 4 s: band 2/T-2.5 Hz, lags up to 0.2 T (module text); under
+    :data:`CLOCK_MIN_SPAN`: ``(0.0, 0.0)`` (no peak to trust).
 
     A positive lag: the sensor's stamps are late (its events carry later stamps than the
     same events in the reference)."""
     h = float((t[-1] - t[0]) / (t.size - 1))
     inside = (t >= ts[0]) & (t <= ts[-1])
     tt, ref = t[inside], np.asarray(reference, dtype=float)[inside]
-    if tt.size < max(64, int(4.0 / h)):   # under 4 s of overlap: no reliable peak
+    span = float(tt[-1] - tt[0]) if tt.size else 0.0
+    if tt.size < 64 or span < CLOCK_MIN_SPAN - 0.5 * h:
         return 0.0, 0.0
+    lo = 0.3
+    if span < 4.0:
+        lo = max(lo, 2.0 / span)
+        max_lag = min(max_lag, 0.2 * span)
     sig = np.interp(tt, ts, signal)
     fs = 1.0 / h
-    a, b = _band(ref, fs), _band(sig, fs)
+    a, b = _band(ref, fs, lo), _band(sig, fs, lo)
     n = a.size
     m = 1 << int(np.ceil(np.log2(2 * n)))
     c = np.fft.irfft(np.fft.rfft(b, m) * np.conj(np.fft.rfft(a, m)), m)
@@ -519,6 +538,13 @@ def check_clocks(path, records: SensorRecords, t, wrench, tolerance: float,
         if o.t.size >= 8:
             cands.append((ODOM_TOPIC, o.t, np.gradient(vz, o.t), 0.6))
     for topic, ts, sig, rho_min in cands:
+        over = min(float(t[-1]), float(ts[-1])) - max(float(t[0]), float(ts[0]))
+        if over < CLOCK_MIN_SPAN:
+            if report is not None:
+                report.clock_skipped[topic] = (
+                    f"{max(over, 0.0):.2f} s of overlap with the loads, the cross-correlation "
+                    f"needs {CLOCK_MIN_SPAN:g} s")
+            continue
         lag, rho = clock_lag(t, fz, ts, sig)
         if rho < rho_min:
             continue          # no clear peak: nothing to say about the clock
