@@ -92,6 +92,8 @@ def main(argv=None):
     ap.add_argument("--drives", help="directory with the drives ref, var1, var2, var3 (e.g. "
                     "made by roadcalc measure --vehicle NAME --seed N; default: the shipped "
                     "bags)")
+    ap.add_argument("--no-start-fit", action="store_true",
+                    help="quasi-static start state (estimator config start_fit: 0), for comparison")
     ap.add_argument("--repeat", type=int, default=3,
                     help="timed runs of step 1 and of the estimator (the minimum is printed)")
     a = ap.parse_args(argv)
@@ -133,12 +135,13 @@ def main(argv=None):
             t_est = math.inf
             for _ in range(max(1, a.repeat)):
                 t_e = time.process_time()
-                guide, info = E.guidance_from_sensors(rec, t, w, veh, setup)
+                guide, info = E.guidance_from_sensors(
+                    rec, t, w, veh, setup, config={"start_fit": 0} if a.no_start_fit else None)
                 t_est = min(t_est, time.process_time() - t_e)
             # of which the start-state fit (ins, imu)
             t_fit = 0.0
             fit_in = None
-            if setup in ("ins", "imu"):
+            if setup in ("ins", "imu") and not a.no_start_fit:
                 s0 = E.SensorGuideStream(info["model"], float(t[0]), h, setup)
                 fit_in = s0.start_fit_input(w, info["reference"], info["spin_reference"])
             if fit_in is not None:

@@ -355,3 +355,50 @@ def test_clock_check_skipped_below_its_minimum_says_so(drive_long, tmp_path, cap
             f"cross-correlation needs 2.5 s; {ODOM_TOPIC}: 1.50 s") in line, line
     g = read_meta(tmp_path / "out")["guide"]
     assert set(g["clock_skipped"]) == {ODOM_TOPIC, IMU_TOPIC} and not g["clock_offset"]
+
+
+def test_sensor_writer_batched_bytes_are_the_typestores(drive_long, tmp_path):
+    """The one sensor writer (io.sensors.write_sensors, batched, also behind io.exchange's
+    write_imu / write_joint_states): every message, read with the mcap reader, is the
+    typestore's CDR of the message it decodes to (rosbags), and the values read back equal
+    the records exactly - with and without an IMU orientation and covariances."""
+    from mcap.reader import make_reader
+    from roadcalc_ros.io import exchange
+    from roadcalc_ros.io.sensors import read_sensors
+    t, W, truth, rec = drive_long
+    m = rec.imu
+    with_q = ImuRecord(t=m.t, gyro=m.gyro, accel=m.accel,
+                       rpy=np.column_stack((0.01 * np.sin(m.t), 0.02 * np.cos(m.t), 0.3 * m.t)))
+    cases = {"plain": (rec, {}),
+             "orientation": (SensorRecords(odom=rec.odom, imu=with_q, joints=rec.joints),
+                             {"imu_noise": (1e-6, 1e-4)})}
+    for name, (r, kw) in cases.items():
+        bag = tmp_path / name
+        with BagWriter(bag) as wr:
+            write_sensors(wr, r, **kw)
+            store = wr.typestore
+        n = 0
+        for f in sorted(bag.glob("*.mcap")):
+            with open(f, "rb") as fh:
+                for sch, ch, msg in make_reader(fh).iter_messages():
+                    typ = {ODOM_TOPIC: "nav_msgs/msg/Odometry", IMU_TOPIC: IMU_TYPE,
+                           JOINTS_TOPIC: "sensor_msgs/msg/JointState"}[ch.topic]
+                    dec = store.deserialize_cdr(bytes(msg.data), typ)
+                    assert bytes(store.serialize_cdr(dec, typ)) == bytes(msg.data)
+                    assert msg.log_time == dec.header.stamp.sec * 10**9 + dec.header.stamp.nanosec
+                    n += 1
+        assert n == rec.odom.t.size + m.t.size + rec.joints.t.size
+        back, _ = read_sensors(bag)
+        np.testing.assert_array_equal(back.imu.accel, r.imu.accel)
+        np.testing.assert_array_equal(back.imu.gyro, r.imu.gyro)
+        np.testing.assert_array_equal(back.joints.angle, r.joints.angle)
+        np.testing.assert_array_equal(back.odom.position, r.odom.position)
+        np.testing.assert_array_equal(back.odom.pose_cov, r.odom.pose_cov)
+        if r.imu.rpy is not None:
+            np.testing.assert_allclose(back.imu.rpy, r.imu.rpy, rtol=0, atol=1e-12)
+    # io.exchange's writers are the same (same bytes per message)
+    with BagWriter(tmp_path / "ex") as wr:
+        exchange.write_imu(wr, m)
+        exchange.write_joint_states(wr, rec.joints)
+    a = read_topics_arrays(tmp_path / "ex", [IMU_TOPIC])[IMU_TOPIC]
+    np.testing.assert_array_equal(a[0], m.t)

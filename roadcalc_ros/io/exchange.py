@@ -632,40 +632,18 @@ def _base_of(source: Source, key: str) -> TimeBase:
 
 
 # --------------------------------------------------------------------------------------------
-# writing the sensor topics (swappable for io.sensors' writers)
+# writing the sensor topics: io.sensors' batched writers (the package's one sensor writer)
 # --------------------------------------------------------------------------------------------
 def write_joint_states(bw, rec: JointRecord) -> None:
-    """``/spindle/joint_states`` (sensor_msgs/JointState, names fl fr rl rr, effort empty)."""
-    from roadcalc_ros.io.msgbatch import write_messages
-    T = bw._store.types
-    JS = T[JOINT_TYPE]
-    names = list(WHEELS)
-    empty = np.empty(0, dtype=np.float64)
-
-    def build(stamp, row):
-        return JS(header=bw._header(stamp, ""), name=names, position=np.array(row[:4]),
-                  velocity=np.array(row[4:]), effort=empty)
-
-    write_messages(bw, JOINT_TOPIC, JOINT_TYPE, rec.t, np.hstack([rec.angle, rec.rate]), build)
+    """``/spindle/joint_states``: :func:`roadcalc_ros.io.sensors.write_joint_states`."""
+    from roadcalc_ros.io.sensors import write_joint_states as write
+    write(bw, rec)
 
 
 def write_imu(bw, rec: ImuRecord) -> None:
-    """``/chassis/imu`` (sensor_msgs/Imu, frame imu_link, no orientation: covariance[0] = -1)."""
-    from roadcalc_ros.io.msgbatch import write_messages
-    T = bw._store.types
-    Imu, Q, V = T[IMU_TYPE], T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Vector3"]
-    no_orientation = np.zeros(9)
-    no_orientation[0] = -1.0
-    zeros = np.zeros(9)
-
-    def build(stamp, row):
-        return Imu(header=bw._header(stamp, "imu_link"), orientation=Q(x=0.0, y=0.0, z=0.0, w=0.0),
-                   orientation_covariance=no_orientation,
-                   angular_velocity=V(x=row[0], y=row[1], z=row[2]), angular_velocity_covariance=zeros,
-                   linear_acceleration=V(x=row[3], y=row[4], z=row[5]),
-                   linear_acceleration_covariance=zeros)
-
-    write_messages(bw, IMU_TOPIC, IMU_TYPE, rec.t, np.hstack([rec.gyro, rec.accel]), build)
+    """``/chassis/imu`` (frame imu_link, no orientation): :func:`roadcalc_ros.io.sensors.write_imu`."""
+    from roadcalc_ros.io.sensors import write_imu as write
+    write(bw, rec)
 
 
 def write_wrench_block(bw, wheel: str, t, wrench) -> None:

@@ -68,7 +68,7 @@ __all__ = [
     "IMU_TOPIC", "IMU_TYPE", "JOINTS_TOPIC", "JOINTS_TYPE", "ODOM_TOPIC", "ODOM_TYPE",
     "SENSOR_TOPICS", "CLOCK_MIN_SPAN", "SensorError", "SensorLimits", "SensorReport", "check_clocks",
     "check_coverage", "euler_to_quat", "quat_to_euler", "read_sensors", "sensor_topics_in",
-    "write_sensors",
+    "write_imu", "write_joint_states", "write_odometry", "write_sensors",
 ]
 
 ODOM_TOPIC = "/chassis/odom"
@@ -181,10 +181,89 @@ def _cov(a, n: int, k: int, default: float) -> np.ndarray:
     return np.asarray(a, dtype=float).reshape(n, k * k)
 
 
+def write_odometry(writer: BagWriter, rec: OdomRecord, *, odom_frame: str = "odom",
+                   base_frame: str = "base_link") -> int:
+    """``/chassis/odom`` (nav_msgs/Odometry; covariances: the record's, else a diagonal of
+    1e-4), batched (:func:`roadcalc_ros.io.msgbatch.write_messages`).  Returns the count."""
+    from roadcalc_ros.io.msgbatch import write_messages
+    n = rec.t.size
+    T = writer.typestore.types
+    Od, PwC, TwC = T[ODOM_TYPE], T["geometry_msgs/msg/PoseWithCovariance"], \
+        T["geometry_msgs/msg/TwistWithCovariance"]
+    Pose, Tw = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Twist"]
+    P, Q, V = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"], \
+        T["geometry_msgs/msg/Vector3"]
+    vals = np.hstack([rec.position, euler_to_quat(rec.rpy), _cov(rec.pose_cov, n, 6, 1e-4),
+                      rec.linear, rec.angular, _cov(rec.twist_cov, n, 6, 1e-4)])
+
+    def build(stamp, r):
+        return Od(header=writer._header(stamp, odom_frame), child_frame_id=base_frame,
+                  pose=PwC(pose=Pose(position=P(x=r[0], y=r[1], z=r[2]),
+                                     orientation=Q(x=r[3], y=r[4], z=r[5], w=r[6])),
+                           covariance=np.array(r[7:43])),
+                  twist=TwC(twist=Tw(linear=V(x=r[43], y=r[44], z=r[45]),
+                                     angular=V(x=r[46], y=r[47], z=r[48])),
+                            covariance=np.array(r[49:85])))
+
+    write_messages(writer, ODOM_TOPIC, ODOM_TYPE, rec.t, vals, build)
+    return n
+
+
+def write_imu(writer: BagWriter, rec: ImuRecord, *, frame: str = "imu_link",
+              noise: tuple[float, float] | None = None) -> int:
+    """``/chassis/imu`` (sensor_msgs/Imu; without orientation ``orientation_covariance[0] =
+    -1``; ``noise`` = diagonal of the gyro and accelerometer covariances, default 0:
+    "covariance unknown"), batched.  Returns the count."""
+    from roadcalc_ros.io.msgbatch import write_messages
+    n = rec.t.size
+    T = writer.typestore.types
+    Imu, Q, V = T[IMU_TYPE], T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Vector3"]
+    ocov = np.zeros((n, 9))
+    if rec.rpy is None:
+        ocov[:, 0] = -1.0
+        q = np.zeros((n, 4))
+    else:
+        q = euler_to_quat(rec.rpy)
+    gv, av = (0.0, 0.0) if noise is None else noise
+    vals = np.hstack([q, ocov, rec.gyro, _cov(None, n, 3, gv), rec.accel, _cov(None, n, 3, av)])
+
+    def build(stamp, r):
+        return Imu(header=writer._header(stamp, frame),
+                   orientation=Q(x=r[0], y=r[1], z=r[2], w=r[3]),
+                   orientation_covariance=np.array(r[4:13]),
+                   angular_velocity=V(x=r[13], y=r[14], z=r[15]),
+                   angular_velocity_covariance=np.array(r[16:25]),
+                   linear_acceleration=V(x=r[25], y=r[26], z=r[27]),
+                   linear_acceleration_covariance=np.array(r[28:37]))
+
+    write_messages(writer, IMU_TOPIC, IMU_TYPE, rec.t, vals, build)
+    return n
+
+
+def write_joint_states(writer: BagWriter, rec: JointRecord) -> int:
+    """``/spindle/joint_states`` (sensor_msgs/JointState, names fl fr rl rr, empty frame and
+    effort), batched.  Returns the count."""
+    from roadcalc_ros.io.msgbatch import write_messages
+    JS = writer.typestore.types[JOINTS_TYPE]
+    names = list(WHEELS)
+    empty = np.empty(0, dtype=np.float64)
+
+    def build(stamp, r):
+        return JS(header=writer._header(stamp, ""), name=names, position=np.array(r[:4]),
+                  velocity=np.array(r[4:]), effort=empty)
+
+    write_messages(writer, JOINTS_TOPIC, JOINTS_TYPE, rec.t, np.hstack([rec.angle, rec.rate]),
+                   build)
+    return rec.t.size
+
+
 def write_sensors(writer: BagWriter, records: SensorRecords, *, imu_frame: str = "imu_link",
                   odom_frame: str = "odom", base_frame: str = "base_link",
                   imu_noise: tuple[float, float] | None = None) -> dict[str, int]:
-    """Write the records of ``records`` to their DESIGN.md topics.
+    """Write the records of ``records`` to their DESIGN.md topics: the one sensor writer of the
+    package (``roadcalc measure``, ``roadcalc import``, scripts/add_sensors.py), batched -
+    whole arrays encoded with numpy and written as MCAP records straight into the chunk
+    (:mod:`roadcalc_ros.io.msgbatch`: the same bytes as serialising message by message).
 
     Parameters
     ----------
@@ -203,52 +282,12 @@ def write_sensors(writer: BagWriter, records: SensorRecords, *, imu_frame: str =
     """
     counts = {}
     if records.odom is not None:
-        o = records.odom
-        n = o.t.size
-        q = euler_to_quat(o.rpy)
-        f = {"header.frame_id": odom_frame, "child_frame_id": base_frame,
-             "pose.covariance": _cov(o.pose_cov, n, 6, 1e-4),
-             "twist.covariance": _cov(o.twist_cov, n, 6, 1e-4)}
-        for j, c in enumerate("xyz"):
-            f[f"pose.pose.position.{c}"] = o.position[:, j]
-            f[f"twist.twist.linear.{c}"] = o.linear[:, j]
-            f[f"twist.twist.angular.{c}"] = o.angular[:, j]
-        for j, c in enumerate("xyzw"):
-            f[f"pose.pose.orientation.{c}"] = q[:, j]
-        writer.write_samples(ODOM_TOPIC, ODOM_TYPE, o.t, f)
-        counts[ODOM_TOPIC] = n
+        counts[ODOM_TOPIC] = write_odometry(writer, records.odom, odom_frame=odom_frame,
+                                            base_frame=base_frame)
     if records.imu is not None:
-        m = records.imu
-        n = m.t.size
-        f = {"header.frame_id": imu_frame}
-        if m.rpy is None:
-            ocov = np.zeros((n, 9))
-            ocov[:, 0] = -1.0
-            q = np.zeros((n, 4))
-        else:
-            ocov = np.zeros((n, 9))
-            q = euler_to_quat(m.rpy)
-        f["orientation_covariance"] = ocov
-        for j, c in enumerate("xyzw"):
-            f[f"orientation.{c}"] = q[:, j]
-        gv, av = (0.0, 0.0) if imu_noise is None else imu_noise
-        f["angular_velocity_covariance"] = _cov(None, n, 3, gv)
-        f["linear_acceleration_covariance"] = _cov(None, n, 3, av)
-        for j, c in enumerate("xyz"):
-            f[f"angular_velocity.{c}"] = m.gyro[:, j]
-            f[f"linear_acceleration.{c}"] = m.accel[:, j]
-        writer.write_samples(IMU_TOPIC, IMU_TYPE, m.t, f)
-        counts[IMU_TOPIC] = n
+        counts[IMU_TOPIC] = write_imu(writer, records.imu, frame=imu_frame, noise=imu_noise)
     if records.joints is not None:
-        js = records.joints
-        T = writer.typestore.types
-        JS = T[JOINTS_TYPE]
-        names = list(WHEELS)
-        ang, rate = js.angle, js.rate
-        empty = np.zeros(0)
-        writer.write_messages(JOINTS_TOPIC, JOINTS_TYPE, js.t, lambda i, header: JS(
-            header=header, name=names, position=ang[i], velocity=rate[i], effort=empty))
-        counts[JOINTS_TOPIC] = js.t.size
+        counts[JOINTS_TOPIC] = write_joint_states(writer, records.joints)
     return counts
 
 
