@@ -94,10 +94,17 @@ def main(argv=None):
                     "bags)")
     ap.add_argument("--no-start-fit", action="store_true",
                     help="quasi-static start state (estimator config start_fit: 0), for comparison")
+    ap.add_argument("--estimator", default=None,
+                    help="estimator settings as JSON, e.g. '{\"imu\": {\"heave_cutoff\": 0.05}}' "
+                         "(core.method.estimate.ESTIMATOR_DEFAULTS)")
     ap.add_argument("--repeat", type=int, default=3,
                     help="timed runs of step 1 and of the estimator (the minimum is printed)")
     a = ap.parse_args(argv)
     setups = a.setups.split(",")
+    est_cfg = json.loads(a.estimator) if a.estimator else {}
+    if a.no_start_fit:
+        est_cfg["start_fit"] = 0
+    est_cfg = est_cfg or None
     n = int(round(a.duration * 1000)) + 1
     drives, truths = load(n, a.drives)
     ref = drives["ref"]
@@ -135,14 +142,13 @@ def main(argv=None):
             t_est = math.inf
             for _ in range(max(1, a.repeat)):
                 t_e = time.process_time()
-                guide, info = E.guidance_from_sensors(
-                    rec, t, w, veh, setup, config={"start_fit": 0} if a.no_start_fit else None)
+                guide, info = E.guidance_from_sensors(rec, t, w, veh, setup, config=est_cfg)
                 t_est = min(t_est, time.process_time() - t_e)
             # of which the start-state fit (ins, imu)
             t_fit = 0.0
             fit_in = None
             if setup in ("ins", "imu") and not a.no_start_fit:
-                s0 = E.SensorGuideStream(info["model"], float(t[0]), h, setup)
+                s0 = E.SensorGuideStream(info["model"], float(t[0]), h, setup, config=est_cfg)
                 fit_in = s0.start_fit_input(w, info["reference"], info["spin_reference"])
             if fit_in is not None:
                 x_qs = info["x0"]
@@ -152,6 +158,15 @@ def main(argv=None):
                                   window=fit_in["window"])
                 t_fit = time.process_time() - t_f
             row["start_fit_s"] = t_fit
+            # of which the fixed start cost: the quasi-static start solve (VehicleModel.
+            # initial_state under the first loads, Levenberg-Marquardt on the Python rhs)
+            s0 = E.SensorGuideStream(info["model"], float(t[0]), h, setup, config=est_cfg)
+            s0.push(w[:, :10], odom=rec.odom if setup == "ins" else None,
+                    imu=rec.imu if setup in ("ins", "imu") else None, joints=rec.joints)
+            s0.finish()
+            t_q = time.process_time()
+            E.initial_state_from_guidance(info["model"], w[:, 0], s0.first)
+            row["start_solve_s"] = time.process_time() - t_q
             model, x0, gkw = info["model"], info["x0"], info["guide_kwargs"]
             r1 = E.step1_reference(info, t, truth_spindle_pos=ref.spindle_pos)
             study_ref = StudyDrive(name="ref", t=t, wrench=w, chassis_pose=r1.chassis_pose,
@@ -231,14 +246,15 @@ def main(argv=None):
     if tr1:
         print(f"\nstep-1 cost side by side (issue 9: with sensors at most 1.2x step 1 guided by "
               f"truth), CPU process time, min of {max(1, a.repeat)} runs, {a.duration:g} s drive\n")
-        print("| set-up | step 1 [s] | estimator [s] | of which start fit [s] | total [s] | "
-              "x truth | total without the start fit, x truth |")
+        print("| set-up | step 1 [s] | estimator [s] | of which start solve / start fit [s] "
+              "(fixed per drive) | total [s] | x truth | without the fixed start cost, x truth "
+              "(long drives) |")
         print("|---|---|---|---|---|---|---|")
         for s_, r in rows.items():
             tot = r["step1_s"] + r["estimator_s"]
-            fit = r.get("start_fit_s", 0.0)
-            print(f"| {s_} | {r['step1_s']:.3f} | {r['estimator_s']:.3f} | {fit:.3f} | "
-                  f"{tot:.3f} | {tot / tr1:.2f}x | {(tot - fit) / tr1:.2f}x |")
+            fit, qs = r.get("start_fit_s", 0.0), r.get("start_solve_s", 0.0)
+            print(f"| {s_} | {r['step1_s']:.3f} | {r['estimator_s']:.3f} | {qs:.3f} / {fit:.3f} | "
+                  f"{tot:.3f} | {tot / tr1:.2f}x | {(tot - fit - qs) / tr1:.2f}x |")
     if rows and "baseline_Fz_mean" in next(iter(rows.values())):
         print(f"\nbaseline (reference loads reused): mean Fz error "
               f"{100 * next(iter(rows.values()))['baseline_Fz_mean']:.2f} %")
