@@ -74,6 +74,12 @@ What is estimated from which signal, per set-up (chassis CG, road frame; cut-off
   PI's proportional action on the speed fluctuations above (the tire's own torque fluctuations
   in My spin the wheels, they are not the driver's).
 
+Start state (:func:`initial_state_from_guidance`): chassis pose and rates from the first
+guidance row, spin from the encoders, the suspension from the quasi-static equilibrium under the
+first loads and then (ins, imu) its heave / roll / pitch deflection and relative-velocity modes
+fitted over ``start_fit`` (0.5 s) so that step 1 follows the inertial sensors' chassis motion
+(the quasi-static start puts the dampers' share of the load into the springs; see there).
+
 Assumed: a straight-ish drive on a road without a lasting grade (imu/wheels: no absolute
 height or attitude reference exists; the start window is assumed to average the road's heave
 motion out); free-rolling front wheels (traction slip of the rear, driven wheels would enter
