@@ -675,14 +675,36 @@ class SensorGuideStream:
                 # start window: mean forward acceleration from a quadratic fit of the front
                 # wheels' rolled distance (encoder counts average out), gravity reference of
                 # the start attitude from the mean specific force minus that acceleration
+                # The mean acceleration over the window is the speed difference of its ends
+                # over its length: the speeds from straight-line fits of the rolled distance
+                # (encoder angle + the carrier's pitch, here the gyros' pitch change: the car
+                # squats at the start) over the first and last tenth of a second, whose
+                # midpoints bound the span the means are taken over.  (A quadratic fit of the
+                # whole window, i.e. a constant acceleration, read 0.13 m/s^2 = 13 mrad of
+                # pitch low on the shipped drive, whose driver accelerates unevenly.)  The
+                # gravity reference then gives the span's mean attitude, not the first
+                # sample's: the gyros' attitude change from the first sample (its mean over the
+                # span) is taken off.
                 nw = min(m, int(round(self.start_window / h)) + 1)
                 tt = (tk[:nw] - tk[0])
-                Sw = Re * 0.5 * (ang[:nw, 0] + ang[:nw, 1])
-                a_mean = 2.0 * np.polyfit(tt, Sw, 2)[0] if nw > 3 else 0.0
-                fm = np.mean(fb[:nw], axis=0)
-                gm = fm - np.array([a_mean, np.mean(vw[:nw] * om[:nw, 2]), 0.0])
-                self._tilt0 = np.array([math.atan2(gm[1], gm[2]),
-                                        math.atan2(-gm[0], math.hypot(gm[1], gm[2]))])
+                r0 = euler_rates(np.zeros((1, 3)), om[:nw])[:, :2]
+                d = np.concatenate((np.zeros((1, 2)),
+                                    np.cumsum(0.5 * h * (r0[1:] + r0[:-1]), axis=0)))
+                Sw = Re * (0.5 * (ang[:nw, 0] + ang[:nw, 1]) + d[:, 1])
+                ne = max(2, min(nw // 4, int(round(0.1 / h)) + 1))
+                if nw >= 8:
+                    v_a = np.polyfit(tt[:ne], Sw[:ne], 1)[0]
+                    v_b = np.polyfit(tt[nw - ne:], Sw[nw - ne:], 1)[0]
+                    ia, ib = (ne - 1) // 2, nw - ne + (ne - 1) // 2
+                    span = slice(ia, ib + 1)
+                    a_mean = (v_b - v_a) / (0.5 * (tt[nw - ne] + tt[nw - 1] - tt[0] - tt[ne - 1]))
+                else:
+                    span, a_mean = slice(0, nw), 0.0
+                fm = np.mean(fb[span], axis=0)
+                gm = fm - np.array([a_mean, np.mean(vw[span] * om[span, 2]), 0.0])
+                tilt_mean = np.array([math.atan2(gm[1], gm[2]),
+                                      math.atan2(-gm[0], math.hypot(gm[1], gm[2]))])
+                self._tilt0 = tilt_mean - np.mean(d[span], axis=0)
                 self._vlag = Lag.at(c["speed_smoothing"], h)
                 self._vlag.start(vw[0:1], np.array([a_mean]))
             vs = self._vlag(vw[:, None])[:, 0]
