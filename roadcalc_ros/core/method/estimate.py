@@ -698,8 +698,12 @@ class SensorGuideStream:
                     ia, ib = (ne - 1) // 2, nw - ne + (ne - 1) // 2
                     span = slice(ia, ib + 1)
                     a_mean = (v_b - v_a) / (0.5 * (tt[nw - ne] + tt[nw - 1] - tt[0] - tt[ne - 1]))
+                    # start speed of the state: the first tenth's fitted speed taken back to
+                    # the first sample (one sample's encoder rate is off by counts: 0.04 m/s)
+                    self._v_start = float(v_a - a_mean * 0.5 * (tt[0] + tt[ne - 1]))
                 else:
                     span, a_mean = slice(0, nw), 0.0
+                    self._v_start = float(vw[0])
                 fm = np.mean(fb[span], axis=0)
                 gm = fm - np.array([a_mean, np.mean(vw[span] * om[span, 2]), 0.0])
                 tilt_mean = np.array([math.atan2(gm[1], gm[2]),
@@ -740,7 +744,8 @@ class SensorGuideStream:
             xy = self._odometry_xy(S, psi, vw, W, first)
             ref = np.column_stack((xy, z, att))
             speed = vw
-            rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), self._vz0,
+            v0 = self._v_start
+            rate0 = np.array([v0 * math.cos(psi[0]), v0 * math.sin(psi[0]), self._vz0,
                               rates[0, 0], rates[0, 1], rates[0, 2]])
         else:   # wheels
             vw = Re * 0.5 * (rate[:, 0] + rate[:, 1])
@@ -794,7 +799,8 @@ class SensorGuideStream:
             self._spin.start(ry[0], rate[0] + pitch_rate, np.zeros(4))
             self.first = {"t": float(tk[0]), "reference": ref[0].copy(), "rate": rate0.copy(),
                           "spin": ry[0].copy(), "spin_rate": (rate[0] + pitch_rate).copy(),
-                          "speed": float(speed[0]), "drive_torque": float(T[0])}
+                          "speed": float(speed[0]) if setup != "imu" else self._v_start,
+                          "drive_torque": float(T[0])}
             self._started = True
         spin = self._spin(ry, ry_acc)
         if first:
