@@ -319,26 +319,3 @@ def test_system_ab_nonlinear_and_contact_compiled_equals_reference(drive, config
         for k in ("wrench", "pos", "vel", "acc", "q_b", "v_b", "x_final"):
             np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)
 
-
-def test_rainflow_compiled_equals_library():
-    """The compiled rainflow count gives the library's cycles exactly (ranges and counts), on
-    the ASTM example, random walks with repeated values, short series and a study-like load,
-    and so the pseudo-damage ratios are equal bit for bit."""
-    from roadcalc_ros.core import metrics
-    rng = np.random.default_rng(11)
-    series = [[-2, 1, -3, 5, -1, 3, -4, 4, -2], [0.0, 1.0], [1.0, 1.0, 1.0], [0.0, 2.0, 1.0],
-              np.round(np.cumsum(rng.standard_normal(3000)), 1),          # many equal ranges
-              4000.0 + 300.0 * np.sin(np.linspace(0, 60, 10001)) + rng.standard_normal(10001)]
-    series += [rng.standard_normal(int(n)) for n in rng.integers(2, 60, 40)]
-    for x in series:
-        with kernel_mode("numpy"):
-            want = metrics.rainflow_cycles(x)
-        with kernel_mode("compiled"):
-            got = metrics.rainflow_cycles(x)
-        assert got == want
-    assert len(want) > 5 and any(c == 1.0 for _, c in want)
-    a, b = series[5], series[5] * 1.01 + rng.standard_normal(10001)
-    with kernel_mode("numpy"):
-        d0 = metrics.damage_ratio(a, b)
-    with kernel_mode("compiled"):
-        assert metrics.damage_ratio(a, b) == d0

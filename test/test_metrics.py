@@ -366,3 +366,21 @@ def test_bad_input_compare_channels():
         m.compare_channels(ref["fl"], ok, 1e-3)
     with pytest.raises(ValueError, match="ref: no wheels"):
         m.compare_channels({}, ok, 1e-3)
+
+
+def test_rainflow_cycles_cache_gives_the_library_count():
+    """rainflow_cycles keeps recent counts by content (a study counts each measured signal many
+    times): a repeated signal gives the library's count again, a changed sample a new count,
+    and a caller mutating the returned list does not change the next answer."""
+    rng = np.random.default_rng(5)
+    x = np.cumsum(rng.standard_normal(2000))
+    want = [(float(r), float(c)) for r, c in rainflow.count_cycles(m._reversal_points(x).tolist())
+            if r > 0.0]
+    first = m.rainflow_cycles(x)
+    assert first == want
+    first.clear()
+    assert m.rainflow_cycles(x.copy()) == want
+    y = x.copy()
+    y[1000] += 50.0
+    assert m.rainflow_cycles(y) != want
+    assert m.rainflow_cycles(x) == want

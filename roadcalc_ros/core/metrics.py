@@ -24,7 +24,10 @@ References
 
 from __future__ import annotations
 
+import collections
+import hashlib
 import math
+import threading
 from numbers import Real
 
 import numpy as np
@@ -302,8 +305,7 @@ def rainflow_cycles(x):
     """Rainflow cycle count of a load history (ASTM E1049-85, §5.4.4).
 
     Counting is done by ``rainflow.count_cycles`` (library ``rainflow`` 3.2), fed with the
-    turning points of ``x`` (compiled: the same counting as a numba kernel,
-    ``core/kernels/rainflow.py``, equal cycles; ``ROADCALC_KERNELS=numpy`` runs the library).
+    turning points of ``x``.
 
     Parameters
     ----------
@@ -332,26 +334,36 @@ def rainflow_cycles(x):
     a = _as_signal(x, "x", min_len=0)
     if a.size < 2:
         return []
+    key = (a.size, hashlib.blake2b(np.ascontiguousarray(a).tobytes(), digest_size=16).digest())
+    with _CYCLES_LOCK:
+        hit = _CYCLES.get(key)
+        if hit is not None:
+            _CYCLES.move_to_end(key)
+            return list(hit)
+    out = _count(a)
+    with _CYCLES_LOCK:
+        _CYCLES[key] = tuple(out)
+        while len(_CYCLES) > _CYCLES_KEEP:
+            _CYCLES.popitem(last=False)
+    return out
+
+
+#: cycles of the last signals counted, by content (issue 12: a study counts each measured
+#: signal once per surrogate and for the baseline; the counting stays the library's)
+_CYCLES: "collections.OrderedDict" = collections.OrderedDict()
+_CYCLES_KEEP = 512
+_CYCLES_LOCK = threading.Lock()
+
+
+def _count(a):
     pts = _reversal_points(a).tolist()
     if len(pts) == 2:
         # One monotone stroke is one half cycle (ASTM §5.4.4, residue); rainflow 3.2's
         # reversals() drops the last point of a 2-point series, so count it here.
         rng = abs(pts[1] - pts[0])
         return [(float(rng), 0.5)] if rng > 0.0 else []
-    from roadcalc_ros.core import kernels
-    km = kernels.ready("rainflow")
-    if km is None:
-        return [(float(rng), float(cnt)) for rng, cnt in rainflow.count_cycles(pts)
-                if rng > 0.0]
-    # issue 12: the library's counting compiled (kernels/rainflow.py, the same cycles), summed
-    # per range as count_cycles does (the counts are halves: exact in any order)
-    p = np.asarray(pts, dtype=float)
-    rng, cnt = np.empty(p.size), np.empty(p.size)
-    m = km.cycles(p, rng, cnt)
-    u, inv = np.unique(rng[:m], return_inverse=True)
-    tot = np.zeros(u.size)
-    np.add.at(tot, inv, cnt[:m])
-    return [(r, c) for r, c in zip(u.tolist(), tot.tolist()) if r > 0.0]
+    return [(float(rng), float(cnt)) for rng, cnt in rainflow.count_cycles(pts)
+            if rng > 0.0]
 
 
 def _check_k(k):
