@@ -1,10 +1,11 @@
 """Issue 12's table: every hot path on the numpy reference path (before) and compiled (after),
 side by side in one run, plus a roofline estimate of the compiled kernels.
 
-Rows: step 1 alone, system AB (diagonal surrogate), the virtual measurement (default chain:
-4 substeps, 150 Hz FIR), the surrogate inversion (4 wheels), ``roadcalc invert`` of the 10 s
-reference drive (wall incl. process start), ``roadcalc run`` burst (one process), node ready
-times.  "before" runs with ``ROADCALC_KERNELS=numpy``, "after" with the compiled kernels (cache
+Rows: step 1 alone, system AB (diagonal, nonlinear and contact surrogate), the virtual
+measurement (default chain: 4 substeps, 150 Hz FIR), the surrogate inversion (4 wheels),
+``solve_dae`` on the Test Set car axis (Python loop and rhs vs compiled loop and numba rhs),
+``roadcalc study`` and ``roadcalc invert`` of the 10 s reference drive (wall incl. process
+start), ``roadcalc run`` burst (one process), node ready times.  "before" runs with ``ROADCALC_KERNELS=numpy``, "after" with the compiled kernels (cache
 warm: ./setup.sh warms it).  On a shared machine compare the two columns of one row.
 
 Roofline: flops per sample counted from the kernels' source (arithmetic operators, each libm
@@ -94,6 +95,20 @@ def bench_core(span):
     ta, _ = timed(ab, "compiled", 3)
     row("system AB, diagonal surrogate, RTF", tb / span, ta / span, "(study ≤ 8 s)")
 
+    # the study's nonlinear and contact surrogates (their numpy stage function is the reference)
+    from roadcalc_ros.core.models.surrogates import from_config
+    from roadcalc_ros.io.config import config_dir, load_surrogate
+    for label, name in (("nonlinear", "surrogate_nl.yaml"), ("contact", "surrogate_contact.yaml")):
+        c = dict(load_surrogate(config_dir() / name))
+        c.pop("_source", None)
+        sur = from_config(c)
+        iv = sur.invert(t, r.pos, r.vel, r.acc, w, substeps=cfg.substeps, stencil=cfg.stencil)
+        ab = lambda: simulate_coupled(m, sur, t, iv.u, r.x0, iv.q_b[:, 0], iv.v_b[:, 0])  # noqa: E731
+        tb, a = timed(ab, "numpy")
+        ta, b = timed(ab, "compiled", 3)
+        assert np.array_equal(a.wrench, b.wrench)          # bit-identical (test_kernels)
+        row(f"system AB, {label} surrogate, RTF", tb / span, ta / span, "(study ≤ 8 s)")
+
     def inv():
         for j, wh in enumerate(WHEELS):
             iv = make_inverter(cfg, wh, 1e-3)
@@ -119,6 +134,47 @@ def bench_measure(duration):
         ta / duration, "≤ 0.2")
 
 
+def bench_dae():
+    """solve_dae on the Test Set car axis, rtol = atol = 1e-8 (Hairer's RADAU5: 418 steps,
+    1.1 ms here, issue 12): the Python loop with the numpy rhs vs the compiled loop with a
+    numba rhs (test/data/testset_problems.py), best of 5 after a warm-up call."""
+    import importlib.util
+    from roadcalc_ros.core.numerics.dae import solve_dae
+    spec = importlib.util.spec_from_file_location("testset_problems",
+                                                  ROOT / "test" / "data" / "testset_problems.py")
+    tp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tp)
+    pr = tp.caraxis()
+    fc = tp.caraxis_compiled()
+
+    def run(f):
+        return solve_dae(f, pr["t_span"], pr["y0"], mass=pr["mass"], index=pr["var_index"],
+                         rtol=1e-8, atol=1e-8)
+    t0 = time.perf_counter()
+    run(fc)                                                   # compiles the loop for fc
+    print(f"  (solve_dae: compiling the loop for a new rhs {time.perf_counter() - t0:.1f} s)")
+    tb, rb = timed(lambda: run(pr["fun"]), "numpy", 5)
+    ta, ra = timed(lambda: run(fc), "compiled", 5)
+    fortran = 1.1e-3
+    row(f"solve_dae, car axis, rtol = atol = 1e-8 ({ra.nsteps} steps), ms "
+        f"(× Fortran RADAU5 1.1 ms: {tb / fortran:.0f} / {ta / fortran:.1f})", 1e3 * tb,
+        1e3 * ta, "≤ 10× Fortran (11 ms) compiled rhs, ≤ 50× (55 ms) Python rhs", " ms")
+
+
+def bench_study(duration):
+    exe = Path(sys.prefix) / "bin" / "roadcalc"
+    with tempfile.TemporaryDirectory() as tmp:
+        res = {}
+        for mode in ("numpy", "compiled"):
+            t0 = time.perf_counter()
+            subprocess.run([str(exe), "study", "-o", f"{tmp}/st_{mode}", "--bags",
+                            str(ROOT / "bags"), "--duration", f"{duration:g}"], env=_env(mode),
+                           check=True, capture_output=True, cwd=tmp)
+            res[mode] = time.perf_counter() - t0
+        row(f"roadcalc study ({duration:g} s drives), wall incl. process start, s", res["numpy"],
+            res["compiled"], "≤ 8 s", " s")
+
+
 def _env(mode):
     e = dict(os.environ, ROADCALC_KERNELS=mode, OPENBLAS_NUM_THREADS="1")
     e["AMENT_PREFIX_PATH"] = e.get("AMENT_PREFIX_PATH") or sys.prefix
@@ -126,27 +182,53 @@ def _env(mode):
     return e
 
 
+def _child_cpu() -> float:
+    import resource
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _timed_run(cmd, env, cwd):
+    """(wall, CPU user+sys) of a subprocess [s]: on a shared machine the CPU time is the
+    figure that the load does not inflate much."""
+    t0, c0 = time.perf_counter(), _child_cpu()
+    subprocess.run(cmd, env=env, check=True, capture_output=True, cwd=cwd)
+    return time.perf_counter() - t0, _child_cpu() - c0
+
+
 def bench_cli():
     exe = Path(sys.prefix) / "bin" / "roadcalc"
     with tempfile.TemporaryDirectory() as tmp:
         res = {}
         for mode in ("numpy", "compiled"):
-            t0 = time.perf_counter()
-            subprocess.run([str(exe), "invert", str(BAG), "-o", f"{tmp}/inv_{mode}"], env=_env(mode),
-                           check=True, capture_output=True, cwd=tmp)
-            res[mode] = time.perf_counter() - t0
-        row("roadcalc invert, 10 s drive, wall incl. process start, s", res["numpy"],
-            res["compiled"], "≤ 1.0 s", " s")
+            res[mode] = _timed_run([str(exe), "invert", str(BAG), "-o", f"{tmp}/inv_{mode}"],
+                                   _env(mode), tmp)
+        row("roadcalc invert, 10 s drive, wall incl. process start, s", res["numpy"][0],
+            res["compiled"][0], "≤ 1.0 s", " s")
+        row("roadcalc invert, 10 s drive, CPU (user+sys) incl. process start, s",
+            res["numpy"][1], res["compiled"][1], "≤ 1.0 s", " s")
         for window in (50, 1000):
             res = {}
-            for mode in ("numpy", "compiled"):
-                t0 = time.perf_counter()
-                subprocess.run([str(exe), "run", str(BAG), "-o", f"{tmp}/run_{mode}_{window}",
-                                "--window", str(window), "--rate", "0", "--no-check"],
-                               env=_env(mode), check=True, capture_output=True, cwd=tmp)
-                res[mode] = 10.0 / (time.perf_counter() - t0)
+            for mode in ("numpy", "compiled", "events"):
+                env = _env("compiled" if mode == "events" else mode)
+                if mode == "events":
+                    env["ROADCALC_EXECUTOR"] = "events"
+                wall, cpu = _timed_run([str(exe), "run", str(BAG), "-o",
+                                        f"{tmp}/run_{mode}_{window}", "--window", str(window),
+                                        "--rate", "0", "--no-check"], env, tmp)
+                res[mode] = (10.0 / wall, 10.0 / cpu)
             row(f"roadcalc run, burst, one process, window {window}, × real time "
-                f"(wall incl. start-up)", res["numpy"], res["compiled"], "≥ 20×", "×")
+                f"(wall incl. start-up)", res["numpy"][0], res["compiled"][0], "≥ 20×", "×")
+            row(f"roadcalc run, burst, one process, window {window}, × real time "
+                f"(per CPU second incl. start-up)", res["numpy"][1], res["compiled"][1], "≥ 20×",
+                "×")
+            # before = the default SingleThreadedExecutor, after = rclpy's EventsExecutor
+            row(f"roadcalc run, burst, window {window}, compiled: SingleThreadedExecutor vs "
+                f"ROADCALC_EXECUTOR=events, × real time (wall)", res["compiled"][0],
+                res["events"][0], "≥ 20×", "×")
+            row(f"roadcalc run, burst, window {window}, compiled: SingleThreadedExecutor vs "
+                f"ROADCALC_EXECUTOR=events, × real time per CPU second", res["compiled"][1],
+                res["events"][1], "≥ 20×", "×")
 
 
 def node_ready(exe, mode, *args):
@@ -391,6 +473,8 @@ def main():
     ap.add_argument("--span", type=float, default=2.0, help="seconds of the reference drive")
     ap.add_argument("--measure-duration", type=float, default=0.5)
     ap.add_argument("--skip-cli", action="store_true", help="skip the roadcalc subprocess rows")
+    ap.add_argument("--study-duration", type=float, default=10.0,
+                    help="seconds of the drives of the roadcalc study row (0: skip it)")
     ap.add_argument("--live-span", type=float, default=2.0, help="seconds of live (rate 1) replay")
     ap.add_argument("--live-windows", type=int, nargs="*", default=[1, 10, 50])
     args = ap.parse_args()
@@ -400,7 +484,10 @@ def main():
           f"{', '.join(kernels.load())}", flush=True)
     bench_core(args.span)
     bench_measure(args.measure_duration)
+    bench_dae()
     if not args.skip_cli:
+        if args.study_duration > 0:
+            bench_study(args.study_duration)
         bench_cli()
         bench_nodes()
     if args.live_windows:

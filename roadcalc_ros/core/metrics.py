@@ -24,7 +24,10 @@ References
 
 from __future__ import annotations
 
+import collections
+import hashlib
 import math
+import threading
 from numbers import Real
 
 import numpy as np
@@ -331,6 +334,28 @@ def rainflow_cycles(x):
     a = _as_signal(x, "x", min_len=0)
     if a.size < 2:
         return []
+    key = (a.size, hashlib.blake2b(np.ascontiguousarray(a).tobytes(), digest_size=16).digest())
+    with _CYCLES_LOCK:
+        hit = _CYCLES.get(key)
+        if hit is not None:
+            _CYCLES.move_to_end(key)
+            return list(hit)
+    out = _count(a)
+    with _CYCLES_LOCK:
+        _CYCLES[key] = tuple(out)
+        while len(_CYCLES) > _CYCLES_KEEP:
+            _CYCLES.popitem(last=False)
+    return out
+
+
+#: cycles of the last signals counted, by content (issue 12: a study counts each measured
+#: signal once per surrogate and for the baseline; the counting stays the library's)
+_CYCLES: "collections.OrderedDict" = collections.OrderedDict()
+_CYCLES_KEEP = 512
+_CYCLES_LOCK = threading.Lock()
+
+
+def _count(a):
     pts = _reversal_points(a).tolist()
     if len(pts) == 2:
         # One monotone stroke is one half cycle (ASTM §5.4.4, residue); rainflow 3.2's
