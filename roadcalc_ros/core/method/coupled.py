@@ -540,9 +540,12 @@ def simulate_coupled(model: VehicleModel, surrogate, t, u, x0, q_b0, v_b0, *,
         from roadcalc_ros.core import kernels
         km = kernels.ready("system_ab")
         mats = (KB, DB, sur._stack("k_road") if kind == 1 else KU, MB, Mt)
-        res = None if km is None else km.simulate(
-            model, s1, mats, t, h, u, z0, na, _N_A, substeps, stencil, progress,
-            "simulate_coupled", CoupledResult, _interpolate, kind=kind, law=law)
+        try:
+            res = None if km is None else km.simulate(
+                model, s1, mats, t, h, u, z0, na, _N_A, substeps, stencil, progress,
+                "simulate_coupled", CoupledResult, _interpolate, kind=kind, law=law)
+        except np.linalg.LinAlgError:   # a diverging state reached the kernel's 6x6 solve (nonlinear,
+            res = None                  # contact): the reference path below names the sample
         if res is not None:
             return res
     return integrate_ab(f_full, f_stage, t, h, u, z0, n_a=na, n_state=_N_A, substeps=substeps,
