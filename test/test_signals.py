@@ -176,8 +176,10 @@ def test_standalone_recorder_signal(sig, synthetic_bag, tmp_path, env):
 def test_invert_signals(sig, moment, ref_bag, tmp_path, env):
     out = tmp_path / "inv"
     proc = roadcalc("invert", ref_bag, "-o", out, env=env)
-    if moment == "computing":     # imports done, inversion running (CPU time, not wall time)
-        assert wait_until(lambda: cpu_seconds(proc.pid) > 3.5, 300, proc)
+    if moment == "computing":     # imports done, inversion running (CPU time, not wall time):
+        # since the compiled kernels the whole invert takes ~2.7 s CPU, its output temporary
+        # appears at ~2.35 s (measured), imports and reading end at ~1 s
+        assert wait_until(lambda: cpu_seconds(proc.pid) > 1.6, 300, proc)
     else:
         assert wait_until(lambda: bool(temporaries(out)), 300, proc)
     proc.send_signal(sig)
