@@ -62,6 +62,14 @@ def register(sub) -> None:
                    help="reference and variants, comma-separated names of config/vehicles "
                         f"(default {','.join(VEHICLES)}; the first must be ref; variants "
                         "without a shipped bag (var4-var7) need --measure)")
+    p.add_argument("--sweep", action="store_true",
+                   help="invariance score instead: sweeps of vehicle parameters (variants of "
+                        "ref measured in memory, 3 s unless --duration), measured and estimated "
+                        "from the profiles on the tire rig; DIR/sweep.md, sweep.json, "
+                        "invariance_<sweep>.png")
+    p.add_argument("--sweeps", default="spring,mass,unsprung", metavar="LIST",
+                   help="with --sweep: which sweeps (default spring,mass,unsprung: spring rate "
+                        "x0.3-x3, chassis mass +150-+800 kg, unsprung mass x0.5-x2)")
     from roadcalc_ros.cli.invert import add_guide_options
     add_guide_options(p)
     p.add_argument("--sensors", dest="guide", choices=("ins", "imu", "wheels", "truth"),
@@ -155,6 +163,49 @@ def _measure(vehicles, duration):
     return out
 
 
+def write_sweep(result, sweeps, ref_vehicle, out_dir) -> list:
+    """The invariance score of a study over the sweep variants: ``sweep.md``, ``sweep.json``
+    and ``invariance_<sweep>.png`` into out_dir (core.study.sweep); returns the names."""
+    import numpy as np
+
+    from roadcalc_ros.cli.measure import DEFAULT_ANTIALIAS_FRACTION
+    from roadcalc_ros.core.method.coupled import _spindle_pos_vel
+    from roadcalc_ros.core.models.road import parse_road_spec
+    from roadcalc_ros.core.models.vehicle import VehicleModel
+    from roadcalc_ros.core.study import sweep as sw
+    from roadcalc_ros.core.virtual.measure import antialias_filter
+    from roadcalc_ros.io.config import load_config_file
+    from roadcalc_ros.io.outputs import MARKER
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / MARKER).write_text("roadcalc study --sweep\n")
+    # the rig: the measurement's tracks (the static car's wheel y at the start speed of
+    # core.virtual.measure) and its anti-alias chain (as _measure records the drives)
+    v = STUDY_SPEED_KMH / 3.6
+    y0 = _spindle_pos_vel(VehicleModel(ref_vehicle, target_speed=v).initial_state(0.8 * v))[0][:, 1]
+    rate = 1.0 / result.info["sample_period"]
+    fir, _ = antialias_filter(DEFAULT_ANTIALIAS_FRACTION * rate, 4 * rate, rate=rate)
+    t0 = time.perf_counter()
+    rep = sw.evaluate_sweeps(result, sweeps, load_config_file("tire.yaml"),
+                             parse_road_spec(STUDY_ROAD, seed=0), y=y0, fir=fir, progress=_say)
+    _say(f"  rig estimates: {time.perf_counter() - t0:.1f} s")
+    files = []
+    for name, r in rep["sweeps"].items():
+        png = out / f"invariance_{name}.png"
+        sw.plot_sweep(png, name, r["values"], r["measured"], r["estimated"])
+        files.append(png.name)
+    dur = float(result.t[-1] - result.t[0])
+    head = [f"# Invariance score: {dur:g} s drives ({STUDY_ROAD}, {STUDY_SPEED_KMH:g} km/h), "
+            f"metrics from {result.skip:g} s on", ""]
+    (out / "sweep.md").write_text("\n".join(head + sw.sweep_markdown(rep)
+                                            + [f"![{n}]({n})" for n in files] + [""]))
+    with open(out / "sweep.json", "w") as fh:
+        json.dump({"duration": dur, "skip": result.skip, **rep}, fh, indent=1,
+                  default=lambda o: float(o) if isinstance(o, np.floating) else str(o))
+    return ["sweep.md", "sweep.json", *files]
+
+
 def write_study(result, out_dir) -> list:
     """report.md, metrics.json and the figures of a StudyResult into out_dir; returns names."""
     from roadcalc_ros.core.study.figures import study_figures
@@ -196,7 +247,24 @@ def run(args) -> int:
     if not names or names[0] != "ref" or len(set(names)) != len(names) or len(names) < 2:
         raise UsageError(f"--vehicles: expected ref followed by distinct variants, got "
                          f"{args.vehicles!r}")
+    if args.sweep:
+        from roadcalc_ros.core.study.sweep import SWEEPS
+        sweeps = [x.strip() for x in str(args.sweeps).split(",") if x.strip()]
+        bad = [x for x in sweeps if x not in SWEEPS]
+        if not sweeps or bad:
+            raise UsageError(f"--sweeps: unknown sweep {(bad or [''])[0]!r} (expected a "
+                             f"comma-separated list of {', '.join(SWEEPS)})")
+        if args.guide not in ("auto", "truth"):
+            raise UsageError(f"--guide {args.guide}: the sweep's in-memory virtual measurements "
+                             "record no sensors (use --guide truth)")
+        names = ["ref"]
     vehicles = {v: load_vehicle(v) for v in names}
+    if args.sweep:
+        from roadcalc_ros.core.study.sweep import sweep_variants
+        vehicles.update(sweep_variants(vehicles["ref"], sweeps))
+        args.measure = True
+        if args.duration is None:
+            args.duration = 3.0
     lin = load_surrogate(args.surrogate)
     nl = load_yaml(args.surrogate_nl or (config_dir() / "surrogate_nl.yaml"))
     for d in (lin, nl):
@@ -235,7 +303,10 @@ def run(args) -> int:
                        k=args.k, coupled_substeps=args.substeps, align=args.align, progress=_say,
                        step1=step1)
     with AtomicOutput(out, overwrite=args.overwrite) as dest:
-        files = write_study(result, dest.path)
+        if args.sweep:
+            files = write_sweep(result, sweeps, vehicles["ref"], dest.path)
+        else:
+            files = write_study(result, dest.path)
         dest.commit()
     _say(f"wrote {', '.join(files)} to {args.output} ({time.perf_counter() - t_start:.0f} s)")
     return 0

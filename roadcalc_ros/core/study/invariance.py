@@ -49,6 +49,7 @@ from roadcalc_ros.core.models.vehicle import VehicleModel
 
 __all__ = ["StudyDrive", "StudyResult", "run_study", "align_to_reference", "ordering_check",
            "report_markdown", "metrics_json", "six_channels", "six_channels_markdown",
+           "damage_resolution",
            "CHANNELS", "METHODS"]
 
 CHANNELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
@@ -169,6 +170,9 @@ class StudyResult:
     info: dict = field(default_factory=dict)
     #: {label: {vehicle: (pos, vel)}} spindle motion (4, n, 6) of the system AB runs
     motion: dict = field(default_factory=dict)
+    #: (pos, vel) (4, n, 6) step 1's spindle motion of the reference (what the method knows of
+    #: the reference's motion; core.study.sweep's rig estimate starts from it)
+    step1_motion: tuple | None = None
 
     @property
     def variants(self) -> list:
@@ -364,7 +368,8 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
             "surrogates": configs}
     return StudyResult(t=t, skip=skip, surrogates=labels, profiles=profiles, lift_off=lift,
                        road_height=ref.road_height, measured=measured, simulated=simulated,
-                       metrics=metrics, timings=timings, info=info, motion=motion)
+                       metrics=metrics, timings=timings, info=info, motion=motion,
+                       step1_motion=(ts.pos, ts.vel))
 
 
 def ordering_check(result: StudyResult, channel: str = "Fz") -> dict:
@@ -389,13 +394,60 @@ def ordering_check(result: StudyResult, channel: str = "Fz") -> dict:
     return out
 
 
+#: sampling phases (fractions of a sample) of :func:`damage_resolution`
+RESOLUTION_PHASES = (0.25, 0.5)
+
+
+def damage_resolution(result: StudyResult, k: float | None = None) -> dict:
+    """``{channel: u}``: how finely the study resolves a damage ratio, ``|log D|``.
+
+    The variants' measured loads are compared at the reference's road positions, i.e.
+    resampled (cubic, :func:`align_to_reference`) between their 1 kHz samples; the same load
+    sampled at another phase has another rainflow damage (the peaks of the few largest cycles,
+    which carry most of it at k = 5, fall between samples). ``u`` is the largest
+    ``|log D(x(t + tau h)) / D(x(t))|`` over the reference's own measured load (every wheel,
+    ``tau`` in :data:`RESOLUTION_PHASES`, the metric window): two damage ratios whose ``|log D|``
+    differ by less than ``u`` cannot be told apart by this comparison (a tie). Measured on the
+    3 s study drives: Fz 0.009 (median 0.003)."""
+    from scipy.interpolate import CubicSpline
+
+    from roadcalc_ros.core.metrics import damage_ratio
+
+    k = float(result.info.get("k", 5.0) if k is None else k)
+    i0, i1 = result.info["metric_samples"]
+    t = result.t
+    h = float(result.info["sample_period"])
+    ref = result.measured["ref"]
+    out = {}
+    for c, ch in enumerate(CHANNELS):
+        u = 0.0
+        for j in range(ref.shape[0]):
+            x = ref[j, :, c]
+            if np.ptp(x[i0:i1]) == 0.0:
+                continue
+            sp = CubicSpline(t, x)
+            for tau in RESOLUTION_PHASES:
+                y = sp(np.minimum(t + tau * h, t[-1]))
+                d = damage_ratio(x[i0:i1], y[i0:i1], k=k)
+                if d > 0:
+                    u = max(u, abs(math.log(d)))
+        out[ch] = float(u)
+    return out
+
+
 def six_channels(result: StudyResult) -> dict:
     """Per surrogate and channel: wheel-variant pairs where the virtual road beats the baseline
     by RMS error and by damage ratio (``|log D|``), mean RMS errors, damage-ratio ranges.
 
-    Returns ``{label: {channel: {"pairs", "rms_wins", "damage_wins", "rms_vr", "rms_bl",
-    "damage_vr": [min, max], "damage_bl": [min, max]}}}``.
+    ``damage_ties``: the pairs not won by damage where the two ``|log D|`` differ by no more
+    than the comparison resolves (``damage_resolution``, :func:`damage_resolution`): neither
+    method is measurably closer to the variant's damage there.
+
+    Returns ``{label: {channel: {"pairs", "rms_wins", "damage_wins", "damage_ties",
+    "damage_resolution", "rms_vr", "rms_bl", "damage_vr": [min, max], "damage_bl": [min,
+    max]}}}``.
     """
+    res_u = damage_resolution(result)
     out = {}
     for s in result.surrogates:
         out[s] = {}
@@ -411,6 +463,8 @@ def six_channels(result: StudyResult) -> dict:
                 "pairs": len(a),
                 "rms_wins": int(sum(x["rms_error"] < y["rms_error"] for x, y in zip(a, b))),
                 "damage_wins": int(sum(x < y for x, y in zip(la, lb))),
+                "damage_ties": int(sum(x >= y and x - y <= res_u[ch] for x, y in zip(la, lb))),
+                "damage_resolution": res_u[ch],
                 "rms_vr": float(np.mean([x["rms_error"] for x in a])),
                 "rms_bl": float(np.mean([x["rms_error"] for x in b])),
                 "damage_vr": [float(min(x["damage_ratio"] for x in a)),
@@ -426,13 +480,17 @@ def six_channels_markdown(result: StudyResult) -> list:
     tab = six_channels(result)
     labels = result.surrogates
     lines = ["## Six channels: wheel-variant pairs where the virtual road beats the baseline", "",
-             "Pairs won by RMS error / by damage ratio (|log D| smaller); mean RMS error of the "
-             "virtual road per surrogate and of the baseline; damage-ratio range.", "",
+             "Pairs won by RMS error / by damage ratio (|log D| smaller; + ties: |log D| "
+             "within the comparison's resolution u of the baseline's, u per channel from the "
+             "reference's load sampled a quarter and half a sample later); mean RMS error of "
+             "the virtual road per surrogate and of the baseline; damage-ratio range.", "",
              "| channel | " + " | ".join(f"{s} won" for s in labels) + " | mean rms "
              + " / ".join(labels) + " / baseline | D " + " / ".join(labels) + " / baseline |",
              "|---|" + "---|" * len(labels) + "---|---|"]
     for ch in CHANNELS:
-        won = [f"{tab[s][ch]['rms_wins']}/{tab[s][ch]['damage_wins']} of {tab[s][ch]['pairs']}"
+        won = [f"{tab[s][ch]['rms_wins']}/{tab[s][ch]['damage_wins']}"
+               + (f" (+{tab[s][ch]['damage_ties']} tied)" if tab[s][ch]["damage_ties"] else "")
+               + f" of {tab[s][ch]['pairs']} (u {tab[s][ch]['damage_resolution']:.3f})"
                for s in labels]
         rms = " / ".join(f"{tab[s][ch]['rms_vr']:.3f}" for s in labels) \
             + f" / {tab[labels[0]][ch]['rms_bl']:.3f}"

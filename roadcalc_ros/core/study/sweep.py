@@ -11,22 +11,26 @@ profiles against the variant's virtual measurement, and the baseline).
 Estimate ("the study in miniature on the tire rig", :func:`rig_estimate`). For a variant it uses
 what the method has *without* the variant's measurement: its system AB run (the reference's
 profiles and the surrogate, the variant's model) gives its spindle motion ``x_AB`` and the
-predicted load ``V_AB``. The detailed tire on a rig that imposes ``x_AB`` over the reference's
-road gives the load the variant would see at that motion, ``V_tire(x_AB)``. Then, per channel,
+predicted load ``V_AB``; the reference's AB run ``x_AB,ref`` and step 1's motion of the
+reference ``x_1``. The detailed tire on a rig gives the load *change* the variant's change of
+motion ``d = x_AB - x_AB,ref`` causes on the reference's motion, and with it the variant's load
 
-    e_VR ~ rms(V_AB - V_tire(x_AB)) / rms(V_tire(x_AB))
-    e_BL ~ rms(V_ref - V_tire(x_AB)) / rms(V_tire(x_AB))
+    V_var ~ V_ref + V_tire(x_1 + d) - V_tire(x_1)
 
-(``V_ref`` the reference's measured loads). The rig passes the road where the reference's
-wheel was at each time (the profiles belong to those positions; the variant's own drift along
-the road is what the study's position alignment removes: without this the rig's Fx error is
-0.3-0.6 instead of ~0.01), records through the measurement chain (anti-alias FIR) and envelopes
-the road along the measurement's tracks (with the reference's true motion the rig reproduces
-its measurement to <= 7e-3 on every channel). It leaves out the feedback of the load error on
-the motion (second order). Measured on var1-var7 with the contact surrogate (3 s): Fx, Fz, My
-estimated at the measured magnitude (e.g. var1 Fz 0.001 vs 0.002, baseline 0.062 vs 0.062);
-Fy, Mx, Mz too pessimistic (~0.14 against ~0.01 measured; a lateral-kinematics floor of the
-rig not found yet), the winner called right on 42/42 channel-variants. The score of a sweep (:func:`crossing`): per
+(``V_ref`` the reference's measured loads), then per channel
+
+    e_VR ~ rms(V_AB - V_var) / rms(V_var),    e_BL ~ rms(V_ref - V_var) / rms(V_var).
+
+The rig passes the road where the reference's wheel was at each time (the profiles belong to
+those positions; the variant's own drift along the road is what the study's position alignment
+removes), records through the measurement chain (anti-alias FIR) and envelopes the road along
+the measurement's tracks (with the reference's true motion the rig reproduces its measurement to
+<= 7e-3 on every channel). Only differences of rig runs enter: imposing the AB motion itself
+(the first form) made the lateral estimate ~10x pessimistic (Fy, Mx, Mz ~0.14 against ~0.01
+measured): the unguided AB run wanders from the true motion in heading by up to 1e-4 rad, which
+the tire feels as a slip angle and the surrogate, inverted along that motion, does not
+(:func:`rig_estimate`). It leaves out the feedback of the load error on the motion (second
+order). The score of a sweep (:func:`crossing`): per
 side, how far the parameter may move before ``e_VR`` exceeds ``e_BL``, for the estimate and for
 the measurement; :func:`plot_sweep` draws both.
 
@@ -42,7 +46,8 @@ import numpy as np
 from roadcalc_ros.core.metrics import rms_error
 from roadcalc_ros.core.models.tire import DetailedTire
 
-__all__ = ["SWEEPS", "sweep_vehicle", "rig_loads", "rig_estimate", "crossing", "plot_sweep"]
+__all__ = ["SWEEPS", "sweep_vehicle", "sweep_variants", "rig_loads", "rig_estimate",
+           "evaluate_sweeps", "sweep_markdown", "crossing", "plot_sweep"]
 
 CHANNELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 
@@ -138,40 +143,154 @@ def rig_loads(tire_params, road, t, pos, vel, acc=None, *, y=None, substeps=4, f
 
 
 def rig_estimate(tire_params, road, t, ref_wrench, ab_pos, ab_vel, ab_wrench, i0=0, i1=None,
-                 ab_acc=None, y=None, fir=None, road_x=None, match_means=False):
+                 ab_acc=None, y=None, fir=None, base=None, ab_ref=None, base_loads=None):
     """``{channel: (e_VR, e_BL)}`` of one variant, wheel mean (module docstring), over samples
-    i0..i1 (the variant's system AB run: ``ab_pos, ab_vel, ab_wrench`` (4, n, 6))."""
+    i0..i1 (the variant's system AB run: ``ab_pos, ab_vel, ab_wrench`` (4, n, 6)).
+
+    Without ``base``: the rig imposes the AB run's motion (x: as given) and its loads stand for
+    the variant's, ``e = rms(V_AB - V_rig) / rms(V_rig)`` (the first form; see below).
+
+    With ``base = (pos, vel)``, the reference's motion as the method knows it (step 1's), and
+    ``ab_ref = (pos, vel)``, the reference's own system AB run: the rig estimates the *change*
+    of the load, ``V_var ~ V_ref + V_rig(base + d) - V_rig(base)`` with the variant's change of
+    motion ``d = ab - ab_ref`` (along the road, x, the reference's positions: the study
+    compares there), so that whatever the rig gets wrong about the absolute motion cancels.
+    Measured why (3 s, contact surrogate): the unguided AB run and step 1 each wander from the
+    true motion in heading by up to 1e-4 rad, a slip angle the tire turns into Fy ~ 6 N against
+    an Fy RMS of 25-43 N, which the surrogate does not feel (its profiles were inverted along
+    that motion); imposing the absolute motion gave the reference itself Fy, Mx, Mz errors of
+    0.25-0.29 on the rig (the lateral estimate ~10x pessimistic), 0.02 with the heading alone
+    replaced by the measured one. ``base_loads``: ``V_rig(base)`` if already computed (it is
+    the same for every variant and surrogate)."""
     sl = slice(i0, i1)
-    if road_x is not None:
-        # the profiles belong to the reference's road positions at each time (the study
-        # compares there): the rig's wheel passes the road where the reference's did
-        ab_pos = np.array(ab_pos, copy=True)
-        ab_pos[:, :, 0] = road_x
-    Wt = rig_loads(tire_params, road, t, ab_pos, ab_vel, ab_acc, y=y, fir=fir)
-    if match_means:
-        # the AB motion's absolute height over the road and its spin carry start offsets that
-        # the surrogate (zero rest-length springs, its own rolling radius) does not feel but the
-        # tire does: one correction of the mean wheel height and spin rate per wheel so that the
-        # rig's mean Fz and Fx are the AB run's (tangent stiffness, slip stiffness at V)
-        tire = DetailedTire(tire_params)
-        p = ab_pos.copy()
-        v = ab_vel.copy()
-        fz = np.mean(ab_wrench[:, sl, 2], axis=1)
-        rho = tire.static_deflection(np.maximum(fz, 1.0))
-        kt = tire.p.cz1 + 2 * tire.p.cz2 * rho
-        p[:, :, 2] += ((np.mean(Wt[:, sl, 2], axis=1) - fz) / kt)[:, None]
-        V = np.mean(np.abs(ab_vel[:, sl, 0]), axis=1)
-        re = tire.effective_rolling_radius(rho)
-        ck = tire.p.pkx1 * fz                              # slip stiffness ~ pkx1 Fz [N]
-        dfx = np.mean(Wt[:, sl, 0], axis=1) - np.mean(ab_wrench[:, sl, 0], axis=1)
-        v[:, :, 4] -= (dfx / ck * V / re)[:, None]        # Fx = Ck (omega re - V) / V
-        Wt = rig_loads(tire_params, road, t, p, v, ab_acc, y=y, fir=fir)
+    ab_pos = np.array(ab_pos, dtype=float, copy=True)
+    ab_vel = np.array(ab_vel, dtype=float, copy=True)
+    ref_wrench = np.asarray(ref_wrench, dtype=float)
+    if base is not None and ab_ref is not None:
+        bp, bv = (np.asarray(a, dtype=float) for a in base)
+        ab_pos = bp + (ab_pos - np.asarray(ab_ref[0], dtype=float))
+        ab_vel = bv + (ab_vel - np.asarray(ab_ref[1], dtype=float))
+        ab_pos[:, :, 0] = bp[:, :, 0]
+        Wb = rig_loads(tire_params, road, t, bp, bv, y=y, fir=fir) if base_loads is None \
+            else np.asarray(base_loads, dtype=float)
+        Wt = ref_wrench + (rig_loads(tire_params, road, t, ab_pos, ab_vel, ab_acc, y=y,
+                                     fir=fir) - Wb)
+    elif base is not None or ab_ref is not None:
+        raise ValueError("rig_estimate: base and ab_ref go together")
+    else:
+        Wt = rig_loads(tire_params, road, t, ab_pos, ab_vel, ab_acc, y=y, fir=fir)
     out = {}
     for c, ch in enumerate(CHANNELS):
         evr = np.mean([rms_error(Wt[j, sl, c], ab_wrench[j, sl, c]) for j in range(4)])
         ebl = np.mean([rms_error(Wt[j, sl, c], ref_wrench[j, sl, c]) for j in range(4)])
         out[ch] = (float(evr), float(ebl))
     return out
+
+
+def sweep_variants(ref: dict, names) -> dict:
+    """``{vehicle name: parameters}`` of every step of the sweeps ``names`` (ref not included)."""
+    out = {}
+    for name in names:
+        if name not in SWEEPS:
+            raise ValueError(f"sweep: unknown {name!r} (expected {', '.join(SWEEPS)})")
+        for v in SWEEPS[name][3]:
+            veh = sweep_vehicle(ref, name, v)
+            out[veh["name"]] = veh
+    return out
+
+
+def evaluate_sweeps(result, names, tire_params, road, *, y=None, fir=None, estimate=True,
+                    progress=None):
+    """Measured and estimated errors of every sweep step, and the scores.
+
+    ``result``: a :class:`~roadcalc_ros.core.study.invariance.StudyResult` over ``ref`` and the
+    vehicles of :func:`sweep_variants` ``(ref, names)``; ``y, fir``: the rig's tracks and
+    measurement chain (:func:`rig_loads`). Returns ``{"sweeps": {name: {"values", "measured",
+    "estimated", "score"}}, "points": n, "wins": {label: n}, "right": {label: n}}``:
+    ``measured[label][ch] = (e_VR list, e_BL list)`` wheel means over the sweep's values (the
+    reference's e_VR is its Theorem-2 error, e_BL 0), ``estimated`` alike from the rig
+    (:func:`rig_estimate`, ``None`` without ``estimate``), ``score[label][ch] = {"measured":
+    (low, high), "estimated": (low, high)}`` (:func:`crossing`); ``wins``: channel-points where
+    the virtual road beats the baseline (measured), ``right``: where the estimate calls it so.
+    """
+    say = progress or (lambda s: None)
+    wheels = ("fl", "fr", "rl", "rr")
+    labels = list(result.surrogates)
+    i0, i1 = result.info["metric_samples"]
+    out = {"sweeps": {}, "points": 0, "wins": {s: 0 for s in labels},
+           "right": {s: 0 for s in labels}}
+    base = result.step1_motion
+    base_loads = rig_loads(tire_params, road, result.t, *base, y=y, fir=fir) if estimate else None
+    for name in names:
+        label, unit, ref_value, values = SWEEPS[name]
+        vals = sorted((ref_value,) + tuple(values))
+        meas = {s: {ch: ([], []) for ch in CHANNELS} for s in labels}
+        est = {s: {ch: ([], []) for ch in CHANNELS} for s in labels} if estimate else None
+        for v in vals:
+            vname = "ref" if v == ref_value else f"{name}={v:g}"
+            for s in labels:
+                m = result.metrics[s][vname]
+                e = {ch: (float(np.mean([m["virtual_road"][w][ch]["rms_error"] for w in wheels])),
+                          0.0 if vname == "ref" else
+                          float(np.mean([m["baseline"][w][ch]["rms_error"] for w in wheels])))
+                     for ch in CHANNELS}
+                ee = e
+                if vname != "ref":
+                    out["wins"][s] += sum(e[ch][0] < e[ch][1] for ch in CHANNELS)
+                    if estimate:
+                        pos, vel = result.motion[s][vname]
+                        ee = rig_estimate(tire_params, road, result.t, result.measured["ref"],
+                                          pos, vel, result.simulated[s][vname], i0, i1, y=y,
+                                          fir=fir, base=base, ab_ref=result.motion[s]["ref"],
+                                          base_loads=base_loads)
+                        out["right"][s] += sum((e[ch][0] < e[ch][1]) == (ee[ch][0] < ee[ch][1])
+                                               for ch in CHANNELS)
+                        say(f"  rig estimate {s} {vname}: " + ", ".join(
+                            f"{ch} {ee[ch][0]:.3f}/{ee[ch][1]:.3f}" for ch in CHANNELS))
+                for ch in CHANNELS:
+                    meas[s][ch][0].append(e[ch][0])
+                    meas[s][ch][1].append(e[ch][1])
+                    if estimate:
+                        est[s][ch][0].append(ee[ch][0])
+                        est[s][ch][1].append(ee[ch][1])
+            if vname != "ref":
+                out["points"] += len(CHANNELS)
+        score = {s: {ch: {"measured": crossing(vals, *meas[s][ch], ref_value),
+                          "estimated": (crossing(vals, *est[s][ch], ref_value) if estimate
+                                        else None)}
+                     for ch in CHANNELS} for s in labels}
+        out["sweeps"][name] = {"label": label, "unit": unit, "values": vals, "measured": meas,
+                               "estimated": est, "score": score}
+    return out
+
+
+def sweep_markdown(report) -> list:
+    """Markdown lines of :func:`evaluate_sweeps`' report."""
+    def f(c):
+        return "n/a" if c is None else "..".join("none" if x is None else f"{x:g}" for x in c)
+
+    lines = ["## Invariance score (sweeps)", "",
+             "Per sweep, surrogate and channel: how far the parameter may move from the "
+             "reference (low..high) with the virtual road still beating the baseline (the "
+             "reference's loads reused), measured and estimated from the profiles and the "
+             "surrogate on the tire rig (core/study/sweep.py); none: lost at the first step.", ""]
+    for name, rep in report["sweeps"].items():
+        labels = list(rep["score"])
+        lines += [f"### {rep['label']} [{rep['unit']}]: {', '.join(f'{v:g}' for v in rep['values'])}",
+                  "", "| channel | " + " | ".join(f"{s} measured (estimated)" for s in labels) + " |",
+                  "|---|" + "---|" * len(labels)]
+        for ch in CHANNELS:
+            lines.append(f"| {ch} | " + " | ".join(
+                f"{f(rep['score'][s][ch]['measured'])} ({f(rep['score'][s][ch]['estimated'])})"
+                for s in labels) + " |")
+        lines.append("")
+    n = report["points"]
+    for s in report["wins"]:
+        lines.append(f"- {s}: the virtual road beats the baseline at {report['wins'][s]}/{n} "
+                     f"channel-points (measured); the rig estimate calls {report['right'][s]}/{n} "
+                     "of them right")
+    lines.append("")
+    return lines
 
 
 def crossing(values, e_vr, e_bl, ref_value):
