@@ -23,6 +23,13 @@
 # (config/surrogate.yaml's springs: 2-8 times the tire's at 0.5-2 Hz, phase 0 instead of
 # 80-88 deg, which leaves the car on the horizontal surrogate springs with an almost undamped
 # 3.4 Hz mode in system AB). c scales with 1/V: these values are for ~50 km/h.
+# The belt mass in x, y is an equivalent mass (the detailed tire has none there): between D_B and
+# K_U it gives the chain a fast pole ~ -D_B / M. With 8 kg that pole (-750 1/s in x) sat at
+# |lambda h| = 0.75 for system AB's RK4 at 1 ms, whose error on the 50-200 Hz content of the
+# load was Theorem 2 on Fx 1.7e-3 (front wheels, shipped 10 s drive; the inversion is Radau IIA,
+# 16 substeps). M = M~ = 16 kg puts it at -300 1/s (x, |lambda h| = 0.30) and -250 1/s (y);
+# D_B and K_U refitted with it (K_B fixed): |K| within 6 % (x) / 8.4 % (y) of the Maxwell
+# element from 1 to 20 Hz, as the 8 kg values were (7 % / 9.7 %); Theorem 2 then 7.1e-4 (Fx front).
 # Vertical spring, fitted to the detailed tire of the virtual measurement (config/tire.yaml:
 # Fz = cz1 rho + cz2 rho^2, cz1 = 1.8e5 N/m, cz2 = 1.5e6 N/m^2): with K_B,z = 5e5 N/m in
 # series, least squares over 1-9 kN of the relative force error gives k0 = 2.65e5 N/m,
@@ -42,11 +49,11 @@
 # top-level `model: nonlinear` says the same; roadcalc_ros/core/models/surrogates/__init__.py).
 surrogate:
   #          x        y        z        rx       ry       rz
-  mass:     [8.0,     8.0,     1.0,     0.35,    0.7,     0.35]     # M_j  [kg, kg m^2]; z: see above
+  mass:     [16.0,    16.0,    1.0,     0.35,    0.7,     0.35]     # M_j  [kg, kg m^2]; x, y, z: see above
   k_body:   [2.0e4,   2.0e4,   5.0e5,   3.0e4,   6.0e4,   2.0e4]    # K_B  [N/m, N m/rad]; x, y: above
-  d_body:   [7.1e3,   4.9e3,   685.0,   20.0,    40.0,    15.0]     # D_B  [N s/m, N m s/rad]; x, y, z: above
-  k_road:   [8.2e5,   1.9e5,   2.65e5,  2.0e4,   4.0e4,   1.5e4]    # K_U  [N/m, N m/rad]; z: k0
-  hub_mass: [8.0,     8.0,     1.0,     0.35,    0.7,     0.35]     # M~_j [kg, kg m^2]; = M
+  d_body:   [7030.0,  4817.0,  685.0,   20.0,    40.0,    15.0]     # D_B  [N s/m, N m s/rad]; x, y, z: above
+  k_road:   [6.63e5,  1.80e5,  2.65e5,  2.0e4,   4.0e4,   1.5e4]    # K_U  [N/m, N m/rad]; z: k0
+  hub_mass: [16.0,    16.0,    1.0,     0.35,    0.7,     0.35]     # M~_j [kg, kg m^2]; = M
 
 nonlinear:
   progressive: 33.0   # c [1/m], >= 0 (default 0): tangent stiffness k0 (1 + 2 c d); 0 = linear

@@ -32,6 +32,7 @@ from roadcalc_ros.core.models.road import parse_road_spec
 from roadcalc_ros.core.method.twostep import (Step1Reference, TwoStepConfig, make_guide, make_model,
                                        two_step, WHEELS)
 from roadcalc_ros.io.config import load_config_file, load_surrogate, load_vehicle
+from roadcalc_ros.io.inputs import load_reference, load_two_step_config
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 ROAD = "iso8608:C,nmax=5"
@@ -140,7 +141,6 @@ def test_cli_bad_input(tmp_path, capsys):
 def shipped_two_step():
     """The two-step procedure on the shipped reference drive bags/ref_*."""
     from roadcalc_ros.io.bags import read_drive
-    from roadcalc_ros.io.inputs import load_reference, load_two_step_config
     bags = sorted(p for p in (REPO / "bags").glob("ref_*") if (p / "metadata.yaml").is_file())
     assert bags, "no shipped reference drive bags/ref_*"
     bag = bags[0]
@@ -167,6 +167,27 @@ def test_theorem2_on_shipped_reference(shipped_two_step):
     assert e[:, 3:].max() <= M_TOL, e
     # the drive has real high-frequency excitation (obstacles): Fz std > 300 N on every wheel
     assert np.all(np.std(W[:, :, 2], axis=1) > 300.0)
+
+
+@pytest.mark.parametrize("name", ["surrogate_nl.yaml"])
+def test_theorem2_other_surrogates_on_shipped_reference(shipped_two_step, name):
+    """Theorem 2 with the nonlinear surrogate (issue 13: every surrogate <= 1e-3 on forces) on
+    the shipped 10 s reference drive: step 1 does not depend on the surrogate (the
+    same spindle motion), step 2 with the surrogate, system AB as above. Its x, y chain (the rolling
+    tire's Maxwell element) carries a belt pole -D_B / M; with M = 8 kg (-750 1/s) system AB's
+    RK4 at 1 ms reproduced the front wheels' Fx only to 1.7e-3 (the error at 50-200 Hz); with
+    the shipped 16 kg measured: forces 7.1e-4, Fx front (config/surrogate_nl.yaml)."""
+    bag, d, ref, cfg, r = shipped_two_step
+    c = load_two_step_config("ref", str(REPO / "config" / name))
+    sur = c.surrogate_model
+    W = d.wrench_array()
+    inv = sur.invert(d.t, r.pos, r.vel, r.acc, W, substeps=c.substeps, stencil=c.stencil)
+    qb0, vb0 = surrogate_start(sur, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0], wrench0=W[:, 0])
+    ab = simulate_coupled(make_model(c, ref), sur, d.t, inv.u, r.x0, qb0, vb0,
+                          guide=make_guide(c, ref))
+    e = _errors(W, ab.wrench)
+    assert e[:, :3].max() <= F_TOL, e
+    assert e[:, 3:].max() <= M_TOL, e
 
 
 def test_profile_correlates_with_the_road_on_the_reference_drive(shipped_two_step):
