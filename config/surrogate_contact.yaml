@@ -4,13 +4,13 @@
 # SI units, angles in rad. Fit report (residual = relative RMS of the fitted
 # surrogate against the tire over the test; parameter +- standard error):
 #   operating point: V = 13.889 m/s, Fz = 3679 N
-#   vertical static: residual Fz (radius law) 8.26e-16, deflection (chain) 4.85e-03
+#   vertical static: residual Fz (radius law) 8.26e-16, tangent stiffness of the chain 7.15e-03
 #       radius.c1 = 180000 +- 1.2e-10 (6.6e-16 rel.)
 #       radius.c2 = 1.5e+06 +- 4.3e-09 (2.9e-15 rel.)
-#       vertical.k_road = 269329 +- 2.1e+03 (7.7e-03 rel.)
-#       vertical.progressive = 31.0184 +- 0.94 (3.0e-02 rel.)
-#   vertical dynamic: residual |K| 1-20 Hz (max) 6.03e-02
-#       vertical.d_body = 636.139 +- 1.4e+02 (2.2e-01 rel.)
+#       vertical.k_road = 233296 +- 5e+03 (2.1e-02 rel.)
+#       vertical.progressive = 41.5382 +- 1.6 (3.9e-02 rel.)
+#   vertical dynamic: residual |K| 1-20 Hz (max) 6.24e-02
+#       vertical.d_body = 630.868 +- 1.5e+02 (2.4e-01 rel.)
 #   rolling radius: residual r_e 1.73e-13
 #       radius.breff = 7.72537 +- 1.6e-09 (2.0e-10 rel.)
 #       radius.dreff = 0.293578 +- 1.6e-11 (5.4e-11 rel.)
@@ -35,21 +35,21 @@
 #       lateral.sigma = 0.349453 +- 1.9e-06 (5.3e-06 rel.)
 #   relaxation (longitudinal): residual Fx 5.62e-05
 #       longitudinal.sigma = 0.119707 +- 2.4e-06 (2.0e-05 rel.)
-#   cleat (validation): residual slope max |s_x - tire| [rad] 5.25e-05, slope peak tire [rad] 8.33e-02, Fx peak tire [N] 4.60e+02
+#   cleat (validation): residual slope max |s_x - tire| [rad] 5.21e-05, slope peak tire [rad] 8.33e-02, Fx peak tire [N] 4.60e+02
 model: contact
 contact:
   # vertical chain (nonlinear surrogate's): belt mass on sidewall K_B || D_B, road spring
   # phi(d) = k_road d (1 + progressive d), lift-off. k_road, progressive: vertical static
-  # test (chain deflection vs the tire's over 0.25..2.25 Fz); d_body: vertical dynamic test
+  # test (chain tangent stiffness vs the tire's over 0.4..1.7 Fz); d_body: vertical dynamic
   # (|K| 1..20 Hz). NOT identifiable from the massless tire: mass = hub_mass (1 kg: no belt
   # inertia in the tire; small keeps the belt mode ~150 Hz above the band) and k_body (only
   # its series combination with the road spring is seen; 5e5 N/m as config/surrogate.yaml).
   vertical:
     mass: 1
     k_body: 500000
-    d_body: 636.13943
-    k_road: 269329.04
-    progressive: 31.018352
+    d_body: 630.86812
+    k_road: 233295.63
+    progressive: 41.538158
     lift_off: true
     hub_mass: 1
   # r0: the tire's unloaded radius; deflection law N = c1 rho + c2 rho^2 (vertical static);

@@ -34,6 +34,10 @@ def test_contact_beats_the_baseline_on_six_channels(study):
     n = c["Fz"]["pairs"]
     assert n == 8
     assert c["Fz"]["rms_wins"] == n, c["Fz"]
+    # Fz damage: won, or within the comparison's resolution of the baseline (a tie; issue 13:
+    # the damage of a 2 s window is a handful of cycles whose peaks fall between samples)
+    assert c["Fz"]["damage_wins"] + c["Fz"]["damage_ties"] == n, c["Fz"]
+    assert 1e-3 < c["Fz"]["damage_resolution"] < 0.03, c["Fz"]
     for ch in CHANNELS:
         assert c[ch]["rms_wins"] >= 0.75 * n, (ch, c[ch])
         assert c[ch]["damage_wins"] >= 0.75 * n, (ch, c[ch])

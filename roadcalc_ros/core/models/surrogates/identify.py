@@ -11,7 +11,7 @@ of the fitted surrogate against the tire over the test):
 test                   tire on a flat rig road                             parameters
 =====================  ==================================================  ======================
 vertical static        deflection 0.5 .. 35 mm, Fz                          c1, c2 (radius law);
-                       loads 0.25 .. 2.25 Fz, deflection of the chain      k_road, progressive
+                       loads 0.4 .. 1.7 Fz, tangent stiffness of the chain k_road, progressive
 vertical dynamic       deflection sine 1 .. 20 Hz at Fz, 1st harmonic      d_body
 rolling radius         free rolling (Fx = 0) at 0.5 .. 1.5 Fz: V / omega   breff, dreff, freff
 longitudinal sweep     slip -0.4 .. 0.4 % at 0.5 .. 1.5 Fz: Fx, My             kx, rolling
@@ -45,7 +45,10 @@ from roadcalc_ros.core.models.road import Cleat, CompositeRoad, FlatRoad
 from roadcalc_ros.core.models.surrogates.contact import ContactParams, invert_contact
 from roadcalc_ros.core.models.tire import DetailedTire, TireParams
 
-__all__ = ["fit_contact", "FitReport", "yaml_text"]
+__all__ = ["fit_contact", "FitReport", "yaml_text", "TANGENT_RANGE"]
+
+#: loads (x the operating point's) over which the vertical chain's tangent stiffness is fitted
+TANGENT_RANGE = (0.4, 1.7)
 
 
 class FitReport:
@@ -155,20 +158,30 @@ def fit_contact(tire_params, speed, load, *, k_body=5.0e5, belt_mass=1.0, base=N
     b, se, r = _lsq_linear(np.stack([rho, rho * rho], axis=1), fz)
     vals["radius"]["c1"], vals["radius"]["c2"] = float(b[0]), float(max(b[1], 0.0))
     res_static = _rel(fz - r, fz)
-    loads = np.linspace(0.25, 2.25, 17) * F0
+    # the chain's road spring: fitted on the *tangent* stiffness over the loads the drive's
+    # large cycles span (TANGENT_RANGE x Fz; the shipped drives' Fz reaches 0.41-1.69 x the
+    # static load). Every load change and the rainflow damage see the tangent; the absolute
+    # deflection does not matter (the springs have zero rest length, u_z absorbs it). The
+    # series K_B makes the chain less progressive than the tire: fitted on the deflection over
+    # 0.25-2.25 Fz the tangent was +1.4 % at 0.5 Fz and -2.2 % at 1.6 Fz, where the peaks of
+    # the few cycles that carry most of the Fz damage lie (issue 13: var1's Fz damage 0.98-0.99
+    # on every wheel, var7's front over and rear under).
+    loads = np.linspace(TANGENT_RANGE[0], TANGENT_RANGE[1], 27) * F0
     rho_t = np.array([rig.rho(f) for f in loads])
+    kt_t = tp.cz1 + 2.0 * tp.cz2 * rho_t
 
-    def chain(x):
+    def tangent(x):
         k0, c = x
         f = loads / k0
-        return loads / k_body + 2 * f / (1 + np.sqrt(1 + 4 * c * f))
+        d = 2 * f / (1 + np.sqrt(1 + 4 * c * f))
+        return 1.0 / (1.0 / k_body + 1.0 / (k0 * (1.0 + 2.0 * c * d)))
 
-    x, sx, rr = _lsq(lambda x: (chain(x) - rho_t) / rho_t, [2.6e5, 30.0],
+    x, sx, rr = _lsq(lambda x: tangent(x) / kt_t - 1.0, [2.6e5, 30.0],
                      bounds=([1e4, 0.0], [1e7, 1e4]), x_scale=[1e5, 10.0])
     vals["vertical"].update(k_body=float(k_body), k_road=float(x[0]), progressive=float(x[1]),
                             mass=float(belt_mass), hub_mass=float(belt_mass))
     rep.add("vertical static", {"Fz (radius law)": res_static,
-                                "deflection (chain)": float(np.sqrt(np.mean(rr ** 2)))},
+                                "tangent stiffness of the chain": float(np.sqrt(np.mean(rr ** 2)))},
             {"radius.c1": (b[0], se[0]), "radius.c2": (b[1], se[1]),
              "vertical.k_road": (x[0], sx[0]), "vertical.progressive": (x[1], sx[1])})
 
@@ -418,7 +431,7 @@ _EXPLAIN = {
     "vertical": [
         "vertical chain (nonlinear surrogate's): belt mass on sidewall K_B || D_B, road spring",
         "phi(d) = k_road d (1 + progressive d), lift-off. k_road, progressive: vertical static",
-        "test (chain deflection vs the tire's over 0.25..2.25 Fz); d_body: vertical dynamic test",
+        "test (chain tangent stiffness vs the tire's over 0.4..1.7 Fz); d_body: vertical dynamic",
         "(|K| 1..20 Hz). NOT identifiable from the massless tire: mass = hub_mass (1 kg: no belt",
         "inertia in the tire; small keeps the belt mode ~150 Hz above the band) and k_body (only",
         "its series combination with the road spring is seen; 5e5 N/m as config/surrogate.yaml).",
