@@ -7,6 +7,11 @@ variant with the reference's profiles, comparison with the variants' measurement
 baseline (the reference's loads reused), for the linear surrogate (``config/surrogate.yaml``)
 and the nonlinear one (``config/surrogate_nl.yaml``). Writes ``DIR/report.md``,
 ``DIR/metrics.json`` and PNG figures (:mod:`roadcalc_ros.core.study.figures`).
+
+``--sweep``: the invariance score instead (issue 13, :mod:`roadcalc_ros.core.study.sweep`): the
+reference and the steps of the ``--sweeps`` (spring rate, chassis mass, unsprung mass) measured
+in memory, the study over all of them, per step the measured errors and the rig's estimate
+from the profiles and the surrogate; ``DIR/sweep.md``, ``sweep.json``, ``invariance_<sweep>.png``.
 """
 from __future__ import annotations
 

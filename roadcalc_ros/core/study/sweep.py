@@ -334,19 +334,24 @@ def plot_sweep(path, sweep, values, measured, estimated, *, surrogates=None):
 
     label, unit, ref_value, _ = SWEEPS[sweep]
     surrogates = list(surrogates or measured)
+
+    def pos(v):                     # log axes: the baseline's 0 at the reference not drawn
+        a = np.asarray(v, dtype=float)
+        return np.where(a > 0, a, np.nan)
     fig, axes = plt.subplots(2, 3, figsize=(13, 7), sharex=True)
     colors = {"diagonal": "tab:red", "linear": "tab:red", "nonlinear": "tab:blue",
               "contact": "tab:green"}
     for ax, ch in zip(axes.ravel(), CHANNELS):
         first = surrogates[0]
-        ax.plot(values, measured[first][ch][1], "k-o", ms=3, label="baseline (measured)")
+        ax.plot(values, pos(measured[first][ch][1]), "k-o", ms=3, label="baseline (measured)")
         if estimated and first in estimated:
-            ax.plot(values, estimated[first][ch][1], "k--", lw=1, label="baseline (rig estimate)")
+            ax.plot(values, pos(estimated[first][ch][1]), "k--", lw=1,
+                    label="baseline (rig estimate)")
         for s in surrogates:
             c = colors.get(s, None)
-            ax.plot(values, measured[s][ch][0], "-o", ms=3, color=c, label=f"{s} (measured)")
+            ax.plot(values, pos(measured[s][ch][0]), "-o", ms=3, color=c, label=f"{s} (measured)")
             if estimated and s in estimated:
-                ax.plot(values, estimated[s][ch][0], "--", lw=1, color=c,
+                ax.plot(values, pos(estimated[s][ch][0]), "--", lw=1, color=c,
                         label=f"{s} (rig estimate)")
         ax.axvline(ref_value, color="0.6", lw=0.8)
         ax.set_yscale("log")
