@@ -67,10 +67,11 @@ def main():
     n = tab["diagonal"]["Fz"]["pairs"]
     print(f"{args.duration:g} s drives, variants {', '.join(names[1:])} ({n} wheel-variant pairs); "
           f"measurements {t_meas:.0f} s, study {t_study:.0f} s")
-    print("pairs won (RMS / damage) | mean RMS error diagonal / nonlinear / contact / baseline | "
+    print("pairs won (RMS / damage (+ tied within the resolution)) | mean RMS error diagonal / nonlinear / contact / baseline | "
           "damage ratio contact / baseline")
     for ch in CHANNELS:
-        won = "  ".join(f"{tab[s][ch]['rms_wins']:2d}/{tab[s][ch]['damage_wins']:2d}" for s in sur)
+        won = "  ".join(f"{tab[s][ch]['rms_wins']:2d}/{tab[s][ch]['damage_wins']:2d}"
+                        f"(+{tab[s][ch]['damage_ties']})" for s in sur)
         rms = " / ".join(f"{tab[s][ch]['rms_vr']:.3f}" for s in sur)
         print(f"{ch}: {won} | {rms} / {tab['diagonal'][ch]['rms_bl']:.3f} | "
               "{:.2f}-{:.2f} / {:.2f}-{:.2f}".format(*tab["contact"][ch]["damage_vr"],
