@@ -10,7 +10,7 @@
 #   eq. 46:  V = -K_B (qR - qB) - D_B (vR - vB) + M~ aR   (load on the spindle, unchanged)
 #
 # All keys of `surrogate:` mean what they mean in config/surrogate.yaml (read its comments);
-# the values are the same except in x, y (k_body, d_body, k_road) and z (k_road, mass, hub_mass,
+# the values are the same except in x, y (mass, k_body, d_body, k_road) and z (k_road, mass, hub_mass,
 # d_body), fitted to the detailed tire of the virtual measurement (config/tire.yaml) as follows.
 # x, y: the rolling tire has no static horizontal stiffness; with transient slip [Pacejka 2012,
 # ch. 7] it is a spring k = C / sigma in series with a damper c = C / V (slip stiffness C,
@@ -27,9 +27,12 @@
 # K_U it gives the chain a fast pole ~ -D_B / M. With 8 kg that pole (-750 1/s in x) sat at
 # |lambda h| = 0.75 for system AB's RK4 at 1 ms, whose error on the 50-200 Hz content of the
 # load was Theorem 2 on Fx 1.7e-3 (front wheels, shipped 10 s drive; the inversion is Radau IIA,
-# 16 substeps). M = M~ = 16 kg puts it at -300 1/s (x, |lambda h| = 0.30) and -250 1/s (y);
-# D_B and K_U refitted with it (K_B fixed): |K| within 6 % (x) / 8.4 % (y) of the Maxwell
-# element from 1 to 20 Hz, as the 8 kg values were (7 % / 9.7 %); Theorem 2 then 7.1e-4 (Fx front).
+# 16 substeps). M = 16 kg (x) / 12 kg (y) puts it at |lambda h| = 0.22 / 0.31; D_B and K_U
+# refitted with it (K_B fixed): |K| within 5.7 % (x) / 8.7 % (y) of the Maxwell element from 1 to
+# 20 Hz (the 8 kg values: 7 % / 9.7 %). M~ stays the 8 kg of belt the vehicle model carries in
+# its wheel: eq. 46's + M~ aR takes that much inertia off the wheel, and M~ = 16 kg left a
+# wheel of unsprung mass x0.5 (17.5 kg, core/study/sweep.py) 1.5 kg: system AB diverged.
+# Theorem 2 then 4.6e-4 (forces, Fx front; test/test_theorem2.py).
 # Vertical spring, fitted to the detailed tire of the virtual measurement (config/tire.yaml:
 # Fz = cz1 rho + cz2 rho^2, cz1 = 1.8e5 N/m, cz2 = 1.5e6 N/m^2): with K_B,z = 5e5 N/m in
 # series, least squares over 1-9 kN of the relative force error gives k0 = 2.65e5 N/m,
@@ -49,11 +52,11 @@
 # top-level `model: nonlinear` says the same; roadcalc_ros/core/models/surrogates/__init__.py).
 surrogate:
   #          x        y        z        rx       ry       rz
-  mass:     [16.0,    16.0,    1.0,     0.35,    0.7,     0.35]     # M_j  [kg, kg m^2]; x, y, z: see above
+  mass:     [16.0,    12.0,    1.0,     0.35,    0.7,     0.35]     # M_j  [kg, kg m^2]; x, y, z: see above
   k_body:   [2.0e4,   2.0e4,   5.0e5,   3.0e4,   6.0e4,   2.0e4]    # K_B  [N/m, N m/rad]; x, y: above
-  d_body:   [7030.0,  4817.0,  685.0,   20.0,    40.0,    15.0]     # D_B  [N s/m, N m s/rad]; x, y, z: above
-  k_road:   [6.63e5,  1.80e5,  2.65e5,  2.0e4,   4.0e4,   1.5e4]    # K_U  [N/m, N m/rad]; z: k0
-  hub_mass: [16.0,    16.0,    1.0,     0.35,    0.7,     0.35]     # M~_j [kg, kg m^2]; = M
+  d_body:   [6970.0,  4543.0,  685.0,   20.0,    40.0,    15.0]     # D_B  [N s/m, N m s/rad]; x, y, z: above
+  k_road:   [8.61e5,  2.31e5,  2.65e5,  2.0e4,   4.0e4,   1.5e4]    # K_U  [N/m, N m/rad]; z: k0
+  hub_mass: [8.0,     8.0,     1.0,     0.35,    0.7,     0.35]     # M~_j [kg, kg m^2]; z: = M; x, y: above
 
 nonlinear:
   progressive: 33.0   # c [1/m], >= 0 (default 0): tangent stiffness k0 (1 + 2 c d); 0 = linear
