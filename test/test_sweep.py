@@ -94,7 +94,7 @@ def test_study_sweep_cli(tmp_path, capsys):
 
     out = tmp_path / "sw"
     assert roadcalc(["study", "-o", str(out), "--sweep", "--sweeps", "mass",
-                     "--duration", "1.5"]) == 0
+                     "--duration", "1.5", "--skip", "0.5"]) == 0
     files = {p.name for p in out.iterdir()}
     assert {"sweep.md", "sweep.json", "invariance_mass.png"} <= files
     rep = json.loads((out / "sweep.json").read_text())

@@ -43,8 +43,9 @@ def register(sub) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="seconds of the drives used (default: all of the bags; 10 s with "
                         "--measure)")
-    p.add_argument("--skip", type=float, default=0.5, metavar="S",
-                   help="start transient excluded from the metrics [s] (default 0.5)")
+    p.add_argument("--skip", type=float, default=None, metavar="S",
+                   help="start transient excluded from the metrics [s] (default 0.5; 1 with "
+                        "--sweep, as benchmarks/bench_six_channels.py)")
     p.add_argument("--align", choices=("position", "time"), default="position",
                    help="compare the variants at the reference's wheel positions (default) or "
                         "sample by sample")
@@ -264,6 +265,8 @@ def run(args) -> int:
                              "record no sensors (use --guide truth)")
         names = ["ref"]
     vehicles = {v: load_vehicle(v) for v in names}
+    if args.skip is None:
+        args.skip = 1.0 if args.sweep else 0.5
     if args.sweep:
         from roadcalc_ros.core.study.sweep import sweep_variants
         vehicles.update(sweep_variants(vehicles["ref"], sweeps))
