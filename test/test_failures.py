@@ -205,17 +205,16 @@ def _ab_equilibrium(surrogate_file):
     return veh, sur, model, x, u0, q_b, v_b, v_r
 
 
-@pytest.mark.parametrize("surrogate_file, limits, rates, duration", [
-    ("surrogate.yaml", (353.0, 353.5), ((340.0, False), (352.0, False), (355.0, True)), 2.0),
-    ("surrogate_nl.yaml", (391.5, 392.5), ((380.0, False), (390.0, False), (395.0, True)), 1.5),
+@pytest.mark.parametrize("surrogate_file, limits, duration", [
+    ("surrogate.yaml", (353.0, 353.5), 2.0),        # the paper's diagonal surrogate as shipped
+    ("surrogate_nl.yaml", (300.0, 450.0), 1.5),     # (its parameters are tuned by issue 13)
 ])
-def test_rk4_limit_of_system_ab_matches_the_nonlinear_model(surrogate_file, limits, rates,
-                                                            duration):
-    """System AB's linearised limit (353.2 Hz with the shipped diagonal surrogate, its vertical
-    belt; 392.0 Hz with the nonlinear one) separates diverging from working rates of
-    simulate_coupled itself (the RK4 of `simulate`, `run`'s check and the study), started in
-    static equilibrium on a level road rolling at the car's speed, 1.5-2 s: 1.2-2 Hz below the
-    limit the loads grow by kN, 2-3 Hz above they stay within 50 N."""
+def test_rk4_limit_of_system_ab_matches_the_nonlinear_model(surrogate_file, limits, duration):
+    """System AB's linearised limit (353.2 Hz with the shipped diagonal surrogate: its vertical
+    belt) separates diverging from working rates of simulate_coupled itself (the RK4 of
+    `simulate`, `run`'s check and the study), started in static equilibrium on a level road
+    rolling at the car's speed, 1.5-2 s: 12 and 1.5 Hz below the limit the loads grow by kN or
+    diverge, 2.5 Hz above they stay within 1 kN (measured: 40 N)."""
     from roadcalc_ros.core.method.coupled import simulate_coupled
     from roadcalc_ros.core.method.rates import ab_limit
     from roadcalc_ros.core.numerics.stability import rk4_max_step, rk4_max_steps
@@ -226,6 +225,8 @@ def test_rk4_limit_of_system_ab_matches_the_nonlinear_model(surrogate_file, limi
     # the vectorised step limits are the scalar ones
     lam = lim["eigenvalues"]
     assert np.array_equal(rk4_max_steps(lam), [rk4_max_step(v) for v in lam])
+    f = lim["min_rate"]
+    rates = ((f - 12.0, False), (f - 1.5, False), (f + 2.5, True))
     rng = np.random.default_rng(0)
     for rate, stable in rates:
         n = int(duration * rate)
@@ -282,7 +283,7 @@ def test_system_ab_refuses_a_drive_below_its_minimum_rate_up_front(ab_rate_drive
     line = one_line(capsys.readouterr().err)
     assert "sample rate 345 Hz is below the minimum 353.2 Hz of system AB" in line, line
     assert "give --no-check" in line and not out.exists()
-    # study: every surrogate (the nonlinear one needs 392 Hz) with its --substeps
+    # study: every surrogate (and vehicle) with its --substeps
     folder = tmp_path / "bags"
     folder.mkdir()
     for name in ("ref_345", "var1_345"):

@@ -83,8 +83,8 @@ def ab_limit(vehicle_params: dict, surrogate, speed: float = 13.9) -> dict:
     road spring towards the road: for the shipped diagonal surrogate the vertical belt (M = 1 kg,
     K_B + K_U = 9.4e5 N/m, D_B = 685 N s/m: 154 Hz undamped, lambda = -351 +- 906i 1/s), coupled
     through the carrier (M~ = 1 kg), limits the step to 2.831 ms: 353.2 Hz (system A alone:
-    136.5 Hz). The nonlinear surrogate: 392.0 Hz (its overdamped longitudinal belt, lambda =
-    -1092 1/s, on the real axis); the contact one: 351.1 Hz. simulate_coupled at these rates
+    136.5 Hz). The shipped nonlinear surrogate (its belt too): 356.3 Hz, the contact one:
+    351.3 Hz (var1: 357.8 / 353.0 Hz). simulate_coupled at these rates
     diverges 1.5 Hz below and works 2-3 Hz above (test/test_failures.py). Returns ``h_max`` [s], ``min_rate`` [Hz],
     the limiting ``eigenvalue``, ``mode`` (the state that dominates its eigenvector) and all
     ``eigenvalues``.
