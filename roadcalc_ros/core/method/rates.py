@@ -84,9 +84,9 @@ def ab_limit(vehicle_params: dict, surrogate, speed: float = 13.9) -> dict:
     K_B + K_U = 9.4e5 N/m, D_B = 685 N s/m: 154 Hz undamped, lambda = -351 +- 906i 1/s), coupled
     through the carrier (M~ = 1 kg), limits the step to 2.831 ms: 353.2 Hz (system A alone:
     136.5 Hz). The shipped nonlinear surrogate (its belt too): 356.3 Hz, the contact one:
-    351.3 Hz (var1: 357.8 / 353.0 Hz). simulate_coupled at these rates
-    diverges 1.5 Hz below and works 2-3 Hz above (test/test_failures.py). Returns ``h_max`` [s], ``min_rate`` [Hz],
-    the limiting ``eigenvalue``, ``mode`` (the state that dominates its eigenvector) and all
+    351.3 Hz (var1: 357.8 / 353.0 Hz). simulate_coupled diverges 1.5 Hz below the limit and
+    works 2.5 Hz above it (test/test_failures.py). Returns ``h_max`` [s], ``min_rate`` [Hz], the
+    limiting ``eigenvalue``, ``mode`` (the state that dominates its eigenvector) and all
     ``eigenvalues``.
     """
     from roadcalc_ros.core.method.coupled import _N_A, _spindle_pos_vel, ab_derivative
