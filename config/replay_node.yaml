@@ -16,6 +16,11 @@ replay_node:
     wait_for_subscribers: 1  # start only when every wheel topic has at least this many
                              # subscribers (0 = start at once; volatile topics lose what is
                              # published before discovery). Default 1.
+    wait_for_sensor_subscribers: 1  # with wait_for_subscribers > 0 and the drive's sensors
+                             # published: also wait until chassis/odom, chassis/imu and
+                             # spindle/joint_states have at least this many subscribers (the
+                             # vehicle node's sensor subscriptions match apart from its wrench
+                             # ones; 0 = do not wait, e.g. without a vehicle node). Default 1.
     start_delay: 0.0         # once the subscribers are there, wait this long before the first
                              # window, so the rest of a multi-process graph can discover itself [s].
                              # Default 0.

@@ -94,3 +94,89 @@ def test_live_sensor_guidance_equals_offline(ros_context, stripped, offline, tmp
             np.testing.assert_allclose(a, b, rtol=tol, atol=tol * np.max(np.abs(b)))
         u = ref.profiles[w]
         np.testing.assert_allclose(back.profiles[w], u, rtol=tol, atol=tol * np.max(np.abs(u)))
+
+
+def _run_suite(ros_context, stripped, tmp_path, name, before=None, during=None):
+    """The suite on the stripped drive (ins); ``before(nodes, ex)`` once before spinning to the
+    end, ``during(nodes)`` on every spin; returns (vehicle, problems, drive read back)."""
+    nodes = build_suite(ros_context, bag=str(stripped), output=str(tmp_path / "out"),
+                        namespace=uniq(name), window=50, guide="ins")
+    ex = SingleThreadedExecutor(context=ros_context)
+    for nd in nodes:
+        ex.add_node(nd)
+    try:
+        if before is not None:
+            before(nodes, ex)
+        assert spin(ex, lambda: (during is None or during(nodes) or True)
+                    and nodes[0].done.done()), "recorder did not finish"
+    finally:
+        ex.shutdown()
+    problems = [p for nd in nodes for p in getattr(nd, "problems", [])]
+    return nodes[1], problems, read_drive(tmp_path / "out")
+
+
+def _assert_offline(back, ref, tol=1e-9):
+    assert back.partial is None and back.n == N
+    for w in WHEELS:
+        for a, b in zip(back.states[w], ref.states[w]):
+            np.testing.assert_allclose(a, b, rtol=tol, atol=tol * np.max(np.abs(b)))
+        u = ref.profiles[w]
+        np.testing.assert_allclose(back.profiles[w], u, rtol=tol, atol=tol * np.max(np.abs(u)))
+
+
+def test_replay_waits_for_the_vehicle_nodes_sensor_subscriptions(ros_context, stripped, offline,
+                                                                 tmp_path):
+    """Issue 14: the vehicle node's sensor subscriptions match after its wrench subscriptions
+    (as on a starved machine, where the seven-process recipe once gave profiles 193 off): the
+    replay must not start before every sensor topic has its subscriber - a VOLATILE message
+    sent before its reader matched never arrives, and step 1 would start on later messages.
+    Live then still equals offline to 1e-9."""
+    from roadcalc_ros.nodes.sensors import LIVE_TOPICS, SENSOR_QOS
+
+    def before(nodes, ex):
+        vehicle, replay = nodes[1], nodes[-1]
+        for s in vehicle.sensor_subs:        # not (yet) matched: its wrench subscriptions are
+            vehicle.destroy_subscription(s)
+        t_end = time.monotonic() + 1.5
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.02)
+        assert replay.windows_sent == 0 and replay.t_wall0 is None, \
+            "replay started before the sensor topics had their subscriber"
+        vehicle.sensor_subs = [
+            vehicle.create_subscription(typ, topic, lambda m, a=attr: vehicle._on_sensor(a, m),
+                                        SENSOR_QOS)
+            for topic, (typ, attr) in LIVE_TOPICS.items()]
+        vehicle._sensor_sub = {attr: s for (_, (_, attr)), s in zip(LIVE_TOPICS.items(),
+                                                                    vehicle.sensor_subs)}
+
+    vehicle, problems, back = _run_suite(ros_context, stripped, tmp_path, "sensors_late_match",
+                                         before=before)
+    assert not problems, problems
+    _assert_offline(back, offline["ins"])
+
+
+def test_sensors_after_all_wrench_windows_equal_offline(ros_context, stripped, offline, tmp_path):
+    """Arrival order does not matter: every sensor message is published only once the vehicle
+    node has had the drive's final wrench window (odometry, then IMU, then joint states); step 1
+    waits for them and equals offline to 1e-9."""
+    state = {}
+
+    def before(nodes, ex):
+        replay = nodes[-1]
+        state["pub"], replay.sensors = replay.sensors, None    # the replay sends wrenches only
+        state["t0"] = float(replay.drive.t[replay.i0])
+
+    def during(nodes):
+        vehicle = nodes[1]
+        if "sent" not in state and vehicle._final_wait is not None and all(
+                q.get_subscription_count() > 0 for q in state["pub"].pubs.values()):
+            assert vehicle.samples_out < N                    # it did wait for the sensors
+            pub = state["pub"]
+            pub.reset()
+            pub.skip_before(state["t0"])
+            state["sent"] = pub.publish_until(None)
+
+    vehicle, problems, back = _run_suite(ros_context, stripped, tmp_path, "sensors_after",
+                                         before=before, during=during)
+    assert state.get("sent", 0) > N and not problems, (state, problems)
+    _assert_offline(back, offline["ins"])

@@ -39,7 +39,8 @@ def run(args) -> int:
     ns = f"/roadcalc_{os.getpid()}"  # private namespace: concurrent runs cannot cross-talk
     replay_params = [Parameter("bag", value=str(args.bag)), Parameter("window", value=args.window),
                      Parameter("rate", value=args.rate), Parameter("start_offset", value=args.start_offset),
-                     Parameter("duration", value=args.duration), Parameter("pace", value=1)]
+                     Parameter("duration", value=args.duration), Parameter("pace", value=1),
+                     Parameter("wait_for_sensor_subscribers", value=0)]   # no vehicle node
     rec_params = [Parameter("output", value=str(out)), Parameter("overwrite", value=args.overwrite),
                   Parameter("topics", value=default_topics(("wrench",)))]
     nodes = {}

@@ -3,6 +3,9 @@
 With ``sensors`` (default) the drive's recorded sensors go out too, on ``chassis/odom``,
 ``chassis/imu`` and ``spindle/joint_states`` at their own stamps: before each wrench window
 every sensor message up to the window's last sample (the rest with the final window).
+With ``wait_for_subscribers`` it also waits until every sensor topic has a subscriber
+(``wait_for_sensor_subscribers``): the sensor and wrench subscriptions of a vehicle node match
+independently, and a VOLATILE message published before its reader matched is never delivered.
 
 One ``WrenchWindow`` per wheel and window on ``spindle/<wheel>/wrench_window``, every sample of
 the chosen span exactly once and in order, ``first_sample`` = index in the drive, ``final`` on
@@ -84,6 +87,12 @@ class ReplayNode(Node):
         p("wait_for_subscribers", 1, describe("wait until every wheel topic has at least this many "
                                               "subscribers before starting (0 = do not wait)",
                                               lo=0, integer=True))
+        p("wait_for_sensor_subscribers", 1, describe(
+            "with the drive's sensors published and wait_for_subscribers > 0: also wait until "
+            "every sensor topic has at least this many subscribers (the vehicle node; its "
+            "sensor and wrench subscriptions match independently, and a sensor message sent "
+            "before its subscriber matched is lost, so step 1 would start on later messages; "
+            "0 = do not wait, e.g. with no vehicle node)", lo=0, integer=True))
         p("start_delay", 0.0, describe("once the subscribers are there, wait this long before the "
                                        "first window (lets the rest of a multi-process graph "
                                        "discover itself)", unit="s", lo=0.0))
@@ -114,6 +123,7 @@ class ReplayNode(Node):
             raise ReplayError(f"replay_node: parameter 'rate' must be >= 0, got {self.rate}")
         self.loop = bool(g("loop"))
         self.wait_for_subscribers = int(g("wait_for_subscribers"))
+        self.wait_for_sensor_subscribers = int(g("wait_for_sensor_subscribers"))
         self.wait_timeout = float(g("wait_timeout"))
         self.start_delay = float(g("start_delay"))
         self.t_subscribed = None
@@ -241,18 +251,34 @@ class ReplayNode(Node):
                          f"{slowest} (consumers: {self.progress}); stopping", ok=False)
         return False
 
+    def _sensor_counts(self) -> dict[str, int]:
+        """Subscribers per sensor topic that must have one before the start (may be empty)."""
+        if self.sensors is None or self.wait_for_subscribers <= 0 \
+                or self.wait_for_sensor_subscribers <= 0:
+            return {}
+        return {pub.topic_name: pub.get_subscription_count()
+                for pub in self.sensors.pubs.values()}
+
     def _ready(self) -> bool:
         need = max(0, self.wait_for_subscribers)
         counts = [pub.get_subscription_count() for pub in self.pubs.values()]
-        if min(counts) >= need:
+        sensor_counts = self._sensor_counts()
+        if min(counts) >= need and all(c >= self.wait_for_sensor_subscribers
+                                       for c in sensor_counts.values()):
             if self.t_subscribed is None:
                 self.t_subscribed = time.monotonic()
             return time.monotonic() - self.t_subscribed >= self.start_delay
         if time.monotonic() - self.t_wait0 > self.wait_timeout:
-            found = ", ".join(f"{w} {c}" for w, c in zip(self.pubs, counts))
-            self._finish(f"wait_for_subscribers {need}: spindle/<w>/wrench_window has fewer "
-                         f"subscribers after {self.wait_timeout} s (found: {found}); nothing "
-                         f"published", ok=False)
+            if min(counts) < need:
+                found = ", ".join(f"{w} {c}" for w, c in zip(self.pubs, counts))
+                text = (f"wait_for_subscribers {need}: spindle/<w>/wrench_window has fewer "
+                        f"subscribers after {self.wait_timeout} s (found: {found})")
+            else:
+                found = ", ".join(f"{t} {c}" for t, c in sensor_counts.items())
+                text = (f"wait_for_sensor_subscribers {self.wait_for_sensor_subscribers}: a "
+                        f"sensor topic has fewer subscribers after {self.wait_timeout} s "
+                        f"(found: {found}; no vehicle node? then set it to 0)")
+            self._finish(text + "; nothing published", ok=False)
         return False
 
     def _tick(self) -> None:

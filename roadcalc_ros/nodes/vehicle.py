@@ -13,7 +13,12 @@ invert --guide truth``), or the live chassis sensors ``chassis/odom``, ``chassis
 ``roadcalc invert`` guided by the same sensors for any window sizes; the driver's target speed
 is the offline fit of ``reference_bag``'s sensors or the parameter ``target_speed``).  Sensor
 messages may arrive before or after the wrench windows they belong to; the guidance waits for
-them (after the final window at most ``sensor_timeout``).
+them (after the final window at most ``sensor_timeout``): a window's spindle motion is computed
+only once every sensor stream in use has a message stamped at or after its samples, so the
+result does not depend on arrival order.  A stream whose first message is stamped more than
+``SensorLimits.max_gap`` after the drive's first wrench sample (its first messages lost, e.g.
+published before this node's subscription matched: ``replay_node`` waits for it,
+``wait_for_sensor_subscribers``) is reported.
 
 A gap in any wheel's stream is reported with its sample indices and not bridged: the drive so
 far is flushed (not final) and integration starts again at the first sample after the gap (a new
@@ -88,6 +93,7 @@ class VehicleNode(Node):
         self._sensor_sub = {attr: sub for (_, (_, attr)), sub in zip(LIVE_TOPICS.items(),
                                                                      self.sensor_subs)}
         self._final_wait = None
+        self._started: set[str] = set()   # sensor streams whose first message was checked
         self.create_timer(0.02, self._flush_sensors)
         self.subs = [self.create_subscription(WrenchWindow, f"spindle/{w}/wrench_window",
                                               lambda m, w=w: self._on_window(w, m), WINDOW_QOS)
@@ -192,10 +198,37 @@ class VehicleNode(Node):
         return SensorStep1Stream(model, self.t_first, self.dt, self.setup, self.sensor_speed,
                                  mount=SensorMount.from_vehicle(veh), with_imu=self.with_imu)
 
+    def _uses(self) -> tuple[str, ...]:
+        """The sensor streams the set-up reads (SensorInbox attributes)."""
+        return {"ins": ("odom", "imu", "joints") if self.with_imu else ("odom", "joints"),
+                "imu": ("imu", "joints"), "wheels": ("joints",)}[self.setup]
+
     def _sensor_batch(self):
         od, im, js = self.inbox.take()
+        self._check_start({"odom": od, "imu": im, "joints": js})
         return dict(odom=od if self.setup == "ins" else None,
                     imu=im if self.setup in ("ins", "imu") else None, joints=js)
+
+    def _check_start(self, recs: dict) -> None:
+        """A stream whose first message comes later than the drive's first wrench sample + the
+        offline limit (``SensorLimits.max_gap``): its first messages were lost (published before
+        this node's subscription matched) or the sensor started late - reported once per drive
+        (the guidance holds its first value before it; ``invert`` refuses such a drive)."""
+        from roadcalc_ros.io.sensors import SensorLimits
+        from roadcalc_ros.nodes.sensors import LIVE_TOPICS
+        topic = {a: t for t, (_, a) in LIVE_TOPICS.items()}
+        for a in self._uses():
+            r = recs.get(a)
+            if a in self._started or r is None or not r.t.size:
+                continue
+            self._started.add(a)
+            late = float(r.t[0]) - self.t_first
+            if late > SensorLimits.max_gap + 1e-9:
+                self._problem(f"{topic[a]}: first message at t = {float(r.t[0]):.6f} s, "
+                              f"{late:.6f} s after the drive's first wrench sample (limit "
+                              f"{SensorLimits.max_gap:g} s): its earlier messages were lost "
+                              f"(published before this subscription matched?) or the sensor "
+                              f"started late; step 1 holds its first value before it")
 
     def _problem(self, text: str) -> None:
         self.problems.append(text)
@@ -261,9 +294,7 @@ class VehicleNode(Node):
 
     def _sensors_complete(self) -> bool:
         t_end = self.t_first + (self.stream.n_received - 1) * self.dt
-        uses = {"ins": ("odom", "imu", "joints") if self.with_imu else ("odom", "joints"),
-                "imu": ("imu", "joints"), "wheels": ("joints",)}[self.setup]
-        return all(self.inbox.last_t[a] >= t_end - 1e-9 for a in uses)
+        return all(self.inbox.last_t[a] >= t_end - 1e-9 for a in self._uses())
 
     def _check_final(self) -> None:
         if self._final_wait is None:
@@ -314,6 +345,7 @@ class VehicleNode(Node):
         self.compute_time_total += self.compute_time
         self.compute_time = 0.0
         self.aligner.reset()
+        self._started = set()
         if self.setup is not None:
             self.inbox.reset()
             if self.guide_mode == "auto" and not self.get_parameter("reference_bag").value:
