@@ -332,10 +332,15 @@ class VehicleNode(Node):
     def _end_drive(self, final: bool) -> None:
         if self.stream is not None:
             t_start = time.perf_counter()
-            out = self.stream.finish()
+            try:
+                out = self.stream.finish()
+            except ValueError as exc:   # e.g. a sensor stream in use never delivered a message
+                self._fail(f"step 1 cannot finish the drive from sample {self.drive_first}: {exc}")
+                out = None
             self.compute_time += time.perf_counter() - t_start
-            self._publish(out, final=final)
-            self.drives += final
+            if out is not None:
+                self._publish(out, final=final)
+            self.drives += int(final and out is not None)
             sim = self.stream.n_received * self.dt
             self.get_logger().info(
                 f"step 1 {'finished' if final else 'interrupted'}: {self.stream.n_received} samples "
