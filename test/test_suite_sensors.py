@@ -180,3 +180,37 @@ def test_sensors_after_all_wrench_windows_equal_offline(ros_context, stripped, o
                                          before=before, during=during)
     assert state.get("sent", 0) > N and not problems, (state, problems)
     _assert_offline(back, offline["ins"])
+
+
+def test_a_sensor_stream_that_stops_is_reported_and_the_drive_finished(ros_context, stripped,
+                                                                       offline, tmp_path):
+    """The sensors stop at 0.8 s of the 1.1 s drive: after the final wrench window the vehicle
+    node waits ``sensor_timeout`` for them, then says so and finishes the drive with the
+    sensors' last values held; up to the stop the spindle motion is the offline one (1e-9)."""
+    state, t_stop = {}, 0.8
+
+    def before(nodes, ex):
+        vehicle, replay = nodes[1], nodes[-1]
+        vehicle.sensor_timeout = 1.0
+        state["pub"], replay.sensors = replay.sensors, None
+        state["t0"] = float(replay.drive.t[replay.i0])
+
+    def during(nodes):
+        if "sent" not in state and nodes[1]._final_wait is not None and all(
+                q.get_subscription_count() > 0 for q in state["pub"].pubs.values()):
+            pub = state["pub"]
+            pub.reset()
+            pub.skip_before(state["t0"])
+            state["sent"] = pub.publish_until(state["t0"] + t_stop)
+
+    vehicle, problems, back = _run_suite(ros_context, stripped, tmp_path, "sensors_stop",
+                                         before=before, during=during)
+    assert len(problems) == 1 and "missing 1.0 s after the final window" in problems[0], problems
+    assert back.n == N and vehicle.drives == 1
+    ref = offline["ins"]
+    k = int((t_stop - 0.01) / (back.t[1] - back.t[0]))     # a step 1 look-ahead before the stop
+    for w in WHEELS:
+        for a, b in zip(back.states[w], ref.states[w]):
+            assert np.isfinite(a).all()
+            np.testing.assert_allclose(a[:k], b[:k], rtol=1e-9, atol=1e-9 * np.max(np.abs(b)))
+            assert np.abs(a[k + 50:] - b[k + 50:]).max() > 1e-9 * np.max(np.abs(b))  # held
