@@ -73,18 +73,136 @@ def test_nan_mid_stream_exits_2_and_leaves_nothing(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["nan_drive"]   # no temp dir left
 
 
-def test_drive_with_sensors_is_not_streamed_by_truth(tmp_path, monkeypatch, capsys):
-    """The streamed path guides by /truth only: a long drive with sensors is inverted whole
-    (guided by its sensors, never by the truth), and an explicit --stream is refused (exit 2)."""
-    from roadcalc_ros.cli import main
-    from roadcalc_ros.io import invert_stream
+N_SENSOR = 5001        # 5 s at 1 kHz: the clock check needs >= 4 s of overlap
 
-    monkeypatch.setattr(invert_stream, "STREAM_ABOVE", 5000)       # the drive has 10001
+
+def _cut(r, t_end):
+    k = r.t <= t_end + 1e-12
+    return type(r)(**{f: (getattr(r, f)[k] if isinstance(getattr(r, f), np.ndarray)
+                          else getattr(r, f)) for f in r.__dataclass_fields__})
+
+
+def _sensor_drive(path, shift_imu=0.0):
+    """The first 5 s of the shipped drive as a real drive holds it: loads and the recorded
+    sensors (INS, IMU, wheel angles), no /truth (what ``roadcalc strip-truth`` leaves)."""
+    from roadcalc_ros.core.models.sensors import SensorRecords
+    from roadcalc_ros.io.bags import BagWriter, read_drive
+    from roadcalc_ros.io.sensors import read_sensors, write_sensors
+
+    d = read_drive(REF)
+    t, W = d.t[:N_SENSOR], d.wrench_array()[:, :N_SENSOR]
+    rec, _ = read_sensors(REF)
+    cut = SensorRecords(odom=_cut(rec.odom, t[-1]), imu=_cut(rec.imu, t[-1] - shift_imu),
+                        joints=_cut(rec.joints, t[-1]))
+    if shift_imu:
+        cut.imu.t = cut.imu.t + shift_imu
+    with BagWriter(path) as wr:
+        wr.write_wrenches(t, W)
+        write_sensors(wr, cut)
+    return path
+
+
+@pytest.fixture(scope="module")
+def sensor_bag(tmp_path_factory):
+    return _sensor_drive(tmp_path_factory.mktemp("sensor_drive") / "drive")
+
+
+@pytest.mark.parametrize("setup", ["ins", "imu", "wheels"])
+def test_sensor_guided_stream_equals_whole(sensor_bag, tmp_path, monkeypatch, setup):
+    """A sensor-guided drive streamed in 7 windows of 777 samples (shorter than the imu/wheels
+    estimators' 1 s start window: no guidance row in the first window) against --no-stream:
+    every message byte-identical except the profiles - the wrenches, the spindle states, the
+    guidance record /roadcalc/guide/*, and /roadcalc/invert (target speed, x0, clock offsets,
+    estimator summary): the estimator and step 1 are sequential recursions with carried state
+    and the whole-drive figures are computed from the same arrays, so the arithmetic is the
+    same; the profiles agree to 1e-9 of their range (the inverters' windowed FIR/recursion
+    rounds differently, measured ~1e-15). The default streams above the threshold."""
+    from roadcalc_ros.cli.invert import invert_bag
+    from roadcalc_ros.io import invert_stream
+    from roadcalc_ros.io.bags import read_drive
+    from roadcalc_ros.io.guidance import GUIDE_CHASSIS_TOPIC, GUIDE_SPIN_TOPIC
+    from roadcalc_ros.io.meta import read_meta
+
+    whole = invert_bag(sensor_bag, tmp_path / "whole", stream=False, guide=setup)
+    monkeypatch.setattr(invert_stream, "STREAM_ABOVE", 4000)
+    streamed = invert_bag(sensor_bag, tmp_path / "str", window=777, guide=setup)
+    assert streamed.get("streamed") and streamed["guide"] == whole["guide"] == setup
+    assert streamed["target_speed"] == whole["target_speed"]
+    assert streamed["bridged"] == whole["bridged"]
+    assert streamed["residual_max"] == pytest.approx(whole["residual_max"], rel=1e-6)
+    a, b = _raw(tmp_path / "whole"), _raw(tmp_path / "str")
+    assert sorted(a) == sorted(b)
+    assert {GUIDE_CHASSIS_TOPIC, GUIDE_SPIN_TOPIC} <= set(a)
+    for topic in a:
+        if not topic.startswith("/road/"):
+            assert a[topic] == b[topic], topic
+    meta = read_meta(tmp_path / "str")
+    assert meta["guide"]["setup"] == setup
+    assert meta["target_speed"] == pytest.approx(50 / 3.6, rel=0.02)
+    if setup != "wheels":       # the clock check ran (>= 4 s) and found the clocks in step
+        assert all(abs(v) < 0.02 for v in meta["guide"]["clock_offset"].values())
+        assert meta["guide"]["clock_offset"]
+    da, db = read_drive(tmp_path / "whole"), read_drive(tmp_path / "str")
+    for w in WHEELS:
+        ua, ub = da.profiles[w], db.profiles[w]
+        err = np.abs(ua - ub).max(axis=0) / np.abs(ua).max(axis=0)
+        assert err.max() <= 1e-9, (w, err)
+
+
+def test_sensor_guided_stream_theorem2(sensor_bag, tmp_path, capsys):
+    """``roadcalc invert --stream`` of a sensor drive (CLI): its summary line, and ``roadcalc
+    simulate`` of the result: system AB of the same vehicle, started at step 1's start state and
+    guided by the recorded /roadcalc/guide/*, driven by u reproduces the measured loads
+    (Theorem 2; bounds of test_theorem2 / test_guidance: forces 1e-3, torques 1e-2)."""
+    from roadcalc_ros.cli import main
+    from roadcalc_ros.cli.simulate import simulate_bag
+    from roadcalc_ros.core.metrics import rms_error
+    from roadcalc_ros.io.bags import read_drive
+
+    out = tmp_path / "inv"
+    assert main(["invert", str(sensor_bag), "-o", str(out), "--stream", "--window",
+                 "1500"]) == 0
+    line = capsys.readouterr().out
+    assert "guided by the ins sensors" in line and f"{N_SENSOR} samples" in line, line
+    sim = simulate_bag(out, None, vehicle="ref")
+    assert sim["guided"] and sim["same_vehicle"]
+    W = read_drive(out).wrench_array()
+    e = np.array([[rms_error(W[j, :, c], sim["wrench"][j, :, c]) for c in range(6)]
+                  for j in range(4)])
+    assert e[:, :3].max() < 1e-3 and e[:, 3:].max() < 1e-2, e
+
+
+def test_sensor_check_after_the_first_pass_exits_2_and_leaves_nothing(tmp_path, capsys):
+    """A check that needs the whole drive (the IMU clock 60 ms late against the loads) fails
+    after the streamed first pass: one line naming bag and topic, exit 2, nothing written."""
+    from roadcalc_ros.cli import main
+
+    bag = _sensor_drive(tmp_path / "late_imu", shift_imu=0.06)
     out = tmp_path / "out"
-    rc = main(["invert", str(REF), "-o", str(out), "--stream"])
+    rc = main(["invert", str(bag), "-o", str(out), "--stream", "--window", "1000"])
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and len(err) == 1 and "--stream" in err[0] and "ins" in err[0], err
+    assert rc == 2
+    assert len(err) == 1 and "/chassis/imu" in err[0] and "clock offset" in err[0], err
     assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["late_imu"]   # no temp dir left
+
+
+def test_states_in_input_cannot_stream(tmp_path, capsys):
+    """What still cannot stream: a drive whose step 1 is done (spindle states in the input):
+    --stream is refused with one line, --no-stream inverts it."""
+    from roadcalc_ros.cli import main
+    from roadcalc_ros.io.bags import BagWriter, read_drive
+
+    d = read_drive(REF)
+    bag = tmp_path / "states"
+    pos = np.zeros((4, 200, 6))
+    with BagWriter(bag) as wr:
+        wr.write_wrenches(d.t[:200], d.wrench_array()[:, :200])
+        wr.write_states(d.t[:200], pos, pos, pos)
+    rc = main(["invert", str(bag), "-o", str(tmp_path / "out"), "--stream"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--no-stream" in err[0] and "state" in err[0], err
+    assert not (tmp_path / "out").exists()
 
 
 def test_stream_table_equals_whole_drive_table():

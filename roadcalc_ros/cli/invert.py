@@ -25,19 +25,12 @@ def invert_bag(bag, output, *, stream=None, window=None, guide="auto", limits=No
     """``roadcalc invert`` as a function (``io.offline.invert_bag``'s keywords); ``stream``
     True/False, None: by the drive's length (``io.invert_stream.wants_stream``, issue 10.3).
 
-    The streamed path takes its step-1 guidance from ``/truth`` only (so far): it is used when
-    the guidance resolves to the truth (``--guide truth``, or ``auto`` on a virtual measurement
-    without sensors) or to none (a drive with neither, unguided with ``--speed``); otherwise the drive is inverted whole (``--stream`` given explicitly is
-    then refused), because truth must never guide a drive that has sensors unless asked."""
+    The streamed path takes step 1's guidance as the whole one does (``--guide``: the recorded
+    sensors, the truth, or none), and gives the same output."""
     from roadcalc_ros.io.invert_stream import invert_bag_stream, wants_stream
     if wants_stream(bag, stream):
-        setup = _guide_setup(bag, guide)
-        if setup in ("truth", "none"):          # /truth, or unguided with --speed
-            return invert_bag_stream(bag, output, window=window, **kw)
-        if stream:
-            raise UsageError(f"{bag}: --stream supports step 1 guided by /truth only (this drive "
-                             f"is guided by its {setup} sensors with --guide {guide}); "
-                             f"use --no-stream")
+        return invert_bag_stream(bag, output, window=window, setup=_guide_setup(bag, guide),
+                                 limits=limits, **kw)
     return _invert_whole(bag, output, guide=guide, limits=limits, **kw)
 
 

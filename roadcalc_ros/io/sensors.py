@@ -497,7 +497,7 @@ def clock_lag(t, reference, ts, signal, *, max_lag: float = 1.0) -> tuple[float,
 
 
 def check_clocks(path, records: SensorRecords, t, wrench, tolerance: float,
-                 report: SensorReport | None = None) -> dict[str, float]:
+                 report: SensorReport | None = None, *, fz=None) -> dict[str, float]:
     """Clock offsets of the chassis sensors against the spindle loads (module docstring).
 
     ``wrench`` (4, n, 6) at the uniform times ``t``.  Newton on the loads: the sum of the four
@@ -505,9 +505,11 @@ def check_clocks(path, records: SensorRecords, t, wrench, tolerance: float,
     body's motion it is proportional to the IMU's z specific force (and to the time derivative
     of the odometry's vertical velocity).  Returns the offsets [s] per topic; raises
     :class:`SensorError` when one exceeds ``tolerance`` with a clear correlation peak.
+    ``fz`` (n,): that sum given instead of ``wrench`` (``wrench[:, :, 2].sum(axis=0)``, e.g.
+    gathered window by window by the streamed invert).
     """
     t = np.asarray(t, dtype=float)
-    fz = np.asarray(wrench)[:, :, 2].sum(axis=0)
+    fz = np.asarray(wrench)[:, :, 2].sum(axis=0) if fz is None else np.asarray(fz, dtype=float)
     out = {}
     cands = []
     if records.imu is not None:

@@ -121,24 +121,26 @@ class TwoStepStream:
         the guidance's first targets; later samples go with each :meth:`push`.
     target_speed : float
         Driver target speed of system A [m/s] (module docstring).
+    step1 : optional
+        A step-1 stream built by the caller instead (``wrench0``, ``reference_head`` and
+        ``target_speed`` are then not used): e.g. the sensor-guided
+        :class:`roadcalc_ros.core.method.guided.SensorStep1Stream`, whose sensor messages the
+        caller pushes itself; ``push(wrench) -> (first, pos, vel, acc)``, ``finish()``,
+        ``model``, ``x0`` (known once step 1 has started).
     """
 
-    def __init__(self, cfg: TwoStepConfig, t0: float, sample_period: float, wrench0, *,
-                 reference_head: Step1Reference | None = None, target_speed: float):
+    def __init__(self, cfg: TwoStepConfig, t0: float, sample_period: float, wrench0=None, *,
+                 reference_head: Step1Reference | None = None, target_speed: float | None = None,
+                 step1=None):
         self.cfg = cfg
         self.h = float(sample_period)
-        self.model = VehicleModel(cfg.vehicle, target_speed=float(target_speed))
-        self.step1 = make_step1_stream(cfg, float(t0), self.h, wrench0, reference_head,
-                                       model=self.model)
-        self.x0 = self.step1.state
-        self.target_speed = self.model.target_speed
-        gf = self.step1._gf
         self._pose_tab = self._spin_tab = None
-        if reference_head is not None:        # the guidance reads windowed tables instead
-            if gf._ref_tab is not None:
-                self._pose_tab = gf._ref_tab = StreamTable(self.h, "reference", 6)
-            if gf._spin_tab is not None:
-                self._spin_tab = gf._spin_tab = StreamTable(self.h, "spin_reference", 4)
+        if step1 is not None:
+            self.step1 = step1
+            self.model = step1.model
+            self.target_speed = self.model.target_speed
+        else:
+            self._init_step1(float(t0), wrench0, reference_head, target_speed)
         self.has_spin_reference = self._spin_tab is not None
         self.inverters = [make_inverter(cfg, w, self.h) for w in WHEELS]
         self._buf = np.empty((4, 0, 24))      # pos|vel|acc|wrench of samples from _b0 on
@@ -146,6 +148,28 @@ class TwoStepStream:
         self._w = np.empty((4, 0, 6))         # wrench samples not yet through step 1
         self._w0 = 0
         self.n_received = 0
+
+    @property
+    def x0(self):
+        """System-A start state of step 1 (None while a caller's step 1 has not started)."""
+        return getattr(self.step1, "x0", None) if self._x0 is None else self._x0
+
+    _x0 = None
+
+    def _init_step1(self, t0, wrench0, reference_head, target_speed):
+        if target_speed is None:
+            raise ValueError("TwoStepStream: 'target_speed' is needed")
+        self.model = VehicleModel(self.cfg.vehicle, target_speed=float(target_speed))
+        self.step1 = make_step1_stream(self.cfg, t0, self.h, wrench0, reference_head,
+                                       model=self.model)
+        self._x0 = self.step1.state
+        self.target_speed = self.model.target_speed
+        gf = self.step1._gf
+        if reference_head is not None:        # the guidance reads windowed tables instead
+            if gf._ref_tab is not None:
+                self._pose_tab = gf._ref_tab = StreamTable(self.h, "reference", 6)
+            if gf._spin_tab is not None:
+                self._spin_tab = gf._spin_tab = StreamTable(self.h, "spin_reference", 4)
 
     def push(self, wrench, pose=None, spin=None) -> StreamOutput:
         """Next m samples: ``wrench`` (4, m, 6); with a reference also its chassis ``pose``
