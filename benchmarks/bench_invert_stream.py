@@ -222,7 +222,8 @@ def main(argv=None) -> int:
         cmd = [sys.executable, __file__, "--io-only", str(bag), str(work / "io_out")]
         wall, rss, status, cpu = peak_rss_of(cmd)
         print(f"{'I/O only (read+write)':<22}{wall:>10.1f}{cpu:>10.1f}{dur / cpu:>19.2f}"
-              f"{dur / wall:>8.2f}{rss:>15.0f}" + ("" if status == 0 else f"   exit status {status}"), flush=True)
+              f"{dur / wall:>8.2f}{rss:>15.0f}"
+              + ("" if status == 0 else f"   exit status {status}"), flush=True)
         shutil.rmtree(work / "io_out", ignore_errors=True)
         modes = ["--stream"] + (["--no-stream"] if args.compare else [])
         for mode in modes:
@@ -232,7 +233,8 @@ def main(argv=None) -> int:
                    mode] + ([] if args.window is None or mode != "--stream"
                             else ["--window", str(args.window)])
             wall, rss, status, cpu = peak_rss_of(cmd)
-            print(f"{'invert ' + mode:<22}{wall:>10.1f}{cpu:>10.1f}{dur / cpu:>19.2f}{dur / wall:>8.2f}{rss:>15.0f}"
+            print(f"{'invert ' + mode:<22}{wall:>10.1f}{cpu:>10.1f}{dur / cpu:>19.2f}"
+                  f"{dur / wall:>8.2f}{rss:>15.0f}"
                   + ("" if status == 0 else f"   exit status {status}"), flush=True)
     finally:
         if not args.dir:

@@ -8,10 +8,15 @@ and ``/roadcalc/invert`` is written at the end. The bag is written into a hidden
 directory next to ``-o`` and moved there only when complete (bad input mid-stream, e.g. a NaN,
 leaves nothing at ``-o``).
 
+A drive guided by its recorded sensors (``--guide auto|ins|imu|wheels``) takes two passes over
+the wrench windows (:func:`_invert_sensors`): the estimator and the guidance record first, with
+the figures that need the whole drive (clock check, fitted target speed), then steps 1 and 2.
+
 Memory: a window of raw messages and arrays, plus 8 bytes per sample (the wrench stamps, for
-the whole-drive uniformity check and sample period). The output equals the whole-array path's
-(``roadcalc invert --no-stream``): states bit for bit, profiles to rounding (~1e-15 relative);
-``test/test_invert_stream.py``.
+the whole-drive uniformity check and sample period); sensor-guided, the sensor records and 32
+bytes per sample more during pass 1. The output equals the whole-array path's (``roadcalc invert
+--no-stream``): every message bit for bit but the profiles, which agree to rounding (~1e-15
+relative); ``test/test_invert_stream.py``.
 """
 from __future__ import annotations
 

@@ -15,7 +15,9 @@ values and rates, bit for bit, as the whole-drive table of
 :mod:`roadcalc_ros.core.method.step1`). What must be known before the first window: the
 system-A start state (from the reference's first sample, as in ``two_step``) and the driver's
 target speed (configuration, the reference's info, or the chassis speed at the reference's
-last sample, which the caller reads first).
+last sample, which the caller reads first). Or the caller gives its own step-1 stream
+(``step1=``, e.g. the sensor-guided
+:class:`~roadcalc_ros.core.method.guided.SensorStep1Stream` of ``io.invert_stream``).
 
 Output equals ``two_step``: the spindle states bit for bit (step 1 is sample by sample), the
 profiles to rounding (the inverters' FIR/recursion over a window vs the whole drive; measured
