@@ -268,3 +268,27 @@ def test_inverter_release_states_same_profiles(model):
     scale = np.abs(u1).max(axis=0)
     assert (np.abs(u2 - u1).max(axis=0) / scale).max() <= 1e-9
     assert np.abs(qb2 - qb1).max() <= 1e-9 * np.abs(qb1).max()
+
+
+def test_batched_sensor_read_equals_whole_read():
+    """The streamed invert's batched decode of the sensor topics (333 messages a batch) gives
+    read_topics_arrays' arrays exactly, and read_sensors the same records."""
+    from roadcalc_ros.io.bags import read_topics_arrays
+    from roadcalc_ros.io.drive_stream import read_topics_batched
+    from roadcalc_ros.io.sensors import IMU_TOPIC, JOINTS_TOPIC, ODOM_TOPIC, read_sensors
+
+    topics = [ODOM_TOPIC, IMU_TOPIC, JOINTS_TOPIC]
+    a = read_topics_arrays(REF, topics)
+    b = read_topics_batched(REF, topics, batch=333)
+    for tp in topics:
+        assert np.array_equal(a[tp][0], b[tp][0]) and a[tp][0].size > 333, tp
+        assert sorted(a[tp][1]) == sorted(b[tp][1])
+        for k, v in a[tp][1].items():
+            assert type(v) is type(b[tp][1][k]) and np.array_equal(v, b[tp][1][k]), (tp, k)
+    ra, _ = read_sensors(REF)
+    rb, _ = read_sensors(REF, batched=True)
+    for name in ("odom", "imu", "joints"):
+        x, y = getattr(ra, name), getattr(rb, name)
+        for f in x.__dataclass_fields__:
+            u, v = getattr(x, f), getattr(y, f)
+            assert (u is None and v is None) or np.array_equal(u, v), (name, f)

@@ -24,7 +24,7 @@ from roadcalc_ros.io import bags as _b
 from roadcalc_ros.io.bags import BagError, STATE_TYPE, WRENCH_CHANNELS, WRENCH_TYPE, wrench_topic
 from roadcalc_ros.io.truth import CHASSIS_TOPIC, VECTOR_TYPE, truth_topic
 
-__all__ = ["DriveStream", "DriveWindow", "copy_topics"]
+__all__ = ["DriveStream", "DriveWindow", "copy_topics", "read_topics_batched"]
 
 
 @dataclass
@@ -259,3 +259,93 @@ def copy_topics(path, writer, topics) -> dict[str, int]:
         reader.close()
     return counts
 
+
+
+def read_topics_batched(path, topics, *, msgtypes=None, batch: int = 32768):
+    """:func:`roadcalc_ros.io.bags.read_topics_arrays` (same result, same checks and errors) with
+    the raw messages decoded in batches while reading: the memory is the arrays plus one batch
+    of raw messages and decoded objects, not every message at once (a 10-minute drive's
+    sensors at the transducer rate: 1.2 M JointState and Imu messages each)."""
+    import re
+
+    path = Path(path)
+    topics = list(dict.fromkeys(topics))
+    msgtypes = dict(msgtypes or {})
+    reader = _b._open_reader(path)
+    parts = {t: [] for t in topics}
+    try:
+        types = _b._topic_types(reader)
+        store = _b.typestore()
+        for topic in topics:
+            if topic not in types:
+                raise BagError(f"{path}: topic {topic} missing (topics in bag: "
+                               f"{', '.join(sorted(types)) or 'none'})")
+            if topic in msgtypes:
+                _b._check_type(path, topic, types[topic], msgtypes[topic])
+            if types[topic] not in store.fielddefs:
+                _b._register_from_bag(store, reader, path, topic)
+            _b._check_digest(reader, path, topic)
+        conns = [c for c in reader.connections if c.topic in topics]
+        pending = {t: [] for t in topics}
+        done = {t: 0 for t in topics}
+
+        def flush(topic):
+            raws, off = pending[topic], done[topic]
+            try:
+                parts[topic].append(_b._decode_topic(store, path, topic, types[topic], raws))
+            except BagError as err:       # sample index within the batch -> within the topic
+                raise BagError(re.sub(r"sample (\d+):",
+                                      lambda m: f"sample {int(m.group(1)) + off}:", str(err),
+                                      count=1)) from None
+            done[topic] += len(raws)
+            pending[topic] = []
+
+        current = None
+        if conns:                          # (rosbags reads every connection when given none)
+            try:
+                for conn, logtime, raw in reader.messages(connections=conns):
+                    current = conn.topic
+                    pending[current].append((logtime, raw))
+                    if len(pending[current]) >= batch:
+                        flush(current)
+            except BagError:
+                raise
+            except Exception as err:
+                where = (f"after topic {current} sample "
+                         f"{done[current] + len(pending[current]) - 1}" if current
+                         else "before the first message")
+                err = " ".join(str(err).split())
+                raise BagError(f"{path}: corrupt or truncated storage ({_b._storage_names(path)}) "
+                               f"{where}: {err}{_b._REPAIR_HINT.format(path=path)}") from None
+        for topic in topics:
+            expected = sum(c.msgcount for c in conns if c.topic == topic)
+            got = done[topic] + len(pending[topic])
+            if got != expected:
+                raise BagError(
+                    f"{path}: topic {topic}: metadata.yaml counts {expected} messages but the "
+                    f"storage yielded {got} (truncated file, or metadata QoS/type differing from "
+                    "the MCAP channel)" + _b._REPAIR_HINT.format(path=path))
+            if pending[topic] or not parts[topic]:
+                flush(topic)
+    finally:
+        reader.close()
+    return {t: _merge_parts(parts[t]) for t in topics}
+
+
+def _merge_parts(parts):
+    """Concatenate the (t, fields) of batches as one decode of all messages would give them."""
+    if len(parts) == 1:
+        return parts[0]
+    t = np.concatenate([p[0] for p in parts])
+    fields = {}
+    for key in parts[0][1]:
+        vals = [p[1][key] for p in parts]
+        if all(isinstance(v, np.ndarray) for v in vals) and \
+                len({v.shape[1:] for v in vals}) == 1:
+            fields[key] = np.concatenate(vals)
+        else:                              # ragged across batches: one array per message
+            rows = []
+            for v in vals:
+                rows.extend(list(v))
+            fields[key] = [np.asarray(r) for r in rows]
+    return t, fields

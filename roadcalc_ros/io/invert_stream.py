@@ -213,7 +213,7 @@ def _invert_sensors(bag, out, ds, cfg, setup, limits, window, overwrite, vehicle
     path = Path(bag)
     limits = limits or SensorLimits()
     topics = SETUP_TOPICS[setup]
-    records, report = read_sensors(path, topics=topics, limits=limits)
+    records, report = read_sensors(path, topics=topics, limits=limits, batched=True)
     vdict = cfg.vehicle             # as guidance_from_sensors builds model and mounting
     mount = SensorMount.from_vehicle(vdict)
     model = VehicleModel({k: v for k, v in vdict.items() if k not in ("imu", "odom")},

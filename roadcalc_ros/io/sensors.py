@@ -535,7 +535,7 @@ def check_clocks(path, records: SensorRecords, t, wrench, tolerance: float,
 
 
 def read_sensors(path, *, topics=None, limits: SensorLimits | None = None, t=None, wrench=None,
-                 ) -> tuple[SensorRecords, SensorReport]:
+                 batched: bool = False) -> tuple[SensorRecords, SensorReport]:
     """Read and check the sensor topics of a drive (module docstring).
 
     Parameters
@@ -547,6 +547,9 @@ def read_sensors(path, *, topics=None, limits: SensorLimits | None = None, t=Non
     t, wrench : optional
         The drive's sample times (n,) and loads (4, n, 6): with them the streams are checked
         against the drive's span and the chassis sensors' clocks against the loads.
+    batched : bool
+        Decode the messages in batches while reading (``io.drive_stream.read_topics_batched``:
+        the same records in bounded extra memory; the streamed invert).
 
     Returns
     -------
@@ -566,7 +569,11 @@ def read_sensors(path, *, topics=None, limits: SensorLimits | None = None, t=Non
     report = SensorReport()
     if not wanted:
         return rec, report
-    data = read_topics_arrays(path, list(wanted), msgtypes=wanted)
+    if batched:
+        from roadcalc_ros.io.drive_stream import read_topics_batched
+        data = read_topics_batched(path, list(wanted), msgtypes=wanted)
+    else:
+        data = read_topics_arrays(path, list(wanted), msgtypes=wanted)
     for tp, (ts, f) in data.items():
         ts = _stamps(path, tp, ts)
         try:
