@@ -33,7 +33,11 @@ Speed: the three per-sample types have a fixed CDR layout per topic (constant fr
 wheel strings, then float64 values), so they are encoded and decoded for a whole batch at once
 with numpy from a template that the typestore serialised; each batch is verified against the
 typestore (first and last message) and falls back to message-by-message serialisation when the
-layout is not as assumed. ``benchmarks/bench_bags.py`` measures it.
+layout is not as assumed. Whole topics are read with numpy from the MCAP chunks and their message
+index (:mod:`roadcalc_ros.io.mcapfast`; rosbags reads whatever that declines) and batches are
+written as numpy-built MCAP records (:mod:`roadcalc_ros.io.mcapwrite`), the bytes of rosbags'
+own ``write``; rosbags' metadata.yaml parse is memoised per text (:class:`_MemoYAML`).
+``benchmarks/bench_bags.py`` measures it.
 
 Errors: every failure to read or write raises :class:`BagError` (a ``ValueError``) whose message
 names the file, the topic and the sample index where applicable.
@@ -169,6 +173,57 @@ def typestore():
 
 
 # --------------------------------------------------------------------------------------------
+# rosbags' metadata.yaml parsing, memoised
+# --------------------------------------------------------------------------------------------
+class _MemoYAML:
+    """ruamel's ``YAML(typ=...)`` as rosbags uses it, with ``load`` of a text memoised (a deep
+    copy of the first result).  rosbags parses metadata.yaml, and each topic's QoS text again,
+    on every open (about 0.07 s for a drive's 30 topics, pure-Python ruamel); one ``roadcalc
+    invert`` opens its input some eight times.  The result is that of ruamel itself; an error
+    is raised (and not memoised) as before."""
+
+    _memo: dict = {}
+    _MAX = 64
+
+    def __init__(self, *args, **kwargs):
+        from ruamel.yaml import YAML
+        self._key = (args, tuple(sorted(kwargs.items())))
+        self._yaml = YAML(*args, **kwargs)
+
+    def load(self, stream):
+        import copy
+        if not isinstance(stream, str):
+            return self._yaml.load(stream)
+        key = (self._key, stream)
+        if key not in self._memo:
+            value = self._yaml.load(stream)
+            if len(self._memo) >= self._MAX:
+                self._memo.clear()
+            self._memo[key] = value
+        return copy.deepcopy(self._memo[key])
+
+    def __getattr__(self, name):        # dump and the rest: ruamel's
+        return getattr(self._yaml, name)
+
+    def __setattr__(self, name, value):  # settings go to ruamel's object
+        if name.startswith("_"):
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self._yaml, name, value)
+
+
+def _memoise_rosbags_yaml() -> None:
+    import rosbags.rosbag2.metadata as _meta
+    import rosbags.rosbag2.reader as _reader
+    for mod in (_reader, _meta):
+        if getattr(mod, "YAML", None) is not _MemoYAML:
+            mod.YAML = _MemoYAML
+
+
+_memoise_rosbags_yaml()
+
+
+# --------------------------------------------------------------------------------------------
 # stamps
 # --------------------------------------------------------------------------------------------
 def _seconds_to_ns(t: np.ndarray) -> np.ndarray:
@@ -288,6 +343,9 @@ def _read_raw(reader: Reader, path: Path, topics: Iterable[str]) -> dict[str, li
     out: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
     if not conns:  # rosbags reads every connection when given none
         return out
+    fast = _read_raw_fast(reader, path, topics, conns) if _FAST_PATH else None
+    if fast is not None:
+        return fast
     current = None
     try:
         for conn, logtime, raw in reader.messages(connections=conns):
@@ -307,6 +365,21 @@ def _read_raw(reader: Reader, path: Path, topics: Iterable[str]) -> dict[str, li
                 f"yielded {len(out[topic])} (truncated file, or metadata QoS/type differing from "
                 "the MCAP channel)" + _REPAIR_HINT.format(path=path)
             )
+    return out
+
+
+def _read_raw_fast(reader: Reader, path: Path, topics: list[str], conns):
+    """:func:`_read_raw` through :mod:`roadcalc_ros.io.mcapfast` (numpy over the chunks and
+    their message index), or None when it does not apply: rosbags then reads message by
+    message (and reports what is damaged)."""
+    from roadcalc_ros.io.mcapfast import read_raw
+
+    out = read_raw(reader, topics, conns)
+    if out is None:
+        return None
+    for topic in topics:
+        if len(out[topic]) != sum(c.msgcount for c in conns if c.topic == topic):
+            return None         # rosbags reads it again and says what is wrong
     return out
 
 
@@ -406,11 +479,17 @@ def _decode_fixed(store, raws, msgtype: str, k: int):
     Returns ``(stamps_ns (n,), floats (n, k), first message)`` or None when the layout differs
     (the caller then deserialises message by message).
     """
-    size = len(raws[0][1])
+    rows = getattr(raws, "rows", None)     # io.mcapfast.RawMessages: the bytes as an array
+    size = rows.shape[1] if rows is not None else len(raws[0][1])
     start = size - 8 * k
-    if start < 12 or sys.byteorder != "little" or any(len(raw) != size for _, raw in raws):
+    if start < 12 or sys.byteorder != "little":
         return None
-    buf = np.frombuffer(b"".join(raw for _, raw in raws), dtype=np.uint8).reshape(len(raws), size)
+    if rows is not None:
+        buf = rows
+    else:
+        if any(len(raw) != size for _, raw in raws):
+            return None
+        buf = np.frombuffer(b"".join(raw for _, raw in raws), dtype=np.uint8).reshape(len(raws), size)
     if buf[0, 1] != 1 or not (buf[:, 12:start] == buf[0, 12:start]).all() or not (buf[:, :4] == buf[0, :4]).all():
         return None
     stamps = (buf[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64) * _NS
@@ -730,6 +809,122 @@ def read_topics_arrays(path, topics, *, msgtypes: Mapping[str, str] | None = Non
             for topic in topics}
 
 
+def _set_leaf(msg, path: str, value) -> None:
+    parts = path.split(".")
+    for p in parts[:-1]:
+        msg = getattr(msg, p)
+    setattr(msg, parts[-1], value)
+
+
+def _float_slots(store, msgtype: str, msg0, leaves, header: bool):
+    """The CDR bytes of ``msg0`` (uint8 array), the byte offsets of every float64 it holds per
+    leaf (scalars, arrays, sequences: found by serialising a probe with that value changed, as
+    io.msgbatch does) and the mask of the bytes that vary (those floats, and the stamp when the
+    type has a header), or None when the layout does not allow it."""
+    import copy
+
+    from roadcalc_ros.io.mcapwrite import _probe_values
+
+    ser = store.serialize_cdr
+    template = np.frombuffer(bytes(ser(msg0, msgtype)), dtype=np.uint8)
+    size = template.shape[0]
+    if size < 12 or template[1] != 1:              # CDR little-endian
+        return None
+    variable = np.zeros(size, dtype=bool)
+    if header:
+        variable[4:12] = True
+    slots = {}                                     # leaf -> byte offsets of its float64
+    for key, desc in leaves:
+        node, detail = desc
+        value = _getter(key)(msg0)
+        if node == Nodetype.BASE and detail[0] == "float64":
+            probes = [(None, float(value))]
+        elif node in (Nodetype.ARRAY, Nodetype.SEQUENCE) and detail[0][0] == Nodetype.BASE \
+                and detail[0][1][0] == "float64":
+            probes = list(enumerate(np.asarray(value, dtype=np.float64).tolist()))
+        else:
+            continue
+        offs = []
+        for j, v in probes:
+            probe = copy.deepcopy(msg0)
+            pv = _probe_values(v)
+            if j is None:
+                _set_leaf(probe, key, pv)
+            else:
+                arr = np.array(value, dtype=np.float64)
+                arr[j] = pv
+                _set_leaf(probe, key, arr)
+            other = np.frombuffer(bytes(ser(probe, msgtype)), dtype=np.uint8)
+            if other.shape != template.shape:
+                return None
+            diff = np.flatnonzero(other != template)
+            pos = bytes(other).find(np.float64(pv).tobytes(), max(0, int(diff[0]) - 7)) \
+                if diff.size else -1
+            if pos < 0 or not (pos <= diff[0] and diff[-1] < pos + 8) or variable[pos:pos + 8].any():
+                return None
+            variable[pos:pos + 8] = True
+            offs.append(pos)
+        slots[key] = offs
+    return template, slots, variable
+
+
+def _probed_topic_arrays(store, raws, msgtype, leaves, header):
+    """The message-by-message result of :func:`_decode_topic` with numpy, for a topic whose
+    messages share one CDR layout that is not in :data:`_FIXED_FIELDS` (e.g. JointState with
+    constant names): message 0 is deserialised, its float64 located in its bytes
+    (:func:`_float_slots`), every other byte (strings, lengths, integers) must be equal in all
+    messages, and the last message is checked against the typestore.  None when any of this
+    does not hold (the caller deserialises every message)."""
+    n = len(raws)
+    if n == 0 or sys.byteorder != "little":
+        return None
+    rows = getattr(raws, "rows", None)
+    if rows is None:
+        size = len(raws[0][1])
+        if any(len(raw) != size for _, raw in raws):
+            return None
+        rows = np.frombuffer(b"".join(raw for _, raw in raws), dtype=np.uint8).reshape(n, size)
+    try:
+        msg0 = store.deserialize_cdr(rows[0].tobytes(), msgtype)
+        last = store.deserialize_cdr(rows[-1].tobytes(), msgtype)
+        found = _float_slots(store, msgtype, msg0, leaves, header)
+        if found is None:
+            return None
+        template, slots, variable = found
+        if template.shape[0] != rows.shape[1] or not (template == rows[0]).all():
+            return None
+        if not (rows[:, ~variable] == template[~variable]).all():
+            return None
+        if header:
+            stamps = (rows[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64) * _NS
+                      + rows[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64))
+            for i, msg in ((0, msg0), (-1, last)):
+                if stamps[i] != msg.header.stamp.sec * _NS + msg.header.stamp.nanosec:
+                    return None
+        else:
+            stamps = np.asarray(raws.ns if hasattr(raws, "ns") else [k for k, _ in raws], dtype=np.int64)
+        fields: dict[str, Any] = {}
+        for key, desc in leaves:
+            if key in slots:
+                offs = slots[key]
+                vals = np.empty((n, len(offs)), dtype=np.float64)
+                for j, pos in enumerate(offs):
+                    vals[:, j] = rows[:, pos:pos + 8].copy().view("<f8")[:, 0]
+                arr = vals[:, 0] if desc[0] == Nodetype.BASE else vals
+                ref = np.asarray(_getter(key)(last), dtype=np.float64)
+                if not np.array_equal(arr[-1], ref, equal_nan=True):
+                    return None
+                fields[key] = np.ascontiguousarray(arr)
+            else:
+                v0, vl = _getter(key)(msg0), _getter(key)(last)
+                if not np.array_equal(np.asarray(v0), np.asarray(vl)):
+                    return None
+                fields[key] = np.asarray([v0] * n)
+        return stamps, fields
+    except Exception:
+        return None
+
+
 def _decode_topic(store, path, topic, found, raws):
     """(t, fields) of one topic's raw messages (fast path for the per-sample types)."""
     fast = _fast_topic_arrays(store, raws, found)
@@ -737,6 +932,9 @@ def _decode_topic(store, path, topic, found, raws):
         return _ns_to_seconds(fast[0]), fast[1]
     header = _has_header(store, found)
     leaves = [(p, d) for p, d in _leaves(store, found) if not (header and p.startswith("header.stamp."))]
+    probed = _probed_topic_arrays(store, raws, found, leaves, header) if _FAST_PATH else None
+    if probed is not None:
+        return _ns_to_seconds(probed[0]), probed[1]
     getters = [_getter(p) for p, _ in leaves]
     columns: list[list] = [[] for _ in leaves]
     stamps = np.empty(len(raws), dtype=np.int64)
@@ -918,6 +1116,7 @@ class BagWriter:
         except Exception as err:
             raise BagError(f"{self.path}: cannot create bag: {err}") from None
         self._conns: dict[str, Any] = {}
+        self._templates: dict[int, np.ndarray] = {}   # verified CDR template per connection
         self._types: dict[str, str] = {}
         self._last: dict[str, int] = {}
         self._partial: list[str] = []
@@ -1062,7 +1261,8 @@ class BagWriter:
     def _header(self, ns: int, frame_id: str):
         return self._Header(stamp=self._Time(sec=ns // _NS, nanosec=ns % _NS), frame_id=frame_id)
 
-    def _write_fixed(self, conn, msgtype: str, ns: np.ndarray, floats: np.ndarray, build) -> None:
+    def _write_fixed(self, conn, msgtype: str, ns: np.ndarray, floats: np.ndarray, build,
+                     cache: bool = False) -> None:
         """Write ``n`` messages whose CDR layout is fixed: a ``std_msgs/Header`` first (constant
         frame_id), constant strings, then the float64 values ``floats`` (n, k) last.
 
@@ -1076,7 +1276,9 @@ class BagWriter:
         if n == 0:
             return
         ser, write = self._store.serialize_cdr, self._writer.write
-        template = np.frombuffer(bytes(ser(build(0), msgtype)), dtype=np.uint8)
+        known = self._templates.get(conn.id) if cache and _FAST_PATH else None
+        template = known if known is not None else \
+            np.frombuffer(bytes(ser(build(0), msgtype)), dtype=np.uint8)
         size, k = template.shape[0], floats.shape[1]
         start = size - 8 * k
         rows = None
@@ -1086,14 +1288,22 @@ class BagWriter:
             buf[:, 4:8] = (ns // _NS).astype("<i4").view(np.uint8).reshape(n, 4)
             buf[:, 8:12] = (ns % _NS).astype("<u4").view(np.uint8).reshape(n, 4)
             buf[:, start:] = np.ascontiguousarray(floats, dtype="<f8").view(np.uint8).reshape(n, 8 * k)
-            if buf[-1].tobytes() == bytes(ser(build(n - 1), msgtype)) and buf[0].tobytes() == template.tobytes():
-                rows = memoryview(buf.tobytes())
+            if known is not None:
+                # a topic of the append_* methods: its constant part (frame_id, wheel) depends
+                # on the topic alone, verified on the topic's first batch
+                rows = buf
+            elif buf[-1].tobytes() == bytes(ser(build(n - 1), msgtype)) and buf[0].tobytes() == template.tobytes():
+                rows = buf
+                if cache:
+                    self._templates[conn.id] = template
         if rows is None:  # layout not as assumed: the typestore for every message
             for i, stamp in enumerate(ns.tolist()):
                 write(conn, stamp, ser(build(i), msgtype))
             return
-        for i, stamp in enumerate(ns.tolist()):
-            write(conn, stamp, rows[i * size:(i + 1) * size])
+        # MCAP records built with numpy straight into rosbags' chunk: the same bytes as
+        # rosbags' write per message (io.msgbatch; test_fast_path_bytes_equal_typestore)
+        from roadcalc_ros.io.mcapwrite import write_rows
+        write_rows(self, conn, ns, rows)
 
     # -- wrenches -----------------------------------------------------------------------------
     def append_wrenches(self, wheel: str, t, wrench) -> None:
@@ -1129,7 +1339,7 @@ class BagWriter:
                 wrench=Wr(force=V(x=row[0], y=row[1], z=row[2]), torque=V(x=row[3], y=row[4], z=row[5])),
             )
 
-        self._write_fixed(conn, WRENCH_TYPE, ns, arr, build)
+        self._write_fixed(conn, WRENCH_TYPE, ns, arr, build, cache=True)
 
     def write_wrenches(self, t, wrench) -> None:
         """Write all four wheels' spindle loads (``/spindle/<w>/wrench``, WrenchStamped).
@@ -1178,7 +1388,7 @@ class BagWriter:
             return S(header=self._header(int(ns[i]), frame), wheel=wheel,
                      position=p[i], velocity=v[i], acceleration=a[i])
 
-        self._write_fixed(conn, STATE_TYPE, ns, np.hstack([p, v, a]), build)
+        self._write_fixed(conn, STATE_TYPE, ns, np.hstack([p, v, a]), build, cache=True)
 
     def write_states(self, t, pos, vel, acc) -> None:
         """Write all four wheels' spindle motion (``/spindle/<w>/state``).
@@ -1219,7 +1429,7 @@ class BagWriter:
         def build(i):
             return R(header=self._header(int(ns[i]), frame), wheel=wheel, displacement=d[i])
 
-        self._write_fixed(conn, PROFILE_TYPE, ns, d, build)
+        self._write_fixed(conn, PROFILE_TYPE, ns, d, build, cache=True)
 
     def write_profiles(self, t, u) -> None:
         """Write all four wheels' virtual road profiles (``/road/<w>/profile``).
@@ -1321,10 +1531,61 @@ class BagWriter:
         ns = self._stamps(topic, t)
         conn = self._conn(topic, msgtype)
         ser, write = self._store.serialize_cdr, self._writer.write
-        msgs = [ser(build(i, self._header(k, "")), msgtype) for i, k in enumerate(ns.tolist())]
+        built = [build(i, self._header(k, "")) for i, k in enumerate(ns.tolist())]
+        rows = self._encode_built(msgtype, built, ns) if _FAST_PATH and built else None
+        if rows is not None:          # one layout: numpy rows, the same bytes
+            self._commit(topic, ns)
+            from roadcalc_ros.io.mcapwrite import write_rows
+            write_rows(self, conn, ns, rows)
+            return
+        msgs = [ser(m, msgtype) for m in built]
         self._commit(topic, ns)
         for k, raw in zip(ns.tolist(), msgs):
             write(conn, k, raw)
+
+    def _encode_built(self, msgtype: str, msgs: list, ns: np.ndarray):
+        """CDR rows (n, size) of the built messages ``msgs`` when they share one layout (every
+        field but the stamp and the float64 equal to message 0's; :func:`_float_slots`),
+        checked against the typestore on the first and the last; None otherwise."""
+        store = self._store
+        if sys.byteorder != "little" or not _has_header(store, msgtype):
+            return None
+        try:
+            leaves = [(p, d) for p, d in _leaves(store, msgtype) if not p.startswith("header.stamp.")]
+            found = _float_slots(store, msgtype, msgs[0], leaves, True)
+            if found is None:
+                return None
+            template, slots, _ = found
+            n = len(msgs)
+            buf = np.tile(template, (n, 1))
+            for key, desc in leaves:
+                get = _getter(key)
+                v0 = get(msgs[0])
+                if key in slots:
+                    offs = slots[key]
+                    if desc[0] == Nodetype.BASE:
+                        vals = np.array([get(m) for m in msgs], dtype="<f8").reshape(n, 1)
+                    else:
+                        cols = [get(m) for m in msgs]
+                        if any(len(c) != len(offs) for c in cols):
+                            return None
+                        vals = np.array(cols, dtype="<f8").reshape(n, len(offs))
+                    for j, pos in enumerate(offs):
+                        buf[:, pos:pos + 8] = vals[:, j:j + 1].view(np.uint8)
+                elif isinstance(v0, np.ndarray):
+                    if any(not np.array_equal(get(m), v0) for m in msgs):
+                        return None
+                elif any(get(m) != v0 for m in msgs):
+                    return None
+            buf[:, 4:8] = (ns // _NS).astype("<i4").view(np.uint8).reshape(n, 4)
+            buf[:, 8:12] = (ns % _NS).astype("<u4").view(np.uint8).reshape(n, 4)
+            ser = store.serialize_cdr
+            for i in {0, n - 1}:
+                if buf[i].tobytes() != bytes(ser(msgs[i], msgtype)):
+                    return None
+            return buf
+        except Exception:
+            return None
 
     @staticmethod
     def _fixed_floats(msgtype: str, fields: Mapping[str, Any], n: int):
@@ -1363,8 +1624,8 @@ class BagWriter:
             if arr.shape != (n,):
                 raise BagError(f"{where}: shape {arr.shape}, expected ({n},) or a constant")
             self._finite(where, arr)
-            vals = [conv(v) for v in arr.tolist()]
-            return lambda i: vals[i]
+            # converted when asked for (a fixed-layout type asks for two samples only)
+            return lambda i: conv(arr[i].item())
         sub, count = detail
         if sub[0] != Nodetype.BASE or sub[1][0] == "string":
             raise BagError(f"{where}: only arrays/sequences of numbers are supported")
@@ -1378,8 +1639,19 @@ class BagWriter:
                 arr = np.broadcast_to(arr, (n, arr.shape[0]))
             if arr.ndim != 2 or arr.shape[0] != n:
                 raise BagError(f"{where}: shape {arr.shape}, expected ({n}, k) or (k,)")
-            rows = list(np.ascontiguousarray(arr))
+            arr = np.ascontiguousarray(arr)
+            # the checks of the per-row loop below at once (same messages: the first bad row)
+            if n and ((node == Nodetype.ARRAY and arr.shape[1] != count)
+                      or (node == Nodetype.SEQUENCE and count and arr.shape[1] > count)):
+                rows = [arr[0]]
+            elif self.validate and arr.dtype.kind == "f" and not np.isfinite(arr).all():
+                i = int(np.argmax(~np.isfinite(arr).all(axis=1)))
+                rows = [None] * i + [arr[i]]
+            else:
+                return lambda i: arr[i]
         for i, r in enumerate(rows):
+            if r is None:
+                continue
             if node == Nodetype.ARRAY and r.shape[0] != count:
                 raise BagError(f"{where}: sample {i} has {r.shape[0]} values, the field holds {count}")
             if node == Nodetype.SEQUENCE and count and r.shape[0] > count:

@@ -108,7 +108,7 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
             except USER_ERRORS as exc:
                 print(f"{prog}: error: {exc}", file=sys.stderr)
                 return 2
-            executor = SingleThreadedExecutor(context=context)
+            executor = make_executor(context)
             for n in nodes:
                 executor.add_node(n)
             if own_context:                   # an executable: one node per name on the domain
@@ -167,6 +167,15 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
                 status = stop.status
             _teardown(executor, nodes, context if own_context else None, prog)
     return status
+
+
+def make_executor(context):
+    """The executor of a run: rclpy's SingleThreadedExecutor, or with
+    ``ROADCALC_EXECUTOR=events`` rclpy's (experimental, C++) EventsExecutor."""
+    if os.environ.get("ROADCALC_EXECUTOR", "").strip().lower() == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 #: how long an executable looks for another node of its name before it starts [s]
@@ -308,7 +317,8 @@ def build_suite(context, *, bag: str, output: str, namespace: str = "", window: 
         max_ahead = 2000
         if sensor_topics_in(bag_topics(bag)) and guide != "truth":
             h = read_drive(bag).sample_period
-            lag = int(math.ceil(float(estimator_config()["start_window"]) / h)) + 2 * int(window)
+            c = estimator_config()
+            lag = int(math.ceil(max(c["start_window"], c["start_fit"]) / h)) + 2 * int(window)
             max_ahead = max(max_ahead, lag + 100)
     nodes += [InversionNode(**kw, wheel=w, parameter_overrides=common) for w in ("fl", "fr", "rl", "rr")]
     nodes.append(ReplayNode(**kw, parameter_overrides=[
