@@ -316,7 +316,8 @@ def _invert_sensors(bag, out, ds, cfg, setup, limits, window, overwrite, vehicle
                     "target_speed": vt, "step1_skipped": False,
                     "x0": [float(v) for v in stream.x0], "input": str(bag),
                     "guide": {"setup": setup, "params": guide_params(proto), "summary": summary,
-                              "bridged": report.bridged, "clock_offset": report.clock_offset}}
+                              "bridged": report.bridged, "clock_offset": report.clock_offset,
+                              "clock_skipped": report.clock_skipped}}
             write_meta(wr, ds.t0, meta)
         move_into_place(tmp_bag, out, overwrite)
     finally:
@@ -325,7 +326,8 @@ def _invert_sensors(bag, out, ds, cfg, setup, limits, window, overwrite, vehicle
     return {"samples": n, "duration": n * ds.period_ns * 1e-9, "wall": wall,
             "step1_skipped": False, "output": str(out), "residual_max": rmax,
             "streamed": True, "window": window, "guide": setup,
-            "bridged": dict(report.bridged), "target_speed": vt}
+            "bridged": dict(report.bridged), "clock_skipped": dict(report.clock_skipped),
+            "target_speed": vt}
 
 
 class _AttitudeAtImu:
