@@ -292,3 +292,21 @@ def test_batched_sensor_read_equals_whole_read():
         for f in x.__dataclass_fields__:
             u, v = getattr(x, f), getattr(y, f)
             assert (u is None and v is None) or np.array_equal(u, v), (name, f)
+
+
+def test_batched_merge_of_ragged_and_changing_batches():
+    """The batch merge falls back to one array per message when a sequence's length changes
+    between batches (as one decode of all messages gives it), and keeps strings whole."""
+    from roadcalc_ros.io.drive_stream import _Merge
+
+    m = _Merge()
+    m.total = 5
+    m.append((np.arange(2.0), {"a": np.ones((2, 3)), "s": np.array(["x", "y"]),
+                               "b": np.zeros(2)}))
+    m.append((np.arange(2.0, 5.0), {"a": [np.ones(2), np.ones(4), np.ones(3)],
+                                    "s": np.array(["zz", "w", "v"]), "b": np.ones(3)}))
+    t, f = m.result()
+    assert np.array_equal(t, np.arange(5.0)) and list(f) == ["a", "s", "b"]
+    assert isinstance(f["a"], list) and [len(r) for r in f["a"]] == [3, 3, 2, 4, 3]
+    assert f["s"].tolist() == ["x", "y", "zz", "w", "v"]
+    assert np.array_equal(f["b"], [0, 0, 1, 1, 1])

@@ -272,7 +272,7 @@ def read_topics_batched(path, topics, *, msgtypes=None, batch: int = 32768):
     topics = list(dict.fromkeys(topics))
     msgtypes = dict(msgtypes or {})
     reader = _b._open_reader(path)
-    parts = {t: [] for t in topics}
+    parts = {t: _Merge() for t in topics}
     try:
         types = _b._topic_types(reader)
         store = _b.typestore()
@@ -286,17 +286,20 @@ def read_topics_batched(path, topics, *, msgtypes=None, batch: int = 32768):
                 _b._register_from_bag(store, reader, path, topic)
             _b._check_digest(reader, path, topic)
         conns = [c for c in reader.connections if c.topic in topics]
+        for t in topics:
+            parts[t].total = sum(c.msgcount for c in conns if c.topic == t)
         pending = {t: [] for t in topics}
         done = {t: 0 for t in topics}
 
         def flush(topic):
             raws, off = pending[topic], done[topic]
             try:
-                parts[topic].append(_b._decode_topic(store, path, topic, types[topic], raws))
+                batch = _b._decode_topic(store, path, topic, types[topic], raws)
             except BagError as err:       # sample index within the batch -> within the topic
                 raise BagError(re.sub(r"sample (\d+):",
                                       lambda m: f"sample {int(m.group(1)) + off}:", str(err),
                                       count=1)) from None
+            parts[topic].append(batch)
             done[topic] += len(raws)
             pending[topic] = []
 
@@ -325,11 +328,72 @@ def read_topics_batched(path, topics, *, msgtypes=None, batch: int = 32768):
                     f"{path}: topic {topic}: metadata.yaml counts {expected} messages but the "
                     f"storage yielded {got} (truncated file, or metadata QoS/type differing from "
                     "the MCAP channel)" + _b._REPAIR_HINT.format(path=path))
-            if pending[topic] or not parts[topic]:
+            if pending[topic] or parts[topic].t is None:
                 flush(topic)
     finally:
         reader.close()
-    return {t: _merge_parts(parts[t]) for t in topics}
+    return {t: parts[t].result() for t in topics}
+
+
+class _Merge:
+    """The batches of one topic as one decode of all its messages gives them: numeric arrays
+    written into arrays of the topic's message count as they come (no second copy at the end),
+    the rest (strings, ragged sequences) concatenated at the end (:func:`_merge_parts`)."""
+
+    def __init__(self):
+        self.total = 0
+        self.n = 0
+        self.t = None
+        self.full = {}            # key -> preallocated numeric array
+        self.parts = []           # (t, fields) of the other keys, per batch
+
+    def append(self, batch):
+        t, fields = batch
+        m = t.shape[0]
+        if self.t is None:
+            self.keys = list(fields)
+            self.t = np.empty(max(self.total, m), dtype=t.dtype)
+            for k, v in fields.items():
+                if isinstance(v, np.ndarray) and v.dtype.kind in "fiub" and v.ndim >= 1:
+                    self.full[k] = np.empty((self.t.shape[0],) + v.shape[1:], dtype=v.dtype)
+        if self.n + m > self.t.shape[0]:          # (more than metadata said: checked later)
+            self.t = np.concatenate((self.t[:self.n], np.empty(m, dtype=self.t.dtype)))
+            for k in self.full:
+                a = self.full[k]
+                self.full[k] = np.concatenate((a[:self.n], np.empty((m,) + a.shape[1:],
+                                                                     dtype=a.dtype)))
+        rest = {}
+        for k, v in fields.items():
+            a = self.full.get(k)
+            if a is not None and isinstance(v, np.ndarray) and v.shape[1:] == a.shape[1:] \
+                    and v.dtype == a.dtype:
+                a[self.n:self.n + m] = v
+                continue
+            if a is not None:                      # no longer uniform: back to parts
+                del self.full[k]
+                done = a[:self.n]
+                for p, (s0, s1) in zip(self.parts, self._spans()):
+                    p[1][k] = done[s0:s1]
+            rest[k] = v
+        self.t[self.n:self.n + m] = t
+        self.parts.append((t[:0], rest, m))
+        self.n += m
+
+    def _spans(self):
+        s0 = 0
+        for p in self.parts:
+            yield s0, s0 + p[2]
+            s0 += p[2]
+
+    def result(self):
+        t = self.t[:self.n]
+        fields = {}
+        if self.parts:
+            other = _merge_parts([(np.empty(p[2]), p[1]) for p in self.parts]) \
+                if any(p[1] for p in self.parts) else (None, {})
+            for k in self.keys:
+                fields[k] = self.full[k][:self.n] if k in self.full else other[1][k]
+        return t, fields
 
 
 def _merge_parts(parts):

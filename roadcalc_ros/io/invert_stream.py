@@ -234,6 +234,9 @@ def _invert_sensors(bag, out, ds, cfg, setup, limits, window, overwrite, vehicle
             tq = np.empty(n)
             speed = np.empty(n)
             gs = SensorGuideStream(model, ds.t0, h, setup, mount=mount, with_imu=with_imu)
+            # the sensor messages go in with the windows they reach (the estimator's buffers
+            # then hold a window's worth, not the drive; the same rows for any batching)
+            feed1 = _SensorFeed(feed)
             att = _AttitudeAtImu(records.imu) if with_imu and setup in ("ins", "imu") else None
             err = None
 
@@ -258,11 +261,14 @@ def _invert_sensors(bag, out, ds, cfg, setup, limits, window, overwrite, vehicle
                     wr.append_wrenches(w, win.stamps_ns, W[j])
                 if err is None:         # (the sensor checks below come first, as whole)
                     try:
-                        rows(gs.push(W, **(feed if a == 0 else {})))
+                        rows(gs.push(W, **feed1.upto(win.t[-1])))
                     except ValueError as exc:
                         err = exc
             if err is None:
                 try:
+                    rest = feed1.upto(np.inf)
+                    if any(v is not None for v in rest.values()):
+                        rows(gs.push(np.empty((4, 0, 6)), **rest))
                     rows(gs.finish())
                 except ValueError as exc:
                     err = exc
@@ -295,14 +301,19 @@ def _invert_sensors(bag, out, ds, cfg, setup, limits, window, overwrite, vehicle
             del t, fz, tq, speed, gs, att
             # ---- pass 2: steps 1 and 2
             s1 = SensorStep1Stream(model, ds.t0, h, setup, vt, mount=mount, with_imu=with_imu)
-            s1.push(np.empty((4, 0, 6)), **feed)
+            feed2 = _SensorFeed(feed)
             stream = TwoStepStream(cfg, ds.t0, h, step1=s1)
             t_keep = np.empty(0, dtype=np.int64)
             t_off = 0
             for win in ds.windows(window):
                 t_keep = np.concatenate((t_keep, win.stamps_ns))
-                res = stream.push(win.wrench)
+                res = stream.push(win.wrench, **feed2.upto(win.t[-1]))
                 s1.gs.speed.clear()
+                t_keep, t_off = _write(wr, res, t_keep, t_off)
+                rmax = max(rmax, res.residual_max)
+            rest = feed2.upto(np.inf)
+            if any(v is not None for v in rest.values()):
+                res = stream.push(np.empty((4, 0, 6)), **rest)
                 t_keep, t_off = _write(wr, res, t_keep, t_off)
                 rmax = max(rmax, res.residual_max)
             res = stream.finish()
@@ -328,6 +339,31 @@ def _invert_sensors(bag, out, ds, cfg, setup, limits, window, overwrite, vehicle
             "streamed": True, "window": window, "guide": setup,
             "bridged": dict(report.bridged), "clock_skipped": dict(report.clock_skipped),
             "target_speed": vt}
+
+
+class _SensorFeed:
+    """The sensor records in pieces: :meth:`upto` gives the messages stamped up to a time not
+    given before (None for a record without one), as ``push`` keywords."""
+
+    def __init__(self, feed: dict):
+        self.feed = feed
+        self.done = {k: 0 for k in feed}
+
+    def upto(self, t_end) -> dict:
+        out = {}
+        for k, r in self.feed.items():
+            if r is None:
+                out[k] = None
+                continue
+            i0 = self.done[k]
+            i1 = int(np.searchsorted(r.t, t_end, side="right"))
+            if i1 <= i0:
+                out[k] = None
+                continue
+            out[k] = type(r)(**{f: (v[i0:i1] if isinstance(v, np.ndarray) else v)
+                                for f, v in vars(r).items()})
+            self.done[k] = i1
+        return out
 
 
 class _AttitudeAtImu:

@@ -173,9 +173,10 @@ class TwoStepStream:
             if gf._spin_tab is not None:
                 self._spin_tab = gf._spin_tab = StreamTable(self.h, "spin_reference", 4)
 
-    def push(self, wrench, pose=None, spin=None) -> StreamOutput:
+    def push(self, wrench, pose=None, spin=None, **step1_kw) -> StreamOutput:
         """Next m samples: ``wrench`` (4, m, 6); with a reference also its chassis ``pose``
-        (m, 6) and (when spin-guided) the spindle ``ry`` angles ``spin`` (m, 4)."""
+        (m, 6) and (when spin-guided) the spindle ``ry`` angles ``spin`` (m, 4); ``step1_kw``
+        go to a caller's step-1 stream's ``push`` (e.g. the sensor messages)."""
         w = np.asarray(wrench, dtype=float)
         if self._pose_tab is not None:
             if pose is None:
@@ -188,7 +189,7 @@ class TwoStepStream:
             self._spin_tab.extend(spin)
         self._w = np.concatenate((self._w, w), axis=1)
         self.n_received += w.shape[1]
-        return self._step2(self.step1.push(w), final=False)
+        return self._step2(self.step1.push(w, **step1_kw), final=False)
 
     def finish(self) -> StreamOutput:
         """End of the drive: flush step 1 and the inverters."""
