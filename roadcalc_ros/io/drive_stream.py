@@ -261,11 +261,12 @@ def copy_topics(path, writer, topics) -> dict[str, int]:
 
 
 
-def read_topics_batched(path, topics, *, msgtypes=None, batch: int = 32768):
+def read_topics_batched(path, topics, *, msgtypes=None, batch: int = 32768, drop=None):
     """:func:`roadcalc_ros.io.bags.read_topics_arrays` (same result, same checks and errors) with
     the raw messages decoded in batches while reading: the memory is the arrays plus one batch
     of raw messages and decoded objects, not every message at once (a 10-minute drive's
-    sensors at the transducer rate: 1.2 M JointState and Imu messages each)."""
+    sensors at the transducer rate: 1.2 M JointState and Imu messages each).  ``drop``: topic
+    -> field keys not kept (not needed by the caller)."""
     import re
 
     path = Path(path)
@@ -295,6 +296,8 @@ def read_topics_batched(path, topics, *, msgtypes=None, batch: int = 32768):
             raws, off = pending[topic], done[topic]
             try:
                 batch = _b._decode_topic(store, path, topic, types[topic], raws)
+                for k in (drop or {}).get(topic, ()):
+                    batch[1].pop(k, None)
             except BagError as err:       # sample index within the batch -> within the topic
                 raise BagError(re.sub(r"sample (\d+):",
                                       lambda m: f"sample {int(m.group(1)) + off}:", str(err),

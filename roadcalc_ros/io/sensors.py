@@ -636,10 +636,13 @@ def read_sensors(path, *, topics=None, limits: SensorLimits | None = None, t=Non
         return rec, report
     if batched:
         from roadcalc_ros.io.drive_stream import read_topics_batched
-        data = read_topics_batched(path, list(wanted), msgtypes=wanted)
+        # (the IMU's gyro / accelerometer covariances are not read: 144 bytes a message)
+        data = read_topics_batched(path, list(wanted), msgtypes=wanted, drop={IMU_TOPIC: (
+            "angular_velocity_covariance", "linear_acceleration_covariance")})
     else:
         data = read_topics_arrays(path, list(wanted), msgtypes=wanted)
-    for tp, (ts, f) in data.items():
+    for tp in list(data):
+        ts, f = data.pop(tp)          # (each topic's fields freed once it is a record)
         ts = _stamps(path, tp, ts)
         try:
             if tp == IMU_TOPIC:
