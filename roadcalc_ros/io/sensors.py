@@ -555,7 +555,7 @@ def clock_lag(t, reference, ts, signal, *, max_lag: float = 1.0) -> tuple[float,
 
 
 def check_clocks(path, records: SensorRecords, t, wrench, tolerance: float,
-                 report: SensorReport | None = None) -> dict[str, float]:
+                 report: SensorReport | None = None, *, fz=None) -> dict[str, float]:
     """Clock offsets of the chassis sensors against the spindle loads (module docstring).
 
     ``wrench`` (4, n, 6) at the uniform times ``t``.  Newton on the loads: the sum of the four
@@ -563,9 +563,11 @@ def check_clocks(path, records: SensorRecords, t, wrench, tolerance: float,
     body's motion it is proportional to the IMU's z specific force (and to the time derivative
     of the odometry's vertical velocity).  Returns the offsets [s] per topic; raises
     :class:`SensorError` when one exceeds ``tolerance`` with a clear correlation peak.
+    ``fz`` (n,): that sum given instead of ``wrench`` (``wrench[:, :, 2].sum(axis=0)``, e.g.
+    gathered window by window by the streamed invert).
     """
     t = np.asarray(t, dtype=float)
-    fz = np.asarray(wrench)[:, :, 2].sum(axis=0)
+    fz = np.asarray(wrench)[:, :, 2].sum(axis=0) if fz is None else np.asarray(fz, dtype=float)
     out = {}
     cands = []
     if records.imu is not None:
@@ -598,7 +600,7 @@ def check_clocks(path, records: SensorRecords, t, wrench, tolerance: float,
 
 
 def read_sensors(path, *, topics=None, limits: SensorLimits | None = None, t=None, wrench=None,
-                 ) -> tuple[SensorRecords, SensorReport]:
+                 batched: bool = False) -> tuple[SensorRecords, SensorReport]:
     """Read and check the sensor topics of a drive (module docstring).
 
     Parameters
@@ -610,6 +612,9 @@ def read_sensors(path, *, topics=None, limits: SensorLimits | None = None, t=Non
     t, wrench : optional
         The drive's sample times (n,) and loads (4, n, 6): with them the streams are checked
         against the drive's span and the chassis sensors' clocks against the loads.
+    batched : bool
+        Decode the messages in batches while reading (``io.drive_stream.read_topics_batched``:
+        the same records in bounded extra memory; the streamed invert).
 
     Returns
     -------
@@ -629,8 +634,15 @@ def read_sensors(path, *, topics=None, limits: SensorLimits | None = None, t=Non
     report = SensorReport()
     if not wanted:
         return rec, report
-    data = read_topics_arrays(path, list(wanted), msgtypes=wanted)
-    for tp, (ts, f) in data.items():
+    if batched:
+        from roadcalc_ros.io.drive_stream import read_topics_batched
+        # (the IMU's gyro / accelerometer covariances are not read: 144 bytes a message)
+        data = read_topics_batched(path, list(wanted), msgtypes=wanted, drop={IMU_TOPIC: (
+            "angular_velocity_covariance", "linear_acceleration_covariance")})
+    else:
+        data = read_topics_arrays(path, list(wanted), msgtypes=wanted)
+    for tp in list(data):
+        ts, f = data.pop(tp)          # (each topic's fields freed once it is a record)
         ts = _stamps(path, tp, ts)
         try:
             if tp == IMU_TOPIC:

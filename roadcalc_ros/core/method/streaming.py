@@ -15,7 +15,9 @@ values and rates, bit for bit, as the whole-drive table of
 :mod:`roadcalc_ros.core.method.step1`). What must be known before the first window: the
 system-A start state (from the reference's first sample, as in ``two_step``) and the driver's
 target speed (configuration, the reference's info, or the chassis speed at the reference's
-last sample, which the caller reads first).
+last sample, which the caller reads first). Or the caller gives its own step-1 stream
+(``step1=``, e.g. the sensor-guided
+:class:`~roadcalc_ros.core.method.guided.SensorStep1Stream` of ``io.invert_stream``).
 
 Output equals ``two_step``: the spindle states bit for bit (step 1 is sample by sample), the
 profiles to rounding (the inverters' FIR/recursion over a window vs the whole drive; measured
@@ -121,24 +123,26 @@ class TwoStepStream:
         the guidance's first targets; later samples go with each :meth:`push`.
     target_speed : float
         Driver target speed of system A [m/s] (module docstring).
+    step1 : optional
+        A step-1 stream built by the caller instead (``wrench0``, ``reference_head`` and
+        ``target_speed`` are then not used): e.g. the sensor-guided
+        :class:`roadcalc_ros.core.method.guided.SensorStep1Stream`, whose sensor messages the
+        caller pushes itself; ``push(wrench) -> (first, pos, vel, acc)``, ``finish()``,
+        ``model``, ``x0`` (known once step 1 has started).
     """
 
-    def __init__(self, cfg: TwoStepConfig, t0: float, sample_period: float, wrench0, *,
-                 reference_head: Step1Reference | None = None, target_speed: float):
+    def __init__(self, cfg: TwoStepConfig, t0: float, sample_period: float, wrench0=None, *,
+                 reference_head: Step1Reference | None = None, target_speed: float | None = None,
+                 step1=None):
         self.cfg = cfg
         self.h = float(sample_period)
-        self.model = VehicleModel(cfg.vehicle, target_speed=float(target_speed))
-        self.step1 = make_step1_stream(cfg, float(t0), self.h, wrench0, reference_head,
-                                       model=self.model)
-        self.x0 = self.step1.state
-        self.target_speed = self.model.target_speed
-        gf = self.step1._gf
         self._pose_tab = self._spin_tab = None
-        if reference_head is not None:        # the guidance reads windowed tables instead
-            if gf._ref_tab is not None:
-                self._pose_tab = gf._ref_tab = StreamTable(self.h, "reference", 6)
-            if gf._spin_tab is not None:
-                self._spin_tab = gf._spin_tab = StreamTable(self.h, "spin_reference", 4)
+        if step1 is not None:
+            self.step1 = step1
+            self.model = step1.model
+            self.target_speed = self.model.target_speed
+        else:
+            self._init_step1(float(t0), wrench0, reference_head, target_speed)
         self.has_spin_reference = self._spin_tab is not None
         self.inverters = [make_inverter(cfg, w, self.h) for w in WHEELS]
         self._buf = np.empty((4, 0, 24))      # pos|vel|acc|wrench of samples from _b0 on
@@ -147,9 +151,32 @@ class TwoStepStream:
         self._w0 = 0
         self.n_received = 0
 
-    def push(self, wrench, pose=None, spin=None) -> StreamOutput:
+    @property
+    def x0(self):
+        """System-A start state of step 1 (None while a caller's step 1 has not started)."""
+        return getattr(self.step1, "x0", None) if self._x0 is None else self._x0
+
+    _x0 = None
+
+    def _init_step1(self, t0, wrench0, reference_head, target_speed):
+        if target_speed is None:
+            raise ValueError("TwoStepStream: 'target_speed' is needed")
+        self.model = VehicleModel(self.cfg.vehicle, target_speed=float(target_speed))
+        self.step1 = make_step1_stream(self.cfg, t0, self.h, wrench0, reference_head,
+                                       model=self.model)
+        self._x0 = self.step1.state
+        self.target_speed = self.model.target_speed
+        gf = self.step1._gf
+        if reference_head is not None:        # the guidance reads windowed tables instead
+            if gf._ref_tab is not None:
+                self._pose_tab = gf._ref_tab = StreamTable(self.h, "reference", 6)
+            if gf._spin_tab is not None:
+                self._spin_tab = gf._spin_tab = StreamTable(self.h, "spin_reference", 4)
+
+    def push(self, wrench, pose=None, spin=None, **step1_kw) -> StreamOutput:
         """Next m samples: ``wrench`` (4, m, 6); with a reference also its chassis ``pose``
-        (m, 6) and (when spin-guided) the spindle ``ry`` angles ``spin`` (m, 4)."""
+        (m, 6) and (when spin-guided) the spindle ``ry`` angles ``spin`` (m, 4); ``step1_kw``
+        go to a caller's step-1 stream's ``push`` (e.g. the sensor messages)."""
         w = np.asarray(wrench, dtype=float)
         if self._pose_tab is not None:
             if pose is None:
@@ -162,7 +189,7 @@ class TwoStepStream:
             self._spin_tab.extend(spin)
         self._w = np.concatenate((self._w, w), axis=1)
         self.n_received += w.shape[1]
-        return self._step2(self.step1.push(w), final=False)
+        return self._step2(self.step1.push(w, **step1_kw), final=False)
 
     def finish(self) -> StreamOutput:
         """End of the drive: flush step 1 and the inverters."""
