@@ -64,7 +64,7 @@ def invert_bag_stream(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=N
     from roadcalc_ros.core.method.streaming import TwoStepStream
     from roadcalc_ros.core.method.twostep import Step1Reference
     from roadcalc_ros.io.bags import BagWriter
-    from roadcalc_ros.io.drive_stream import DriveStream, copy_topics
+    from roadcalc_ros.io.drive_stream import DriveStream
     from roadcalc_ros.io.inputs import load_two_step_config
     from roadcalc_ros.io.offline import move_into_place, tmp_dir
     from roadcalc_ros.io.truth import CHASSIS_TOPIC, INFO_TOPIC, read_truth_info
@@ -135,17 +135,8 @@ def invert_bag_stream(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=N
                                   win.spin if stream.has_spin_reference else None)
                 t_keep, t_off = _write(wr, res, t_keep, t_off)
                 rmax = max(rmax, res.residual_max)
-            res = stream.finish()
-            t_keep, t_off = _write(wr, res, t_keep, t_off)
-            rmax = max(rmax, res.residual_max)
-            if truth_topics:
-                copy_topics(bag, wr, truth_topics)
-            meta = {"vehicle": str(vehicle), "vehicle_params": cfg.vehicle,
-                    "surrogate": {k: v for k, v in cfg.surrogate.items()
-                                  if not str(k).startswith("_")},
-                    "target_speed": stream.target_speed, "step1_skipped": False,
-                    "x0": [float(v) for v in stream.x0], "input": str(bag)}
-            write_meta(wr, ds.t0, meta)
+            rmax = _finish(wr, stream, t_keep, t_off, rmax, bag, truth_topics, cfg, vehicle,
+                           stream.target_speed, ds.t0)
         move_into_place(tmp_bag, out, overwrite)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -153,6 +144,24 @@ def invert_bag_stream(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=N
     return {"samples": ds.n, "duration": ds.n * ds.period_ns * 1e-9, "wall": wall,
             "step1_skipped": False, "output": str(out), "residual_max": rmax,
             "streamed": True, "window": window, "guide": "truth"}
+
+
+def _finish(wr, stream, t_keep, t_off, rmax, bag, truth_topics, cfg, vehicle, target_speed, t0,
+            **extra) -> float:
+    """End a streamed invert: the stream's last rows, the input's /truth copy and the
+    ``/roadcalc/invert`` record (the keys of the whole invert, then ``extra``); returns the
+    largest residual."""
+    res = stream.finish()
+    _write(wr, res, t_keep, t_off)
+    if truth_topics:
+        from roadcalc_ros.io.drive_stream import copy_topics
+        copy_topics(bag, wr, truth_topics)
+    meta = {"vehicle": str(vehicle), "vehicle_params": cfg.vehicle,
+            "surrogate": {k: v for k, v in cfg.surrogate.items() if not str(k).startswith("_")},
+            "target_speed": target_speed, "step1_skipped": False,
+            "x0": [float(v) for v in stream.x0], "input": str(bag), **extra}
+    write_meta(wr, t0, meta)
+    return max(rmax, res.residual_max)
 
 
 def _write(wr, res, t_keep, t_off):
@@ -204,7 +213,6 @@ def _invert_sensors(bag, out, ds, cfg, setup, limits, window, overwrite, vehicle
     from roadcalc_ros.core.models.sensors import SensorMount
     from roadcalc_ros.core.models.vehicle import VehicleModel
     from roadcalc_ros.io.bags import BagWriter
-    from roadcalc_ros.io.drive_stream import copy_topics
     from roadcalc_ros.io.guidance import SETUP_TOPICS, guide_params, write_guide
     from roadcalc_ros.io.offline import move_into_place, tmp_dir
     from roadcalc_ros.io.sensors import (IMU_TOPIC, JOINTS_TOPIC, ODOM_TOPIC, SensorError,
@@ -316,20 +324,11 @@ def _invert_sensors(bag, out, ds, cfg, setup, limits, window, overwrite, vehicle
                 res = stream.push(np.empty((4, 0, 6)), **rest)
                 t_keep, t_off = _write(wr, res, t_keep, t_off)
                 rmax = max(rmax, res.residual_max)
-            res = stream.finish()
-            t_keep, t_off = _write(wr, res, t_keep, t_off)
-            rmax = max(rmax, res.residual_max)
-            if truth_topics:
-                copy_topics(bag, wr, truth_topics)
-            meta = {"vehicle": str(vehicle), "vehicle_params": cfg.vehicle,
-                    "surrogate": {k: v for k, v in cfg.surrogate.items()
-                                  if not str(k).startswith("_")},
-                    "target_speed": vt, "step1_skipped": False,
-                    "x0": [float(v) for v in stream.x0], "input": str(bag),
-                    "guide": {"setup": setup, "params": guide_params(proto), "summary": summary,
-                              "bridged": report.bridged, "clock_offset": report.clock_offset,
-                              "clock_skipped": report.clock_skipped}}
-            write_meta(wr, ds.t0, meta)
+            rmax = _finish(wr, stream, t_keep, t_off, rmax, bag, truth_topics, cfg, vehicle, vt,
+                           ds.t0, guide={"setup": setup, "params": guide_params(proto),
+                                         "summary": summary, "bridged": report.bridged,
+                                         "clock_offset": report.clock_offset,
+                                         "clock_skipped": report.clock_skipped})
         move_into_place(tmp_bag, out, overwrite)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -20,10 +20,9 @@ import ctypes
 import math
 
 import numpy as np
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
 
-from ._jit import kernel
+from ._jit import fma as _fma, kernel
 
 # the loop calls LAPACK through ctypes pointers and a right-hand side passed in: compiled per
 # process (numba cannot cache either across processes)
@@ -85,15 +84,6 @@ def _lu_solve(A, piv, b, real):
         _zgetrs(_TRANS_N.ctypes, nn.ctypes, one.ctypes, A.ctypes, nn.ctypes, piv.ctypes,
                 b.ctypes, nn.ctypes, info.ctypes)
 
-
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """a * b + c rounded once (llvm.fma): OpenBLAS's dgemm kernel accumulates so."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(args[0], args[1], args[2])
-    return sig, codegen
 
 
 @_uncached

@@ -14,10 +14,7 @@ import math
 
 import numpy as np
 
-from numba import types
-from numba.extending import intrinsic
-
-from ._jit import kernel
+from ._jit import fma as _fma, kernel
 from .system_a import _f_aug, pack_vehicle, step1_setup
 
 
@@ -180,15 +177,6 @@ def _contact_wheel(P, qr, vr, qb, vb, u, load, rate):
         rate[6 + i] = 0.0
     rate[8] = (kb * (qr[2] - qb[2]) + db * (vr[2] - vb[2]) + phi) / P[_C_MASS]
 
-
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """a * b + c rounded once (llvm.fma), as OpenBLAS's dgemm kernel accumulates."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(args[0], args[1], args[2])
-    return sig, codegen
 
 
 @kernel
