@@ -223,3 +223,33 @@ def test_run_sigkill_leaves_nothing_at_the_output_and_repair_recovers(ref_bag, t
     back = tmp_path / "rescued"
     assert "repaired by roadcalc repair" in (back / "metadata.yaml").read_text()
     assert_partial_prefix(back, ref_bag, "MCAP truncated")
+
+
+def test_a_signal_inside_an_import_is_raised_after_it(tmp_path):
+    """SIGTERM/SIGINT while the main thread is inside the import machinery is held back until
+    it is out (raised there it can be swallowed by a module lock's weakref callback and leave
+    the global import lock held: an invert hung when the kernel loader imported at the same
+    time); then it unwinds as Terminated / KeyboardInterrupt."""
+    (tmp_path / "slow_mod.py").write_text(
+        "import os, signal, time\n"
+        "os.kill(os.getpid(), signal.SIGNUM)\n"
+        "time.sleep(0.2)\n"
+        "DONE = True\n")
+    for signum, expect in ((signal.SIGTERM, "Terminated"), (signal.SIGINT, "KeyboardInterrupt")):
+        (tmp_path / f"mod_{signum}.py").write_text(
+            (tmp_path / "slow_mod.py").read_text().replace("SIGNUM", signum.name))
+        code = (
+            "import signal, sys, time\n"
+            f"sys.path.insert(0, {str(tmp_path)!r})\n"
+            "from roadcalc_ros import cli\n"
+            f"signal.signal(signal.{signum.name}, cli._on_signal)\n"
+            "try:\n"
+            f"    import mod_{signum} as m\n"
+            "    print('imported', m.DONE, flush=True)\n"
+            "    time.sleep(5)\n"
+            "    print('not raised')\n"
+            "except BaseException as e:\n"
+            "    print('raised', type(e).__name__)\n")
+        p = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
+                           timeout=60)
+        assert p.stdout.split() == ["imported", "True", "raised", expect], (p.stdout, p.stderr)

@@ -37,8 +37,39 @@ class Terminated(KeyboardInterrupt):
     temporaries are removed and nothing half-written is left; exit status 143."""
 
 
-def _on_sigterm(signum, frame):
-    raise Terminated()
+def _in_import(frame) -> bool:
+    """Is the main thread inside the import machinery (a module executing, or importlib's own
+    code such as a module lock's weakref callback)?"""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _on_signal(signum, frame):
+    """SIGTERM / SIGINT in an offline command: raise :class:`Terminated` / KeyboardInterrupt,
+    but never inside the import machinery. There an exception can be swallowed (a module lock's
+    weakref callback ignores it) and can leave the global import lock held, which deadlocks a
+    thread that imports at the same time (the kernel loader, ``io.offline.preload_kernels``).
+    So the signal is re-checked every 20 ms (SIGALRM) until the main thread is out of it."""
+    import signal
+
+    if _in_import(frame):
+        global _deferred
+        _deferred = signum
+        signal.signal(signal.SIGALRM, _on_alarm)
+        signal.setitimer(signal.ITIMER_REAL, 0.02)
+        return
+    raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+_deferred = None
+
+
+def _on_alarm(signum, frame):
+    if _deferred is not None:
+        _on_signal(_deferred, frame)
 
 
 def main(argv=None) -> int:
@@ -47,7 +78,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     # the node commands (run, replay) handle SIGINT/SIGTERM themselves (nodes.entry.StopSignals)
     if threading_main():
-        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+        old_term = signal.signal(signal.SIGTERM, _on_signal)
+        old_int = signal.signal(signal.SIGINT, _on_signal)
     try:
         status = args.func(args)
     except user_errors() as exc:
@@ -72,7 +104,9 @@ def main(argv=None) -> int:
         status = 1
     finally:
         if threading_main():
+            signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGTERM, old_term)
+            signal.signal(signal.SIGINT, old_int)
     if argv is None and args.command in ("run", "replay"):
         # rclpy/pybind11 objects destroyed by the interpreter's teardown can raise after an
         # interrupt: the outputs are final, so leave without it
