@@ -207,7 +207,8 @@ def _invert_sensors(bag, out, ds, cfg, setup, limits, window, overwrite, vehicle
     inverters' rounding; ``test/test_invert_stream.py``."""
     from types import SimpleNamespace
 
-    from roadcalc_ros.core.method.estimate import SensorGuideStream, fit_target_speed
+    from roadcalc_ros.core.method.estimate import (SensorGuideStream, fit_target_speed,
+                                                 guidance_summary)
     from roadcalc_ros.core.method.guided import SensorStep1Stream
     from roadcalc_ros.core.method.streaming import TwoStepStream
     from roadcalc_ros.core.models.sensors import SensorMount
@@ -297,13 +298,7 @@ def _invert_sensors(bag, out, ds, cfg, setup, limits, window, overwrite, vehicle
             except ValueError as exc:
                 raise SensorError(f"{bag}: sensor guidance ({setup}): {exc}") from None
             proto = gs.guide(np.zeros((2, 6)), np.zeros((2, 4)))
-            summary = {"setup": setup, "target_speed": vt, "target_speed_kmh": vt * 3.6,
-                       "rolling_radius": gs.rolling_radius, "samples": int(n),
-                       "mean_speed": float(speed.mean()),
-                       "cutoffs": {k: v for k, v in gs.cfg.get(setup, {}).items()},
-                       "guide": {"horizontal_bandwidth": proto.horizontal_bandwidth,
-                                 "vertical_bandwidth": proto.vertical_bandwidth,
-                                 "spin_bandwidth": proto.spin_bandwidth}}
+            summary = guidance_summary(gs, setup, vt, n, speed, proto)
             if att is not None:
                 summary["accel_bias_z_vs_loads"] = att.accel_bias(fz, gs.Rm, model)
             del t, fz, tq, speed, gs, att

@@ -326,22 +326,11 @@ class Comp2Steep(Comp2):
         return a + self.tau * (c + d)
 
 
-class Comp3Steep:
+class Comp3Steep(Comp3):
     """Third-order complementary filter with a 1/f^2 tail of the position path:
     y = (3L^2 - 2L^3) p + tau^2 (L^2 + 2 L^3) a  (F_L = (1 + 3 tau s)/(1 + tau s)^3); an
-    acceleration bias b gives a constant error 3 tau^2 b (hence the bias estimate)."""
-
-    def __init__(self, cutoff_hz: float, h: float):
-        self.tau = 1.0 / (2.0 * math.pi * cutoff_hz)
-        self.lp = [Lag.at(cutoff_hz, h) for _ in range(3)]
-        self.la = [Lag.at(cutoff_hz, h) for _ in range(3)]
-
-    def start(self, p0, v0, a0):
-        p0, v0 = np.asarray(p0, dtype=float), np.asarray(v0, dtype=float)
-        for i, lag in enumerate(self.lp):
-            lag.start(p0 - i * self.tau * v0, v0)
-        for lag in self.la:
-            lag.start(a0)
+    acceleration bias b gives a constant error 3 tau^2 b (hence the bias estimate).  The same
+    six lags and start as :class:`Comp3` with its position path, combined otherwise."""
 
     def __call__(self, p, a):
         m1 = self.la[0](a)
@@ -1142,6 +1131,18 @@ def _records_for(setup, records):
                              f"the drive has none")
 
 
+def guidance_summary(s: SensorGuideStream, setup: str, vt: float, n: int, speed, guide) -> dict:
+    """The guidance record's summary (the whole and the streamed invert write the same):
+    set-up, fitted target speed, rolling radius, samples, mean speed, cut-offs, guide gains."""
+    return {"setup": setup, "target_speed": vt, "target_speed_kmh": vt * 3.6,
+            "rolling_radius": s.rolling_radius, "samples": int(n),
+            "mean_speed": float(np.mean(speed)),
+            "cutoffs": {k: v for k, v in s.cfg.get(setup, {}).items()},
+            "guide": {"horizontal_bandwidth": guide.horizontal_bandwidth,
+                      "vertical_bandwidth": guide.vertical_bandwidth,
+                      "spin_bandwidth": guide.spin_bandwidth}}
+
+
 def guidance_from_sensors(records: SensorRecords, t, wrench, model, setup: str = "auto", *,
                           config=None, mount: SensorMount | None = None):
     """Step 1's guidance from recorded sensors (module text): ``(Guide, info)``.
@@ -1211,13 +1212,7 @@ def guidance_from_sensors(records: SensorRecords, t, wrench, model, setup: str =
     m2 = VehicleModel(model.params, target_speed=vt)
     guide = s.guide(ref, spin)
     x0 = initial_state_from_guidance(m2, w[:, 0], s.first, start=s.start_fit_input(w, ref, spin))
-    summary = {"setup": setup, "target_speed": vt, "target_speed_kmh": vt * 3.6,
-               "rolling_radius": s.rolling_radius, "samples": int(n),
-               "mean_speed": float(speed.mean()),
-               "cutoffs": {k: v for k, v in s.cfg.get(setup, {}).items()},
-               "guide": {"horizontal_bandwidth": guide.horizontal_bandwidth,
-                         "vertical_bandwidth": guide.vertical_bandwidth,
-                         "spin_bandwidth": guide.spin_bandwidth}}
+    summary = guidance_summary(s, setup, vt, n, speed, guide)
     if records.imu is not None and setup in ("ins", "imu"):
         summary["accel_bias_z_vs_loads"] = _accel_bias_vs_loads(records.imu, t, w, model, ref,
                                                                 s.Rm)
