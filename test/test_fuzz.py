@@ -360,6 +360,23 @@ def _leaves(d, prefix=()):
             yield prefix + (k,)
 
 
+def _mutated_yaml(src, path, which, value, garbage, text):
+    """``src`` with its leaf number ``which`` (modulo the leaves) set to ``value``, or ``text``
+    itself when ``garbage``, written to ``path``."""
+    if garbage:
+        path.write_text(text)
+        return path
+    doc = yaml.safe_load(Path(src).read_text())
+    leaves = list(_leaves(doc))
+    key = leaves[which % len(leaves)]
+    d = doc
+    for k in key[:-1]:
+        d = d[k]
+    d[key[-1]] = value
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
 BAD_VALUES = st.one_of(st.sampled_from([-1.0, 0.0, -1e300, 1e308, "abc", True, None, [], [1.0],
                                         {"a": 1}, ".nan", "-.inf"]),
                        st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
@@ -371,18 +388,8 @@ BAD_VALUES = st.one_of(st.sampled_from([-1.0, 0.0, -1e300, 1e308, "abc", True, N
 def test_fuzz_vehicle_yaml(which, value, garbage, text, tmp_path_factory):
     from roadcalc_ros.io.config import ConfigError, load_vehicle
 
-    ref = yaml.safe_load((REPO / "config" / "vehicles" / "ref.yaml").read_text())
-    path = tmp_path_factory.getbasetemp() / "car.yaml"
-    if garbage:
-        path.write_text(text)
-    else:
-        leaves = list(_leaves(ref))
-        key = leaves[which % len(leaves)]
-        d = ref
-        for k in key[:-1]:
-            d = d[k]
-        d[key[-1]] = value
-        path.write_text(yaml.safe_dump(ref))
+    path = _mutated_yaml(REPO / "config" / "vehicles" / "ref.yaml",
+                         tmp_path_factory.getbasetemp() / "car.yaml", which, value, garbage, text)
     CASES["YAML loaders: vehicle"] += 1
     with bounded():
         try:
@@ -398,18 +405,8 @@ def test_fuzz_surrogate_yaml(which, value, garbage, text, tmp_path_factory):
     from roadcalc_ros.io.config import ConfigError
     from roadcalc_ros.io.inputs import load_two_step_config
 
-    sur = yaml.safe_load((REPO / "config" / "surrogate.yaml").read_text())
-    path = tmp_path_factory.getbasetemp() / "sur.yaml"
-    if garbage:
-        path.write_text(text)
-    else:
-        leaves = list(_leaves(sur))
-        key = leaves[which % len(leaves)]
-        d = sur
-        for k in key[:-1]:
-            d = d[k]
-        d[key[-1]] = value
-        path.write_text(yaml.safe_dump(sur))
+    path = _mutated_yaml(REPO / "config" / "surrogate.yaml",
+                         tmp_path_factory.getbasetemp() / "sur.yaml", which, value, garbage, text)
     CASES["YAML loaders: surrogate"] += 1
     with bounded():
         try:
