@@ -1254,7 +1254,7 @@ def quasi_static_state(model: VehicleModel, speed: float, wheel_loads, k=None) -
     ``core.kernels.estimate``): ``VehicleModel.initial_state``'s build and residual with the
     chassis level (its rotation the identity), the Jacobian with scipy's '2-point' steps; the
     same least_squares(method='lm') run, the same iterates (test/test_estimate_kernels.py)."""
-    from scipy.optimize import least_squares
+    from scipy.optimize import least_squares, leastsq
 
     from roadcalc_ros.core.models import vehicle as V
     if k is None:
@@ -1289,9 +1289,14 @@ def quasi_static_state(model: VehicleModel, speed: float, wheel_loads, k=None) -
         k.qs_jac(np.ascontiguousarray(qc, dtype=float), base, z_wc, wl, sc, r0, wp, J)
         return J
 
-    sol = least_squares(fun, np.zeros(25), jac=jac, method="lm", xtol=1e-15, ftol=1e-15,
-                        gtol=1e-15, max_nfev=2000)
-    q = sol.x
+    # MINPACK's lmder as least_squares(method='lm', ...) calls it (the same tolerances,
+    # max_nfev, factor 100, diag None: x_scale 'jac'), through leastsq, which calls it without
+    # least_squares' wrappers and extra evaluations around it: the same iterates
+    q, ier = leastsq(fun, np.zeros(25), Dfun=jac, full_output=False, col_deriv=False,
+                     ftol=1e-15, xtol=1e-15, gtol=1e-15, maxfev=2000, factor=100.0, diag=None)
+    if ier not in (1, 2, 3, 4):      # (least_squares would say so; let it)
+        q = least_squares(fun, np.zeros(25), jac=jac, method="lm", xtol=1e-15, ftol=1e-15,
+                          gtol=1e-15, max_nfev=2000).x
     x0 = base.copy()
     x0[0:3] = (0.0, 0.0, p.cg_height + q[0])
     P0 = x0[0:3].copy()
@@ -1331,15 +1336,33 @@ _MODES = 0.5 * np.array([[1.0, 1.0, 1.0, 1.0], [1.0, -1.0, 1.0, -1.0], [1.0, 1.0
 def _shift_carriers(x0, p, ez=None):
     """x0 with the carriers moved along the chassis z axis by the deflection modes p[:3] and
     their velocities relative to the chassis changed by the modes p[3:] (:data:`_MODES`);
-    ``ez``: the chassis z axis of x0 if known."""
+    ``ez``: the chassis z axis of x0 if known.  (Carrier j's three coordinates, 3 + 3 j + c
+    and 33 + 3 j + c, each get dz[j] ez[c] added: one product and one sum per entry.)"""
     x = x0.copy()
     if ez is None:
         ez = rotation_zyx(x0[15:18])[:, 2]
     dz, dv = p[:3] @ _MODES, p[3:] @ _MODES
-    for j in range(4):
-        x[3 + 3 * j:6 + 3 * j] += dz[j] * ez
-        x[33 + 3 * j:36 + 3 * j] += dv[j] * ez
+    x[3:15] += (dz[:, None] * ez[None, :]).ravel()
+    x[33:45] += (dv[:, None] * ez[None, :]).ravel()
     return x
+
+
+#: detrending projectors of the start-state fit by (residual samples, window samples): they
+#: depend on nothing else (the same matrix every call, built once)
+_DETREND = {}
+
+
+def _detrend_projector(ks, m):
+    key = (int(ks[0]), int(ks[-1]), int(ks.size), int(m))
+    P = _DETREND.get(key)
+    if P is None:
+        A = np.column_stack((np.ones(ks.size), (ks - ks[0]) / float(m)))
+        P = np.eye(ks.size) - A @ np.linalg.pinv(A)
+        P.flags.writeable = False
+        if len(_DETREND) > 64:
+            _DETREND.clear()
+        _DETREND[key] = P
+    return P
 
 
 def fit_start_state(model: VehicleModel, x0, h: float, wrench, reference, spin_reference,
@@ -1381,13 +1404,14 @@ def fit_start_state(model: VehicleModel, x0, h: float, wrench, reference, spin_r
     base = float(abs(model.r0[0, 0] - model.r0[2, 0]))
     scale = np.array([1.0, 0.5 * track, 0.5 * base])
     target = ref[ks][:, 2:5] * scale
-    A = np.column_stack((np.ones(ks.size), (ks - ks[0]) / float(m)))
-    P = np.eye(ks.size) - A @ np.linalg.pinv(A)          # detrending projector
+    P = _detrend_projector(ks, m)                        # detrending projector
 
     from roadcalc_ros.core import kernels
     ka = kernels.ready("system_a")
     direct = {}
-    ez0 = rotation_zyx(np.asarray(x0, dtype=float)[15:18])[:, 2]
+    x0 = np.asarray(x0, dtype=float)
+    ez0 = rotation_zyx(x0[15:18])[:, 2]
+    n_state = model.n_state
 
     def run_direct(p, stride):
         # the compiled loop of Step1Stream._advance called as the stream calls it (the same
@@ -1398,14 +1422,15 @@ def fit_start_state(model: VehicleModel, x0, h: float, wrench, reference, spin_r
             st = Step1Stream(model, h * stride, x0, guide=gg, t0=0.0)
             args = ka.step1_setup(st)
             nn = ww.shape[1]
-            direct[stride] = (args, np.ascontiguousarray(ww.transpose(1, 0, 2)), nn,
-                              nn - 2 if stride == 1 else nn, st._x.size)
-        args, W, nn, k_stop, nx = direct[stride]
-        xs = np.zeros(nx)
-        xs[:model.n_state] = _shift_carriers(x0, p, ez0)
-        X, XD = np.empty((k_stop, nx)), np.empty((k_stop, nx))
-        ka.step1_advance(W, xs, 0, k_stop, nn, 0, float(h * stride), *args, X, XD)
-        return X[ks // stride, :model.n_state]
+            k_stop = nn - 2 if stride == 1 else nn
+            # (X, XD: every row written by each run; the rows read are copied out)
+            direct[stride] = (args, np.ascontiguousarray(ww.transpose(1, 0, 2)), nn, k_stop,
+                              np.zeros(st._x.size), np.empty((k_stop, st._x.size)),
+                              np.empty((k_stop, st._x.size)), ks // stride, float(h * stride))
+        args, W, nn, k_stop, xs, X, XD, rows, hs = direct[stride]
+        xs[:n_state] = _shift_carriers(x0, p, ez0)
+        ka.step1_advance(W, xs, 0, k_stop, nn, 0, hs, *args, X, XD)
+        return X[rows, :n_state]
 
     def run(p, stride):
         # one window: the states at samples 0..m + 1 are those of pushes up to each k + 2
