@@ -387,11 +387,10 @@ class _AttitudeAtImu:
 
     def accel_bias(self, fz, Rm, model) -> float:
         """Mean vertical specific force minus Newton on the loads [m/s^2] (as the whole)."""
-        from roadcalc_ros.core.models.vehicle import rotation_zyx
+        from roadcalc_ros.core.method.estimate import vertical_specific_force
         self.att[self.done:] = self.prev[1]             # stamps after the last row: held
         m_tot = float(model.params.total_mass)
         an = fz / m_tot - model.g
         fb = self.imu.accel @ Rm.T
-        R = rotation_zyx(self.att)
-        az = np.einsum("nj,nj->n", R[:, 2, :], fb) - model.g
+        az = vertical_specific_force(self.att[:, :2], fb, model.g)
         return float(np.mean(az) - np.mean(an))

@@ -442,12 +442,19 @@ class Smooth2:
 
 
 # =============================================================================== helpers
+_DEFAULT_TIRE = []
+
+
 def default_rolling_radius(model: VehicleModel, tire_params=None) -> float:
     """Effective rolling radius [m] of the front tire at its static load (MF 6.1 form of the
     detailed tire, ``tire_params`` dict or the shipped defaults)."""
     from roadcalc_ros.core.models.tire import DetailedTire, TireParams
-    tp = TireParams.from_dict(tire_params or {})
-    tire = DetailedTire(tp)
+    if tire_params:
+        tire = DetailedTire(TireParams.from_dict(tire_params))
+    else:                  # the shipped defaults: the same tire every call, built once
+        if not _DEFAULT_TIRE:
+            _DEFAULT_TIRE.append(DetailedTire(TireParams.from_dict({})))
+        tire = _DEFAULT_TIRE[0]
     fz = float(model.static_wheel_loads()[0, 2])
     return float(tire.effective_rolling_radius(tire.static_deflection(fz)))
 
@@ -1646,10 +1653,23 @@ def _accel_bias_vs_loads(imu: ImuRecord, t, w, model, ref, Rm) -> float:
     m_tot = float(model.params.total_mass)
     an = np.sum(w[:, :, 2], axis=0) / m_tot - model.g
     fb = imu.accel @ Rm.T
-    att = np.column_stack([np.interp(imu.t, t, ref[:, 3 + i]) for i in range(3)])
-    R = _rot(att)
-    az = np.einsum("nj,nj->n", R[:, 2, :], fb) - model.g
-    return float(np.mean(az) - np.mean(an))
+    rp = np.column_stack([np.interp(imu.t, t, ref[:, 3 + i]) for i in range(2)])
+    return float(np.mean(vertical_specific_force(rp, fb, model.g)) - np.mean(an))
+
+
+def vertical_specific_force(rp, fb, g):
+    """(R fb)_z - g (n,) for the attitudes' roll and pitch rp (n, 2) (R = rotation_zyx of
+    [roll, pitch, any yaw]: its third row -sin(pitch), cos(pitch) sin(roll), cos(pitch)
+    cos(roll), the same products, does not depend on the yaw) and fb (n, 3), summed as
+    ``np.einsum("nj,nj->n", R[:, 2, :], fb)``: the accelerometer-bias check of the whole and
+    the streamed invert (``io.invert_stream``)."""
+    rp = np.ascontiguousarray(rp, dtype=float)
+    c, s = np.cos(rp), np.sin(rp)
+    r2 = np.empty((rp.shape[0], 3))
+    r2[:, 0] = -s[:, 1]
+    r2[:, 1] = c[:, 1] * s[:, 0]
+    r2[:, 2] = c[:, 1] * c[:, 0]
+    return np.einsum("nj,nj->n", r2, fb) - g
 
 
 def step1_reference(info: dict, t, truth_spindle_pos=None):
