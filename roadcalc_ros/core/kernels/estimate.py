@@ -508,6 +508,14 @@ def warm():
     for kind, nl in ((0, 2), (3, 3), (4, 3)):
         comp(kind, x, x, nl, 0.5, 0.5, -0.5, np.zeros((nl, 2)), np.zeros((nl, 2)), 0.1,
              np.zeros(2), np.empty((3, 2)))
+    # the estimator's column views (strided: read and written in place, estimate._comp /
+    # _filter): output into the reference's columns, inputs too
+    xs, ref = np.zeros((3, 6)), np.empty((3, 6))
+    comp(1, x, x, 2, 0.5, 0.5, -0.5, np.zeros((2, 2)), np.zeros((2, 2)), 0.1, np.zeros(2),
+         ref[:, 0:2])
+    comp(1, xs[:, :2], xs[:, 3:5], 2, 0.5, 0.5, -0.5, np.zeros((2, 2)), np.zeros((2, 2)), 0.1,
+         np.zeros(2), ref[:, 0:2])
+    lag(xs[:, 2:3], 0.5, 0.5, -0.5, np.zeros(1), np.empty((3, 1)))
     e3, R = np.zeros((2, 3)), np.empty((2, 3, 3))
     rotation(e3, R)
     euler_rates(e3, e3, np.empty((2, 3)))
@@ -530,6 +538,11 @@ def warm():
     ins_attitude(e3, e3, np.zeros(3), 9.81, e3, np.empty(2), np.empty(2), np.empty(2),
                  np.empty(2))
     attitude_yaw(e3, e3, np.zeros(3), 9.81, np.empty(2), np.empty(2), np.empty(2), np.empty(2),
+                 np.empty(2))
+    a3 = np.zeros((2, 6))[:, 3:6]                     # (the attitude columns of a reference)
+    ins_attitude(a3, e3, np.zeros(3), 9.81, e3, np.empty(2), np.empty(2), np.empty(2),
+                 np.empty(2))
+    attitude_yaw(a3, e3, np.zeros(3), 9.81, np.empty(2), np.empty(2), np.empty(2), np.empty(2),
                  np.empty(2))
     interp(np.arange(3.0), np.zeros((3, 2)), np.arange(2.0), np.empty((2, 2)))
     sc, r0, wp = np.ones(11), np.zeros((4, 3)), np.ones((4, 25))

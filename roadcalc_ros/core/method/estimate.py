@@ -206,9 +206,10 @@ def _filter(b0, b1, a1, x, z):
         from scipy.signal import lfilter
         y, zf = lfilter(np.array([b0, b1]), np.array([1.0, a1]), x, axis=0, zi=z[None])
         return y, zf[0]
-    x2 = np.ascontiguousarray(x.reshape(x.shape[0], int(np.prod(x.shape[1:], dtype=int))))
+    # (a column slice is read in place, not copied)
+    x2 = x.reshape(x.shape[0], int(np.prod(x.shape[1:], dtype=int)))
     zc = np.array(z, dtype=float).reshape(-1)
-    y = np.empty_like(x2)
+    y = np.empty(x2.shape)
     k.lag(x2, float(b0), float(b1), float(a1), zc, y)
     return y.reshape(x.shape), zc.reshape(np.shape(z))
 
@@ -238,10 +239,12 @@ def _chain(lags, x):
     return [y.reshape(x.shape) for y in Y]
 
 
-def _comp(kind, lp, la, tau, p, a, p_const=None):
+def _comp(kind, lp, la, tau, p, a, p_const=None, out=None):
     """A complementary filter's output in one compiled pass (``core.kernels.estimate.comp``,
     kinds there; the same operations as the class's lag by lag), or None for the reference
-    path (numpy mode, lags not started, inputs of other shapes)."""
+    path (numpy mode, lags not started, inputs of other shapes).  The inputs may be strided
+    views (column slices: read in place, not copied); ``out``: the array (view) to write
+    the output into (m, c), else a new one."""
     k = _kernels()
     lags = list(la) if lp is None else list(lp) + list(la)
     l0 = lags[0]
@@ -253,7 +256,7 @@ def _comp(kind, lp, la, tau, p, a, p_const=None):
         p = np.asarray(p, dtype=float)
         if p.shape != a.shape:
             return None
-        xp = np.ascontiguousarray(p)
+        xp = p
         zp = np.stack([np.asarray(g.z, dtype=float).reshape(-1) for g in lp])
         pc = np.zeros(a.shape[1])
     else:
@@ -263,14 +266,25 @@ def _comp(kind, lp, la, tau, p, a, p_const=None):
     za = np.stack([np.asarray(g.z, dtype=float).reshape(-1) for g in la])
     if za.shape[1] != a.shape[1] or (lp is not None and zp.shape[1] != a.shape[1]):
         return None
-    out = np.empty(a.shape)
-    k.comp(kind, xp, np.ascontiguousarray(a), len(la), float(l0.b0), float(l0.b0),
-           float(-l0.a1), zp, za, float(tau), pc, out)
+    if out is None:
+        out = np.empty(a.shape)
+    elif out.shape != a.shape:
+        return None
+    k.comp(kind, xp, a, len(la), float(l0.b0), float(l0.b0), float(-l0.a1), zp, za, float(tau),
+           pc, out)
     for i, g in enumerate(la):
         g.z = za[i].reshape(np.shape(g.z))
     if lp is not None:
         for i, g in enumerate(lp):
             g.z = zp[i].reshape(np.shape(g.z))
+    return out
+
+
+def _into(out, y):
+    """y, or y written into ``out`` (the filters' ``out`` argument, reference path)."""
+    if out is None:
+        return y
+    out[...] = y
     return out
 
 
@@ -353,13 +367,13 @@ class Comp2:
         self.l3.start(v0)
         self.l4.start(v0)
 
-    def __call__(self, p, v):
-        y = _comp(0, (self.l1, self.l2), (self.l3, self.l4), self.tau, p, v)
+    def __call__(self, p, v, out=None):
+        y = _comp(0, (self.l1, self.l2), (self.l3, self.l4), self.tau, p, v, out=out)
         if y is not None:
             return y
         a, b = _chain((self.l1, self.l2), p)
         c, d = _chain((self.l3, self.l4), v)
-        return (2.0 * a - b) + self.tau * (c - d)
+        return _into(out, (2.0 * a - b) + self.tau * (c - d))
 
 
 class Comp3:
@@ -382,17 +396,17 @@ class Comp3:
         for lag in self.la:
             lag.start(a0)
 
-    def __call__(self, p, a):
-        y = _comp(3, None, self.la, self.tau, None, a, self.p_const) if self.lp is None else \
-            _comp(2, self.lp, self.la, self.tau, p, a)
+    def __call__(self, p, a, out=None):
+        y = _comp(3, None, self.la, self.tau, None, a, self.p_const, out=out) \
+            if self.lp is None else _comp(2, self.lp, self.la, self.tau, p, a, out=out)
         if y is not None:
             return y
         m1, m2, m3 = _chain(self.la, a)
         acc = (self.tau * self.tau) * (m2 - m3)
         if self.lp is None:
-            return self.p_const + acc
+            return _into(out, self.p_const + acc)
         q1, q2, q3 = _chain(self.lp, p)
-        return ((3.0 * q1 - 3.0 * q2) + q3) + acc
+        return _into(out, ((3.0 * q1 - 3.0 * q2) + q3) + acc)
 
 
 class Comp2Steep(Comp2):
@@ -401,13 +415,13 @@ class Comp2Steep(Comp2):
     constant error 2 tau b).  For a noisy low-band signal (the accelerometers' gravity
     reference).  The same four lags and start as :class:`Comp2`, combined otherwise."""
 
-    def __call__(self, p, v):
-        y = _comp(1, (self.l1, self.l2), (self.l3, self.l4), self.tau, p, v)
+    def __call__(self, p, v, out=None):
+        y = _comp(1, (self.l1, self.l2), (self.l3, self.l4), self.tau, p, v, out=out)
         if y is not None:
             return y
         a = _chain((self.l1, self.l2), p)[1]
         c, d = _chain((self.l3, self.l4), v)
-        return a + self.tau * (c + d)
+        return _into(out, a + self.tau * (c + d))
 
 
 class Comp3Steep(Comp3):
@@ -416,13 +430,13 @@ class Comp3Steep(Comp3):
     acceleration bias b gives a constant error 3 tau^2 b (hence the bias estimate).  The same
     six lags and start as :class:`Comp3` with its position path, combined otherwise."""
 
-    def __call__(self, p, a):
-        y = _comp(4, self.lp, self.la, self.tau, p, a)
+    def __call__(self, p, a, out=None):
+        y = _comp(4, self.lp, self.la, self.tau, p, a, out=out)
         if y is not None:
             return y
         m1, m2, m3 = _chain(self.la, a)
         q1, q2, q3 = _chain(self.lp, p)
-        return (3.0 * q2 - 2.0 * q3) + (self.tau * self.tau) * (m2 + 2.0 * m3)
+        return _into(out, (3.0 * q2 - 2.0 * q3) + (self.tau * self.tau) * (m2 + 2.0 * m3))
 
 
 class Smooth2:
@@ -837,15 +851,19 @@ class SensorGuideStream:
                 else:
                     self._z = Comp2(c["heave_cutoff"], h)
                     self._z.start(pcg[0, 2:3], v_road[0, 2:3])
-            att = self._att(rpy, rates)
-            xy = self._xy(pcg[:, :2], v_road[:, :2])
             if kern is not None:    # compiled: attitude_project + the speed in one pass
+                # (the filters write into the reference's columns, read in place)
+                ref = np.empty((m, 6))
+                att = self._att(rpy, rates, out=ref[:, 3:6])
+                self._xy(pcg[:, :2], v_road[:, :2], out=ref[:, 0:2])
                 self._ax, az, lever, speed = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
-                kern.ins_attitude(np.ascontiguousarray(att), np.ascontiguousarray(fb),
-                                  self.r_imu, float(self.g), v_road, self._ax, az, lever, speed)
+                kern.ins_attitude(att, np.ascontiguousarray(fb), self.r_imu, float(self.g),
+                                  v_road, self._ax, az, lever, speed)
                 zp = self._z(zp_o[:, None], az[:, None])[:, 0]
-                z = zp - lever
+                np.subtract(zp, lever, out=ref[:, 2])
             else:
+                att = self._att(rpy, rates)
+                xy = self._xy(pcg[:, :2], v_road[:, :2])
                 cpsi, spsi = np.cos(att[:, 2]), np.sin(att[:, 2])
                 if use_imu:
                     self._ax, az, lever = _attitude_project(att, fb, self.r_imu, self.g)
@@ -855,7 +873,7 @@ class SensorGuideStream:
                 else:
                     z = self._z(pcg[:, 2:3], v_road[:, 2:3])[:, 0]
                 speed = v_road[:, 0] * cpsi + v_road[:, 1] * spsi
-            ref = np.column_stack((xy, z, att))
+                ref = np.column_stack((xy, z, att))
             rate0 = np.concatenate((v_road[0], rates[0]))
         elif setup == "imu":
             c = cfg["imu"]
@@ -919,9 +937,16 @@ class SensorGuideStream:
                 self._att.start(self._tilt0, rates[0, :2])
                 self._yaw = Integrator(h)
                 self._yaw.start(np.zeros(1), rates[0, 2:3])
-            rp = self._att(tilt[:, :2], rates[:, :2])
-            psi = self._yaw(rates[:, 2:3])[:, 0]
-            att = np.column_stack((rp, psi))
+            if kern is not None:    # (the filters write into the reference's columns)
+                ref = np.empty((m, 6))
+                rp = self._att(tilt[:, :2], rates[:, :2], out=ref[:, 3:5])
+                psi = self._yaw(rates[:, 2:3])[:, 0]
+                ref[:, 5] = psi
+                att = ref[:, 3:6]
+            else:
+                rp = self._att(tilt[:, :2], rates[:, :2])
+                psi = self._yaw(rates[:, 2:3])[:, 0]
+                att = np.column_stack((rp, psi))
             if kern is not None:          # compiled: the yaw's cosine and sine in the same pass
                 self._ax, az, lever = np.empty(m), np.empty(m), np.empty(m)
                 cs = (np.empty(m), np.empty(m))
@@ -939,9 +964,14 @@ class SensorGuideStream:
                 self._z = Comp3Steep(c["heave_cutoff"], h)
                 self._zp = np.array([self._z0 + lever[0]])
                 self._z.start(self._zp, np.array([self._vz0]), np.zeros(1))
-            z = self._z(_rows(self._zp, m), az[:, None])[:, 0] - lever
-            xy = self._odometry_xy(S, psi, vw, W, first, cs)
-            ref = np.column_stack((xy, z, att))
+            if kern is not None:
+                np.subtract(self._z(_rows(self._zp, m), az[:, None])[:, 0], lever,
+                            out=ref[:, 2])
+                self._odometry_xy(S, psi, vw, W, first, cs, out=ref[:, 0:2])
+            else:
+                z = self._z(_rows(self._zp, m), az[:, None])[:, 0] - lever
+                xy = self._odometry_xy(S, psi, vw, W, first, cs)
+                ref = np.column_stack((xy, z, att))
             speed = vw
             v0 = self._v_start
             rate0 = np.array([v0 * math.cos(psi[0]), v0 * math.sin(psi[0]), self._vz0,
@@ -974,10 +1004,18 @@ class SensorGuideStream:
                 self._hrp_p = np.array([self._z0, 0.0, 0.0])
                 self._hrp.start(self._hrp_p, v0, np.zeros(3))
                 self._v0_hrp = v0
-            hrp = self._hrp(_rows(self._hrp_p, m), acc)
-            S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + hrp[:, 2])
-            xy = self._odometry_xy(S, psi, vw, W, first, (np.cos(psi), np.sin(psi)))
-            ref = np.column_stack((xy, hrp, psi))
+            if _kernels() is not None:    # (the filters write into the reference's columns)
+                ref = np.empty((m, 6))
+                hrp = self._hrp(_rows(self._hrp_p, m), acc, out=ref[:, 2:5])
+                ref[:, 5] = psi
+                S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + hrp[:, 2])
+                self._odometry_xy(S, psi, vw, W, first, (np.cos(psi), np.sin(psi)),
+                                  out=ref[:, 0:2])
+            else:
+                hrp = self._hrp(_rows(self._hrp_p, m), acc)
+                S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + hrp[:, 2])
+                xy = self._odometry_xy(S, psi, vw, W, first, (np.cos(psi), np.sin(psi)))
+                ref = np.column_stack((xy, hrp, psi))
             speed = vw
             v0 = self._v0_hrp
             rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), v0[0], v0[1],
@@ -1025,16 +1063,17 @@ class SensorGuideStream:
         self._v_est = self._v_comp(speed[:, None], ax[:, None])[:, 0]
         return self._v_est
 
-    def _odometry_xy(self, S, psi, speed, W, first, cs):
+    def _odometry_xy(self, S, psi, speed, W, first, cs, out=None):
         """x, y of the wheel odometry (below speed_cutoff) with the fast part from the speed
-        estimate :meth:`_speed` along the yaw estimate (``cs``: its cosine and sine)."""
+        estimate :meth:`_speed` along the yaw estimate (``cs``: its cosine and sine); ``out``:
+        the (m, 2) array (view) to write them into."""
         xy_w = self._odometry(S, psi, first, cs)
         v = self._speed(speed, W, first)
         vxy = np.column_stack((v * cs[0], v * cs[1]))
         if first:
             self._xy = Comp2(self.cfg["speed_cutoff"], self.h)
             self._xy.start(xy_w[0], vxy[0])
-        return self._xy(xy_w, vxy)
+        return self._xy(xy_w, vxy, out=out)
 
     def _accel_bias(self, az, W, first, cutoff):
         """Vertical accelerometer bias against Newton on the loads (whole car, sum Fz / m - g):
