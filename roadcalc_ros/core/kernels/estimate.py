@@ -141,42 +141,39 @@ def comp(kind, xp, xa, nl, b0, b1, a1, zp, za, tau, pconst, out):
 @kernel
 def interp(ts, vs, tk, out):
     """Linear interpolation of samples vs (p, c) at stamps ts (p,) at times tk (m,), held
-    constant outside (``_Buffer.at``; searchsorted side 'right')."""
-    j = 0
-    for i in range(tk.size):
-        j = interp_row(ts, vs, tk, i, j, out[i])
+    constant outside (``_Buffer.at``; searchsorted side 'right').
 
-
-@kernel
-def interp_row(ts, vs, tk, i, j, v):
-    """Row i of :func:`interp` into v (c,): j = number of stamps <= tk[i], minus 1 (tk
-    ascending: continued from row i-1's j, which is passed in); returns that j."""
+    Each row's bracket j (the number of stamps <= tk[i], minus 1) is continued from the
+    previous row's while tk ascends, else found by bisection; the rows are written in place
+    here, as in :func:`interp_imu` and :func:`ins_pose` (the same loop spelled out in each:
+    a helper taking the arrays, or a row view per sample, cost 2-4x the loop's time)."""
     p = ts.size
     nc = vs.shape[1]
-    t = tk[i]
-    if i == 0 or t < tk[i - 1]:
-        lo, hi = 0, p
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if ts[mid] <= t:
-                lo = mid + 1
-            else:
-                hi = mid
-        j = lo - 1
-    else:
-        while j + 1 < p and ts[j + 1] <= t:
-            j += 1
-    if j < 0:
-        for c in range(nc):
-            v[c] = vs[0, c]
-    elif j >= p - 1:
-        for c in range(nc):
-            v[c] = vs[p - 1, c]
-    else:
-        w = (t - ts[j]) / (ts[j + 1] - ts[j])
-        for c in range(nc):
-            v[c] = vs[j, c] + (vs[j + 1, c] - vs[j, c]) * w
-    return j
+    j = 0
+    for i in range(tk.size):
+        t = tk[i]
+        if i == 0 or t < tk[i - 1]:
+            lo, hi = 0, p
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if ts[mid] <= t:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            j = lo - 1
+        else:
+            while j + 1 < p and ts[j + 1] <= t:
+                j += 1
+        if j < 0:
+            for c in range(nc):
+                out[i, c] = vs[0, c]
+        elif j >= p - 1:
+            for c in range(nc):
+                out[i, c] = vs[p - 1, c]
+        else:
+            w = (t - ts[j]) / (ts[j + 1] - ts[j])
+            for c in range(nc):
+                out[i, c] = vs[j, c] + (vs[j + 1, c] - vs[j, c]) * w
 
 
 @kernel
@@ -184,10 +181,33 @@ def interp_imu(ts, vs, tk, M, om, fb):
     """:func:`interp` of the IMU samples vs (p, 6: gyro, accelerometer) at tk and both
     triples mapped by the mount's M (:func:`times_const`) into om, fb (m, 3) in one pass, the
     interpolated rows not stored (the same operations)."""
+    p = ts.size
     v = np.empty(6)
     j = 0
     for i in range(tk.size):
-        j = interp_row(ts, vs, tk, i, j, v)   # interp's bracket and row
+        t = tk[i]                            # interp's bracket and row
+        if i == 0 or t < tk[i - 1]:
+            lo, hi = 0, p
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if ts[mid] <= t:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            j = lo - 1
+        else:
+            while j + 1 < p and ts[j + 1] <= t:
+                j += 1
+        if j < 0:
+            for c in range(6):
+                v[c] = vs[0, c]
+        elif j >= p - 1:
+            for c in range(6):
+                v[c] = vs[p - 1, c]
+        else:
+            w = (t - ts[j]) / (ts[j + 1] - ts[j])
+            for c in range(6):
+                v[c] = vs[j, c] + (vs[j + 1, c] - vs[j, c]) * w
         g0, g1, g2, a0, a1, a2 = v[0], v[1], v[2], v[3], v[4], v[5]
         for r in range(3):
             om[i, r] = g0 * M[r, 0] + g1 * M[r, 1] + g2 * M[r, 2]
@@ -322,17 +342,17 @@ def gravity_tilt(fb, om, vw, vs, tau, tilt, rates):
 
 
 @kernel
-def project_row(att, fb, r, g, k, ax, az, lever):
-    """Row k of :func:`attitude_project` into ax, az, lever; returns the yaw's cosine and sine."""
-    cf, ct, cp = math.cos(att[k, 0]), math.cos(att[k, 1]), math.cos(att[k, 2])
-    sf, st, sp = math.sin(att[k, 0]), math.sin(att[k, 1]), math.sin(att[k, 2])
+def project_row(f, t, ps, b0, b1, b2, r0, r1, r2, g):
+    """One row of :func:`attitude_project` from the attitude (f, t, ps), specific force
+    (b0, b1, b2) and lever (r0, r1, r2): returns (ax, az, lever, cos(yaw), sin(yaw)) (scalars
+    in and out: no arrays passed per row)."""
+    cf, ct, cp = math.cos(f), math.cos(t), math.cos(ps)
+    sf, st, sp = math.sin(f), math.sin(t), math.sin(ps)
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zyx(cf, ct, cp, sf, st, sp)
-    a0 = r00 * fb[k, 0] + r01 * fb[k, 1] + r02 * fb[k, 2]
-    a1 = r10 * fb[k, 0] + r11 * fb[k, 1] + r12 * fb[k, 2]
-    ax[k] = a0 * cp + a1 * sp
-    az[k] = (r20 * fb[k, 0] + r21 * fb[k, 1] + r22 * fb[k, 2]) - g
-    lever[k] = r20 * r[0] + r21 * r[1] + r22 * r[2]
-    return cp, sp
+    a0 = r00 * b0 + r01 * b1 + r02 * b2
+    a1 = r10 * b0 + r11 * b1 + r12 * b2
+    return (a0 * cp + a1 * sp, (r20 * b0 + r21 * b1 + r22 * b2) - g,
+            r20 * r0 + r21 * r1 + r22 * r2, cp, sp)
 
 
 @kernel
@@ -342,7 +362,8 @@ def attitude_project(att, fb, r, g, ax, az, lever):
     lever's height lever = (R r)_z (r (3,)) into (n,) arrays, the same products as
     ``estimate._mat_vec`` / ``_row3`` on the stored matrices (``estimate._attitude_project``)."""
     for k in range(att.shape[0]):
-        project_row(att, fb, r, g, k, ax, az, lever)
+        ax[k], az[k], lever[k], _, _ = project_row(att[k, 0], att[k, 1], att[k, 2], fb[k, 0],
+                                                   fb[k, 1], fb[k, 2], r[0], r[1], r[2], g)
 
 
 @kernel
@@ -356,10 +377,33 @@ def ins_pose(ts, vs, tk, w, r_odom, r_imu, rpy, rates, pcg, v_road, zp_o):
     zp_o = pcg_z + (R r_imu)_z; the same operations as ``_Buffer.at`` / ``_rot_rates`` /
     ``_mat_vec`` / ``np.cross`` / ``_row3`` there."""
     ro0, ro1, ro2 = r_odom[0], r_odom[1], r_odom[2]
+    p = ts.size
     v = np.empty(12)
     j = 0
     for k in range(tk.size):
-        j = interp_row(ts, vs, tk, k, j, v)   # interp's bracket and row
+        tq = tk[k]                           # interp's bracket and row
+        if k == 0 or tq < tk[k - 1]:
+            lo, hi = 0, p
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if ts[mid] <= tq:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            j = lo - 1
+        else:
+            while j + 1 < p and ts[j + 1] <= tq:
+                j += 1
+        if j < 0:
+            for c in range(12):
+                v[c] = vs[0, c]
+        elif j >= p - 1:
+            for c in range(12):
+                v[c] = vs[p - 1, c]
+        else:
+            wq = (tq - ts[j]) / (ts[j + 1] - ts[j])
+            for c in range(12):
+                v[c] = vs[j, c] + (vs[j + 1, c] - vs[j, c]) * wq
         f, t, ps = v[3], v[4], v[5]
         rpy[k, 0] = f
         rpy[k, 1] = t
@@ -392,7 +436,8 @@ def ins_attitude(att, fb, r, g, v_road, ax, az, lever, speed):
     speed = v_road_x cos(yaw) + v_road_y sin(yaw) (m,), the same operations, the yaw's cosine
     and sine computed once (the same values as ``np.cos`` / ``np.sin`` there)."""
     for k in range(att.shape[0]):
-        cp, sp = project_row(att, fb, r, g, k, ax, az, lever)
+        ax[k], az[k], lever[k], cp, sp = project_row(att[k, 0], att[k, 1], att[k, 2], fb[k, 0],
+                                                     fb[k, 1], fb[k, 2], r[0], r[1], r[2], g)
         speed[k] = v_road[k, 0] * cp + v_road[k, 1] * sp
 
 
@@ -401,9 +446,8 @@ def attitude_yaw(att, fb, r, g, ax, az, lever, cpsi, spsi):
     """:func:`attitude_project` of (att, fb, r, g) into ax, az, lever and the yaw's cosine and
     sine into cpsi, spsi (m,) (the same values as ``np.cos`` / ``np.sin`` of it)."""
     for k in range(att.shape[0]):
-        cp, sp = project_row(att, fb, r, g, k, ax, az, lever)
-        cpsi[k] = cp
-        spsi[k] = sp
+        ax[k], az[k], lever[k], cpsi[k], spsi[k] = project_row(
+            att[k, 0], att[k, 1], att[k, 2], fb[k, 0], fb[k, 1], fb[k, 2], r[0], r[1], r[2], g)
 
 
 @kernel

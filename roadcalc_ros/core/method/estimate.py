@@ -1540,7 +1540,7 @@ def fit_start_state(model: VehicleModel, x0, h: float, wrench, reference, spin_r
             r = resid(p) if stride == 1 or not _FIT["coarse_update"] else \
                 r0 + (resid(p, stride) - rj)
         p = p - pinv @ np.concatenate((r, lam * prior * p))
-    return _shift_carriers(x0, p), p
+    return _shift_carriers(x0, p, ez0), p
 
 
 def fit_target_speed(t, speed, torque, model: VehicleModel) -> float:
