@@ -233,3 +233,76 @@ def test_start_fit_coarse_jacobian_matches_fine(drive, setup, monkeypatch):
     dev = np.abs(p_coarse - p_fine)
     assert np.max(dev[:3]) <= 1e-2 * np.max(np.abs(p_fine[:3])), (p_coarse, p_fine)
     assert np.max(dev[3:]) <= 4e-2 * np.max(np.abs(p_fine[3:])), (p_coarse, p_fine)
+
+
+@pytest.mark.parametrize("name,make", [f for f in _filters() if f[0].startswith("comp")])
+def test_filters_read_and_write_column_views(name, make):
+    """The complementary filters as the estimator calls them on its compiled path: inputs
+    that are column slices of wider arrays (read in place) and ``out`` a column slice of the
+    reference (written in place) give the numpy path's numbers on contiguous copies bit for
+    bit, window by window, and leave the other columns alone."""
+    outs = {}
+    for mode in ("numpy", "compiled"):
+        with kernel_mode(mode):
+            f, nin, width = make()
+            rng = np.random.default_rng(11)
+            x = np.cumsum(rng.standard_normal((nin, 1000, width)), axis=1) * 0.01
+            if mode == "numpy":
+                parts, k = [], 0
+                for m in (1, 7, 300, 692):
+                    parts.append(f(*[np.ascontiguousarray(xi[k:k + m]) for xi in x]))
+                    k += m
+                outs[mode] = np.concatenate(parts)
+                continue
+            wide = np.full((nin, 1000, width + 3), np.nan)
+            wide[:, :, 2:2 + width] = x
+            ref = np.full((1000, width + 4), -7.0)
+            k = 0
+            for m in (1, 7, 300, 692):
+                ins = [wide[i, k:k + m, 2:2 + width] for i in range(nin)]
+                assert not ins[0].flags.c_contiguous or m == 1
+                y = f(*ins, out=ref[k:k + m, 1:1 + width])
+                assert y.base is ref or y is ref[k:k + m, 1:1 + width]
+                k += m
+            assert np.all(ref[:, 0] == -7.0) and np.all(ref[:, 1 + width:] == -7.0)
+            outs[mode] = ref[:, 1:1 + width]
+    assert np.array_equal(outs["compiled"], outs["numpy"]), name
+
+
+def test_vertical_specific_force_equals_rotation_row():
+    """The accelerometer-bias check's vertical specific force from roll and pitch only equals
+    the third row of ``rotation_zyx`` (any yaw) dotted with the specific force as
+    ``np.einsum`` sums it, bit for bit; the whole drive's check and the streamed invert's
+    (``io.invert_stream``) use it."""
+    from roadcalc_ros.core.models.vehicle import rotation_zyx
+    rng = np.random.default_rng(4)
+    for n in (1, 5, 2001):
+        att = rng.normal(0.0, 0.05, (n, 3))
+        att[:, 2] = rng.uniform(-3.0, 3.0, n)
+        fb = rng.normal(0.0, 1.0, (n, 3)) + np.array([0.0, 0.0, 9.81])
+        want = np.einsum("nj,nj->n", rotation_zyx(att)[:, 2, :], fb) - 9.81
+        got = E.vertical_specific_force(att[:, :2], fb, 9.81)
+        assert np.array_equal(got, want)
+
+
+def test_start_fit_repeatable_with_cached_projector(drive):
+    """The start fit's detrending projector is built once per (samples, window) and shared:
+    read-only, equal to a fresh one, and the fit called twice returns the same state."""
+    t, w, c, veh, rec = drive
+    guide, info = E.guidance_from_sensors(rec, t, w, veh, "ins", config={"start_fit": 0})
+    s = E.SensorGuideStream(info["model"], float(t[0]), H, "ins")
+    fit = s.start_fit_input(w, info["reference"], info["spin_reference"])
+
+    def run():
+        return E.fit_start_state(info["model"], info["x0"], H, fit["wrench"], fit["reference"],
+                                 fit["spin_reference"], fit["guide"], window=fit["window"])
+    x1, p1 = run()
+    x2, p2 = run()
+    assert np.array_equal(x1, x2) and np.array_equal(p1, p2)
+    assert np.max(np.abs(p1[:3])) > 1e-3                 # (a fit that moved the start)
+    ks = np.arange(20, 501, 20)
+    P = E._detrend_projector(ks, 500)
+    A = np.column_stack((np.ones(ks.size), (ks - ks[0]) / 500.0))
+    assert np.array_equal(P, np.eye(ks.size) - A @ np.linalg.pinv(A))
+    assert not P.flags.writeable
+    assert E._detrend_projector(ks, 500) is P

@@ -17,7 +17,11 @@
   ``VehicleModel.initial_state`` (residual of the carriers at rest relative to the chassis, on
   the compiled system-A right-hand side, and its forward-difference Jacobian with the steps of
   ``scipy.optimize``'s ``'2-point'`` scheme): handed to the same Levenberg-Marquardt
-  (``least_squares(method='lm')``), the solve takes the same iterates bit for bit.
+  (MINPACK's lmder with the arguments of ``least_squares(method='lm')``, called through
+  ``leastsq``), the solve takes the same iterates bit for bit.
+
+Per-sample work stays in each kernel's loop: helpers take and return scalars (a row view
+``out[i]`` or an array argument per sample cost 2-4x the interpolation's own time).
 
 No scipy.signal here (the compiled path of ``roadcalc invert`` does not import it).
 """

@@ -107,8 +107,15 @@ Cost (issue 9: step 1 with sensors at most 1.2x step 1 guided by truth; measured
 rotations and Cardan rates run as compiled kernels (``core.kernels.estimate``, the same
 operations in the same order as lfilter / the numpy expressions: bit-identical, no
 scipy.signal import; ``ROADCALC_KERNELS=numpy`` runs the reference), so does the quasi-static
-start solve's residual and Jacobian (the same Levenberg-Marquardt iterates), and the start
-fit's Jacobian runs at a 4 ms step (:func:`fit_start_state`).  A grid
+start solve's residual and Jacobian (the same Levenberg-Marquardt iterates; MINPACK called
+through ``leastsq``, without ``least_squares``' wrappers), and the start fit's Jacobian runs
+at a 4 ms step (:func:`fit_start_state`).  On the compiled path the filters read column views
+in place and write into the reference's columns (strided copies of (n, 2) columns cost more
+than the filters), and the kernels keep per-sample work in the loop (no array views or array
+arguments per sample: they cost 2-4x the interpolation itself).  What is left on a 10 s
+drive (1 kHz) is mostly arithmetic: ~2.3 ms of kernels in the estimator (sines, cosines,
+tangents of the attitudes: ~1.1 ms of them), the start fit's eight step-1 runs (~2.7 ms),
+and ~3 ms of Python / numpy set-up (the model, the filters' start, the fits).  A grid
 sample is emitted once every sensor in use has a stamp at or after it (linear interpolation
 between the two bracketing samples); :meth:`SensorGuideStream.finish` holds the last values.
 """
@@ -1283,8 +1290,8 @@ def initial_state_from_guidance(model: VehicleModel, wrench0, first: dict, *,
 
 def _quasi_static(model: VehicleModel, speed: float, wrench0) -> np.ndarray:
     """``model.initial_state(speed, wrench0)``; its residual and Jacobian compiled
-    (``core.kernels.estimate.qs_resid`` / ``qs_jac``) in the same Levenberg-Marquardt, so the
-    same state bit for bit, unless ``ROADCALC_KERNELS=numpy`` or the loads are not finite (the
+    (``core.kernels.estimate.qs_resid`` / ``qs_jac``) in the same Levenberg-Marquardt (MINPACK
+    lmder with least_squares' arguments), so the same state bit for bit, unless ``ROADCALC_KERNELS=numpy`` or the loads are not finite (the
     reference says so)."""
     from roadcalc_ros.core import kernels
     k = kernels.ready("estimate") if wrench0.shape == (4, 6) and np.all(np.isfinite(wrench0)) \
