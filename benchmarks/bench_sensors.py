@@ -21,7 +21,9 @@ sensors are used (core.method.estimate.guidance_from_sensors).  Printed, one row
   the same call: the estimator stream, the quasi-static start solve, the start-state fit (a
   fixed cost per drive), the rest (target-speed fit, checks); integration = step 1's RK4 run.
   Each part is the minimum of ``--repeat`` rounds, the set-ups interleaved in every round
-  (the load drifts), after a warm-up.  ``--long 60``: the same table on the reference drive
+  (the load drifts), after a warm-up; "guidance only": 1 + (guidance - truth's guidance) /
+  truth's total, the ratio with truth's integration time for every set-up (the integration
+  is the same computation for all; its minimum still scatters by a few % between set-ups).  ``--long 60``: the same table on the reference drive
   tiled to 60 s (each tile shifted along x and in the spin angles, as bench_invert_stream.py;
   sensors generated from the tiled truth); ``--cost-only``: only these tables (seconds).
 
@@ -205,15 +207,20 @@ def print_cost(cost, label, repeat):
           f"guided by truth); CPU process time [ms], each part the minimum of {repeat} rounds, "
           f"set-ups interleaved; ROADCALC_KERNELS={os.environ.get('ROADCALC_KERNELS', 'compiled')}"
           f"\n")
+    # last column: the guidance's cost beyond truth's over truth's total, i.e. the ratio with
+    # truth's integration for every set-up (the integration is the same computation; its
+    # rounds scatter by a few % on a shared machine, which the x truth column carries)
     print("| set-up | estimator | start solve | start fit | rest of the guidance | "
-          "integration | total | x truth |")
-    print("|---|---|---|---|---|---|---|---|")
+          "integration | total | x truth | guidance only |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    g_tr = cost.get("truth", {}).get("guidance")
     for s_, r in cost.items():
         ms = {k: 1e3 * v for k, v in r.items()}
         ratio = f"{r['total'] / tr:.2f}x" if tr else "-"
+        gonly = f"{1.0 + (r['guidance'] - g_tr) / tr:.3f}x" if tr else "-"
         print(f"| {s_} | {ms['estimator']:.1f} | {ms['start_solve']:.1f} | "
               f"{ms['start_fit']:.1f} | {ms['rest']:.1f} | {ms['integration']:.1f} | "
-              f"{ms['total']:.1f} | {ratio} |")
+              f"{ms['total']:.1f} | {ratio} | {gonly} |")
 
 
 def main(argv=None):
