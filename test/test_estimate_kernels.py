@@ -306,3 +306,27 @@ def test_start_fit_repeatable_with_cached_projector(drive):
     assert np.array_equal(P, np.eye(ks.size) - A @ np.linalg.pinv(A))
     assert not P.flags.writeable
     assert E._detrend_projector(ks, 500) is P
+
+
+@pytest.mark.parametrize("limit", [None, 600.0])
+def test_target_speed_fit_compiled_equals_reference(drive, limit):
+    """The target-speed fit's per-sample terms (mask, conditional integrals, line terms) in
+    one compiled pass: the fitted speed equals the numpy path's bit for bit, on the drive's
+    loads and with a torque limit the drive's torque crosses (saturated samples excluded and
+    the integral frozen there)."""
+    import dataclasses
+    t, w, c, veh, rec = drive
+    model = VehicleModel(veh, target_speed=13.7)
+    if limit is not None:
+        model.params = dataclasses.replace(model.params, torque_limit=limit)
+    T = -(w[2, :, 4] + w[3, :, 4])
+    v = 13.9 + 0.3 * np.sin(np.arange(t.size) * 2e-3)
+    if limit is not None:
+        frac = float(np.mean(np.abs(T) >= 0.98 * limit))
+        assert 0.05 < frac < 0.95, frac                 # (the limit matters)
+    out = {}
+    for mode in ("numpy", "compiled"):
+        with kernel_mode(mode):
+            out[mode] = E.fit_target_speed(t, v, T, model)
+    assert out["compiled"] == out["numpy"]
+    assert 5.0 < out["compiled"] < 25.0

@@ -515,6 +515,25 @@ def odometry(S, s_last, cpsi, spsi, b0, b1, a1, z, xy):
 
 
 @kernel
+def target_speed_terms(t, v, T, lim, kp, ki, ok, x, b):
+    """The target-speed fit's per-sample terms (``estimate.fit_target_speed``) in one pass:
+    ok = |T| < lim, the conditional integrals tau = cumsum(ok dt) and
+    Iv = cumsum(ok (0.5 (v_k + v_{k-1})) dt) (dt_0 = 0, v_{-1} = v_0; np.cumsum's sequential
+    sums), x = kp + ki tau, b = (T + kp v) + ki Iv; the same operations as the numpy there."""
+    tau = 0.0
+    iv = 0.0
+    for k in range(t.size):
+        okk = abs(T[k]) < lim
+        ok[k] = okk
+        dt = t[k] - t[k - 1] if k > 0 else t[0] - t[0]
+        vp = v[k - 1] if k > 0 else v[0]
+        tau = tau + (dt if okk else 0.0)
+        iv = iv + ((0.5 * (v[k] + vp)) * dt if okk else 0.0)
+        x[k] = kp + ki * tau
+        b[k] = (T[k] + kp * v[k]) + ki * iv
+
+
+@kernel
 def mat_vec(R, v, out):
     """Rows R (n, 3, 3) times v (n, 3), or (1, 3) for every row, into out (n, 3)
     (``estimate._mat_vec``: (R0 v0 + R1 v1) + R2 v2)."""
@@ -535,7 +554,7 @@ def times_const(x, M, out):
 
 ENTRIES = (lag, chain, comp, interp, qs_resid, qs_jac, rotation, euler_rates, rotation_rates,
            gravity_tilt, attitude_project, interp_imu, ins_pose, ins_attitude, attitude_yaw,
-           spin_inputs, drive_torque, odometry,
+           spin_inputs, drive_torque, odometry, target_speed_terms,
            mat_vec, times_const)
 
 
@@ -593,6 +612,8 @@ def warm():
     attitude_yaw(a3, e3, np.zeros(3), 9.81, np.empty(2), np.empty(2), np.empty(2), np.empty(2),
                  np.empty(2))
     interp(np.arange(3.0), np.zeros((3, 2)), np.arange(2.0), np.empty((2, 2)))
+    target_speed_terms(np.arange(3.0), np.ones(3), np.zeros(3), 1.0, 1.0, 1.0,
+                       np.empty(3, dtype=np.bool_), np.empty(3), np.empty(3))
     sc, r0, wp = np.ones(11), np.zeros((4, 3)), np.ones((4, 25))
     qs_resid(np.zeros(25), np.zeros(69), 0.3, np.zeros((4, 6)), sc, r0, wp, np.empty(69),
              np.empty(69), np.empty(25))

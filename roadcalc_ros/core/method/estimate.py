@@ -1560,22 +1560,34 @@ def fit_target_speed(t, speed, torque, model: VehicleModel) -> float:
     """
     p = model.params
     t, v, T = (np.asarray(a, dtype=float) for a in (t, speed, torque))
-    ok = np.abs(T) < 0.98 * p.torque_limit
+    k = _kernels()
+    if k is not None and p.ki > 0 and t.ndim == 1 and v.shape == t.shape == T.shape \
+            and t.size:
+        # compiled: the mask, the conditional integrals and x, b in one pass (the same
+        # operations as below)
+        ok, x, b = np.empty(t.size, dtype=bool), np.empty(t.size), np.empty(t.size)
+        k.target_speed_terms(t, v, T, float(0.98 * p.torque_limit), float(p.kp), float(p.ki),
+                             ok, x, b)
+    else:
+        ok = np.abs(T) < 0.98 * p.torque_limit
+        x = b = None
     if ok.sum() < 10:
         raise ValueError("fit_target_speed: the drive torque is at its limit on nearly every "
                          "sample; the driver's target speed cannot be fitted")
-    dt = np.diff(t, prepend=t[0])
-    # integral of (v_t - v) over the unsaturated samples only (conditional integration)
-    tau = np.cumsum(np.where(ok, dt, 0.0))
-    Iv = np.cumsum(np.where(ok, 0.5 * (v + np.concatenate(([v[0]], v[:-1]))) * dt, 0.0))
+    if x is None:
+        dt = np.diff(t, prepend=t[0])
+        # integral of (v_t - v) over the unsaturated samples only (conditional integration)
+        tau = np.cumsum(np.where(ok, dt, 0.0))
+        Iv = np.cumsum(np.where(ok, 0.5 * (v + np.concatenate(([v[0]], v[:-1]))) * dt, 0.0))
     # least squares of b = vt (kp + ki tau) + ki zi over the unsaturated samples: a straight
     # line in x = kp + ki tau, solved centred (the intercept's column is constant); without an
     # integral action b = kp vt
     wk = ok.astype(float)
     nk = float(np.sum(wk))
     if p.ki > 0:
-        x = p.kp + p.ki * tau
-        b = T + p.kp * v + p.ki * Iv
+        if x is None:
+            x = p.kp + p.ki * tau
+            b = T + p.kp * v + p.ki * Iv
         xc = x - float(wk @ x) / nk
         bc = b - float(wk @ b) / nk
         sxx = float(wk @ (xc * xc))
