@@ -82,6 +82,9 @@ def _on_alarm(signum, frame):
 def main(argv=None) -> int:
     import signal
 
+    from roadcalc_ros.lazy_numpy import defer
+    defer()          # numpy's unused submodules lazy (issue 12: ~0.1 s of start-up)
+
     words = sys.argv[1:] if argv is None else list(argv)
     command = words[0] if words and not words[0].startswith("-") else None
     args = build_parser(command).parse_args(argv)
