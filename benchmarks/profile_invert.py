@@ -30,6 +30,11 @@ def acc(name, dt, tname=None):
 
 t0 = time.thread_time()
 import numpy
+try:
+    from roadcalc_ros.lazy_numpy import defer   # as roadcalc_ros.cli.main does
+    defer()
+except ImportError:                             # (an older tree)
+    pass
 from roadcalc_ros.cli import build_parser
 import roadcalc_ros.io.offline as off
 import roadcalc_ros.io.bags, roadcalc_ros.io.guidance, roadcalc_ros.io.truth
@@ -42,8 +47,8 @@ def get(name):
     main = threading.current_thread() is threading.main_thread()
     t = time.thread_time()
     if not main and "numba" not in sys.modules:
-        import numba
-        acc("import numba", time.thread_time() - t, "loader")
+        import roadcalc_ros.core.kernels._jit    # numba, as a kernel module imports it
+        acc("import numba (kernels._jit)", time.thread_time() - t, "loader")
         t = time.thread_time()
     m = _get(name)
     dt = time.thread_time() - t

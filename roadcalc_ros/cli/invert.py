@@ -111,10 +111,13 @@ def guide_text(s) -> str:
 def run(args) -> int:
     from roadcalc_ros.io.resources import resolve_bag
 
+    from roadcalc_ros.core import kernels
+
     args.bag = resolve_bag(args.bag)
-    s = invert_bag(args.bag, args.output, vehicle=args.vehicle, surrogate=args.surrogate,
-                   speed_kmh=args.speed, overwrite=args.overwrite, guide=args.guide,
-                   limits=sensor_limits(args), stream=args.stream, window=args.window)
+    with kernels.on_demand():     # one-shot: only the kernels this drive calls (issue 12)
+        s = invert_bag(args.bag, args.output, vehicle=args.vehicle, surrogate=args.surrogate,
+                       speed_kmh=args.speed, overwrite=args.overwrite, guide=args.guide,
+                       limits=sensor_limits(args), stream=args.stream, window=args.window)
     step1 = ("step 1 skipped (states in the input)" if s["step1_skipped"] else "steps 1+2") \
         + guide_text(s)
     print(f"{PROG} invert: {s['samples']} samples x 4 wheels ({s['duration']:.3f} s), {step1}, "

@@ -22,7 +22,7 @@ import os
 import sys
 import threading
 
-__all__ = ["enabled", "use", "mode", "get", "ready", "load", "load_in_background",
+__all__ = ["enabled", "use", "mode", "get", "ready", "load", "load_in_background", "on_demand",
            "KERNEL_MODULES", "CACHE_MODULES"]
 
 KERNEL_MODULES = ("system_a", "system_ab", "measure", "sample_map", "estimate")
@@ -34,6 +34,7 @@ _mode = None
 _loaded = {}
 _pending = set()          # modules a background load (node start-up) has not finished yet
 _available = None
+_on_demand = 0            # > 0 inside on_demand(): get() leaves warm() out
 
 
 def _env_mode():
@@ -100,9 +101,30 @@ def get(name: str):
         if not _cached(m):
             print(f"roadcalc: compiling the {name} kernels (first run after install, "
                   f"cached afterwards)", file=sys.stderr, flush=True)
-        m.warm()
+        if not _on_demand:
+            m.warm()
         _loaded[name] = m
         return m
+
+
+class on_demand:
+    """``with kernels.on_demand():`` modules loaded meanwhile (:func:`get`) skip ``warm()``:
+    each kernel is loaded from numba's cache at its first call, with the argument types of that
+    call - the same machine code (bit-identical results), but only the specialisations the run
+    uses.  For a one-shot command (``roadcalc invert``: 16 of the 31 warmed specialisations,
+    ~0.1 s of CPU); a node keeps ``warm()`` (no loading inside a callback)."""
+
+    def __enter__(self):
+        global _on_demand
+        with _lock:
+            _on_demand += 1
+        return self
+
+    def __exit__(self, *exc):
+        global _on_demand
+        with _lock:
+            _on_demand -= 1
+        return False
 
 
 def ready(name: str):
