@@ -56,6 +56,16 @@ def get(name):
         acc(f"kernels {name}", dt, "main" if main else "loader")
     return m
 kernels.get = get
+if hasattr(kernels, "_prepare_target"):        # numba's CPU target (kernels.on_demand)
+    _prep = kernels._prepare_target
+    def prep():
+        main = threading.current_thread() is threading.main_thread()
+        t = time.thread_time()
+        _prep()
+        dt = time.thread_time() - t
+        if dt > 1e-4:
+            acc("numba target (registries, scipy.linalg)", dt, "main" if main else "loader")
+    kernels._prepare_target = prep
 
 def wrap(mod, name, label):
     f = getattr(mod, name)
@@ -86,7 +96,7 @@ wrap(G, "prepare_guidance", "prepare_guidance (sensors + estimator)")
 wrap(off, "invert_bag", "invert_bag (total)")
 args = build_parser("invert").parse_args(sys.argv[1:])
 t = time.thread_time()
-args.func(args)
+args.func(args)                                 # (cli.invert.run: its own start-up trims)
 acc("command (total)", time.thread_time() - t)
 T["main thread total"] = time.thread_time() - t_start
 import resource

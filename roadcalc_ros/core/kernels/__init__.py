@@ -103,8 +103,27 @@ def get(name: str):
                   f"cached afterwards)", file=sys.stderr, flush=True)
         if not _on_demand:
             m.warm()
+        else:
+            _prepare_target()
         _loaded[name] = m
         return m
+
+
+_target_ready = False
+
+
+def _prepare_target():
+    """numba's CPU target initialised as the first load from its cache does it (``refresh``:
+    its registries; numpy's linalg finds BLAS through scipy.linalg) - under its compiler lock,
+    in the thread that loads (``io.offline.preload_kernels``: beside the bag's reading)."""
+    global _target_ready
+    if _target_ready:
+        return
+    from numba.core.compiler_lock import global_compiler_lock
+    from numba.core.registry import cpu_target
+    with global_compiler_lock:
+        cpu_target.target_context.refresh()
+    _target_ready = True
 
 
 class on_demand:
