@@ -50,8 +50,9 @@ def get(name):
         import roadcalc_ros.core.kernels._jit    # numba, as a kernel module imports it
         acc("import numba (kernels._jit)", time.thread_time() - t, "loader")
         t = time.thread_time()
+    nested = T.get("_prep", 0.0)
     m = _get(name)
-    dt = time.thread_time() - t
+    dt = time.thread_time() - t - (T.get("_prep", 0.0) - nested)   # without the target's
     if dt > 1e-4:
         acc(f"kernels {name}", dt, "main" if main else "loader")
     return m
@@ -63,6 +64,7 @@ if hasattr(kernels, "_prepare_target"):        # numba's CPU target (kernels.on_
         t = time.thread_time()
         _prep()
         dt = time.thread_time() - t
+        T["_prep"] = T.get("_prep", 0.0) + dt
         if dt > 1e-4:
             acc("numba target (registries, scipy.linalg)", dt, "main" if main else "loader")
     kernels._prepare_target = prep
@@ -121,6 +123,8 @@ def main():
                                cwd=tmp, check=True)
             line = [x for x in p.stdout.splitlines() if x.startswith("PHASES")][0]
             for key, v in json.loads(line[6:]).items():
+                if key.startswith("_"):
+                    continue
                 best[key] = min(v, best.get(key, v))
     print(f"roadcalc invert {a.bag}: CPU per phase [ms], best of {a.repeat} fresh processes "
           f"(load {os.getloadavg()[0]:.1f})")
