@@ -19,7 +19,7 @@ PKG = "roadcalc_ros"
 #: the core's groups, each allowed to import only the groups listed (and itself)
 CORE_LAYERS = {
     "numerics": {"kernels"},  # solve_dae's loop compiled for a compiled rhs (issue 12)
-    "metrics": set(),
+    "metrics": {"kernels"},   # the compiled rainflow counting (issue 12, kernels.cycles)
     "kernels": set(),     # compiled twins of hot loops (issue 12): called from above, import nothing
     "models": {"numerics", "kernels"},
     "virtual": {"models", "numerics", "kernels"},

@@ -7,10 +7,13 @@ of that variant). Per channel:
 * relative RMS error ``RMS(sim - ref) / RMS(ref)``,
 * Pearson correlation coefficient and the time lag of best correlation,
 * rainflow pseudo-damage ratio ``D(sim) / D(ref)`` with ``D = sum_i n_i S_i^k``
-  (ASTM E1049-85 rainflow counting by the ``rainflow`` library, Basquin exponent ``k``),
+  (ASTM E1049-85 rainflow counting as the ``rainflow`` library counts, compiled by
+  ``core.kernels.cycles`` or by the library itself with ``ROADCALC_KERNELS=numpy``; Basquin
+  exponent ``k``),
 * a level-crossing comparison (largest log-ratio of the up-crossing spectra).
 
-Pure numpy/scipy (plus the pure-Python ``rainflow`` library); no ROS, no files.
+numpy/scipy (plus the pure-Python ``rainflow`` library, and its numba copy when compiled);
+no ROS, no files.
 
 References
 ----------
@@ -318,7 +321,8 @@ def rainflow_cycles(x):
     """Rainflow cycle count of a load history (ASTM E1049-85, §5.4.4).
 
     Counting is done by ``rainflow.count_cycles`` (library ``rainflow`` 3.2), fed with the
-    turning points of ``x``.
+    turning points of ``x``, or by its compiled copy (``core.kernels.cycles``: the same cycles
+    bit for bit; the default, ``ROADCALC_KERNELS=numpy`` selects the library).
 
     Parameters
     ----------
@@ -359,7 +363,7 @@ def _cycles_array(a):
         if hit is not None:
             _CYCLES.move_to_end(key)
             return hit
-    out = np.array(_count(a), dtype=float).reshape(-1, 2)
+    out = _count(a)
     out.flags.writeable = False
     with _CYCLES_LOCK:
         _CYCLES[key] = out
@@ -369,13 +373,31 @@ def _cycles_array(a):
 
 
 #: cycles of the last signals counted, by content (issue 12: a study counts each measured
-#: signal once per surrogate and for the baseline; the counting stays the library's)
+#: signal once per surrogate and for the baseline; the counting is the library's, compiled)
 _CYCLES: "collections.OrderedDict" = collections.OrderedDict()
 _CYCLES_KEEP = 512
 _CYCLES_LOCK = threading.Lock()
 
 
 def _count(a):
+    """The (m, 2) ``[range, count]`` of the finite float array ``a`` (``a.size >= 2``):
+    ``rainflow.count_cycles`` of its turning points (the reference, numpy mode) or the compiled
+    copy of the library's counting (``core.kernels.cycles``, the same cycles bit for bit)."""
+    from roadcalc_ros.core import kernels
+    km = kernels.ready("cycles")
+    if km is None:
+        return np.array(_count_library(a), dtype=float).reshape(-1, 2)
+    # the turning points as _reversal_points gives them (rainflow.reversals' values; a
+    # 2-sample series is its own), then the library's extract_cycles + count_cycles on them
+    pts = a if a.size < 3 else km.reversal_values(a)
+    if pts.size == 2:
+        rng = abs(float(pts[1]) - float(pts[0]))
+        return np.array([[rng, 0.5]]) if rng > 0.0 else np.empty((0, 2))
+    out = km.count(pts)
+    return out[out[:, 0] > 0.0] if out.size else out
+
+
+def _count_library(a):
     pts = _reversal_points(a).tolist()
     if len(pts) == 2:
         # One monotone stroke is one half cycle (ASTM §5.4.4, residue); rainflow 3.2's

@@ -26,8 +26,9 @@ __all__ = ["enabled", "use", "mode", "get", "ready", "load", "load_in_background
            "KERNEL_MODULES", "CACHE_MODULES"]
 
 KERNEL_MODULES = ("system_a", "system_ab", "measure", "sample_map", "estimate")
-#: what setup.sh compiles into the cache: the nodes' kernels and solve_dae's loop (issue 12)
-CACHE_MODULES = KERNEL_MODULES + ("dae",)
+#: what setup.sh compiles into the cache: the nodes' kernels, solve_dae's loop and the rainflow
+#: counting of core.metrics (issue 12)
+CACHE_MODULES = KERNEL_MODULES + ("dae", "cycles")
 _VALID = ("numpy", "compiled")
 _lock = threading.RLock()
 _mode = None
