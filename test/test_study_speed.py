@@ -7,6 +7,8 @@
 * The study's baseline is computed once per variant: equal, for every surrogate, to
   ``compare_channels`` of the variant's measured loads and the reference's (as before, once per
   surrogate), and not shared between them.
+* best_lag's cross-correlation through scipy.fft (scipy.signal's FFT path repeated; its import
+  left out) equals ``scipy.signal.correlate`` bit for bit.
 * The figures: drawn without pyplot and written with zlib level 1, the decoded pixels equal
   those of the pyplot route with the default PNG compression (the old code, drawn in the test).
 * ``--jobs 2`` (RK4 limits and figures in a second process, ``cli.background``) writes the same
@@ -92,6 +94,48 @@ def test_rainflow_cycles_cached_as_arrays_returns_the_librarys_count():
     assert M.damage_ratio(x, y) == pytest.approx(1.5 ** 5, rel=1e-12)
     with pytest.raises(ValueError, match="constant"):
         M.damage_ratio(np.ones(10), x[:10])
+
+
+def test_correlation_by_scipy_fft_equals_scipy_signal_correlate_bit_for_bit():
+    """best_lag's cross-correlation repeats scipy.signal.correlate's FFT path with scipy.fft
+    (long signals): every value equal, bit for bit, on both sides of scipy's choice of method,
+    for equal and unequal lengths and signals with a large mean."""
+    from scipy.signal import choose_conv_method, correlate
+
+    rs = np.random.default_rng(5)
+    fft_taken = 0
+    for n1, n2 in [(2, 2), (3, 7), (500, 500), (2000, 2000), (2400, 2400), (2600, 2600),
+                   (3000, 2999), (4096, 4096), (9498, 9498), (10001, 10001), (7000, 3000),
+                   (3001, 12000), (20011, 20011)]:
+        a = rs.standard_normal(n1) * 1e3 + 4e3
+        b = np.cumsum(rs.standard_normal(n2))
+        want = correlate(a, b, mode="full", method="auto")
+        got = M._correlate_full(a, b)
+        assert got.shape == want.shape and got.dtype == want.dtype
+        assert np.array_equal(got.view(np.int64), want.view(np.int64)), (n1, n2)
+        if M._fft_chosen(n1, n2):             # taken only where scipy takes the FFT too
+            assert choose_conv_method(a, b[::-1]) == "fft"
+            fft_taken += 1
+    assert fft_taken == 7                     # the pairs from 3000 samples on
+
+
+def test_metrics_of_long_signals_do_not_import_scipy_signal():
+    """compare_channels on 5000-sample signals (best_lag through scipy.fft) in a fresh process:
+    scipy.signal (0.6 s of import with scipy.stats) stays unimported."""
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "from roadcalc_ros.core import metrics as M\n"
+            "rs = np.random.default_rng(0)\n"
+            "r = np.cumsum(rs.standard_normal((5000, 6)), axis=0)\n"
+            "m = M.compare_channels({'fl': r}, {'fl': r + rs.standard_normal((5000, 6))}, 1e-3)\n"
+            "assert 0.5 < m['fl']['Fz']['correlation'] <= 1.0\n"
+            "print('scipy.signal' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
 
 
 def test_study_baseline_once_per_variant_equals_per_surrogate(tmp_path):

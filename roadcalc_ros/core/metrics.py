@@ -184,6 +184,35 @@ def _correlation(r, s):
     return min(1.0, max(-1.0, rho))
 
 
+def _fft_chosen(n1, n2):
+    """True where ``scipy.signal.choose_conv_method`` (scipy 1.17, ``_fftconv_faster``: its
+    operation counts and constants for 1-D 'full') takes the FFT by a factor of 2 or more."""
+    N = n1 + n2 - 1
+    fft_ops = 3 * N * np.log(N)
+    return 2.0 * (1.7649070e-9 * fft_ops) < 2.1414831e-10 * (n1 * n2) + (-1e-3)
+
+
+def _correlate_full(s, r):
+    """``scipy.signal.correlate(s, r, mode="full", method="auto")`` of two 1-D float64 arrays,
+    bit for bit (``test_study_speed``).  Where scipy takes the FFT with margin (signals longer
+    than ~3000 samples) its ``fftconvolve`` operations are repeated with ``scipy.fft`` (r
+    reversed; ``rfftn`` of both at ``next_fast_len(n1 + n2 - 1, True)``, product, ``irfftn``,
+    cut to ``n1 + n2 - 1``): importing ``scipy.signal`` (and ``scipy.stats`` with it) took
+    ~0.6 s of ``roadcalc study`` (issue 12).  Otherwise scipy.signal's own ``correlate``."""
+    n1, n2 = s.size, r.size
+    if not (s.dtype == r.dtype == np.float64 and s.ndim == r.ndim == 1 and n1 > 1 and n2 > 1
+            and _fft_chosen(n1, n2)):
+        from scipy.signal import correlate
+        return correlate(s, r, mode="full", method="auto")
+    from scipy import fft as sp_fft
+    shape = n1 + n2 - 1
+    fshape = [sp_fft.next_fast_len(shape, True)]
+    sp1 = sp_fft.rfftn(s, fshape, axes=[0])
+    sp2 = sp_fft.rfftn(r[::-1], fshape, axes=[0])
+    ret = sp_fft.irfftn(sp1 * sp2, fshape, axes=[0])
+    return ret[:shape].copy()
+
+
 def _lagged_correlations(r, s, max_lag_samples):
     """Pearson correlation of ``r[i]`` with ``s[i + L]`` on the overlap, for each lag L.
 
@@ -206,9 +235,7 @@ def _lagged_correlations(r, s, max_lag_samples):
     r = r - r.mean()
     s = s - s.mean()
     # Sum of products for every lag, c[L] = sum_i r[i] s[i+L] (FFT-based, O(n log n)).
-    from scipy.signal import correlate   # here: importing scipy.signal costs ~0.5 s
-
-    full = correlate(s, r, mode="full", method="auto")  # index n-1 <-> L = 0
+    full = _correlate_full(s, r)  # index n-1 <-> L = 0
     lags = np.arange(-m, m + 1)
     sxy = full[n - 1 + lags]
     # Prefix sums give the sums of each overlap segment:
