@@ -11,6 +11,8 @@
   left out) equals ``scipy.signal.correlate`` bit for bit.
 * The figures: drawn without pyplot and written with zlib level 1, the decoded pixels equal
   those of the pyplot route with the default PNG compression (the old code, drawn in the test).
+* The study's stages: each vehicle's loads ("vehicle", drawn meanwhile with --jobs 2) as soon as
+  its system AB runs are done.
 * ``--jobs 2`` (RK4 limits and figures in a second process, ``cli.background``) writes the same
   bytes as ``--jobs 1`` (report.md, metrics.json but its timings, every PNG); a failing
   background task leaves the work to this process.
@@ -157,9 +159,16 @@ def test_study_baseline_once_per_variant_equals_per_surrogate(tmp_path):
     seen = []
     res = run_study(drives, vehicles, {"linear": lin, "nonlinear": nl}, skip=0.2,
                     coupled_substeps=1, stages=lambda stage, part: seen.append(
-                        (stage, set(part.simulated.get("linear", {})), part.metrics)))
-    assert [s for s, _, _ in seen] == ["inverted", "simulated"]
-    assert seen[0][1] == set() and seen[1][1] == set(names) and seen[1][2] == {}
+                        (stage, set(part.simulated.get("linear", {})), part.metrics,
+                         set(part.simulated.get("nonlinear", {})), part.info.get("vehicle"),
+                         dict(part.measured))))
+    # each vehicle's runs with both surrogates, then stage "vehicle" (its loads complete, the
+    # variant's measurement aligned as the metrics compare it), then "simulated"
+    assert [x[0] for x in seen] == ["inverted", "vehicle", "vehicle", "simulated"]
+    assert seen[0][1] == set() and seen[-1][1] == set(names) and seen[-1][2] == {}
+    assert [(x[1], x[3], x[4]) for x in seen[1:3]] == [({"ref"}, {"ref"}, "ref"),
+                                                       (set(names), set(names), "var1")]
+    assert seen[1][5]["var1"] is seen[-1][5]["var1"]
     i0, i1 = res.info["metric_samples"]
     sl = slice(i0, i1)
     old = M.compare_channels(_as_dict(res.measured["var1"][:, sl]),

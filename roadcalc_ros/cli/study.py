@@ -247,20 +247,29 @@ def _ab_limits_task(pairs):
 
 def _figures_task(inverted):
     """Background task: the figures of the reference's inversion from the StudyResult of stage
-    "inverted", then the loads figures from the front-left loads the parent sends."""
+    "inverted", then each vehicle's loads figure from the front-left loads the parent sends as
+    the vehicle's system AB runs are done (stage "vehicle"), in the order of the drives."""
     def task(inbox):
-        from roadcalc_ros.core.study.figures import force_figures, profile_figures
+        from roadcalc_ros.core.study.figures import force_figure, profile_figures
         out = profile_figures(inverted)
-        return out + force_figures(inbox.get())
+        for _ in inverted.measured:
+            part = inbox.get()
+            out.append(force_figure(part, part.vehicle, part.index))
+        return out
     return task
 
 
 def _front_left(result):
-    """What core.study.figures.force_figures reads of a StudyResult (wheel fl only)."""
+    """What core.study.figures.force_figure reads of the StudyResult of stage "vehicle": the
+    front-left loads of that vehicle (and of ref), its name and place among the variants."""
     from types import SimpleNamespace
+    v = result.info["vehicle"]
+    variants = [x for x in result.measured if x != "ref"]
+    keep = ("ref", v)
     return SimpleNamespace(t=result.t, skip=result.skip, surrogates=result.surrogates,
-                           measured={v: a[:1] for v, a in result.measured.items()},
-                           simulated={s: {v: a[:1] for v, a in d.items()}
+                           vehicle=v, index=variants.index(v) if v != "ref" else 0,
+                           measured={x: a[:1] for x, a in result.measured.items() if x in keep},
+                           simulated={s: {x: a[:1] for x, a in d.items() if x == v}
                                       for s, d in result.simulated.items()})
 
 
@@ -386,7 +395,7 @@ def _run(args, parallel, background) -> int:
         if stage == "inverted":
             figs.append(Background(_figures_task(part)))
             background.append(figs[-1])
-        elif stage == "simulated" and figs:
+        elif stage == "vehicle" and figs:
             figs[0].send(_front_left(part))
 
     result = run_study(drives, vehicles, sur, skip=args.skip,

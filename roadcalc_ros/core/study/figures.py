@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["plot_road_vs_profile", "plot_profiles", "plot_forces", "study_figures",
-           "profile_figures", "force_figures"]
+           "profile_figures", "force_figures", "force_figure"]
 
 _DOF = ("u_x [mm]", "u_y [mm]", "u_z [mm]", "u_rx [mrad]", "u_ry [mrad]", "u_rz [mrad]")
 _FORCES = ("Fx [kN]", "Fy [kN]", "Fz [kN]")
@@ -174,27 +174,37 @@ def profile_figures(result, *, t_show=None) -> list:
     return out
 
 
-def force_figures(result, *, t_show=None) -> list:
-    """``[(file name, PNG bytes)]`` of the loads figures (Figs. 5-8): ``measured`` and
-    ``simulated`` of the front-left wheel (index 0) besides ``t``, ``skip``, ``surrogates``."""
+def force_figure(result, vehicle, index=0, *, t_show=None):
+    """``(file name, PNG bytes)`` of one vehicle's loads figure: Fig. 5 for ``ref``, else
+    ``fig{6 + index}_forces_<vehicle>_fl.png`` (``index``: the variant's place among the
+    variants); of ``result`` it reads ``t``, ``skip``, ``surrogates``, the front-left (index 0)
+    ``measured`` of ``ref`` and ``vehicle`` and ``simulated[label][vehicle]``."""
     t = result.t
     t_show = _default_window(result, t_show)
     labels = result.surrogates
     fl = 0
-    curves = {"measurement (ref)": result.measured["ref"][fl]}
-    curves.update({f"system AB, {s}": result.simulated[s]["ref"][fl] for s in labels})
-    out = [("fig5_forces_ref_fl.png", _png(
-        plot_forces, t, curves, t_show=t_show,
-        title="front left, reference vehicle: measured vs simulated (Theorem 2)"))]
-    for i, v in enumerate(v for v in result.measured if v != "ref"):
-        curves = {f"virtual measurement ({v})": result.measured[v][fl]}
-        curves.update({f"virtual road, {s}": result.simulated[s][v][fl] for s in labels})
-        curves["baseline (ref loads)"] = result.measured["ref"][fl]
-        out.append((f"fig{6 + i}_forces_{v}_fl.png", _png(
+    if vehicle == "ref":
+        curves = {"measurement (ref)": result.measured["ref"][fl]}
+        curves.update({f"system AB, {s}": result.simulated[s]["ref"][fl] for s in labels})
+        return ("fig5_forces_ref_fl.png", _png(
             plot_forces, t, curves, t_show=t_show,
-            title=f"front left, {v}: virtual measurement vs virtual-road simulation vs "
-                  "baseline")))
-    return out
+            title="front left, reference vehicle: measured vs simulated (Theorem 2)"))
+    v = vehicle
+    curves = {f"virtual measurement ({v})": result.measured[v][fl]}
+    curves.update({f"virtual road, {s}": result.simulated[s][v][fl] for s in labels})
+    curves["baseline (ref loads)"] = result.measured["ref"][fl]
+    return (f"fig{6 + index}_forces_{v}_fl.png", _png(
+        plot_forces, t, curves, t_show=t_show,
+        title=f"front left, {v}: virtual measurement vs virtual-road simulation vs "
+              "baseline"))
+
+
+def force_figures(result, *, t_show=None) -> list:
+    """``[(file name, PNG bytes)]`` of the loads figures (Figs. 5-8): ``measured`` and
+    ``simulated`` of the front-left wheel (index 0) besides ``t``, ``skip``, ``surrogates``."""
+    variants = [v for v in result.measured if v != "ref"]
+    return [force_figure(result, "ref", t_show=t_show)] + [
+        force_figure(result, v, i, t_show=t_show) for i, v in enumerate(variants)]
 
 
 def study_figures(result, out_dir, *, t_show=None, rendered=None) -> list:

@@ -249,9 +249,11 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
     stages : callable, optional
         ``stages(stage, partial)`` when a stage is done, ``partial`` the StudyResult so far
         (no metrics yet): ``"inverted"`` (``profiles``, ``lift_off``; ``measured`` the drives'
-        loads, ``simulated`` empty) and ``"simulated"`` (``simulated``, ``motion``, ``measured``
-        aligned as the metrics compare them). roadcalc study draws the figures from them in a
-        second process while this one computes the metrics.
+        loads, ``simulated`` empty), ``"vehicle"`` once per drive when its system AB runs with
+        every surrogate are done (``info["vehicle"]`` its name; ``measured`` aligned as the
+        metrics compare them) and ``"simulated"`` (``simulated``, ``motion``, ``measured``
+        aligned). roadcalc study draws the figures from them in a second process while this one
+        runs system AB and computes the metrics.
 
     Returns
     -------
@@ -328,33 +330,15 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
     motion = {}
     speed = ts.target_speed
 
-    def partial():
+    def partial(**info):
         return StudyResult(t=t, skip=skip, surrogates=labels, profiles=profiles, lift_off=lift,
                            road_height=ref.road_height, measured=dict(measured),
                            simulated=simulated, metrics={}, timings=timings, motion=motion,
-                           step1_motion=(ts.pos, ts.vel))
+                           step1_motion=(ts.pos, ts.vel), info=info)
     if stages is not None:
         stages("inverted", partial())
-    torque0 = 0.0 if ref.drive_torque is None else float(ref.drive_torque[0])
-    for s in labels:
-        sur, (qb0, vb0) = models[s], starts[s]
-        u = profiles[s]
-        for name in drives:
-            model = VehicleModel(vehicles[name], target_speed=speed)
-            if name == "ref":
-                x0, q0, v0 = ts.x0[:model.n_state], qb0, vb0
-            else:
-                x0 = _cp.variant_initial_state(model, sur, ts.pos[:, 0], ts.vel[:, 0], u[:, 0],
-                                               torque0)
-                q0, v0 = sur.rest_state(*_cp._spindle_pos_vel(x0), np.zeros((4, 6)), u[:, 0])
-            t_wall = time.perf_counter()
-            sim = _cp.simulate_coupled(model, sur, t, u, x0, q0, v0, substeps=coupled_substeps)
-            simulated[s][name] = sim.wrench
-            motion.setdefault(s, {})[name] = (sim.pos, sim.vel)
-            timings[f"ab_{s}_{name}"] = time.perf_counter() - t_wall
-            say(f"  system AB ({s} surrogate) with {name}: {timings[f'ab_{s}_{name}']:.1f} s")
-
-    # 3. metrics (after the start transient), variants at the reference's road positions
+    # the variants at the reference's road positions (for the metrics below; before system AB
+    # so that each vehicle's loads are complete, stage "vehicle", as soon as it has run)
     n_end = n
     if align == "position":
         for name, d in drives.items():
@@ -367,6 +351,29 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
             n_end = min(n_end, nv)
         say(f"  variants aligned to the reference's wheel positions; metrics over samples "
             f"{i0}..{n_end - 1}")
+    torque0 = 0.0 if ref.drive_torque is None else float(ref.drive_torque[0])
+    # vehicle by vehicle, each with every surrogate (each run independent of the others)
+    for name in drives:
+        for s in labels:
+            model = VehicleModel(vehicles[name], target_speed=speed)
+            sur, (qb0, vb0) = models[s], starts[s]
+            u = profiles[s]
+            if name == "ref":
+                x0, q0, v0 = ts.x0[:model.n_state], qb0, vb0
+            else:
+                x0 = _cp.variant_initial_state(model, sur, ts.pos[:, 0], ts.vel[:, 0], u[:, 0],
+                                               torque0)
+                q0, v0 = sur.rest_state(*_cp._spindle_pos_vel(x0), np.zeros((4, 6)), u[:, 0])
+            t_wall = time.perf_counter()
+            sim = _cp.simulate_coupled(model, sur, t, u, x0, q0, v0, substeps=coupled_substeps)
+            simulated[s][name] = sim.wrench
+            motion.setdefault(s, {})[name] = (sim.pos, sim.vel)
+            timings[f"ab_{s}_{name}"] = time.perf_counter() - t_wall
+            say(f"  system AB ({s} surrogate) with {name}: {timings[f'ab_{s}_{name}']:.1f} s")
+        if stages is not None:
+            stages("vehicle", partial(vehicle=name))
+
+    # 3. metrics (after the start transient)
     if stages is not None:
         stages("simulated", partial())
     sl = slice(i0, n_end)
