@@ -355,6 +355,13 @@ def _run(args, parallel, background) -> int:
             raise UsageError(f"{paths[label]}: {exc}") from None
     limits = None
     if parallel:                        # the RK4 limits of the checks below, meanwhile
+        # what the limits need and this process imports later anyway (scipy.optimize for the
+        # equilibria: ~0.5-0.9 s) imported before the fork, so that the child does not repeat
+        # it: its limits then come before this process needs them (issue 12)
+        import scipy.optimize  # noqa: F401
+
+        from roadcalc_ros.core.method import coupled, rates  # noqa: F401
+        from roadcalc_ros.core.numerics import stability  # noqa: F401
         limits = Background(_ab_limits_task([(vehicles[v], d) for d in sur.values()
                                              for v in names]))
         background.append(limits)
