@@ -289,13 +289,16 @@ def test_system_ab_refuses_a_drive_below_its_minimum_rate_up_front(ab_rate_drive
     for name in ("ref_345", "var1_345"):
         shutil.copytree(d / name, folder / name)
     study = tmp_path / "study"
-    assert main(["study", "--bags", str(folder), "-o", str(study), "--vehicles", "ref,var1"]) == 2
-    err = capsys.readouterr().err                     # (after its "reading BAG ..." progress)
-    errors = [ln for ln in err.splitlines() if "error" in ln]
-    assert len(errors) == 1 and "Traceback" not in err, err
-    line = errors[0]
-    assert "(linear surrogate): sample rate 345 Hz is below the minimum 353.2 Hz" in line, line
-    assert "or --substeps 2" in line and not study.exists()
+    for jobs in ("1", "2"):       # --jobs 2: checked after the inversion, before system AB
+        assert main(["study", "--bags", str(folder), "-o", str(study), "--vehicles", "ref,var1",
+                     "--jobs", jobs]) == 2
+        err = capsys.readouterr().err                 # (after its "reading BAG ..." progress)
+        errors = [ln for ln in err.splitlines() if "error" in ln]
+        assert len(errors) == 1 and "Traceback" not in err, err
+        line = errors[0]
+        assert "(linear surrogate): sample rate 345 Hz is below the minimum 353.2 Hz" in line, line
+        assert "or --substeps 2" in line and not study.exists()
+        assert "surrogate) with" not in err, err      # refused before any system AB run
 
 
 def test_simulate_of_a_profile_spike_names_topic_sample_and_channel(short_drive, tmp_path, capsys):

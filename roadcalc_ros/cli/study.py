@@ -381,25 +381,32 @@ def _run(args, parallel, background) -> int:
     else:
         step1 = sensor_step1(_find_bag(folder, "ref"), drives["ref"], vehicles["ref"],
                              args.guide, args)
-    # issue 14: system AB's RK4 limit, before the study (after step 1: with --jobs 2 the limits
-    # come from the second process meanwhile)
+    # issue 14: system AB's RK4 limit, checked before system AB runs (after step 1: with
+    # --jobs 2 the limits come from the second process meanwhile, and they are waited for only
+    # after the reference's inversion, stage "inverted", right before system AB)
     from roadcalc_ros.core.method import rates
     from roadcalc_ros.core.method.rates import check_ab_rate
-    if limits is not None:
-        try:
-            rates._AB_CACHE.update(limits.result())
-        except BackgroundFailed:
-            pass                        # computed here by the checks
     rate = 1.0 / drives["ref"].sample_period
-    for label, d in sur.items():
-        for v in names:
-            check_ab_rate(vehicles[v], d, rate, where=f"{_find_bag(folder, 'ref') if folder else '--measure'}"
-                          f" ({label} surrogate)", substeps=args.substeps,
-                          hint="drives sampled at", substeps_option="--substeps")
+
+    def check_limits():
+        if limits is not None:
+            try:
+                rates._AB_CACHE.update(limits.result())
+            except BackgroundFailed:
+                pass                    # computed here by the checks
+        for label, d in sur.items():
+            for v in names:
+                check_ab_rate(vehicles[v], d, rate, where=f"{_find_bag(folder, 'ref') if folder else '--measure'}"
+                              f" ({label} surrogate)", substeps=args.substeps,
+                              hint="drives sampled at", substeps_option="--substeps")
+    staged = parallel and not args.sweep
+    if not staged:
+        check_limits()
     figs = []
 
     def stages(stage, part):            # the figures in a second process (background.py)
         if stage == "inverted":
+            check_limits()
             figs.append(Background(_figures_task(part)))
             background.append(figs[-1])
         elif stage == "vehicle" and figs:
@@ -407,7 +414,7 @@ def _run(args, parallel, background) -> int:
 
     result = run_study(drives, vehicles, sur, skip=args.skip,
                        k=args.k, coupled_substeps=args.substeps, align=args.align, progress=_say,
-                       step1=step1, stages=stages if parallel and not args.sweep else None)
+                       step1=step1, stages=stages if staged else None)
     rendered = None
     if figs:
         try:
