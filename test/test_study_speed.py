@@ -13,7 +13,8 @@
   those of the pyplot route with the default PNG compression (the old code, drawn in the test).
 * The study's stages: each vehicle's loads ("vehicle", drawn meanwhile with --jobs 2) as soon as
   its system AB runs are done.
-* ``--jobs 2`` (RK4 limits and figures in a second process, ``cli.background``) writes the same
+* ``--jobs 2`` (RK4 limits, figures and half of the drives' metrics in a second process,
+  ``cli.background``) writes the same
   bytes as ``--jobs 1`` (report.md, metrics.json but its timings, every PNG); a failing
   background task leaves the work to this process.
 """
@@ -177,6 +178,28 @@ def test_study_baseline_once_per_variant_equals_per_surrogate(tmp_path):
     assert json.dumps(a) == json.dumps(old) == json.dumps(b)
     a["fl"]["Fz"]["rms_error"] = -1.0            # copies, not one dict shared by the labels
     assert b["fl"]["Fz"]["rms_error"] == old["fl"]["Fz"]["rms_error"]
+    # metrics computed elsewhere (the second process: vehicle_metrics of stage "vehicle"'s
+    # loads, sent sliced) are taken as they come; None from there: computed here, the same
+    from roadcalc_ros.core.study.invariance import vehicle_metrics
+    sent = {}
+
+    def grab(stage, part):
+        if stage == "vehicle" and part.info["vehicle"] == "ref":
+            i0_, i1_ = part.info["metric_samples"]
+            sl_ = slice(i0_, i1_)
+            sent["ref"] = vehicle_metrics(
+                "ref", {"ref": part.measured["ref"][:, sl_].copy()},
+                {s: {"ref": d["ref"][:, sl_].copy()} for s, d in part.simulated.items()},
+                part.surrogates, slice(None), part.info["sample_period"], part.info["k"])
+    res2 = run_study(drives, vehicles, {"linear": lin, "nonlinear": nl}, skip=0.2,
+                     coupled_substeps=1, stages=grab, elsewhere=(("ref",), lambda: sent))
+    res3 = run_study(drives, vehicles, {"linear": lin, "nonlinear": nl}, skip=0.2,
+                     coupled_substeps=1, elsewhere=(("ref",), lambda: None))
+    a["fl"]["Fz"]["rms_error"] = old["fl"]["Fz"]["rms_error"]
+    want = json.dumps(res.metrics)
+    assert json.dumps(res2.metrics) == want == json.dumps(res3.metrics)
+    assert res2.metrics["linear"]["ref"] is sent["ref"]["linear"]
+    assert list(res2.metrics["nonlinear"]) == list(res.metrics["nonlinear"]) == list(names)
 
 
 def _pixels(png: bytes):
@@ -292,7 +315,8 @@ got = []
 result = B.Background.result
 def keep(self):
     value = result(self)
-    got.append(type(value).__name__)
+    got.append(f"figures {len(value['figures'])}, metrics of {','.join(value['metrics'])}"
+               if isinstance(value, dict) and "figures" in value else type(value).__name__)
     return value
 B.Background.result = keep
 if sys.argv[1] == "broken":
@@ -334,7 +358,8 @@ def _outputs(d):
 def test_jobs_2_writes_the_same_files_as_jobs_1(tmp_path):
     one, got1 = _study(tmp_path, "one", 1)
     two, got2 = _study(tmp_path, "two", 2)
-    assert got1 == [] and got2 == ["dict", "list"]   # the RK4 limits, the figures: the child's
+    # the RK4 limits; the figures and the first half of the drives' metrics: the child's
+    assert got1 == [] and got2 == ["dict", "figures 4, metrics of ref"]
     one = _outputs(one)
     assert len(one) == 2 + 4 and one == _outputs(two)
     # background tasks that fail: this process does their work, the same files

@@ -248,29 +248,45 @@ def _ab_limits_task(pairs):
 def _figures_task(inverted):
     """Background task: the figures of the reference's inversion from the StudyResult of stage
     "inverted", then each vehicle's loads figure from the front-left loads the parent sends as
-    the vehicle's system AB runs are done (stage "vehicle"), in the order of the drives."""
+    the vehicle's system AB runs are done (stage "vehicle"), in the order of the drives, and
+    the metrics of the vehicles it gets all loads of (core.study.invariance.vehicle_metrics).
+    Returns ``{"figures": [(name, PNG bytes)], "metrics": {vehicle: metrics}}``."""
     def task(inbox):
         from roadcalc_ros.core.study.figures import force_figure, profile_figures
+        from roadcalc_ros.core.study.invariance import vehicle_metrics
         out = profile_figures(inverted)
+        metrics = {}
         for _ in inverted.measured:
             part = inbox.get()
             out.append(force_figure(part, part.vehicle, part.index))
-        return out
+            if part.full is not None:
+                measured, simulated, h, k = part.full
+                metrics[part.vehicle] = vehicle_metrics(part.vehicle, measured, simulated,
+                                                        part.surrogates, slice(None), h, k)
+        return {"figures": out, "metrics": metrics}
     return task
 
 
-def _front_left(result):
+def _front_left(result, full=False):
     """What core.study.figures.force_figure reads of the StudyResult of stage "vehicle": the
-    front-left loads of that vehicle (and of ref), its name and place among the variants."""
+    front-left loads of that vehicle (and of ref), its name and place among the variants; with
+    ``full`` also all its loads over the metrics' samples (and ref's measured), for
+    core.study.invariance.vehicle_metrics."""
     from types import SimpleNamespace
     v = result.info["vehicle"]
     variants = [x for x in result.measured if x != "ref"]
     keep = ("ref", v)
+    whole = None
+    if full:
+        sl = slice(*result.info["metric_samples"])
+        whole = ({x: a[:, sl] for x, a in result.measured.items() if x in keep},
+                 {s: {v: d[v][:, sl]} for s, d in result.simulated.items()},
+                 result.info["sample_period"], result.info["k"])
     return SimpleNamespace(t=result.t, skip=result.skip, surrogates=result.surrogates,
                            vehicle=v, index=variants.index(v) if v != "ref" else 0,
                            measured={x: a[:1] for x, a in result.measured.items() if x in keep},
                            simulated={s: {x: a[:1] for x, a in d.items() if x == v}
-                                      for s, d in result.simulated.items()})
+                                      for s, d in result.simulated.items()}, full=whole)
 
 
 def run(args) -> int:
@@ -402,7 +418,10 @@ def _run(args, parallel, background) -> int:
     staged = parallel and not args.sweep
     if not staged:
         check_limits()
-    figs = []
+    figs, got = [], []
+    # the metrics of the first half of the drives in the second process too (it waits for
+    # the vehicles' runs meanwhile), the others' here while it draws the last figures
+    away = tuple(names[:len(names) // 2]) if staged else ()
 
     def stages(stage, part):            # the figures in a second process (background.py)
         if stage == "inverted":
@@ -410,17 +429,22 @@ def _run(args, parallel, background) -> int:
             figs.append(Background(_figures_task(part)))
             background.append(figs[-1])
         elif stage == "vehicle" and figs:
-            figs[0].send(_front_left(part))
+            figs[0].send(_front_left(part, full=part.info["vehicle"] in away))
+
+    def collect():
+        """The second process's figures and metrics (None: it failed, all done here)."""
+        if figs and not got:
+            try:
+                got.append(figs[0].result())
+            except BackgroundFailed:
+                got.append(None)
+        return got[0] if got else None
 
     result = run_study(drives, vehicles, sur, skip=args.skip,
                        k=args.k, coupled_substeps=args.substeps, align=args.align, progress=_say,
-                       step1=step1, stages=stages if staged else None)
-    rendered = None
-    if figs:
-        try:
-            rendered = figs[0].result()
-        except BackgroundFailed:
-            pass                        # drawn here by write_study
+                       step1=step1, stages=stages if staged else None,
+                       elsewhere=(away, lambda: (collect() or {}).get("metrics")) if away else None)
+    rendered = (collect() or {}).get("figures")     # None: drawn here by write_study
     with AtomicOutput(out, overwrite=args.overwrite) as dest:
         if args.sweep:
             files = write_sweep(result, sweeps, vehicles["ref"], dest.path)

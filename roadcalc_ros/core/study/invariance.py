@@ -47,7 +47,8 @@ from roadcalc_ros.core.metrics import compare_channels
 from roadcalc_ros.core.models.surrogates import WHEELS, Surrogate, from_config
 from roadcalc_ros.core.models.vehicle import VehicleModel
 
-__all__ = ["StudyDrive", "StudyResult", "run_study", "align_to_reference", "ordering_check",
+__all__ = ["StudyDrive", "StudyResult", "run_study", "vehicle_metrics", "align_to_reference",
+           "ordering_check",
            "report_markdown", "metrics_json", "six_channels", "six_channels_markdown",
            "damage_resolution",
            "CHANNELS", "METHODS"]
@@ -211,11 +212,31 @@ def _as_dict(per_wheel):
     return {w: per_wheel[j] for j, w in enumerate(WHEELS)}
 
 
+def vehicle_metrics(name, measured, simulated, labels, sl, h, k):
+    """``{label: {"virtual_road": ..., "baseline": ...}}`` of one drive (``ref``: no baseline),
+    :func:`run_study`'s metrics: ``measured`` and ``simulated[label]`` hold the loads (4, n, 6)
+    of ``name`` (the variant's aligned) and ``measured["ref"]``; ``sl`` the samples compared.
+    The baseline (the reference's measured loads vs the variant's) does not depend on the
+    surrogate: computed once, a copy per label (issue 12)."""
+    meas = _as_dict(measured[name][:, sl])
+    base = None if name == "ref" else compare_channels(meas, _as_dict(measured["ref"][:, sl]),
+                                                       h, k=k)
+    out = {}
+    for s in labels:
+        m = {"virtual_road": compare_channels(meas, _as_dict(simulated[s][name][:, sl]), h, k=k)}
+        if base is not None:
+            m["baseline"] = {w: {ch: dict(v) for ch, v in chans.items()}
+                             for w, chans in base.items()}
+        out[s] = m
+    return out
+
+
 def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: float = 0.5,
               k: float = 5.0, guide: Mapping | None = None, coupled_substeps: int = 4,
               align: str = "position", progress: Callable[[str], None] | None = None,
               step1: Mapping | None = None,
-              stages: Callable[[str, StudyResult], None] | None = None) -> StudyResult:
+              stages: Callable[[str, StudyResult], None] | None = None,
+              elsewhere: tuple | None = None) -> StudyResult:
     """Run the study (module docstring).
 
     Parameters
@@ -254,6 +275,11 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
         metrics compare them) and ``"simulated"`` (``simulated``, ``motion``, ``measured``
         aligned). roadcalc study draws the figures from them in a second process while this one
         runs system AB and computes the metrics.
+    elsewhere : (names, get), optional
+        The metrics of the drives ``names`` are computed elsewhere (:func:`vehicle_metrics` of
+        stage "vehicle"'s loads; roadcalc study's second process): ``get()``, called after
+        this process computed the others', returns ``{name: vehicle_metrics(...)}`` (those
+        missing, or all for None, are computed here).
 
     Returns
     -------
@@ -371,28 +397,27 @@ def run_study(drives: Mapping, vehicles: Mapping, surrogates: Mapping, *, skip: 
             timings[f"ab_{s}_{name}"] = time.perf_counter() - t_wall
             say(f"  system AB ({s} surrogate) with {name}: {timings[f'ab_{s}_{name}']:.1f} s")
         if stages is not None:
-            stages("vehicle", partial(vehicle=name))
+            stages("vehicle", partial(vehicle=name, metric_samples=(i0, n_end),
+                                      sample_period=h, k=k))
 
     # 3. metrics (after the start transient)
     if stages is not None:
         stages("simulated", partial())
     sl = slice(i0, n_end)
-    metrics = {}
-    # the baseline (the reference's measured loads vs the variant's) does not depend on the
-    # surrogate: computed once per variant, a copy per label (issue 12)
-    baseline = {name: compare_channels(_as_dict(measured[name][:, sl]),
-                                       _as_dict(measured["ref"][:, sl]), h, k=k)
-                for name in drives if name != "ref"}
-    for s in labels:
-        metrics[s] = {}
+    # per vehicle; those of `elsewhere` (computed meanwhile by roadcalc study's second process)
+    # after this process's own, or here when it has none
+    done = {}
+    away = set(elsewhere[0]) if elsewhere is not None else set()
+    for name in drives:
+        if name not in away:
+            done[name] = vehicle_metrics(name, measured, simulated, labels, sl, h, k)
+    if away:
+        got = elsewhere[1]() or {}
         for name in drives:
-            meas = _as_dict(measured[name][:, sl])
-            m = {"virtual_road": compare_channels(meas, _as_dict(simulated[s][name][:, sl]), h,
-                                                  k=k)}
-            if name != "ref":
-                m["baseline"] = {w: {ch: dict(v) for ch, v in chans.items()}
-                                 for w, chans in baseline[name].items()}
-            metrics[s][name] = m
+            if name in away:
+                done[name] = got[name] if name in got else vehicle_metrics(
+                    name, measured, simulated, labels, sl, h, k)
+    metrics = {s: {name: done[name][s] for name in drives} for s in labels}
     info = {"skip": skip, "k": k, "align": align, "metric_samples": [i0, int(n_end)], "sample_period": h, "n_samples": int(n),
             "target_speed": speed, "coupled_substeps": int(coupled_substeps),
             "surrogates": configs}
