@@ -107,8 +107,15 @@ Cost (issue 9: step 1 with sensors at most 1.2x step 1 guided by truth; measured
 rotations and Cardan rates run as compiled kernels (``core.kernels.estimate``, the same
 operations in the same order as lfilter / the numpy expressions: bit-identical, no
 scipy.signal import; ``ROADCALC_KERNELS=numpy`` runs the reference), so does the quasi-static
-start solve's residual and Jacobian (the same Levenberg-Marquardt iterates), and the start
-fit's Jacobian runs at a 4 ms step (:func:`fit_start_state`).  A grid
+start solve's residual and Jacobian (the same Levenberg-Marquardt iterates; MINPACK called
+through ``leastsq``, without ``least_squares``' wrappers), and the start fit's Jacobian runs
+at a 4 ms step (:func:`fit_start_state`).  On the compiled path the filters read column views
+in place and write into the reference's columns (strided copies of (n, 2) columns cost more
+than the filters), and the kernels keep per-sample work in the loop (no array views or array
+arguments per sample: they cost 2-4x the interpolation itself).  What is left on a 10 s
+drive (1 kHz) is mostly arithmetic: ~2.3 ms of kernels in the estimator (sines, cosines,
+tangents of the attitudes: ~1.1 ms of them), the start fit's eight step-1 runs (~2.7 ms),
+and ~3 ms of Python / numpy set-up (the model, the filters' start, the fits).  A grid
 sample is emitted once every sensor in use has a stamp at or after it (linear interpolation
 between the two bracketing samples); :meth:`SensorGuideStream.finish` holds the last values.
 """
@@ -206,9 +213,10 @@ def _filter(b0, b1, a1, x, z):
         from scipy.signal import lfilter
         y, zf = lfilter(np.array([b0, b1]), np.array([1.0, a1]), x, axis=0, zi=z[None])
         return y, zf[0]
-    x2 = np.ascontiguousarray(x.reshape(x.shape[0], int(np.prod(x.shape[1:], dtype=int))))
+    # (a column slice is read in place, not copied)
+    x2 = x.reshape(x.shape[0], int(np.prod(x.shape[1:], dtype=int)))
     zc = np.array(z, dtype=float).reshape(-1)
-    y = np.empty_like(x2)
+    y = np.empty(x2.shape)
     k.lag(x2, float(b0), float(b1), float(a1), zc, y)
     return y.reshape(x.shape), zc.reshape(np.shape(z))
 
@@ -238,10 +246,12 @@ def _chain(lags, x):
     return [y.reshape(x.shape) for y in Y]
 
 
-def _comp(kind, lp, la, tau, p, a, p_const=None):
+def _comp(kind, lp, la, tau, p, a, p_const=None, out=None):
     """A complementary filter's output in one compiled pass (``core.kernels.estimate.comp``,
     kinds there; the same operations as the class's lag by lag), or None for the reference
-    path (numpy mode, lags not started, inputs of other shapes)."""
+    path (numpy mode, lags not started, inputs of other shapes).  The inputs may be strided
+    views (column slices: read in place, not copied); ``out``: the array (view) to write
+    the output into (m, c), else a new one."""
     k = _kernels()
     lags = list(la) if lp is None else list(lp) + list(la)
     l0 = lags[0]
@@ -253,7 +263,7 @@ def _comp(kind, lp, la, tau, p, a, p_const=None):
         p = np.asarray(p, dtype=float)
         if p.shape != a.shape:
             return None
-        xp = np.ascontiguousarray(p)
+        xp = p
         zp = np.stack([np.asarray(g.z, dtype=float).reshape(-1) for g in lp])
         pc = np.zeros(a.shape[1])
     else:
@@ -263,14 +273,25 @@ def _comp(kind, lp, la, tau, p, a, p_const=None):
     za = np.stack([np.asarray(g.z, dtype=float).reshape(-1) for g in la])
     if za.shape[1] != a.shape[1] or (lp is not None and zp.shape[1] != a.shape[1]):
         return None
-    out = np.empty(a.shape)
-    k.comp(kind, xp, np.ascontiguousarray(a), len(la), float(l0.b0), float(l0.b0),
-           float(-l0.a1), zp, za, float(tau), pc, out)
+    if out is None:
+        out = np.empty(a.shape)
+    elif out.shape != a.shape:
+        return None
+    k.comp(kind, xp, a, len(la), float(l0.b0), float(l0.b0), float(-l0.a1), zp, za, float(tau),
+           pc, out)
     for i, g in enumerate(la):
         g.z = za[i].reshape(np.shape(g.z))
     if lp is not None:
         for i, g in enumerate(lp):
             g.z = zp[i].reshape(np.shape(g.z))
+    return out
+
+
+def _into(out, y):
+    """y, or y written into ``out`` (the filters' ``out`` argument, reference path)."""
+    if out is None:
+        return y
+    out[...] = y
     return out
 
 
@@ -353,13 +374,13 @@ class Comp2:
         self.l3.start(v0)
         self.l4.start(v0)
 
-    def __call__(self, p, v):
-        y = _comp(0, (self.l1, self.l2), (self.l3, self.l4), self.tau, p, v)
+    def __call__(self, p, v, out=None):
+        y = _comp(0, (self.l1, self.l2), (self.l3, self.l4), self.tau, p, v, out=out)
         if y is not None:
             return y
         a, b = _chain((self.l1, self.l2), p)
         c, d = _chain((self.l3, self.l4), v)
-        return (2.0 * a - b) + self.tau * (c - d)
+        return _into(out, (2.0 * a - b) + self.tau * (c - d))
 
 
 class Comp3:
@@ -382,17 +403,17 @@ class Comp3:
         for lag in self.la:
             lag.start(a0)
 
-    def __call__(self, p, a):
-        y = _comp(3, None, self.la, self.tau, None, a, self.p_const) if self.lp is None else \
-            _comp(2, self.lp, self.la, self.tau, p, a)
+    def __call__(self, p, a, out=None):
+        y = _comp(3, None, self.la, self.tau, None, a, self.p_const, out=out) \
+            if self.lp is None else _comp(2, self.lp, self.la, self.tau, p, a, out=out)
         if y is not None:
             return y
         m1, m2, m3 = _chain(self.la, a)
         acc = (self.tau * self.tau) * (m2 - m3)
         if self.lp is None:
-            return self.p_const + acc
+            return _into(out, self.p_const + acc)
         q1, q2, q3 = _chain(self.lp, p)
-        return ((3.0 * q1 - 3.0 * q2) + q3) + acc
+        return _into(out, ((3.0 * q1 - 3.0 * q2) + q3) + acc)
 
 
 class Comp2Steep(Comp2):
@@ -401,13 +422,13 @@ class Comp2Steep(Comp2):
     constant error 2 tau b).  For a noisy low-band signal (the accelerometers' gravity
     reference).  The same four lags and start as :class:`Comp2`, combined otherwise."""
 
-    def __call__(self, p, v):
-        y = _comp(1, (self.l1, self.l2), (self.l3, self.l4), self.tau, p, v)
+    def __call__(self, p, v, out=None):
+        y = _comp(1, (self.l1, self.l2), (self.l3, self.l4), self.tau, p, v, out=out)
         if y is not None:
             return y
         a = _chain((self.l1, self.l2), p)[1]
         c, d = _chain((self.l3, self.l4), v)
-        return a + self.tau * (c + d)
+        return _into(out, a + self.tau * (c + d))
 
 
 class Comp3Steep(Comp3):
@@ -416,13 +437,13 @@ class Comp3Steep(Comp3):
     acceleration bias b gives a constant error 3 tau^2 b (hence the bias estimate).  The same
     six lags and start as :class:`Comp3` with its position path, combined otherwise."""
 
-    def __call__(self, p, a):
-        y = _comp(4, self.lp, self.la, self.tau, p, a)
+    def __call__(self, p, a, out=None):
+        y = _comp(4, self.lp, self.la, self.tau, p, a, out=out)
         if y is not None:
             return y
         m1, m2, m3 = _chain(self.la, a)
         q1, q2, q3 = _chain(self.lp, p)
-        return (3.0 * q2 - 2.0 * q3) + (self.tau * self.tau) * (m2 + 2.0 * m3)
+        return _into(out, (3.0 * q2 - 2.0 * q3) + (self.tau * self.tau) * (m2 + 2.0 * m3))
 
 
 class Smooth2:
@@ -442,12 +463,19 @@ class Smooth2:
 
 
 # =============================================================================== helpers
+_DEFAULT_TIRE = []
+
+
 def default_rolling_radius(model: VehicleModel, tire_params=None) -> float:
     """Effective rolling radius [m] of the front tire at its static load (MF 6.1 form of the
     detailed tire, ``tire_params`` dict or the shipped defaults)."""
     from roadcalc_ros.core.models.tire import DetailedTire, TireParams
-    tp = TireParams.from_dict(tire_params or {})
-    tire = DetailedTire(tp)
+    if tire_params:
+        tire = DetailedTire(TireParams.from_dict(tire_params))
+    else:                  # the shipped defaults: the same tire every call, built once
+        if not _DEFAULT_TIRE:
+            _DEFAULT_TIRE.append(DetailedTire(TireParams.from_dict({})))
+        tire = _DEFAULT_TIRE[0]
     fz = float(model.static_wheel_loads()[0, 2])
     return float(tire.effective_rolling_radius(tire.static_deflection(fz)))
 
@@ -830,15 +858,19 @@ class SensorGuideStream:
                 else:
                     self._z = Comp2(c["heave_cutoff"], h)
                     self._z.start(pcg[0, 2:3], v_road[0, 2:3])
-            att = self._att(rpy, rates)
-            xy = self._xy(pcg[:, :2], v_road[:, :2])
             if kern is not None:    # compiled: attitude_project + the speed in one pass
+                # (the filters write into the reference's columns, read in place)
+                ref = np.empty((m, 6))
+                att = self._att(rpy, rates, out=ref[:, 3:6])
+                self._xy(pcg[:, :2], v_road[:, :2], out=ref[:, 0:2])
                 self._ax, az, lever, speed = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
-                kern.ins_attitude(np.ascontiguousarray(att), np.ascontiguousarray(fb),
-                                  self.r_imu, float(self.g), v_road, self._ax, az, lever, speed)
+                kern.ins_attitude(att, np.ascontiguousarray(fb), self.r_imu, float(self.g),
+                                  v_road, self._ax, az, lever, speed)
                 zp = self._z(zp_o[:, None], az[:, None])[:, 0]
-                z = zp - lever
+                np.subtract(zp, lever, out=ref[:, 2])
             else:
+                att = self._att(rpy, rates)
+                xy = self._xy(pcg[:, :2], v_road[:, :2])
                 cpsi, spsi = np.cos(att[:, 2]), np.sin(att[:, 2])
                 if use_imu:
                     self._ax, az, lever = _attitude_project(att, fb, self.r_imu, self.g)
@@ -848,7 +880,7 @@ class SensorGuideStream:
                 else:
                     z = self._z(pcg[:, 2:3], v_road[:, 2:3])[:, 0]
                 speed = v_road[:, 0] * cpsi + v_road[:, 1] * spsi
-            ref = np.column_stack((xy, z, att))
+                ref = np.column_stack((xy, z, att))
             rate0 = np.concatenate((v_road[0], rates[0]))
         elif setup == "imu":
             c = cfg["imu"]
@@ -912,9 +944,16 @@ class SensorGuideStream:
                 self._att.start(self._tilt0, rates[0, :2])
                 self._yaw = Integrator(h)
                 self._yaw.start(np.zeros(1), rates[0, 2:3])
-            rp = self._att(tilt[:, :2], rates[:, :2])
-            psi = self._yaw(rates[:, 2:3])[:, 0]
-            att = np.column_stack((rp, psi))
+            if kern is not None:    # (the filters write into the reference's columns)
+                ref = np.empty((m, 6))
+                rp = self._att(tilt[:, :2], rates[:, :2], out=ref[:, 3:5])
+                psi = self._yaw(rates[:, 2:3])[:, 0]
+                ref[:, 5] = psi
+                att = ref[:, 3:6]
+            else:
+                rp = self._att(tilt[:, :2], rates[:, :2])
+                psi = self._yaw(rates[:, 2:3])[:, 0]
+                att = np.column_stack((rp, psi))
             if kern is not None:          # compiled: the yaw's cosine and sine in the same pass
                 self._ax, az, lever = np.empty(m), np.empty(m), np.empty(m)
                 cs = (np.empty(m), np.empty(m))
@@ -932,9 +971,14 @@ class SensorGuideStream:
                 self._z = Comp3Steep(c["heave_cutoff"], h)
                 self._zp = np.array([self._z0 + lever[0]])
                 self._z.start(self._zp, np.array([self._vz0]), np.zeros(1))
-            z = self._z(_rows(self._zp, m), az[:, None])[:, 0] - lever
-            xy = self._odometry_xy(S, psi, vw, W, first, cs)
-            ref = np.column_stack((xy, z, att))
+            if kern is not None:
+                np.subtract(self._z(_rows(self._zp, m), az[:, None])[:, 0], lever,
+                            out=ref[:, 2])
+                self._odometry_xy(S, psi, vw, W, first, cs, out=ref[:, 0:2])
+            else:
+                z = self._z(_rows(self._zp, m), az[:, None])[:, 0] - lever
+                xy = self._odometry_xy(S, psi, vw, W, first, cs)
+                ref = np.column_stack((xy, z, att))
             speed = vw
             v0 = self._v_start
             rate0 = np.array([v0 * math.cos(psi[0]), v0 * math.sin(psi[0]), self._vz0,
@@ -967,10 +1011,18 @@ class SensorGuideStream:
                 self._hrp_p = np.array([self._z0, 0.0, 0.0])
                 self._hrp.start(self._hrp_p, v0, np.zeros(3))
                 self._v0_hrp = v0
-            hrp = self._hrp(_rows(self._hrp_p, m), acc)
-            S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + hrp[:, 2])
-            xy = self._odometry_xy(S, psi, vw, W, first, (np.cos(psi), np.sin(psi)))
-            ref = np.column_stack((xy, hrp, psi))
+            if _kernels() is not None:    # (the filters write into the reference's columns)
+                ref = np.empty((m, 6))
+                hrp = self._hrp(_rows(self._hrp_p, m), acc, out=ref[:, 2:5])
+                ref[:, 5] = psi
+                S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + hrp[:, 2])
+                self._odometry_xy(S, psi, vw, W, first, (np.cos(psi), np.sin(psi)),
+                                  out=ref[:, 0:2])
+            else:
+                hrp = self._hrp(_rows(self._hrp_p, m), acc)
+                S = Re * (0.5 * (ang[:, 0] + ang[:, 1]) + hrp[:, 2])
+                xy = self._odometry_xy(S, psi, vw, W, first, (np.cos(psi), np.sin(psi)))
+                ref = np.column_stack((xy, hrp, psi))
             speed = vw
             v0 = self._v0_hrp
             rate0 = np.array([vw[0] * math.cos(psi[0]), vw[0] * math.sin(psi[0]), v0[0], v0[1],
@@ -1018,16 +1070,17 @@ class SensorGuideStream:
         self._v_est = self._v_comp(speed[:, None], ax[:, None])[:, 0]
         return self._v_est
 
-    def _odometry_xy(self, S, psi, speed, W, first, cs):
+    def _odometry_xy(self, S, psi, speed, W, first, cs, out=None):
         """x, y of the wheel odometry (below speed_cutoff) with the fast part from the speed
-        estimate :meth:`_speed` along the yaw estimate (``cs``: its cosine and sine)."""
+        estimate :meth:`_speed` along the yaw estimate (``cs``: its cosine and sine); ``out``:
+        the (m, 2) array (view) to write them into."""
         xy_w = self._odometry(S, psi, first, cs)
         v = self._speed(speed, W, first)
         vxy = np.column_stack((v * cs[0], v * cs[1]))
         if first:
             self._xy = Comp2(self.cfg["speed_cutoff"], self.h)
             self._xy.start(xy_w[0], vxy[0])
-        return self._xy(xy_w, vxy)
+        return self._xy(xy_w, vxy, out=out)
 
     def _accel_bias(self, az, W, first, cutoff):
         """Vertical accelerometer bias against Newton on the loads (whole car, sum Fz / m - g):
@@ -1237,8 +1290,8 @@ def initial_state_from_guidance(model: VehicleModel, wrench0, first: dict, *,
 
 def _quasi_static(model: VehicleModel, speed: float, wrench0) -> np.ndarray:
     """``model.initial_state(speed, wrench0)``; its residual and Jacobian compiled
-    (``core.kernels.estimate.qs_resid`` / ``qs_jac``) in the same Levenberg-Marquardt, so the
-    same state bit for bit, unless ``ROADCALC_KERNELS=numpy`` or the loads are not finite (the
+    (``core.kernels.estimate.qs_resid`` / ``qs_jac``) in the same Levenberg-Marquardt (MINPACK
+    lmder with least_squares' arguments), so the same state bit for bit, unless ``ROADCALC_KERNELS=numpy`` or the loads are not finite (the
     reference says so)."""
     from roadcalc_ros.core import kernels
     k = kernels.ready("estimate") if wrench0.shape == (4, 6) and np.all(np.isfinite(wrench0)) \
@@ -1254,7 +1307,7 @@ def quasi_static_state(model: VehicleModel, speed: float, wheel_loads, k=None) -
     ``core.kernels.estimate``): ``VehicleModel.initial_state``'s build and residual with the
     chassis level (its rotation the identity), the Jacobian with scipy's '2-point' steps; the
     same least_squares(method='lm') run, the same iterates (test/test_estimate_kernels.py)."""
-    from scipy.optimize import least_squares
+    from scipy.optimize import least_squares, leastsq
 
     from roadcalc_ros.core.models import vehicle as V
     if k is None:
@@ -1289,9 +1342,14 @@ def quasi_static_state(model: VehicleModel, speed: float, wheel_loads, k=None) -
         k.qs_jac(np.ascontiguousarray(qc, dtype=float), base, z_wc, wl, sc, r0, wp, J)
         return J
 
-    sol = least_squares(fun, np.zeros(25), jac=jac, method="lm", xtol=1e-15, ftol=1e-15,
-                        gtol=1e-15, max_nfev=2000)
-    q = sol.x
+    # MINPACK's lmder as least_squares(method='lm', ...) calls it (the same tolerances,
+    # max_nfev, factor 100, diag None: x_scale 'jac'), through leastsq, which calls it without
+    # least_squares' wrappers and extra evaluations around it: the same iterates
+    q, ier = leastsq(fun, np.zeros(25), Dfun=jac, full_output=False, col_deriv=False,
+                     ftol=1e-15, xtol=1e-15, gtol=1e-15, maxfev=2000, factor=100.0, diag=None)
+    if ier not in (1, 2, 3, 4):      # (least_squares would say so; let it)
+        q = least_squares(fun, np.zeros(25), jac=jac, method="lm", xtol=1e-15, ftol=1e-15,
+                          gtol=1e-15, max_nfev=2000).x
     x0 = base.copy()
     x0[0:3] = (0.0, 0.0, p.cg_height + q[0])
     P0 = x0[0:3].copy()
@@ -1331,15 +1389,33 @@ _MODES = 0.5 * np.array([[1.0, 1.0, 1.0, 1.0], [1.0, -1.0, 1.0, -1.0], [1.0, 1.0
 def _shift_carriers(x0, p, ez=None):
     """x0 with the carriers moved along the chassis z axis by the deflection modes p[:3] and
     their velocities relative to the chassis changed by the modes p[3:] (:data:`_MODES`);
-    ``ez``: the chassis z axis of x0 if known."""
+    ``ez``: the chassis z axis of x0 if known.  (Carrier j's three coordinates, 3 + 3 j + c
+    and 33 + 3 j + c, each get dz[j] ez[c] added: one product and one sum per entry.)"""
     x = x0.copy()
     if ez is None:
         ez = rotation_zyx(x0[15:18])[:, 2]
     dz, dv = p[:3] @ _MODES, p[3:] @ _MODES
-    for j in range(4):
-        x[3 + 3 * j:6 + 3 * j] += dz[j] * ez
-        x[33 + 3 * j:36 + 3 * j] += dv[j] * ez
+    x[3:15] += (dz[:, None] * ez[None, :]).ravel()
+    x[33:45] += (dv[:, None] * ez[None, :]).ravel()
     return x
+
+
+#: detrending projectors of the start-state fit by (residual samples, window samples): they
+#: depend on nothing else (the same matrix every call, built once)
+_DETREND = {}
+
+
+def _detrend_projector(ks, m):
+    key = (int(ks[0]), int(ks[-1]), int(ks.size), int(m))
+    P = _DETREND.get(key)
+    if P is None:
+        A = np.column_stack((np.ones(ks.size), (ks - ks[0]) / float(m)))
+        P = np.eye(ks.size) - A @ np.linalg.pinv(A)
+        P.flags.writeable = False
+        if len(_DETREND) > 64:
+            _DETREND.clear()
+        _DETREND[key] = P
+    return P
 
 
 def fit_start_state(model: VehicleModel, x0, h: float, wrench, reference, spin_reference,
@@ -1381,13 +1457,14 @@ def fit_start_state(model: VehicleModel, x0, h: float, wrench, reference, spin_r
     base = float(abs(model.r0[0, 0] - model.r0[2, 0]))
     scale = np.array([1.0, 0.5 * track, 0.5 * base])
     target = ref[ks][:, 2:5] * scale
-    A = np.column_stack((np.ones(ks.size), (ks - ks[0]) / float(m)))
-    P = np.eye(ks.size) - A @ np.linalg.pinv(A)          # detrending projector
+    P = _detrend_projector(ks, m)                        # detrending projector
 
     from roadcalc_ros.core import kernels
     ka = kernels.ready("system_a")
     direct = {}
-    ez0 = rotation_zyx(np.asarray(x0, dtype=float)[15:18])[:, 2]
+    x0 = np.asarray(x0, dtype=float)
+    ez0 = rotation_zyx(x0[15:18])[:, 2]
+    n_state = model.n_state
 
     def run_direct(p, stride):
         # the compiled loop of Step1Stream._advance called as the stream calls it (the same
@@ -1398,14 +1475,15 @@ def fit_start_state(model: VehicleModel, x0, h: float, wrench, reference, spin_r
             st = Step1Stream(model, h * stride, x0, guide=gg, t0=0.0)
             args = ka.step1_setup(st)
             nn = ww.shape[1]
-            direct[stride] = (args, np.ascontiguousarray(ww.transpose(1, 0, 2)), nn,
-                              nn - 2 if stride == 1 else nn, st._x.size)
-        args, W, nn, k_stop, nx = direct[stride]
-        xs = np.zeros(nx)
-        xs[:model.n_state] = _shift_carriers(x0, p, ez0)
-        X, XD = np.empty((k_stop, nx)), np.empty((k_stop, nx))
-        ka.step1_advance(W, xs, 0, k_stop, nn, 0, float(h * stride), *args, X, XD)
-        return X[ks // stride, :model.n_state]
+            k_stop = nn - 2 if stride == 1 else nn
+            # (X, XD: every row written by each run; the rows read are copied out)
+            direct[stride] = (args, np.ascontiguousarray(ww.transpose(1, 0, 2)), nn, k_stop,
+                              np.zeros(st._x.size), np.empty((k_stop, st._x.size)),
+                              np.empty((k_stop, st._x.size)), ks // stride, float(h * stride))
+        args, W, nn, k_stop, xs, X, XD, rows, hs = direct[stride]
+        xs[:n_state] = _shift_carriers(x0, p, ez0)
+        ka.step1_advance(W, xs, 0, k_stop, nn, 0, hs, *args, X, XD)
+        return X[rows, :n_state]
 
     def run(p, stride):
         # one window: the states at samples 0..m + 1 are those of pushes up to each k + 2
@@ -1469,7 +1547,7 @@ def fit_start_state(model: VehicleModel, x0, h: float, wrench, reference, spin_r
             r = resid(p) if stride == 1 or not _FIT["coarse_update"] else \
                 r0 + (resid(p, stride) - rj)
         p = p - pinv @ np.concatenate((r, lam * prior * p))
-    return _shift_carriers(x0, p), p
+    return _shift_carriers(x0, p, ez0), p
 
 
 def fit_target_speed(t, speed, torque, model: VehicleModel) -> float:
@@ -1482,22 +1560,34 @@ def fit_target_speed(t, speed, torque, model: VehicleModel) -> float:
     """
     p = model.params
     t, v, T = (np.asarray(a, dtype=float) for a in (t, speed, torque))
-    ok = np.abs(T) < 0.98 * p.torque_limit
+    k = _kernels()
+    if k is not None and p.ki > 0 and t.ndim == 1 and v.shape == t.shape == T.shape \
+            and t.size:
+        # compiled: the mask, the conditional integrals and x, b in one pass (the same
+        # operations as below)
+        ok, x, b = np.empty(t.size, dtype=bool), np.empty(t.size), np.empty(t.size)
+        k.target_speed_terms(t, v, T, float(0.98 * p.torque_limit), float(p.kp), float(p.ki),
+                             ok, x, b)
+    else:
+        ok = np.abs(T) < 0.98 * p.torque_limit
+        x = b = None
     if ok.sum() < 10:
         raise ValueError("fit_target_speed: the drive torque is at its limit on nearly every "
                          "sample; the driver's target speed cannot be fitted")
-    dt = np.diff(t, prepend=t[0])
-    # integral of (v_t - v) over the unsaturated samples only (conditional integration)
-    tau = np.cumsum(np.where(ok, dt, 0.0))
-    Iv = np.cumsum(np.where(ok, 0.5 * (v + np.concatenate(([v[0]], v[:-1]))) * dt, 0.0))
+    if x is None:
+        dt = np.diff(t, prepend=t[0])
+        # integral of (v_t - v) over the unsaturated samples only (conditional integration)
+        tau = np.cumsum(np.where(ok, dt, 0.0))
+        Iv = np.cumsum(np.where(ok, 0.5 * (v + np.concatenate(([v[0]], v[:-1]))) * dt, 0.0))
     # least squares of b = vt (kp + ki tau) + ki zi over the unsaturated samples: a straight
     # line in x = kp + ki tau, solved centred (the intercept's column is constant); without an
     # integral action b = kp vt
     wk = ok.astype(float)
     nk = float(np.sum(wk))
     if p.ki > 0:
-        x = p.kp + p.ki * tau
-        b = T + p.kp * v + p.ki * Iv
+        if x is None:
+            x = p.kp + p.ki * tau
+            b = T + p.kp * v + p.ki * Iv
         xc = x - float(wk @ x) / nk
         bc = b - float(wk @ b) / nk
         sxx = float(wk @ (xc * xc))
@@ -1621,10 +1711,23 @@ def _accel_bias_vs_loads(imu: ImuRecord, t, w, model, ref, Rm) -> float:
     m_tot = float(model.params.total_mass)
     an = np.sum(w[:, :, 2], axis=0) / m_tot - model.g
     fb = imu.accel @ Rm.T
-    att = np.column_stack([np.interp(imu.t, t, ref[:, 3 + i]) for i in range(3)])
-    R = _rot(att)
-    az = np.einsum("nj,nj->n", R[:, 2, :], fb) - model.g
-    return float(np.mean(az) - np.mean(an))
+    rp = np.column_stack([np.interp(imu.t, t, ref[:, 3 + i]) for i in range(2)])
+    return float(np.mean(vertical_specific_force(rp, fb, model.g)) - np.mean(an))
+
+
+def vertical_specific_force(rp, fb, g):
+    """(R fb)_z - g (n,) for the attitudes' roll and pitch rp (n, 2) (R = rotation_zyx of
+    [roll, pitch, any yaw]: its third row -sin(pitch), cos(pitch) sin(roll), cos(pitch)
+    cos(roll), the same products, does not depend on the yaw) and fb (n, 3), summed as
+    ``np.einsum("nj,nj->n", R[:, 2, :], fb)``: the accelerometer-bias check of the whole and
+    the streamed invert (``io.invert_stream``)."""
+    rp = np.ascontiguousarray(rp, dtype=float)
+    c, s = np.cos(rp), np.sin(rp)
+    r2 = np.empty((rp.shape[0], 3))
+    r2[:, 0] = -s[:, 1]
+    r2[:, 1] = c[:, 1] * s[:, 0]
+    r2[:, 2] = c[:, 1] * c[:, 0]
+    return np.einsum("nj,nj->n", r2, fb) - g
 
 
 def step1_reference(info: dict, t, truth_spindle_pos=None):
