@@ -16,7 +16,7 @@ from __future__ import annotations
 import importlib.util
 import sys
 
-__all__ = ["LAZY", "defer", "plain_scipy_docs"]
+__all__ = ["LAZY", "defer"]
 
 #: numpy submodules that the cloning imports and no roadcalc command uses (numpy.ma, .random,
 #: .polynomial: scipy.optimize and .sparse use them, lazy would gain nothing)
@@ -48,37 +48,3 @@ def defer(names=LAZY) -> tuple:
         setattr(sys.modules[parent], name.rpartition(".")[2], module)
         done.append(name)
     return tuple(done)
-
-
-class _PlainDoc:
-    """Stands in for scipy's ``FunctionDoc`` in ``xp_capabilities`` (:func:`plain_scipy_docs`):
-    ``str()`` gives the function's own docstring back, ``["Notes"]`` a list thrown away."""
-
-    def __init__(self, f):
-        self._doc = getattr(f, "__doc__", None) or ""
-        self._notes = {"Notes": []}
-
-    def __getitem__(self, key):
-        return self._notes.setdefault(key, [])
-
-    def __str__(self):
-        return "\n" + self._doc
-
-
-def plain_scipy_docs() -> bool:
-    """scipy's functions keep their own docstrings (issue 12: ~0.06 s of an invert's CPU).
-
-    ``scipy._lib._array_api.xp_capabilities`` parses the docstring of each of the ~200
-    functions it decorates at import (numpydoc's ``FunctionDoc``) to append an array-API
-    support table for the HTML docs.  A command's process reads no docstring: here the
-    decorator keeps each one as it is (its capability table, which scipy's tests read, is
-    recorded as before).  Call before scipy's subpackages are imported (one thread); False
-    when this scipy has no such decorator (nothing changed)."""
-    try:
-        import scipy._lib._array_api as api
-    except ImportError:
-        return False
-    if not isinstance(getattr(api, "FunctionDoc", None), type):
-        return False
-    api.FunctionDoc = _PlainDoc
-    return True

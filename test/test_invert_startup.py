@@ -114,22 +114,3 @@ def test_invert_on_demand_equals_warmed(tmp_path):
     assert ra == rb
     assert (tmp_path / "a" / "o" / "metadata.yaml").read_text() == \
         (tmp_path / "b" / "o" / "metadata.yaml").read_text()
-
-
-def test_plain_scipy_docs_keeps_functions_and_their_docs():
-    out = _py("""
-        import numpy as np
-        from roadcalc_ros.lazy_numpy import plain_scipy_docs
-        print(plain_scipy_docs())
-        import scipy.special, scipy.linalg, scipy.optimize
-        from scipy._lib._array_api import xp_capabilities_table
-        print(scipy.special.gammaln in xp_capabilities_table)
-        print(scipy.special.gammaln(np.array([0.5, 3.0])).tolist())
-        print("Logarithm of the absolute value of the gamma function" in scipy.special.gammaln.__doc__)
-    """)
-    import numpy as np
-    from scipy.special import gammaln
-    lines = out.split("\n")
-    assert lines[0] == "True" and lines[1] == "True"
-    assert lines[2] == str(gammaln(np.array([0.5, 3.0])).tolist())
-    assert lines[3] == "True"

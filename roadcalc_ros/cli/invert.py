@@ -112,9 +112,7 @@ def run(args) -> int:
     from roadcalc_ros.io.resources import resolve_bag
 
     from roadcalc_ros.core import kernels
-    from roadcalc_ros.lazy_numpy import plain_scipy_docs
 
-    plain_scipy_docs()            # before the kernel loader imports scipy.linalg (issue 12)
     args.bag = resolve_bag(args.bag)
     with kernels.on_demand():     # one-shot: only the kernels this drive calls (issue 12)
         s = invert_bag(args.bag, args.output, vehicle=args.vehicle, surrogate=args.surrogate,
