@@ -57,7 +57,8 @@ def suite_in_process(bag, out, window, rate, offset, guide="auto", executor=None
         while not nodes[0].done.done():
             ex.spin_once(timeout_sec=0.01)
         wall = time.perf_counter() - t0
-        stats = [dict(nd.last_statistics, cpu_s=time.process_time() - c0) for nd in nodes[2:6]]
+        lag = replay.lag_statistics()      # paced: how late the replay published (issue 12)
+        stats = [dict(nd.last_statistics, cpu_s=time.process_time() - c0, **lag) for nd in nodes[2:6]]
         return wall, stats, nodes[1].compute_time_total
     finally:
         if executor is not None:
@@ -93,6 +94,7 @@ def suite_processes(bag, out, window, offset, guide="auto", executor=None, rate=
                  "-p", f"topics:=[{','.join(topics)}]"),
              run("vehicle_node", "-p", f"reference_bag:={bag}", "-p", f"guide:={guide}")]
     procs += [run("inversion_node", "-r", f"__node:=inversion_{w}", "-p", f"wheel:={w}") for w in wheels]
+    warm_up(procs, logs)
     rep = run("replay_node", "-p", f"bag:={bag}", "-p", f"window:={window}", "-p", f"rate:={rate}",
               "-p", f"start_offset:={offset}", "-p", "wait_for_subscribers:=3",
               # live: the nodes' kernels and the vehicle's target-speed fit done before the drive
@@ -118,7 +120,29 @@ def suite_processes(bag, out, window, offset, guide="auto", executor=None, rate=
     wall = float(line[-1].split("wall ")[1].split(" s")[0]) if line else float("nan")
     if not stats:
         return wall
-    return wall, worst([parse_latency(t) for t in text[2:6]])
+    lat = worst([parse_latency(t) for t in text[2:6]])
+    if line and "lag behind the schedule" in line[-1]:
+        v = line[-1].split("p50/p99/max ")[1].split(" ms")[0]
+        lat["lag"] = tuple(float(x) for x in v.split("/"))
+    return wall, lat
+
+
+def warm_up(procs, logs, timeout: float = 60.0) -> None:
+    """Wait until the consumers have started: every log says "ready" and, with compiled
+    kernels, "kernels loaded" (the recorder: "recording"), so that the replay's data phase
+    measures the drive, not the other processes' start-up (under load the kernels' background
+    load took 2.5-4.8 s, longer than the replay's start_delay). Reads the logs with pread: the
+    children share the files' offsets."""
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        texts = [os.pread(f.fileno(), 1 << 20, 0).decode(errors="replace") for f in logs]
+        if any(p.poll() is not None for p in procs):
+            return                              # one ended early: the run reports it
+        if all(("recording" in t) if i == 0 else
+               ("ready" in t and ("kernels: compiled" not in t or "kernels loaded" in t))
+               for i, t in enumerate(texts)):
+            return
+        time.sleep(0.05)
 
 
 def parse_latency(log: str) -> dict:
@@ -136,10 +160,13 @@ def parse_latency(log: str) -> dict:
 
 def stats_latency(s: dict) -> dict:
     """The same from an inversion node's ``last_statistics``."""
-    return {k: tuple(s[f"{p}_{q}_ms"] for q in ("p50", "p99", "max"))
-            for k, p in (("own", "sample_latency"), ("ready", "ready_latency"),
-                         ("steady_own", "steady_sample_latency"),
-                         ("steady_ready", "steady_ready_latency"))}
+    out = {k: tuple(s[f"{p}_{q}_ms"] for q in ("p50", "p99", "max"))
+           for k, p in (("own", "sample_latency"), ("ready", "ready_latency"),
+                        ("steady_own", "steady_sample_latency"),
+                        ("steady_ready", "steady_ready_latency"))}
+    if "lag_p50_ms" in s:
+        out["lag"] = tuple(s[f"lag_{q}_ms"] for q in ("p50", "p99", "max"))
+    return out
 
 
 def worst(per_wheel: list) -> dict:
@@ -147,7 +174,8 @@ def worst(per_wheel: list) -> dict:
     per_wheel = [d for d in per_wheel if d]
     if not per_wheel:
         return {}
-    return {k: tuple(max(d[k][i] for d in per_wheel) for i in range(3)) for k in per_wheel[0]}
+    return {k: tuple(max(d[k][i] for d in per_wheel) for i in range(3)) for k in per_wheel[0]
+            if all(k in d for d in per_wheel)}
 
 
 def fmt(lat: dict, key: str) -> str:
@@ -177,10 +205,13 @@ def main():
             print("\nreal time (rate 1): per-sample latency p50/p99/max [ms], worst wheel; own = "
                   "its wrench window's arrival -> its profile's publication, ready = from the "
                   "arrival of sample j + look-ahead (the last input it needs); steady = without "
-                  "the start-up (samples that arrived before the first profile)")
-            print(f"| where | guide | window | executor | own | ready | steady own | steady ready "
-                  f"| CPU per s of drive |")
-            print("|---|---|---|---|---|---|---|---|---|")
+                  "the start-up (samples that arrived before the first profile); replay lag = how "
+                  "late the replay published its windows against the wall-clock schedule (an "
+                  "executor that serves the replay's timer late hides its backlog there, not in "
+                  "own/ready)")
+            print(f"| where | guide | window | executor | replay lag | own | ready | steady own "
+                  f"| steady ready | CPU per s of drive |")
+            print("|---|---|---|---|---|---|---|---|---|---|")
             for where in ("one process", "7 processes"):
                 if where == "7 processes" and args.skip_processes:
                     continue
@@ -196,7 +227,7 @@ def main():
                             else:
                                 _, lat = suite_processes(bag, Path(tmp) / f"prt{w}{g}{ex}", w, offset,
                                                          guide=g, executor=ex, rate=1.0, stats=True)
-                            print(f"| {where} | {g} | {w} | {ex} | {fmt(lat, 'own')} | "
+                            print(f"| {where} | {g} | {w} | {ex} | {fmt(lat, 'lag')} | {fmt(lat, 'own')} | "
                                   f"{fmt(lat, 'ready')} | {fmt(lat, 'steady_own')} | "
                                   f"{fmt(lat, 'steady_ready')} | {cpu} |", flush=True)
             print(f"load average {os.getloadavg()[0]:.1f}")

@@ -27,7 +27,9 @@ the inverter: each joined wrench + state window).
 """
 from __future__ import annotations
 
+import bisect
 import time
+from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -95,7 +97,7 @@ class InversionNode(Node):
         self.drive_first = None
         self.dt = None
         self.t_first = None
-        self.arrivals: list[tuple[int, float]] = []   # (end sample, wall time) of wrench windows
+        self.arrivals: deque[tuple[int, float]] = deque()   # (end sample, wall time) of wrench windows
         self.latencies: list[float] = []
         # issue 12: per-sample latencies (see _publish and statistics)
         self._wa_end: list[int] = []      # ends of the wrench windows that may still be needed
@@ -164,19 +166,24 @@ class InversionNode(Node):
         now = time.monotonic()
         end = first + n
         while self.arrivals and self.arrivals[0][0] <= end:   # wrench windows now complete
-            self.latencies.append(now - self.arrivals.pop(0)[1])
+            self.latencies.append(now - self.arrivals.popleft()[1])
         if n and self._wa_end:
             # issue 12, per sample j: publication - arrival of the wrench window that holds j
             # (its own) and of the one that holds j + look-ahead, the last input its profile
             # needs (clamped to the last window received: the drive's end)
             if self.t_first_pub is None:
                 self.t_first_pub = now
-            ends, top = self._wa_end, len(self._wa_end) - 1
+            # only the windows that these samples can need (the front is dropped below): a
+            # backlog of received windows (the inverter behind) must not make every
+            # publication convert and search the whole list (issue 12: O(backlog) each)
+            top = len(self._wa_end) - 1
+            hi = min(top, bisect.bisect_right(self._wa_end, end - 1 + self.inverter.lag + STEP1_LAG))
+            ends = np.asarray(self._wa_end[:hi + 1])
             js = np.arange(first, end)
             own = np.minimum(np.searchsorted(ends, js, side="right"), top)
             need = np.minimum(np.searchsorted(ends, js + self.inverter.lag + STEP1_LAG,
                                               side="right"), top)
-            t = np.asarray(self._wa_t)
+            t = np.asarray(self._wa_t[:hi + 1])
             self.lat_own.append(now - t[own])
             self.lat_ready.append(now - t[need])
             self.lat_startup.append(t[own] <= self.t_first_pub)

@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from roadcalc_ros import WHEELS
-from roadcalc_ros.io.bags import BagWriter
+from roadcalc_ros.io.bags import BagError, BagWriter
 from roadcalc_ros.io.stream import StreamTracker, WindowError
 from roadcalc_ros.msg import RoadProfileWindow, SpindleStateWindow, WrenchWindow
 from roadcalc_ros.nodes.common import (
@@ -39,6 +39,15 @@ SUFFIXES = {
     "state_window": (SpindleStateWindow, "state"),
     "profile_window": (RoadProfileWindow, "profile"),
 }
+
+
+#: the arrays of each stream kind (window message fields)
+FIELDS_OF = {"wrench": ("wrench",), "state": ("position", "velocity", "acceleration"),
+             "profile": ("displacement",)}
+#: a stream's received samples are written to the bag once this many are buffered (and at its
+#: final window, and when the bag is finalised): ~1 s of a 1 kHz drive, about what one MCAP
+#: chunk (1 MiB) of the twelve streams holds anyway before it reaches the file
+FLUSH_SAMPLES = 1000
 
 
 def default_topics(kinds=("wrench",)) -> list[str]:
@@ -87,6 +96,7 @@ class RecorderNode(Node):
         self.overwrite = bool(self.get_parameter("overwrite").value)
         check_output(output, (), overwrite=self.overwrite, option="parameter 'output'")
         self.stall_timeout = float(self.get_parameter("stall_timeout").value)
+        self.flush_samples = FLUSH_SAMPLES
         self.dest = None           # AtomicOutput, opened at the first window
         self.writer = None
         self.last_window = None    # monotonic time of the last window
@@ -95,7 +105,7 @@ class RecorderNode(Node):
         for topic in topics:
             cls, kind = stream_kind(topic)
             self.streams[topic] = dict(kind=kind, tracker=StreamTracker(), final=False,
-                                       samples=0, windows=0, first=None)
+                                       samples=0, windows=0, first=None, buf=[], buffered=0)
             self.subs.append(self.create_subscription(
                 cls, topic, lambda msg, topic=topic: self._on_window(topic, msg), WINDOW_QOS))
         self.progress = ProgressReporter(self, bool(self.get_parameter("report_progress").value))
@@ -153,13 +163,12 @@ class RecorderNode(Node):
         # per-sample stamps [ns]: the window's exact stamp + i * period
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         t = stamp + np.round(np.arange(win.n) * (win.sample_period * 1e9)).astype(np.int64)
-        kind, a = s["kind"], win.arrays
-        if kind == "wrench":
-            self.writer.append_wrenches(win.wheel, t, a["wrench"])
-        elif kind == "state":
-            self.writer.append_states(win.wheel, t, a["position"], a["velocity"], a["acceleration"])
-        else:
-            self.writer.append_profiles(win.wheel, t, a["displacement"])
+        if s["buf"] and s["buf"][-1][0] != win.wheel:   # (the wheel names the bag topic)
+            self._flush(s)
+        s["buf"].append((win.wheel, t, win.arrays))
+        s["buffered"] += win.n
+        if s["buffered"] >= self.flush_samples or win.final:
+            self._flush(s)
         s["samples"] += win.n
         s["windows"] += 1
         ends = [v["tracker"].expected for v in self.streams.values()]
@@ -169,6 +178,27 @@ class RecorderNode(Node):
             s["final"] = True
             if self.exit_on_final and all(v["final"] for v in self.streams.values()):
                 self.close()
+
+    def _flush(self, s: dict) -> None:
+        """Write a stream's buffered windows to the bag in one call (issue 12: the bag writer's
+        cost per call, ~0.2 ms, made the recorder the suite's busiest process at small windows;
+        the same samples and stamps, in the same order per topic)."""
+        buf = s["buf"]
+        if not buf or self.writer is None:
+            return
+        s["buf"], s["buffered"] = [], 0
+        wheel = buf[0][0]
+        t = np.concatenate([b[1] for b in buf]) if len(buf) > 1 else buf[0][1]
+        names = FIELDS_OF[s["kind"]]
+        a = {k: (np.concatenate([b[2][k] for b in buf]) if len(buf) > 1 else buf[0][2][k])
+             for k in names}
+        kind = s["kind"]
+        if kind == "wrench":
+            self.writer.append_wrenches(wheel, t, a["wrench"])
+        elif kind == "state":
+            self.writer.append_states(wheel, t, a["position"], a["velocity"], a["acceleration"])
+        else:
+            self.writer.append_profiles(wheel, t, a["displacement"])
 
     def _problem(self, text: str) -> None:
         self.problems.append(text)
@@ -195,6 +225,11 @@ class RecorderNode(Node):
         if self.writer is None:            # nothing arrived: nothing written
             reasons = reasons or ["no window received"]
         else:
+            for topic, s in self.streams.items():
+                try:
+                    self._flush(s)
+                except BagError as exc:     # what the writer refuses: the bag is partial
+                    reasons.append(f"{topic}: {exc}")
             if reasons:
                 self.writer.mark_partial("; ".join(reasons))
             self.writer.close()    # on failure the temporary stays (roadcalc repair)

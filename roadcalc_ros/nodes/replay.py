@@ -49,6 +49,10 @@ from roadcalc_ros.nodes.common import (
 )
 
 
+#: how often the replay looks for its subscribers before the start [s]
+START_POLL_S = 0.01
+
+
 class ReplayError(ValueError):
     """Bad replay parameters (named) for the chosen bag."""
 
@@ -180,8 +184,15 @@ class ReplayNode(Node):
         self.t_wait0 = time.monotonic()
         self.samples_sent = 0
         self.windows_sent = 0
+        self.lags: list[float] = []    # paced: publication - due time of each window [s]
         self.summary = ""
         self.timer = self.create_timer(0.001 if self.rate > 0 else 0.0, self._tick)
+        # issue 12: until the subscribers are there (and start_delay is over) a 10 ms timer
+        # looks for them; the data timer (burst: period 0, i.e. run again at once) starts then.
+        # The data timer polling instead kept a burst replay busy at 100 % of a core while the
+        # other processes of the suite were still starting on the same cores.
+        self.timer.cancel()
+        self.start_timer = self.create_timer(START_POLL_S, self._wait_start)
         self.get_logger().info(
             f"replaying {bag}: samples {self.i0}..{self.i1 - 1} ({(self.i1 - self.i0) * self.dt:.3f} s), "
             f"{len(self.windows)} windows of {self.window}, rate {self.rate or 'burst'}")
@@ -292,13 +303,21 @@ class ReplayNode(Node):
             self._finish(text + "; nothing published", ok=False)
         return False
 
-    def _tick(self) -> None:
-        if self.done.done():
+    def _wait_start(self) -> None:
+        """Start timer: once the subscribers are there, the pass starts (first window now)."""
+        if self.done.done() or self.t_wall0 is not None:
+            self.start_timer.cancel()
             return
-        if self.t_wall0 is None:
-            if not self._ready():
-                return
-            self.t_wall0 = time.monotonic()
+        if not self._ready():
+            return
+        self.start_timer.cancel()
+        self.t_wall0 = time.monotonic()
+        self.timer.reset()
+        self._tick()
+
+    def _tick(self) -> None:
+        if self.done.done() or self.t_wall0 is None:
+            return
         n = len(self.windows)
         if self.rate == 0:
             if not self._credit():
@@ -311,9 +330,13 @@ class ReplayNode(Node):
                 self._finish("stalled subscriber", ok=False)
                 return
         else:
-            elapsed = (time.monotonic() - self.t_wall0) * self.rate
+            now = time.monotonic()
+            elapsed = (now - self.t_wall0) * self.rate
             t_first = self.drive.t[self.i0]
             while self.k < n and self.drive.t[self.windows[self.k][1] - 1] - t_first <= elapsed:
+                # issue 12: how late against the wall-clock schedule (its last sample due)
+                due = float(self.drive.t[self.windows[self.k][1] - 1] - t_first) / self.rate
+                self.lags.append(now - self.t_wall0 - due)
                 self._publish(self.k)
                 self.k += 1
             if self.k == n and self.pace <= 0:
@@ -350,20 +373,37 @@ class ReplayNode(Node):
         self.passes += 1
         paced = (f", published in {self.t_published - self.t_wall0:.3f} s, processed by {self.pace} "
                  f"consumers in {wall:.3f} s" if self.pace > 0 else "")
+        if self.rate > 0 and self.lags:
+            lag = self.lag_statistics()
+            paced += (f", lag behind the schedule p50/p99/max {lag['lag_p50_ms']:.1f}/"
+                      f"{lag['lag_p99_ms']:.1f}/{lag['lag_max_ms']:.1f} ms")
         self.summary = (f"replayed {self.i1 - self.i0} samples x {len(WHEELS)} wheels in "
                         f"{len(self.windows)} windows of {self.window}: wall {wall:.3f} s, "
                         f"{sim / wall if wall > 0 else float('inf'):.1f} x real time{paced}")
         self.get_logger().info(self.summary + (f" (pass {self.passes})" if self.loop else ""))
+        self.last_lag = self.lag_statistics()
         if self.loop:
             self.k = 0
+            self.lags = []
             self.progress.clear()
             self.t_wall0 = time.monotonic()
             self.timer.reset()
         else:
             self._finish(self.summary, ok=True)
 
+    def lag_statistics(self) -> dict[str, float]:
+        """Paced replay (rate > 0), issue 12: how late the windows of the last pass went out
+        against the wall-clock schedule (a window is due when its last sample is), p50/p99/max
+        [ms]. A consumer's latency counts from a window's arrival: an executor that serves the
+        replay's timer late hides its backlog there, which this shows."""
+        a = np.asarray(self.lags) * 1e3
+        return {f"lag_{k}_ms": float(f(a)) if a.size else float("nan")
+                for k, f in (("p50", np.median), ("p99", lambda x: np.percentile(x, 99)),
+                             ("max", np.max))}
+
     def _finish(self, text: str, ok: bool) -> None:
         if not ok:
             self.get_logger().error(text)
         self.timer.cancel()
+        self.start_timer.cancel()
         self.done.set_result((ok, text))

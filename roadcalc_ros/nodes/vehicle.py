@@ -120,6 +120,27 @@ class VehicleNode(Node):
                                f"{g('reference_bag') or 'none'}, guide {self.guide_mode}"
                                + (f" -> {self.setup} sensors" if self.setup else ""))
         start_kernels(self, ("system_a", "estimate"))   # issue 12: compiled step 1 and sensor guidance
+        self._warm = self._start_warm_up()
+
+    def _start_warm_up(self):
+        """Issue 12: what the drive's first window needs and does not depend on it - the RK4
+        stability limit of step 1 (``check_step1_rate``: a Jacobian, ~0.05 s) and the imports
+        of the initial-state solve (scipy.optimize, ~0.2 s) - computed in a background thread
+        while the node waits for its first window, not on the data path (it cost ~0.25 s of
+        every burst drive's wall). The first window joins it (see :meth:`_process`)."""
+        import threading
+
+        vehicle = self.cfg.vehicle
+
+        def run():
+            try:
+                from roadcalc_ros.core.method.rates import step1_min_rate
+                step1_min_rate(vehicle)      # cached per parameter set; also imports scipy.optimize
+            except Exception:                # the first window computes it again and reports
+                pass
+        t = threading.Thread(target=run, name="roadcalc-vehicle-warm-up", daemon=True)
+        t.start()
+        return t
 
     def _resolve_guide(self, ref_bag, load_reference) -> None:
         """Set-up from the ``guide`` parameter and ``reference_bag`` (see its description)."""
@@ -255,6 +276,9 @@ class VehicleNode(Node):
                 self.dt = self.aligner.sample_period
                 self.t_first = self.aligner.t0 - W.shape[1] * self.dt
                 self.drive_first = first
+                if self._warm is not None:   # the background warm-up (mostly done by now)
+                    self._warm.join()
+                    self._warm = None
                 try:
                     from roadcalc_ros.core.method.rates import check_step1_rate
 
