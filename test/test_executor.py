@@ -16,8 +16,8 @@ def context():
 
 
 @pytest.mark.parametrize("env,burst,kind", [
-    (None, True, "EventsExecutor"), (None, False, "SingleThreadedExecutor"),
-    ("auto", True, "EventsExecutor"), ("auto", False, "SingleThreadedExecutor"),
+    (None, True, "EventsExecutor"), (None, False, "EventsExecutor"),
+    ("auto", True, "EventsExecutor"), ("auto", False, "EventsExecutor"),
     ("events", False, "EventsExecutor"), ("events", True, "EventsExecutor"),
     ("default", True, "SingleThreadedExecutor"), (" Default ", False, "SingleThreadedExecutor")])
 def test_executor_by_environment_and_pace(env, burst, kind, context, monkeypatch):

@@ -174,28 +174,34 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
     return status
 
 
-#: values of ROADCALC_EXECUTOR: ``auto`` (the default: rclpy's EventsExecutor for a burst run,
-#: its SingleThreadedExecutor otherwise), ``events`` or ``default`` (SingleThreadedExecutor)
+#: values of ROADCALC_EXECUTOR: ``auto`` (the default: rclpy's EventsExecutor), ``events`` (the
+#: same) or ``default`` (its SingleThreadedExecutor)
 EXECUTORS = ("auto", "events", "default")
 
 
 def make_executor(context, burst: bool = False):
     """The executor of a run: rclpy's (experimental, C++) EventsExecutor or its
-    SingleThreadedExecutor, chosen by ``ROADCALC_EXECUTOR=auto|events|default``.
+    SingleThreadedExecutor, chosen by ``ROADCALC_EXECUTOR=auto|events|default``; ``auto`` (the
+    default) is the EventsExecutor, for bursts and paced runs, in one process and in the node
+    executables alike (``burst`` no longer changes the choice; kept for the callers).
 
     Issue 12: the SingleThreadedExecutor rebuilds its wait set in Python on every spin (all
-    subscriptions, timers and guard conditions of all nodes), ~200-270 µs per message taken
-    in the suite against 7-30 µs with the EventsExecutor (``benchmarks/bench_rclpy_floor.py``):
-    a burst (``roadcalc run --rate 0``, ``pipeline`` with ``rate:=0``) runs ~1.5-2x faster on it.
-    Paced at rate 1 in one process, though, the EventsExecutor fell behind at windows 1 and 10
-    (``bench_suite.py --skip-burst``: p50 latency 0.9 s against 48 ms at window 10), so ``auto``
-    (the default) takes it only for bursts; a node executable, which does not know the pace of
-    the drive, keeps the SingleThreadedExecutor.  Node and suite tests pass with both."""
+    subscriptions, timers and guard conditions of all nodes), ~200-270 us per message taken
+    in the suite against 7-30 us with the EventsExecutor (``benchmarks/bench_rclpy_floor.py``):
+    about half the CPU of every process of the suite (``bench_suite.py``).  Paced at rate 1 in
+    one process it had seemed to fall behind (p50 latency 0.9 s against 48 ms at window 10):
+    the latency counts from a window's arrival at the inversion, and the SingleThreadedExecutor
+    serves the replay's timer only after every ready subscription, so its backlog stayed in
+    the replay (windows published up to 0.7-1.7 s late at window 10: ``replay lag`` in
+    ``bench_suite.py``; at window 1 both take 23-26 s for a 2 s drive) while the EventsExecutor,
+    first come first served, publishes on time and shows the same backlog in the consumers'
+    latency. With the CPU to keep up it is the faster of the two.  Node and suite tests pass
+    with both."""
     which = os.environ.get("ROADCALC_EXECUTOR", "").strip().lower() or "auto"
     if which not in EXECUTORS:
         raise ValueError(f"environment variable ROADCALC_EXECUTOR: {which!r}, expected one of "
                          f"{', '.join(EXECUTORS)}")
-    if which == "events" or (which == "auto" and burst):
+    if which in ("events", "auto"):
         try:
             from rclpy.experimental import EventsExecutor
         except ImportError:          # an rclpy without it: the classic executor
