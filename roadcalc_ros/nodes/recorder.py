@@ -114,10 +114,32 @@ class RecorderNode(Node):
         self.closed = False
         self.lost_publishers: set[str] = set()
         self.watch = self.create_timer(1.0, self._watch)
+        self._warm = self._start_warm_up()
         self.get_logger().info(f"recording {len(topics)} streams to {output}")
+
+    @staticmethod
+    def _start_warm_up():
+        """Issue 12: the bag writer's typestore (the package's message definitions parsed,
+        ~40-60 ms) built in a background thread while the node waits for its first window,
+        which joins it (:meth:`_open`), instead of on the data path."""
+        import threading
+
+        def run():
+            try:
+                from roadcalc_ros.io.bags import typestore
+                typestore()
+            except Exception:          # the first window builds it again and reports
+                pass
+        t = threading.Thread(target=run, name="roadcalc-recorder-warm-up", daemon=True)
+        t.start()
+        return t
 
     def _open(self) -> None:
         from roadcalc_ros.io.outputs import AtomicOutput
+
+        if self._warm is not None:
+            self._warm.join()
+            self._warm = None
 
         self.dest = AtomicOutput(self.output, overwrite=self.overwrite, recording=True,
                                  say=lambda line: self.get_logger().warning(line))

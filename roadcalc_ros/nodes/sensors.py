@@ -32,8 +32,70 @@ LIVE_TOPICS = {"chassis/odom": (Odometry, "odom"), "chassis/imu": (Imu, "imu"),
                "spindle/joint_states": (JointState, "joints")}
 
 
+def _stamps_ns(t: np.ndarray) -> np.ndarray:
+    """Exact integer ns of float stamps, as :func:`sec_to_stamp` rounds them."""
+    return np.array([int(round(float(v) * 1e9)) for v in t], dtype=np.int64)
+
+
+def _sentinels(k: int) -> np.ndarray:
+    """k distinct finite doubles whose bytes occur nowhere else in a message (templates)."""
+    bits = np.uint64(0x7FEC_A5A5_0000_0000) + np.arange(1, k + 1, dtype=np.uint64) * np.uint64(0x1_0001)
+    return bits.view(np.float64)
+
+
+_SENTINEL_SEC, _SENTINEL_NSEC = 0x5A5A_1234, 987_654_321
+
+
+def serialized_batch(make, rows: np.ndarray, stamps_ns: np.ndarray) -> list[bytes] | None:
+    """CDR bytes of ``make(rows[i], stamps_ns[i])`` for every i (issue 12: publishing bytes
+    skips rclpy's conversion of a Python message, most of a sensor message's ~80 us).
+
+    ``make(row, stamp_ns)`` builds the message from the k float64 values of ``row`` (each
+    written to one float64 field) and the stamp; everything else must not depend on the row.
+    The message of sentinel values is serialised once; every message is that template with
+    its stamp and floats put in place (numpy). The first, a middle and the last are checked:
+    deserialised they equal the messages ``make`` builds; None when the layout is not as
+    assumed (the caller publishes messages then)."""
+    import sys
+
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    n, k = rows.shape
+    if n == 0 or sys.byteorder != "little":
+        return None
+    sent = _sentinels(k)
+    tmpl = serialize_message(make(sent, _SENTINEL_SEC * 1_000_000_000 + _SENTINEL_NSEC))
+    if tmpl[:2] != b"\x00\x01":              # CDR little endian
+        return None
+
+    def where(pattern: bytes) -> int | None:
+        i = tmpl.find(pattern)
+        return None if i < 0 or tmpl.find(pattern, i + 1) >= 0 else i
+
+    at_stamp = where(np.array([_SENTINEL_SEC], "<i4").tobytes() + np.array([_SENTINEL_NSEC], "<u4").tobytes())
+    at = [where(v.tobytes()) for v in sent.astype("<f8")]
+    if at_stamp is None or None in at:
+        return None
+    buf = np.tile(np.frombuffer(tmpl, dtype=np.uint8), (n, 1))
+    sec, nsec = np.divmod(stamps_ns, 1_000_000_000)
+    buf[:, at_stamp:at_stamp + 4] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
+    buf[:, at_stamp + 4:at_stamp + 8] = nsec.astype("<u4").view(np.uint8).reshape(n, 4)
+    vals = np.ascontiguousarray(rows, dtype="<f8").view(np.uint8).reshape(n, k, 8)
+    for j, a in enumerate(at):
+        buf[:, a:a + 8] = vals[:, j]
+    out = [r.tobytes() for r in buf]
+    typ = type(make(rows[0], int(stamps_ns[0])))
+    for i in sorted({0, n // 2, n - 1}):    # (not bytes: CDR's padding bytes are undefined)
+        if deserialize_message(out[i], typ) != make(rows[i], int(stamps_ns[i])):
+            return None
+    return out
+
+
 class SensorPublisher:
-    """Publishes the records' messages with stamps in (t_from, t_to] (one call per window)."""
+    """Publishes the records' messages with stamps in (t_from, t_to] (one call per window).
+
+    Issue 12: the messages are serialised once, for the whole drive, and published as bytes
+    (:func:`serialized_batch`: the same messages, less CPU per message)."""
 
     def __init__(self, node, records, *, imu_frame="imu_link", odom_frame="odom",
                  base_frame="base_link"):
@@ -50,6 +112,11 @@ class SensorPublisher:
             self._q["odom"] = euler_to_quat(records.odom.rpy)
         if records.imu is not None and records.imu.rpy is not None:
             self._q["imu"] = euler_to_quat(records.imu.rpy)
+        self._raw = {}
+        for attr in self.pubs:
+            r = getattr(records, attr)
+            rows, make = getattr(self, f"_{attr}_rows")(r)
+            self._raw[attr] = serialized_batch(make, rows, _stamps_ns(r.t)) if len(rows) else None
 
     def reset(self) -> None:
         for k in self.sent:
@@ -69,11 +136,83 @@ class SensorPublisher:
             r = getattr(self.records, attr)
             i0 = self.sent[attr]
             i1 = r.t.size if t_to is None else int(np.searchsorted(r.t, t_to + 1e-12, side="right"))
-            for i in range(i0, i1):
-                pub.publish(getattr(self, f"_{attr}")(r, i))
+            raw = self._raw.get(attr)
+            if raw is not None:
+                for i in range(i0, i1):
+                    pub.publish(raw[i])
+            else:
+                for i in range(i0, i1):
+                    pub.publish(getattr(self, f"_{attr}")(r, i))
             self.sent[attr] = max(i0, i1)
             n += max(0, i1 - i0)
         return n
+
+    # -- the float rows of each record and the message of a row (serialized_batch) ---------
+    def _odom_rows(self, r: OdomRecord):
+        parts = [r.position, self._q["odom"], r.linear, r.angular]
+        if r.pose_cov is not None:
+            parts.append(r.pose_cov)
+        if r.twist_cov is not None:
+            parts.append(r.twist_cov)
+        rows = np.hstack([np.asarray(p, dtype=float).reshape(len(r.t), -1) for p in parts])
+        pose_cov, twist_cov = r.pose_cov is not None, r.twist_cov is not None
+
+        def make(row, ns):
+            m = Odometry()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(ns), 1_000_000_000)
+            m.header.frame_id, m.child_frame_id = self.frames[1], self.frames[2]
+            v = [float(x) for x in row]
+            p, o = m.pose.pose.position, m.pose.pose.orientation
+            p.x, p.y, p.z = v[0:3]
+            o.x, o.y, o.z, o.w = v[3:7]
+            tw = m.twist.twist
+            tw.linear.x, tw.linear.y, tw.linear.z = v[7:10]
+            tw.angular.x, tw.angular.y, tw.angular.z = v[10:13]
+            j = 13
+            if pose_cov:
+                m.pose.covariance = v[j:j + 36]
+                j += 36
+            if twist_cov:
+                m.twist.covariance = v[j:j + 36]
+            return m
+        return rows, make
+
+    def _imu_rows(self, r: ImuRecord):
+        has_q = r.rpy is not None
+        parts = ([self._q["imu"]] if has_q else []) + [r.gyro, r.accel]
+        rows = np.hstack([np.asarray(p, dtype=float).reshape(len(r.t), -1) for p in parts])
+
+        def make(row, ns):
+            m = Imu()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(ns), 1_000_000_000)
+            m.header.frame_id = self.frames[0]
+            v = [float(x) for x in row]
+            if has_q:
+                o = m.orientation
+                o.x, o.y, o.z, o.w = v[:4]
+                v = v[4:]
+            else:
+                m.orientation.w = 0.0
+                cov = [0.0] * 9
+                cov[0] = -1.0
+                m.orientation_covariance = cov
+            g, a = m.angular_velocity, m.linear_acceleration
+            g.x, g.y, g.z = v[0:3]
+            a.x, a.y, a.z = v[3:6]
+            return m
+        return rows, make
+
+    def _joints_rows(self, r: JointRecord):
+        rows = np.hstack([np.asarray(r.angle, dtype=float), np.asarray(r.rate, dtype=float)])
+
+        def make(row, ns):
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(ns), 1_000_000_000)
+            m.name = list(WHEELS)
+            v = [float(x) for x in row]
+            m.position, m.velocity = v[:4], v[4:8]
+            return m
+        return rows, make
 
     def _odom(self, r: OdomRecord, i: int):
         m = Odometry()
