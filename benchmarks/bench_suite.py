@@ -48,6 +48,7 @@ def suite_in_process(bag, out, window, rate, offset, guide="auto", executor=None
         if executor is not None:
             os.environ["ROADCALC_EXECUTOR"] = executor
         ex = make_executor(ctx)
+        warm_up_in_process(nodes)
         for nd in nodes:
             ex.add_node(nd)
         replay = nodes[-1]
@@ -67,6 +68,21 @@ def suite_in_process(bag, out, window, rate, offset, guide="auto", executor=None
             else:
                 os.environ["ROADCALC_EXECUTOR"] = old
         rclpy.try_shutdown(context=ctx)
+
+
+def warm_up_in_process(nodes, timeout: float = 60.0) -> None:
+    """Before the first spin: the kernels' background load and the nodes' warm-up threads done,
+    so that the data phase measures the drive (the first windows of a fresh process ran on the
+    numpy reference path while the kernels loaded: 0.6-1.6 s of step 1 in the first run)."""
+    from roadcalc_ros.core import kernels
+
+    t_end = time.monotonic() + timeout
+    while kernels._pending and time.monotonic() < t_end:
+        time.sleep(0.01)
+    for nd in nodes:
+        w = getattr(nd, "_warm", None)
+        if w is not None:
+            w.join(max(0.0, t_end - time.monotonic()))
 
 
 def suite_processes(bag, out, window, offset, guide="auto", executor=None, rate=0.0,
