@@ -217,3 +217,38 @@ def test_publish_clock_and_loop(ros_context, synthetic_bag):
     assert node.passes >= 2 and not node.done.done()  # looping: never done
     assert clocks and set(np.round(clocks, 9)) <= set(np.round(drive.t[99:500:100], 9))
     assert drive.t[499] in np.round(clocks, 9) or any(abs(c - drive.t[499]) < 1e-9 for c in clocks)
+
+
+@pytest.mark.parametrize("rate", [0.0, 1.0])
+def test_no_subscriber_gives_up_after_wait_timeout_publishing_nothing(ros_context, synthetic_bag,
+                                                                      rate):
+    """The start (issue 12: a 10 ms start timer, the data timer parked until then): without
+    subscribers the replay fails after wait_timeout, naming the parameter, and sends nothing;
+    its timers are all cancelled."""
+    ns = uniq(f"t_nosub{int(rate)}")
+    node = ReplayNode(context=ros_context, namespace=ns, parameter_overrides=[
+        Parameter("bag", value=str(synthetic_bag)), Parameter("rate", value=rate),
+        Parameter("wait_timeout", value=0.3)])
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    t_end = time.monotonic() + 30
+    while not node.done.done() and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    assert node.done.done()
+    ok, text = node.done.result()
+    assert not ok and "wait_for_subscribers 1" in text and "nothing published" in text
+    assert node.samples_sent == 0 and node.windows_sent == 0 and node.t_wall0 is None
+    assert node.timer.is_canceled() and node.start_timer.is_canceled()
+    node.destroy_node()
+
+
+def test_paced_replay_reports_its_lag_behind_the_schedule(ros_context, synthetic_bag):
+    """rate > 0 (issue 12): one lag per window, >= 0 (a window goes out once its last sample
+    is due), in the summary and lag_statistics()."""
+    node, probe = replay(ros_context, uniq("t_lag"), synthetic_bag, window=20, rate=4.0,
+                         duration=0.4)
+    assert len(node.lags) == round(0.4 / read_drive(synthetic_bag).sample_period) // 20
+    assert min(node.lags) >= -1e-9          # (rounding of the schedule comparison)
+    lag = node.lag_statistics()
+    assert lag["lag_max_ms"] == pytest.approx(max(node.lags) * 1e3)
+    assert "lag behind the schedule p50/p99/max" in node.summary
