@@ -5,9 +5,15 @@
   with rclpy's SingleThreadedExecutor (``default``) and EventsExecutor (``events``): ``own`` =
   a sample's wrench window arrives at the inversion node -> its profile sample is published;
   ``ready`` = from the arrival of sample j + look-ahead (step 1's 2 + the inverter's 3 samples:
-  the last input j's profile needs); ``steady`` = without the start-up;
+  the last input j's profile needs); ``steady`` = without the start-up; ``replay lag`` = how
+  late the replay published its windows against the wall-clock schedule (issue 12: the
+  SingleThreadedExecutor serves the replay's timer last and hides a backlog there);
 - burst (rate 0): the suite's data phase in x real time, one process (windows 50, 1000) and
   seven processes (window 50), the same guides and executors.
+
+The data phase starts once the consumers are warm (compiled kernels loaded, warm-up threads
+done; seven processes: the replay is started only then), so that it measures the drive and
+not the start-up of the other processes.
 
     .venv/bin/python benchmarks/bench_suite.py [--span 4] [--windows 1 10 50] [--guides truth ins]
         [--executors default events] [--skip-processes] [--skip-live] [--skip-burst]
