@@ -7,9 +7,14 @@
 * The study's baseline is computed once per variant: equal, for every surrogate, to
   ``compare_channels`` of the variant's measured loads and the reference's (as before, once per
   surrogate), and not shared between them.
+* best_lag's cross-correlation through scipy.fft (scipy.signal's FFT path repeated; its import
+  left out) equals ``scipy.signal.correlate`` bit for bit.
 * The figures: drawn without pyplot and written with zlib level 1, the decoded pixels equal
   those of the pyplot route with the default PNG compression (the old code, drawn in the test).
-* ``--jobs 2`` (RK4 limits and figures in a second process, ``cli.background``) writes the same
+* The study's stages: each vehicle's loads ("vehicle", drawn meanwhile with --jobs 2) as soon as
+  its system AB runs are done.
+* ``--jobs 2`` (RK4 limits, figures and half of the drives' metrics in a second process,
+  ``cli.background``) writes the same
   bytes as ``--jobs 1`` (report.md, metrics.json but its timings, every PNG); a failing
   background task leaves the work to this process.
 """
@@ -94,6 +99,48 @@ def test_rainflow_cycles_cached_as_arrays_returns_the_librarys_count():
         M.damage_ratio(np.ones(10), x[:10])
 
 
+def test_correlation_by_scipy_fft_equals_scipy_signal_correlate_bit_for_bit():
+    """best_lag's cross-correlation repeats scipy.signal.correlate's FFT path with scipy.fft
+    (long signals): every value equal, bit for bit, on both sides of scipy's choice of method,
+    for equal and unequal lengths and signals with a large mean."""
+    from scipy.signal import choose_conv_method, correlate
+
+    rs = np.random.default_rng(5)
+    fft_taken = 0
+    for n1, n2 in [(2, 2), (3, 7), (500, 500), (2000, 2000), (2400, 2400), (2600, 2600),
+                   (3000, 2999), (4096, 4096), (9498, 9498), (10001, 10001), (7000, 3000),
+                   (3001, 12000), (20011, 20011)]:
+        a = rs.standard_normal(n1) * 1e3 + 4e3
+        b = np.cumsum(rs.standard_normal(n2))
+        want = correlate(a, b, mode="full", method="auto")
+        got = M._correlate_full(a, b)
+        assert got.shape == want.shape and got.dtype == want.dtype
+        assert np.array_equal(got.view(np.int64), want.view(np.int64)), (n1, n2)
+        if M._fft_chosen(n1, n2):             # taken only where scipy takes the FFT too
+            assert choose_conv_method(a, b[::-1]) == "fft"
+            fft_taken += 1
+    assert fft_taken == 7                     # the pairs from 3000 samples on
+
+
+def test_metrics_of_long_signals_do_not_import_scipy_signal():
+    """compare_channels on 5000-sample signals (best_lag through scipy.fft) in a fresh process:
+    scipy.signal (0.6 s of import with scipy.stats) stays unimported."""
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "from roadcalc_ros.core import metrics as M\n"
+            "rs = np.random.default_rng(0)\n"
+            "r = np.cumsum(rs.standard_normal((5000, 6)), axis=0)\n"
+            "m = M.compare_channels({'fl': r}, {'fl': r + rs.standard_normal((5000, 6))}, 1e-3)\n"
+            "assert 0.5 < m['fl']['Fz']['correlation'] <= 1.0\n"
+            "print('scipy.signal' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
 def test_study_baseline_once_per_variant_equals_per_surrogate(tmp_path):
     from roadcalc_ros.core.study.invariance import StudyDrive, _as_dict, run_study
     from roadcalc_ros.io.config import config_dir, load_surrogate, load_vehicle, load_yaml
@@ -113,9 +160,16 @@ def test_study_baseline_once_per_variant_equals_per_surrogate(tmp_path):
     seen = []
     res = run_study(drives, vehicles, {"linear": lin, "nonlinear": nl}, skip=0.2,
                     coupled_substeps=1, stages=lambda stage, part: seen.append(
-                        (stage, set(part.simulated.get("linear", {})), part.metrics)))
-    assert [s for s, _, _ in seen] == ["inverted", "simulated"]
-    assert seen[0][1] == set() and seen[1][1] == set(names) and seen[1][2] == {}
+                        (stage, set(part.simulated.get("linear", {})), part.metrics,
+                         set(part.simulated.get("nonlinear", {})), part.info.get("vehicle"),
+                         dict(part.measured))))
+    # each vehicle's runs with both surrogates, then stage "vehicle" (its loads complete, the
+    # variant's measurement aligned as the metrics compare it), then "simulated"
+    assert [x[0] for x in seen] == ["inverted", "vehicle", "vehicle", "simulated"]
+    assert seen[0][1] == set() and seen[-1][1] == set(names) and seen[-1][2] == {}
+    assert [(x[1], x[3], x[4]) for x in seen[1:3]] == [({"ref"}, {"ref"}, "ref"),
+                                                       (set(names), set(names), "var1")]
+    assert seen[1][5]["var1"] is seen[-1][5]["var1"]
     i0, i1 = res.info["metric_samples"]
     sl = slice(i0, i1)
     old = M.compare_channels(_as_dict(res.measured["var1"][:, sl]),
@@ -124,6 +178,28 @@ def test_study_baseline_once_per_variant_equals_per_surrogate(tmp_path):
     assert json.dumps(a) == json.dumps(old) == json.dumps(b)
     a["fl"]["Fz"]["rms_error"] = -1.0            # copies, not one dict shared by the labels
     assert b["fl"]["Fz"]["rms_error"] == old["fl"]["Fz"]["rms_error"]
+    # metrics computed elsewhere (the second process: vehicle_metrics of stage "vehicle"'s
+    # loads, sent sliced) are taken as they come; None from there: computed here, the same
+    from roadcalc_ros.core.study.invariance import vehicle_metrics
+    sent = {}
+
+    def grab(stage, part):
+        if stage == "vehicle" and part.info["vehicle"] == "ref":
+            i0_, i1_ = part.info["metric_samples"]
+            sl_ = slice(i0_, i1_)
+            sent["ref"] = vehicle_metrics(
+                "ref", {"ref": part.measured["ref"][:, sl_].copy()},
+                {s: {"ref": d["ref"][:, sl_].copy()} for s, d in part.simulated.items()},
+                part.surrogates, slice(None), part.info["sample_period"], part.info["k"])
+    res2 = run_study(drives, vehicles, {"linear": lin, "nonlinear": nl}, skip=0.2,
+                     coupled_substeps=1, stages=grab, elsewhere=(("ref",), lambda: sent))
+    res3 = run_study(drives, vehicles, {"linear": lin, "nonlinear": nl}, skip=0.2,
+                     coupled_substeps=1, elsewhere=(("ref",), lambda: None))
+    a["fl"]["Fz"]["rms_error"] = old["fl"]["Fz"]["rms_error"]
+    want = json.dumps(res.metrics)
+    assert json.dumps(res2.metrics) == want == json.dumps(res3.metrics)
+    assert res2.metrics["linear"]["ref"] is sent["ref"]["linear"]
+    assert list(res2.metrics["nonlinear"]) == list(res.metrics["nonlinear"]) == list(names)
 
 
 def _pixels(png: bytes):
@@ -239,7 +315,8 @@ got = []
 result = B.Background.result
 def keep(self):
     value = result(self)
-    got.append(type(value).__name__)
+    got.append(f"figures {len(value['figures'])}, metrics of {','.join(value['metrics'])}"
+               if isinstance(value, dict) and "figures" in value else type(value).__name__)
     return value
 B.Background.result = keep
 if sys.argv[1] == "broken":
@@ -281,7 +358,8 @@ def _outputs(d):
 def test_jobs_2_writes_the_same_files_as_jobs_1(tmp_path):
     one, got1 = _study(tmp_path, "one", 1)
     two, got2 = _study(tmp_path, "two", 2)
-    assert got1 == [] and got2 == ["dict", "list"]   # the RK4 limits, the figures: the child's
+    # the RK4 limits; the figures and the first half of the drives' metrics: the child's
+    assert got1 == [] and got2 == ["dict", "figures 4, metrics of ref"]
     one = _outputs(one)
     assert len(one) == 2 + 4 and one == _outputs(two)
     # background tasks that fail: this process does their work, the same files

@@ -247,21 +247,46 @@ def _ab_limits_task(pairs):
 
 def _figures_task(inverted):
     """Background task: the figures of the reference's inversion from the StudyResult of stage
-    "inverted", then the loads figures from the front-left loads the parent sends."""
+    "inverted", then each vehicle's loads figure from the front-left loads the parent sends as
+    the vehicle's system AB runs are done (stage "vehicle"), in the order of the drives, and
+    the metrics of the vehicles it gets all loads of (core.study.invariance.vehicle_metrics).
+    Returns ``{"figures": [(name, PNG bytes)], "metrics": {vehicle: metrics}}``."""
     def task(inbox):
-        from roadcalc_ros.core.study.figures import force_figures, profile_figures
+        from roadcalc_ros.core.study.figures import force_figure, profile_figures
+        from roadcalc_ros.core.study.invariance import vehicle_metrics
         out = profile_figures(inverted)
-        return out + force_figures(inbox.get())
+        metrics = {}
+        for _ in inverted.measured:
+            part = inbox.get()
+            out.append(force_figure(part, part.vehicle, part.index))
+            if part.full is not None:
+                measured, simulated, h, k = part.full
+                metrics[part.vehicle] = vehicle_metrics(part.vehicle, measured, simulated,
+                                                        part.surrogates, slice(None), h, k)
+        return {"figures": out, "metrics": metrics}
     return task
 
 
-def _front_left(result):
-    """What core.study.figures.force_figures reads of a StudyResult (wheel fl only)."""
+def _front_left(result, full=False):
+    """What core.study.figures.force_figure reads of the StudyResult of stage "vehicle": the
+    front-left loads of that vehicle (and of ref), its name and place among the variants; with
+    ``full`` also all its loads over the metrics' samples (and ref's measured), for
+    core.study.invariance.vehicle_metrics."""
     from types import SimpleNamespace
+    v = result.info["vehicle"]
+    variants = [x for x in result.measured if x != "ref"]
+    keep = ("ref", v)
+    whole = None
+    if full:
+        sl = slice(*result.info["metric_samples"])
+        whole = ({x: a[:, sl] for x, a in result.measured.items() if x in keep},
+                 {s: {v: d[v][:, sl]} for s, d in result.simulated.items()},
+                 result.info["sample_period"], result.info["k"])
     return SimpleNamespace(t=result.t, skip=result.skip, surrogates=result.surrogates,
-                           measured={v: a[:1] for v, a in result.measured.items()},
-                           simulated={s: {v: a[:1] for v, a in d.items()}
-                                      for s, d in result.simulated.items()})
+                           vehicle=v, index=variants.index(v) if v != "ref" else 0,
+                           measured={x: a[:1] for x, a in result.measured.items() if x in keep},
+                           simulated={s: {x: a[:1] for x, a in d.items() if x == v}
+                                      for s, d in result.simulated.items()}, full=whole)
 
 
 def run(args) -> int:
@@ -346,6 +371,13 @@ def _run(args, parallel, background) -> int:
             raise UsageError(f"{paths[label]}: {exc}") from None
     limits = None
     if parallel:                        # the RK4 limits of the checks below, meanwhile
+        # what the limits need and this process imports later anyway (scipy.optimize for the
+        # equilibria: ~0.5-0.9 s) imported before the fork, so that the child does not repeat
+        # it: its limits then come before this process needs them (issue 12)
+        import scipy.optimize  # noqa: F401
+
+        from roadcalc_ros.core.method import coupled, rates  # noqa: F401
+        from roadcalc_ros.core.numerics import stability  # noqa: F401
         limits = Background(_ab_limits_task([(vehicles[v], d) for d in sur.values()
                                              for v in names]))
         background.append(limits)
@@ -365,39 +397,54 @@ def _run(args, parallel, background) -> int:
     else:
         step1 = sensor_step1(_find_bag(folder, "ref"), drives["ref"], vehicles["ref"],
                              args.guide, args)
-    # issue 14: system AB's RK4 limit, before the study (after step 1: with --jobs 2 the limits
-    # come from the second process meanwhile)
+    # issue 14: system AB's RK4 limit, checked before system AB runs (after step 1: with
+    # --jobs 2 the limits come from the second process meanwhile, and they are waited for only
+    # after the reference's inversion, stage "inverted", right before system AB)
     from roadcalc_ros.core.method import rates
     from roadcalc_ros.core.method.rates import check_ab_rate
-    if limits is not None:
-        try:
-            rates._AB_CACHE.update(limits.result())
-        except BackgroundFailed:
-            pass                        # computed here by the checks
     rate = 1.0 / drives["ref"].sample_period
-    for label, d in sur.items():
-        for v in names:
-            check_ab_rate(vehicles[v], d, rate, where=f"{_find_bag(folder, 'ref') if folder else '--measure'}"
-                          f" ({label} surrogate)", substeps=args.substeps,
-                          hint="drives sampled at", substeps_option="--substeps")
-    figs = []
+
+    def check_limits():
+        if limits is not None:
+            try:
+                rates._AB_CACHE.update(limits.result())
+            except BackgroundFailed:
+                pass                    # computed here by the checks
+        for label, d in sur.items():
+            for v in names:
+                check_ab_rate(vehicles[v], d, rate, where=f"{_find_bag(folder, 'ref') if folder else '--measure'}"
+                              f" ({label} surrogate)", substeps=args.substeps,
+                              hint="drives sampled at", substeps_option="--substeps")
+    staged = parallel and not args.sweep
+    if not staged:
+        check_limits()
+    figs, got = [], []
+    # the metrics of the first half of the drives in the second process too (it waits for
+    # the vehicles' runs meanwhile), the others' here while it draws the last figures
+    away = tuple(names[:len(names) // 2]) if staged else ()
 
     def stages(stage, part):            # the figures in a second process (background.py)
         if stage == "inverted":
+            check_limits()
             figs.append(Background(_figures_task(part)))
             background.append(figs[-1])
-        elif stage == "simulated" and figs:
-            figs[0].send(_front_left(part))
+        elif stage == "vehicle" and figs:
+            figs[0].send(_front_left(part, full=part.info["vehicle"] in away))
+
+    def collect():
+        """The second process's figures and metrics (None: it failed, all done here)."""
+        if figs and not got:
+            try:
+                got.append(figs[0].result())
+            except BackgroundFailed:
+                got.append(None)
+        return got[0] if got else None
 
     result = run_study(drives, vehicles, sur, skip=args.skip,
                        k=args.k, coupled_substeps=args.substeps, align=args.align, progress=_say,
-                       step1=step1, stages=stages if parallel and not args.sweep else None)
-    rendered = None
-    if figs:
-        try:
-            rendered = figs[0].result()
-        except BackgroundFailed:
-            pass                        # drawn here by write_study
+                       step1=step1, stages=stages if staged else None,
+                       elsewhere=(away, lambda: (collect() or {}).get("metrics")) if away else None)
+    rendered = (collect() or {}).get("figures")     # None: drawn here by write_study
     with AtomicOutput(out, overwrite=args.overwrite) as dest:
         if args.sweep:
             files = write_sweep(result, sweeps, vehicles["ref"], dest.path)
