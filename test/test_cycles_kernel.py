@@ -10,7 +10,6 @@ library (3.2.0, requirements.lock), the reference and the oracle.
   (range, count) list in compiled and numpy mode (the library's path), and numpy mode does
   count with the library.
 """
-import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -23,15 +22,6 @@ from roadcalc_ros.core import metrics as M
 ASTM_SERIES = [-2.0, 1.0, -3.0, 5.0, -1.0, 3.0, -4.0, 4.0, -2.0]
 ASTM_COUNT = [(3.0, 0.5), (4.0, 1.5), (6.0, 0.5), (8.0, 1.0), (9.0, 0.5)]
 BAGS = Path(__file__).resolve().parent.parent / "bags"
-
-
-@contextlib.contextmanager
-def kernel_mode(m):
-    old = kernels.use(m)
-    try:
-        yield
-    finally:
-        kernels.use(old)
 
 
 @pytest.fixture(scope="module")
@@ -124,10 +114,10 @@ def test_shipped_drives_loads(kc):
             for c in range(6):
                 x = np.ascontiguousarray(w[j, :, c])
                 n_cycles += len(_same(kc, x))
-                with kernel_mode("compiled"):
+                with kernels.using("compiled"):
                     M._CYCLES.clear()
                     got = M.rainflow_cycles(x)
-                with kernel_mode("numpy"):
+                with kernels.using("numpy"):
                     M._CYCLES.clear()
                     assert M.rainflow_cycles(x) == got
     assert n_cycles > 30000                  # 64303 cycles in the four drives
@@ -143,18 +133,18 @@ def test_metrics_compiled_equals_the_library_path(kc, monkeypatch):
     real = rainflow.count_cycles
     monkeypatch.setattr(M.rainflow, "count_cycles", lambda *a, **k: calls.append(1) or real(*a, **k))
     for x in series:
-        with kernel_mode("numpy"):
+        with kernels.using("numpy"):
             M._CYCLES.clear()
             want = M.rainflow_cycles(x)
-        with kernel_mode("compiled"):
+        with kernels.using("compiled"):
             M._CYCLES.clear()
             n0 = len(calls)
             assert M.rainflow_cycles(x) == want
             assert len(calls) == n0              # the kernel counted, not the library
             d = M.pseudo_damage(x)
-        with kernel_mode("numpy"):
+        with kernels.using("numpy"):
             M._CYCLES.clear()
             assert M.pseudo_damage(x) == d
     assert len(calls) > 250                      # numpy mode: the library counted
-    with kernel_mode("compiled"):
+    with kernels.using("compiled"):
         assert M.rainflow_cycles(ASTM_SERIES) == ASTM_COUNT

@@ -13,7 +13,6 @@ numpy/scipy reference, and the start-state fit's coarse Jacobian against the fin
 * the start fit with the Jacobian at a 4 ms step finds the start of the fit at the drive's
   step within 1 % (measured 0.2-0.35 %).
 """
-import contextlib
 import json
 import os
 import pathlib
@@ -33,15 +32,6 @@ BAG = REPO / "bags" / "ref_isoC_50kmh_10s"
 H = 1e-3
 
 pytestmark = pytest.mark.skipif(not kernels.available(), reason="numba not installed")
-
-
-@contextlib.contextmanager
-def kernel_mode(m):
-    old = kernels.use(m)
-    try:
-        yield
-    finally:
-        kernels.use(old)
 
 
 @pytest.fixture(scope="module")
@@ -110,7 +100,7 @@ def test_filters_compiled_equal_lfilter(name, make):
     recursions give lfilter's numbers bit for bit (and carry the same state across windows)."""
     outs = {}
     for mode in ("numpy", "compiled"):
-        with kernel_mode(mode):
+        with kernels.using(mode):
             f, nin, width = make()
             rng = np.random.default_rng(11)      # the same input in both modes
             x = np.cumsum(rng.standard_normal((nin, 1000, width)), axis=1) * 0.01
@@ -131,9 +121,9 @@ def test_interpolation_compiled_equals_reference():
     b.add(ts, rng.standard_normal((400, 6)))
     tk = np.arange(-0.01, ts[-1] + 0.02, 1e-3)
     tk = np.concatenate((tk, ts[100:110]))          # exactly at stamps, and a step back
-    with kernel_mode("numpy"):
+    with kernels.using("numpy"):
         want = b.at(tk)
-    with kernel_mode("compiled"):
+    with kernels.using("compiled"):
         got = b.at(tk)
     assert np.array_equal(got, want)
 
@@ -157,7 +147,7 @@ def test_guidance_compiled_equals_reference(drive, setup):
     t, w, c, veh, rec = drive
     res = {}
     for mode in ("numpy", "compiled"):
-        with kernel_mode(mode):
+        with kernels.using(mode):
             res[mode] = E.guidance_from_sensors(rec, t, w, veh, setup)[1]
     a, b = res["compiled"], res["numpy"]
     for key in ("reference", "spin_reference", "speed", "x0"):
@@ -243,7 +233,7 @@ def test_filters_read_and_write_column_views(name, make):
     bit, window by window, and leave the other columns alone."""
     outs = {}
     for mode in ("numpy", "compiled"):
-        with kernel_mode(mode):
+        with kernels.using(mode):
             f, nin, width = make()
             rng = np.random.default_rng(11)
             x = np.cumsum(rng.standard_normal((nin, 1000, width)), axis=1) * 0.01
@@ -326,7 +316,7 @@ def test_target_speed_fit_compiled_equals_reference(drive, limit):
         assert 0.05 < frac < 0.95, frac                 # (the limit matters)
     out = {}
     for mode in ("numpy", "compiled"):
-        with kernel_mode(mode):
+        with kernels.using(mode):
             out[mode] = E.fit_target_speed(t, v, T, model)
     assert out["compiled"] == out["numpy"]
     assert 5.0 < out["compiled"] < 25.0

@@ -4,7 +4,6 @@ The kernels repeat the reference's operations in the same order (no fastmath, no
 drive the compiled path must give the reference's numbers bit for bit; the issue's bound is
 1e-12 relative, we assert equality where the kernel is a line-for-line copy.
 """
-import contextlib
 
 import numpy as np
 import pytest
@@ -17,16 +16,6 @@ from roadcalc_ros.core.method.twostep import Step1Reference, TwoStepConfig, make
 from roadcalc_ros.io.config import load_config_file, load_surrogate, load_vehicle
 
 
-
-@contextlib.contextmanager
-def kernel_mode(m):
-    old = kernels.use(m)
-    try:
-        yield
-    finally:
-        kernels.use(old)
-
-
 def _surrogate():
     s = dict(load_surrogate())
     s.pop("_source", None)
@@ -37,7 +26,7 @@ def _surrogate():
 def drive():
     """0.8 s virtual measurement of VehicleRef, ISO 8608 class C, 50 km/h (reference path)."""
     vp = load_vehicle("ref")
-    with kernel_mode("numpy"):
+    with kernels.using("numpy"):
         res = measure.virtual_measurement(vp, load_config_file("tire.yaml"),
                                           parse_road_spec("iso8608:C", seed=4), speed_kmh=50.0,
                                           duration=0.8, rate=1000.0)
@@ -49,12 +38,18 @@ def drive():
 
 
 def test_mode_switch_and_environment(monkeypatch):
-    with kernel_mode("numpy"):
+    with kernels.using("numpy"):
         assert not kernels.enabled()
-    with kernel_mode("compiled"):
+    with kernels.using("compiled"):
         assert kernels.enabled()
     with pytest.raises(ValueError, match="numpy|compiled"):
         kernels.use("fast")
+    before = kernels.mode()
+    with pytest.raises(RuntimeError, match="inside"):
+        with kernels.using("numpy" if before == "compiled" else "compiled"):
+            assert kernels.mode() != before
+            raise RuntimeError("inside")
+    assert kernels.mode() == before          # using() restores the mode on an exception
     monkeypatch.setenv("ROADCALC_KERNELS", "bogus")
     with pytest.raises(ValueError, match="ROADCALC_KERNELS"):
         kernels._env_mode()
@@ -96,7 +91,7 @@ def test_step1_compiled_equals_reference_streamed(drive, spin):
     w = res.wrench
 
     def run(mode, window):
-        with kernel_mode(mode):
+        with kernels.using(mode):
             s = make_step1_stream(cfg, float(res.t[0]), 1e-3, w[:, 0], ref)
             if not spin:
                 s = Step1Stream(s.model, 1e-3, s.state,
@@ -128,9 +123,9 @@ def test_two_step_compiled_equals_reference(drive):
     """two_step (step 1 + surrogate inversion): states, profiles and surrogate states bit for
     bit (the sample-map kernel sums in np.convolve's and lfilter's order)."""
     res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
-    with kernel_mode("numpy"):
+    with kernels.using("numpy"):
         a = two_step(cfg, res.t, res.wrench, reference=ref)
-    with kernel_mode("compiled"):
+    with kernels.using("compiled"):
         b = two_step(cfg, res.t, res.wrench, reference=ref)
     for k in ("pos", "vel", "acc", "u", "q_b", "v_b"):
         np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)
@@ -148,7 +143,7 @@ def test_inverter_compiled_streamed_equals_reference(drive, window):
     acc = np.gradient(ref.spindle_vel, res.t, axis=1)
 
     def run(mode, j, win):
-        with kernel_mode(mode):
+        with kernels.using(mode):
             inv = make_inverter(cfg, "fl" if j == 0 else "rr", 1e-3)
             n = res.t.size
             parts = [inv.push(st[0][j, i:i + win], st[1][j, i:i + win], acc[j, i:i + win],
@@ -178,7 +173,7 @@ def test_system_ab_compiled_equals_reference(drive, guided, substeps):
     from roadcalc_ros.core.method.coupled import simulate_coupled, surrogate_start
     from roadcalc_ros.core.method.twostep import make_guide, make_model
     res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
-    with kernel_mode("numpy"):
+    with kernels.using("numpy"):
         r = two_step(cfg, res.t, res.wrench, reference=ref)
     m = make_model(cfg, ref)
     qb0, vb0 = surrogate_start(cfg.surrogate_model, r.pos[:, 0], r.vel[:, 0], r.acc[:, 0],
@@ -186,7 +181,7 @@ def test_system_ab_compiled_equals_reference(drive, guided, substeps):
     out = {}
     for mode in ("numpy", "compiled"):
         seen = []
-        with kernel_mode(mode):
+        with kernels.using(mode):
             out[mode] = (simulate_coupled(m, cfg.surrogate_model, res.t, r.u, r.x0, qb0, vb0,
                                           guide=make_guide(cfg, ref) if guided else None,
                                           substeps=substeps, progress=seen.append), seen)
@@ -207,7 +202,7 @@ def test_measurement_compiled_equals_reference(substeps, antialias):
     out = {}
     for mode in ("numpy", "compiled"):
         seen = []
-        with kernel_mode(mode):
+        with kernels.using(mode):
             out[mode] = (measure.virtual_measurement(vp, tp, road, speed_kmh=50.0, duration=0.3,
                                                      substeps=substeps, antialias=antialias,
                                                      settle=0.1, progress=seen.append), seen)
@@ -224,9 +219,9 @@ def test_fir_decimate_compiled_equals_reference():
     from roadcalc_ros.core.virtual.measure import _fir_decimate, antialias_filter
     h, _ = antialias_filter(150.0, 4000.0, rate=1000.0)
     x = np.random.default_rng(3).standard_normal((4 * 50 + len(h), 4, 6))
-    with kernel_mode("numpy"):
+    with kernels.using("numpy"):
         a = _fir_decimate(x, h, 4)
-    with kernel_mode("compiled"):
+    with kernels.using("compiled"):
         b = _fir_decimate(x, h, 4)
     assert a.shape == (51, 4, 6)
     np.testing.assert_array_equal(b, a)
@@ -254,7 +249,7 @@ def test_background_load_runs_the_reference_meanwhile(drive):
     the same numbers as one run compiled throughout (bit-identity makes the switch seamless)."""
     res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
     w = res.wrench
-    with kernel_mode("compiled"):
+    with kernels.using("compiled"):
         loaded = kernels._loaded.pop("system_a", None)   # as in a node before its load ends
         kernels._pending.add("system_a")
         try:
@@ -272,7 +267,7 @@ def test_background_load_runs_the_reference_meanwhile(drive):
     for i in (1, 2, 3):
         np.testing.assert_array_equal(np.concatenate([p[i] for p in parts], axis=1),
                                       np.concatenate([p[i] for p in whole], axis=1))
-    with kernel_mode("numpy"):
+    with kernels.using("numpy"):
         assert kernels.ready("system_a") is None
 
 
@@ -294,7 +289,7 @@ def test_system_ab_nonlinear_and_contact_compiled_equals_reference(drive, config
     c = dict(load_surrogate(config_dir() / config))
     c.pop("_source", None)
     sur = from_config(c)
-    with kernel_mode("numpy"):
+    with kernels.using("numpy"):
         r = two_step(cfg, res.t, res.wrench, reference=ref)
         inv = sur.invert(res.t, r.pos, r.vel, r.acc, res.wrench, substeps=cfg.substeps,
                          stencil=cfg.stencil)
@@ -308,7 +303,7 @@ def test_system_ab_nonlinear_and_contact_compiled_equals_reference(drive, config
         out = {}
         for mode in ("numpy", "compiled"):
             seen = []
-            with kernel_mode(mode):
+            with kernels.using(mode):
                 out[mode] = (simulate_coupled(m, sur, res.t, inv.u, x0, q0, v0,
                                               guide=make_guide(cfg, ref) if guided else None,
                                               progress=seen.append), seen)

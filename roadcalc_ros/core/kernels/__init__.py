@@ -17,12 +17,13 @@ path runs.
 """
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import sys
 import threading
 
-__all__ = ["enabled", "use", "mode", "get", "ready", "load", "load_in_background", "on_demand",
+__all__ = ["enabled", "use", "using", "mode", "get", "ready", "load", "load_in_background", "on_demand",
            "KERNEL_MODULES", "CACHE_MODULES"]
 
 KERNEL_MODULES = ("system_a", "system_ab", "measure", "sample_map", "estimate")
@@ -61,6 +62,16 @@ def use(m: str) -> str:
     old = mode()
     _mode = m
     return old
+
+
+@contextlib.contextmanager
+def using(m: str):
+    """:func:`use` for a ``with`` block: the previous mode comes back on leaving it."""
+    old = use(m)
+    try:
+        yield
+    finally:
+        use(old)
 
 
 def available() -> bool:
