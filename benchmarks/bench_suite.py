@@ -131,7 +131,13 @@ def suite_processes(bag, out, window, offset, guide="auto", executor=None, rate=
             if p.poll() is None:
                 p.terminate()
         for p in procs:
-            p.wait(timeout=30)
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:    # reported, not hidden: a node that ignores
+                p.kill()                         # SIGTERM is a defect (seen once, issue 12)
+                p.wait()
+                print(f"  !! {' '.join(p.args[:1] + p.args[-4:])} did not stop within 30 s of "
+                      f"SIGTERM: killed", file=sys.stderr)
     text = []
     for f in logs:
         f.seek(0)
