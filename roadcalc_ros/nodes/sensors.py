@@ -17,7 +17,7 @@ from roadcalc_ros.core.models.sensors import ImuRecord, JointRecord, OdomRecord
 from roadcalc_ros.io.sensors import euler_to_quat, quat_to_euler
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from roadcalc_ros.nodes.common import sec_to_stamp, stamp_to_sec
+from roadcalc_ros.nodes.common import stamp_to_sec
 
 #: sensor topics: RELIABLE + KEEP_ALL like the windows, with a deeper history: one message per
 #: sensor sample (1 kHz joint states) puts many more messages in flight than the windows do;
@@ -33,7 +33,8 @@ LIVE_TOPICS = {"chassis/odom": (Odometry, "odom"), "chassis/imu": (Imu, "imu"),
 
 
 def _stamps_ns(t: np.ndarray) -> np.ndarray:
-    """Exact integer ns of float stamps, as :func:`sec_to_stamp` rounds them."""
+    """Exact integer ns of float stamps, as :func:`~roadcalc_ros.nodes.common.sec_to_stamp`
+    rounds them."""
     return np.array([int(round(float(v) * 1e9)) for v in t], dtype=np.int64)
 
 
@@ -112,11 +113,14 @@ class SensorPublisher:
             self._q["odom"] = euler_to_quat(records.odom.rpy)
         if records.imu is not None and records.imu.rpy is not None:
             self._q["imu"] = euler_to_quat(records.imu.rpy)
+        self._rows = {}     # attr -> (rows, make, stamps [ns]): the messages, one builder each
         self._raw = {}
         for attr in self.pubs:
             r = getattr(records, attr)
             rows, make = getattr(self, f"_{attr}_rows")(r)
-            self._raw[attr] = serialized_batch(make, rows, _stamps_ns(r.t)) if len(rows) else None
+            ns = _stamps_ns(r.t)
+            self._rows[attr] = (rows, make, ns)
+            self._raw[attr] = serialized_batch(make, rows, ns) if len(rows) else None
 
     def reset(self) -> None:
         for k in self.sent:
@@ -141,8 +145,9 @@ class SensorPublisher:
                 for i in range(i0, i1):
                     pub.publish(raw[i])
             else:
+                rows, make, ns = self._rows[attr]
                 for i in range(i0, i1):
-                    pub.publish(getattr(self, f"_{attr}")(r, i))
+                    pub.publish(make(rows[i], int(ns[i])))
             self.sent[attr] = max(i0, i1)
             n += max(0, i1 - i0)
         return n
@@ -213,48 +218,6 @@ class SensorPublisher:
             m.position, m.velocity = v[:4], v[4:8]
             return m
         return rows, make
-
-    def _odom(self, r: OdomRecord, i: int):
-        m = Odometry()
-        sec_to_stamp(float(r.t[i]), m.header.stamp)
-        m.header.frame_id, m.child_frame_id = self.frames[1], self.frames[2]
-        p, q = r.position[i], self._q["odom"][i]
-        m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z = (float(v) for v in p)
-        o = m.pose.pose.orientation
-        o.x, o.y, o.z, o.w = (float(v) for v in q)
-        tw = m.twist.twist
-        tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in r.linear[i])
-        tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in r.angular[i])
-        if r.pose_cov is not None:
-            m.pose.covariance = r.pose_cov[i].tolist()
-        if r.twist_cov is not None:
-            m.twist.covariance = r.twist_cov[i].tolist()
-        return m
-
-    def _imu(self, r: ImuRecord, i: int):
-        m = Imu()
-        sec_to_stamp(float(r.t[i]), m.header.stamp)
-        m.header.frame_id = self.frames[0]
-        if r.rpy is None:
-            m.orientation.w = 0.0
-            cov = [0.0] * 9
-            cov[0] = -1.0
-            m.orientation_covariance = cov
-        else:
-            o = m.orientation
-            o.x, o.y, o.z, o.w = (float(v) for v in self._q["imu"][i])
-        g, a = m.angular_velocity, m.linear_acceleration
-        g.x, g.y, g.z = (float(v) for v in r.gyro[i])
-        a.x, a.y, a.z = (float(v) for v in r.accel[i])
-        return m
-
-    def _joints(self, r: JointRecord, i: int):
-        m = JointState()
-        sec_to_stamp(float(r.t[i]), m.header.stamp)
-        m.name = list(WHEELS)
-        m.position = r.angle[i].tolist()
-        m.velocity = r.rate[i].tolist()
-        return m
 
 
 class SensorInbox:

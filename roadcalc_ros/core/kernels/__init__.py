@@ -23,8 +23,8 @@ import os
 import sys
 import threading
 
-__all__ = ["enabled", "use", "using", "mode", "get", "ready", "load", "load_in_background", "on_demand",
-           "KERNEL_MODULES", "CACHE_MODULES"]
+__all__ = ["enabled", "use", "using", "mode", "get", "ready", "load", "load_in_background",
+           "on_demand", "KERNEL_MODULES", "CACHE_MODULES"]
 
 KERNEL_MODULES = ("system_a", "system_ab", "measure", "sample_map", "estimate")
 #: what setup.sh compiles into the cache: the nodes' kernels, solve_dae's loop and the rainflow
