@@ -119,6 +119,7 @@ def suite_processes(bag, out, window, offset, guide="auto", executor=None, rate=
     warm_up(procs, logs)
     rep = run("replay_node", "-p", f"bag:={bag}", "-p", f"window:={window}", "-p", f"rate:={rate}",
               "-p", f"start_offset:={offset}", "-p", "wait_for_subscribers:=3",
+              "-p", "wait_for_consumers:=6",
               # live: the nodes' kernels and the vehicle's target-speed fit done before the drive
               "-p", f"start_delay:={3.0 if rate == 0 else 10.0}",
               "-p", "pace:=6" if rate == 0 else "pace:=0", "-p", "wait_timeout:=120.0",

@@ -30,16 +30,17 @@ pytestmark = pytest.mark.dds
 class Probe(Node):
     """Collects every WrenchWindow of the four wheels; optionally slow."""
 
-    def __init__(self, context, namespace, delay=0.0, report=False):
+    def __init__(self, context, namespace, delay=0.0, report=False, announce=False):
         super().__init__("probe", context=context, namespace=namespace)
         self.delay = delay
         self.reporter = ProgressReporter(self, enabled=report)
         self.end = {w: 0 for w in WHEELS}
         self.windows = {w: [] for w in WHEELS}
         self.finals = {w: False for w in WHEELS}
-        for w in WHEELS:
-            self.create_subscription(WrenchWindow, f"spindle/{w}/wrench_window",
-                                     lambda m, w=w: self._on(w, m), WINDOW_QOS)
+        subs = [self.create_subscription(WrenchWindow, f"spindle/{w}/wrench_window",
+                                         lambda m, w=w: self._on(w, m), WINDOW_QOS) for w in WHEELS]
+        if announce:
+            self.reporter.announce_when_ready(subs, period=0.05)
 
     def _on(self, wheel, msg):
         if self.delay:
@@ -58,9 +59,9 @@ class Probe(Node):
 
 
 def replay(ctx, ns, bag, probe_delay=0.0, separate_thread=False, timeout=60.0, report=False,
-           watch=None, **params):
+           watch=None, announce=False, **params):
     overrides = [Parameter("bag", value=str(bag))] + [Parameter(k, value=v) for k, v in params.items()]
-    probe = Probe(ctx, ns, probe_delay, report)
+    probe = Probe(ctx, ns, probe_delay, report, announce)
     node = ReplayNode(context=ctx, namespace=ns, parameter_overrides=overrides)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -78,6 +79,10 @@ def replay(ctx, ns, bag, probe_delay=0.0, separate_thread=False, timeout=60.0, r
             ex.spin_once(timeout_sec=0.05)
             if watch is not None:
                 watch(node, probe)
+        # paced: the replay ends its pass once it has heard the final progress report
+        t_drain = min(t_end, time.monotonic() + 10.0)
+        while not node.done.done() and time.monotonic() < t_drain:
+            ex.spin_once(timeout_sec=0.05)
     finally:
         stop.set()
         if separate_thread:
@@ -150,6 +155,90 @@ def test_credit_pacing_bounds_samples_in_flight(ros_context, synthetic_bag):
     check_stream(probe, drive, 0, drive.n, 10)
     assert max(ahead) <= 100 + 10, max(ahead)
     assert max(ahead) >= 50  # it did run ahead: pacing, not lock-step
+
+
+def test_wait_for_consumers_starts_after_the_announcement_and_paces_from_the_span_start(
+        ros_context, synthetic_bag):
+    """wait_for_consumers=1: no window before the consumer announced that its inputs are
+    matched (value 0 on replay/progress); that 0 counts as the pass's first sample, so credit
+    pacing from start_offset (i0 = 500 > max_ahead = 100) runs instead of stalling."""
+    drive = read_drive(synthetic_bag)
+    heard_at_first = []
+
+    def watch(node, probe):
+        if node.k and not heard_at_first:
+            heard_at_first.append(set(node.heard))
+
+    i0 = 500
+    node, probe = replay(ros_context, uniq("t_cons"), synthetic_bag, report=True, announce=True,
+                         separate_thread=True,
+                         watch=watch, window=10, rate=0.0, pace=1, max_ahead=100,
+                         wait_for_consumers=1, start_offset=float(drive.t[i0] - drive.t[0]))
+    check_stream(probe, drive, i0, drive.n, 10)
+    assert heard_at_first == [{probe.get_fully_qualified_name()}]
+    assert probe.reporter._announcer is None       # stopped at the first report
+
+
+def test_wait_for_consumers_times_out_naming_whom_it_heard(ros_context, synthetic_bag):
+    ns = uniq("t_cons2")
+    probe = Probe(ros_context, ns, report=True, announce=True)
+    node = ReplayNode(context=ros_context, namespace=ns, parameter_overrides=[
+        Parameter("bag", value=str(synthetic_bag)), Parameter("rate", value=0.0),
+        Parameter("wait_for_consumers", value=2), Parameter("wait_timeout", value=1.0)])
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    ex.add_node(probe)
+    t_end = time.monotonic() + 30
+    while not node.done.done() and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    ok, text = node.done.result()
+    assert not ok and "wait_for_consumers 2: only 1 consumers announced" in text, text
+    assert probe.get_fully_qualified_name() in text and "nothing published" in text
+    assert node.samples_sent == 0 and not any(probe.windows.values())
+    for n in (node, probe):
+        ex.remove_node(n)
+        n.destroy_node()
+
+
+def test_a_consumer_announces_only_once_its_inputs_have_publishers(ros_context):
+    """ProgressReporter.announce_when_ready: silent while an input has no publisher, value 0
+    every period once all have, and never again after the first progress report."""
+    from diagnostic_msgs.msg import KeyValue
+    from roadcalc_ros.nodes.common import PROGRESS_QOS, PROGRESS_TOPIC
+
+    ns = uniq("t_announce")
+    heard = []
+    cons = Node("consumer", context=ros_context, namespace=ns)
+    listener = Node("listener", context=ros_context, namespace=ns)
+    listener.create_subscription(KeyValue, PROGRESS_TOPIC, lambda m: heard.append(m.value), PROGRESS_QOS)
+    subs = [cons.create_subscription(WrenchWindow, f"in_{k}", lambda m: None, WINDOW_QOS) for k in "ab"]
+    reporter = ProgressReporter(cons)
+    reporter.announce_when_ready(subs, period=0.05)
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in (cons, listener):
+        ex.add_node(n)
+
+    def spin(seconds):
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.01)
+
+    pub_a = listener.create_publisher(WrenchWindow, f"in_a", WINDOW_QOS)
+    spin(0.6)
+    assert heard == []                       # in_b has no publisher yet
+    pub_b = listener.create_publisher(WrenchWindow, f"in_b", WINDOW_QOS)
+    spin(0.6)
+    assert len(heard) >= 3 and set(heard) == {"0"}, heard
+    reporter.report(7)
+    spin(0.4)
+    assert heard[-1] == "7" and heard.count("7") == 1, heard
+    assert "0" not in heard[heard.index("7"):]
+    for n in (cons, listener):
+        ex.remove_node(n)
+    listener.destroy_publisher(pub_a)
+    listener.destroy_publisher(pub_b)
+    cons.destroy_node()
+    listener.destroy_node()
 
 
 def test_replay_to_recorder_round_trip(ros_context, synthetic_bag, tmp_path):

@@ -53,7 +53,8 @@ def test_seven_processes_reproduce_offline(ref_bag, offline, tmp_path, env, rate
     replay = start(ros2_run_argv("replay_node", *ns, "-p", f"bag:={ref_bag}", "-p", "window:=50",
                                  "-p", "sensors:=false",
                                  "-p", f"rate:={rate}", "-p", f"start_offset:={offset}",
-                                 "-p", "wait_for_subscribers:=3", "-p", "start_delay:=1.5",
+                                 "-p", "wait_for_subscribers:=3", "-p", "wait_for_consumers:=6",
+                                 "-p", "start_delay:=1.5",
                                  "-p", "pace:=6", "-p", "wait_timeout:=180.0"), env)
     try:
         rc, _, err = finish(replay, timeout=300)

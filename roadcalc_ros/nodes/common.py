@@ -40,6 +40,8 @@ PROGRESS_TOPIC = "replay/progress"
 PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
+#: how often a consumer says on replay/progress that its inputs are matched, until its first report
+ANNOUNCE_PERIOD_S = 0.2
 
 FIELDS = {
     "WrenchWindow": ("wrench",),
@@ -134,13 +136,45 @@ class ProgressReporter:
         from diagnostic_msgs.msg import KeyValue
 
         self._KeyValue = KeyValue
+        self._node = node
         self._key = node.get_fully_qualified_name()
         self._pub = node.create_publisher(KeyValue, PROGRESS_TOPIC, PROGRESS_QOS) if enabled else None
         self._last = None
+        self._announcer = None
+        self._inputs: list = []
+
+    def announce_when_ready(self, subscriptions: Iterable, period: float = ANNOUNCE_PERIOD_S) -> None:
+        """Until the first progress report: every ``period`` s, once each of ``subscriptions``
+        (the consumer's inputs) has a matched publisher, say so on ``replay/progress`` with
+        value 0 (the consumer needs the drive from its first sample on). A replay with
+        ``wait_for_consumers`` starts only when it has heard that many consumers, i.e. once
+        every edge into them is matched: DDS matches each pair of endpoints on its own, and a
+        VOLATILE window published before its reader matched is never delivered (a recorder
+        matched to the replay but not yet to the vehicle node lost the first state windows).
+        Repeated because the report itself may precede the replay's match of this publisher."""
+        if self._pub is None:
+            return
+        self._inputs = list(subscriptions)
+        self._announcer = self._node.create_timer(period, self._announce)
+
+    def _announce(self) -> None:
+        if self._announcer is None:
+            return
+        if all(s.get_publisher_count() > 0 for s in self._inputs):
+            self._pub.publish(self._KeyValue(key=self._key, value="0"))
+
+    def _stop_announcing(self) -> None:
+        if self._announcer is not None:
+            self._announcer.cancel()
+            self._node.destroy_timer(self._announcer)
+            self._announcer = None
 
     def report(self, end_sample: int | None) -> None:
         if self._pub is None or end_sample is None or end_sample == self._last:
             return
+        # same thread as the announcer's timer (one executor): every announcement is published
+        # before the first report, so the replay never sees this consumer's progress go back
+        self._stop_announcing()
         self._last = end_sample
         self._pub.publish(self._KeyValue(key=self._key, value=str(int(end_sample))))
 

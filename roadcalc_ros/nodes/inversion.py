@@ -76,13 +76,14 @@ class InversionNode(Node):
         self.cfg = load_two_step_config(g("vehicle"), g("surrogate") or None)
         w = self.wheel
         self.topics = {"wrench": f"spindle/{w}/wrench_window", "state": f"spindle/{w}/state_window"}
-        self.create_subscription(WrenchWindow, self.topics["wrench"],
-                                 lambda m: self._on_window("wrench", m), WINDOW_QOS)
-        self.create_subscription(SpindleStateWindow, self.topics["state"],
-                                 lambda m: self._on_window("state", m), WINDOW_QOS)
+        subs = [self.create_subscription(WrenchWindow, self.topics["wrench"],
+                                         lambda m: self._on_window("wrench", m), WINDOW_QOS),
+                self.create_subscription(SpindleStateWindow, self.topics["state"],
+                                         lambda m: self._on_window("state", m), WINDOW_QOS)]
         self.pub = self.create_publisher(RoadProfileWindow, f"road/{w}/profile_window", WINDOW_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.progress = ProgressReporter(self, bool(g("report_progress")))
+        self.progress.announce_when_ready(subs)
         self.problems: list[str] = []
         self.failure: str | None = None    # a drive that could not go on (roadcalc run ends)
         self.inputs = JoinedInputs(self.topics, {k: w for k in self.topics}, report=self._problem,

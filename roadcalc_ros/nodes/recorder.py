@@ -109,6 +109,7 @@ class RecorderNode(Node):
             self.subs.append(self.create_subscription(
                 cls, topic, lambda msg, topic=topic: self._on_window(topic, msg), WINDOW_QOS))
         self.progress = ProgressReporter(self, bool(self.get_parameter("report_progress").value))
+        self.progress.announce_when_ready(self.subs)
         self.done = Future()
         self.problems: list[str] = []
         self.closed = False

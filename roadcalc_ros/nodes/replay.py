@@ -97,6 +97,11 @@ class ReplayNode(Node):
             "sensor and wrench subscriptions match independently, and a sensor message sent "
             "before its subscriber matched is lost, so step 1 would start on later messages; "
             "0 = do not wait, e.g. with no vehicle node)", lo=0, integer=True))
+        p("wait_for_consumers", 0, describe(
+            "wait until this many consumers have announced on replay/progress that every one of "
+            "their inputs has a publisher (the suite's vehicle, inversion and recorder nodes do "
+            "until their first window), so a multi-process graph is matched end to end, not only "
+            "to the replay, before the first window; 0 = do not wait", lo=0, integer=True))
         p("start_delay", 0.0, describe("once the subscribers are there, wait this long before the "
                                        "first window (lets the rest of a multi-process graph "
                                        "discover itself)", unit="s", lo=0.0))
@@ -128,6 +133,7 @@ class ReplayNode(Node):
         self.loop = bool(g("loop"))
         self.wait_for_subscribers = int(g("wait_for_subscribers"))
         self.wait_for_sensor_subscribers = int(g("wait_for_sensor_subscribers"))
+        self.wait_for_consumers = int(g("wait_for_consumers"))
         self.wait_timeout = float(g("wait_timeout"))
         self.start_delay = float(g("start_delay"))
         self.t_subscribed = None
@@ -136,6 +142,7 @@ class ReplayNode(Node):
         self.pace = int(g("pace"))
         self.max_ahead = int(g("max_ahead"))
         self.progress: dict[str, int] = {}
+        self.heard: set[str] = set()   # consumers heard on replay/progress (wait_for_consumers)
         self.t_credit = None
         self.draining = False      # paced: final window sent, waiting for the consumers
         self.t_published = None
@@ -172,8 +179,9 @@ class ReplayNode(Node):
             self.clock_pub = self.create_publisher(
                 Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
 
-        if self.pace > 0:
+        if self.pace > 0 or self.wait_for_consumers > 0:
             self.create_subscription(KeyValue, PROGRESS_TOPIC, self._on_progress, PROGRESS_QOS)
+        if self.pace > 0:
             # stall detection (ack_timeout) and a safety net for a missed wake-up
             self.create_timer(0.2, self._resume_if_credit)
 
@@ -235,10 +243,16 @@ class ReplayNode(Node):
 
     def _on_progress(self, msg) -> None:
         try:
-            self.progress[msg.key] = int(msg.value)
+            value = int(msg.value)
         except ValueError:
             self.get_logger().warning(f"{PROGRESS_TOPIC}: ignored progress {msg.value!r} from {msg.key}")
             return
+        self.heard.add(msg.key)
+        if self.pace <= 0:
+            return
+        # a consumer announcing itself before its first window needs the drive from sample 0 on,
+        # i.e. from the pass's first sample
+        self.progress[msg.key] = max(value, self.i0)
         self._resume_if_credit()
 
     def _resume_if_credit(self) -> None:
@@ -286,7 +300,8 @@ class ReplayNode(Node):
         counts = [pub.get_subscription_count() for pub in self.pubs.values()]
         sensor_counts = self._sensor_counts()
         if min(counts) >= need and all(c >= self.wait_for_sensor_subscribers
-                                       for c in sensor_counts.values()):
+                                       for c in sensor_counts.values()) \
+                and len(self.heard) >= self.wait_for_consumers:
             if self.t_subscribed is None:
                 self.t_subscribed = time.monotonic()
             return time.monotonic() - self.t_subscribed >= self.start_delay
@@ -295,6 +310,11 @@ class ReplayNode(Node):
                 found = ", ".join(f"{w} {c}" for w, c in zip(self.pubs, counts))
                 text = (f"wait_for_subscribers {need}: spindle/<w>/wrench_window has fewer "
                         f"subscribers after {self.wait_timeout} s (found: {found})")
+            elif len(self.heard) < self.wait_for_consumers:
+                text = (f"wait_for_consumers {self.wait_for_consumers}: only {len(self.heard)} "
+                        f"consumers announced on {PROGRESS_TOPIC} after {self.wait_timeout} s "
+                        f"(heard: {', '.join(sorted(self.heard)) or 'none'}; a consumer "
+                        f"announces once each of its inputs has a publisher)")
             else:
                 found = ", ".join(f"{t} {c}" for t, c in sensor_counts.items())
                 text = (f"wait_for_sensor_subscribers {self.wait_for_sensor_subscribers}: a "
