@@ -18,7 +18,10 @@ from rcl_interfaces.msg import (
 )
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from roadcalc_ros import WHEELS as _WHEELS_T
 from roadcalc_ros.io.stream import Window
+
+_WHEELS = frozenset(_WHEELS_T)
 
 # Window streams: reliable, keep-all, so a slow consumer queues instead of dropping
 # (DESIGN.md: burst replay loses nothing for RELIABLE, KEEP_ALL subscribers).
@@ -61,19 +64,43 @@ def sec_to_stamp(t: float, stamp) -> Any:
     return stamp
 
 
-def window_from_msg(msg, where: str) -> Window:
-    """Validate a window message and turn it into a :class:`Window` (raises WindowError)."""
-    kind = type(msg).__name__
-    flat = {name: np.frombuffer(getattr(msg, name), dtype=np.float64) if isinstance(getattr(msg, name), array.array)
-            else np.asarray(getattr(msg, name), dtype=np.float64) for name in FIELDS[kind]}
+def window_from_msg(msg, where) -> Window:
+    """Validate a window message and turn it into a :class:`Window` (raises WindowError).
+
+    ``where`` (for the error message): a string, or a callable that returns it (issue 12: only
+    formatted when the window is bad). Issue 12: the arrays are views of the message's buffers
+    and a valid window is checked in a few numpy calls; a bad one goes through
+    :meth:`Window.from_flat`, which names the problem."""
+    fields = FIELDS[type(msg).__name__]
+    arrays = {}
+    n = None
+    ok = True
+    for name in fields:
+        v = getattr(msg, name)
+        a = np.frombuffer(v, dtype=np.float64) if type(v) is array.array and v.typecode == "d" \
+            else np.asarray(v, dtype=np.float64)
+        size = a.size
+        if a.ndim != 1 or size % 6 or (n is not None and size != 6 * n) or size == 0 \
+                or not np.isfinite(a).all():
+            ok = False
+            break
+        n = size // 6
+        arrays[name] = a.reshape(n, 6)
+    period = msg.sample_period
+    if ok and msg.wheel in _WHEELS and math.isfinite(period) and period > 0:
+        st = msg.header.stamp
+        return Window(msg.wheel, int(msg.first_sample), float(period), bool(msg.final),
+                      float(st.sec + st.nanosec * 1e-9), arrays)
     return Window.from_flat(
         wheel=msg.wheel,
         first_sample=msg.first_sample,
         sample_period=msg.sample_period,
         final=msg.final,
         t0=stamp_to_sec(msg.header.stamp),
-        where=where,
-        **flat,
+        where=where() if callable(where) else where,
+        **{name: np.frombuffer(getattr(msg, name), dtype=np.float64)
+           if isinstance(getattr(msg, name), array.array) else np.asarray(getattr(msg, name), dtype=np.float64)
+           for name in fields},
     )
 
 
@@ -82,7 +109,8 @@ def fill_window_msg(msg, *, wheel: str, first_sample: int, sample_period: float,
     """Fill a window message from (N, 6) arrays (sample-major flattening).
 
     ``stamp_ns`` (exact integer nanoseconds) takes precedence over the float ``t0``, which cannot
-    hold nanoseconds at epoch times.
+    hold nanoseconds at epoch times. ``msg`` may be one reused for every publication of a
+    publisher (issue 12: rclpy serialises it in ``publish``; every field is set here).
     """
     if stamp_ns is None:
         sec_to_stamp(t0, msg.header.stamp)
@@ -94,7 +122,10 @@ def fill_window_msg(msg, *, wheel: str, first_sample: int, sample_period: float,
     msg.sample_period = float(sample_period)
     msg.final = bool(final)
     for name, a in arrays.items():
-        setattr(msg, name, array.array("d", np.ascontiguousarray(a, dtype=np.float64).tobytes()))
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        buf = array.array("d")
+        buf.frombytes(a.data.cast("B") if a.size else b"")
+        setattr(msg, name, buf)
     return msg
 
 
@@ -139,7 +170,9 @@ class ProgressReporter:
         self._node = node
         self._key = node.get_fully_qualified_name()
         self._pub = node.create_publisher(KeyValue, PROGRESS_TOPIC, PROGRESS_QOS) if enabled else None
-        self._last = None
+        self._last = None         # the latest progress (reported)
+        self._sent = None         # the latest progress published
+        self._sender = None       # timer that publishes it (report)
         self._announcer = None
         self._inputs: list = []
 
@@ -170,13 +203,34 @@ class ProgressReporter:
             self._announcer = None
 
     def report(self, end_sample: int | None) -> None:
+        """Progress up to ``end_sample`` (one past the last sample processed on all streams).
+
+        Issue 12: published from a timer armed here (period 0, cancelled when it has run), not
+        at once: with rclpy's EventsExecutor it runs after the events already queued, so the
+        reports of a burst of windows (one per window and stream, ~6 per window of the suite)
+        go out as one, with the latest value. Never withheld: the timer runs as soon as the
+        executor has served what was queued before it (the replay's credit waits for it)."""
         if self._pub is None or end_sample is None or end_sample == self._last:
             return
         # same thread as the announcer's timer (one executor): every announcement is published
         # before the first report, so the replay never sees this consumer's progress go back
         self._stop_announcing()
         self._last = end_sample
-        self._pub.publish(self._KeyValue(key=self._key, value=str(int(end_sample))))
+        if self._sender is None:
+            self._sender = self._node.create_timer(0.0, self._send)
+        elif self._sender.is_canceled():
+            self._sender.reset()
+
+    def _send(self) -> None:
+        self._sender.cancel()
+        if self._last is not None and self._last != self._sent:
+            self._sent = self._last
+            self._pub.publish(self._KeyValue(key=self._key, value=str(int(self._last))))
+
+    def flush(self) -> None:
+        """Publish a pending report now (e.g. before the node is destroyed)."""
+        if self._sender is not None and not self._sender.is_canceled():
+            self._send()
 
 
 def _key(win) -> tuple:
@@ -218,7 +272,7 @@ class JoinedInputs:
 
         topic = self.topics[name]
         try:
-            win = window_from_msg(msg, where=f"{topic} (first_sample {msg.first_sample})")
+            win = window_from_msg(msg, where=lambda: f"{topic} (first_sample {msg.first_sample})")
             if win.wheel != self.wheels[name]:
                 raise WindowError(f"{topic}: window names wheel {win.wheel!r}, expected "
                                   f"{self.wheels[name]!r}")

@@ -81,6 +81,7 @@ class InversionNode(Node):
                 self.create_subscription(SpindleStateWindow, self.topics["state"],
                                          lambda m: self._on_window("state", m), WINDOW_QOS)]
         self.pub = self.create_publisher(RoadProfileWindow, f"road/{w}/profile_window", WINDOW_QOS)
+        self._out_msg = RoadProfileWindow()   # reused: filled and serialised by each publish
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.progress = ProgressReporter(self, bool(g("report_progress")))
         self.progress.announce_when_ready(subs)
@@ -90,6 +91,7 @@ class InversionNode(Node):
                                    on_gap=lambda: self._end_drive(final=False), what="the inversion")
         self.aligner = self.inputs.aligner
         self.done = None
+        self.solve_time_total = 0.0   # inverter time of all drives [s] (benchmarks)
         self._new_drive()
         start_kernels(self, ("sample_map",))  # issue 12: compiled inversion, loaded in the background
 
@@ -148,7 +150,9 @@ class InversionNode(Node):
                 self._problem(f"{self.failure}; restarting")
                 self._new_drive()
                 return
-            self.solve_times.append(time.perf_counter() - t0)
+            dt_solve = time.perf_counter() - t0
+            self.solve_times.append(dt_solve)
+            self.solve_time_total += dt_solve
             self._publish(out, final=False)
         if self.aligner.final:
             self._end_drive(final=True)
@@ -161,7 +165,7 @@ class InversionNode(Node):
         if n == 0 and not final:
             return
         first = self.drive_first + k
-        self.pub.publish(fill_window_msg(RoadProfileWindow(), wheel=self.wheel, first_sample=first,
+        self.pub.publish(fill_window_msg(self._out_msg, wheel=self.wheel, first_sample=first,
                                          sample_period=self.dt, final=final,
                                          t0=self.t_first + k * self.dt, displacement=u))
         now = time.monotonic()

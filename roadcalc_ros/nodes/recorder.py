@@ -101,6 +101,7 @@ class RecorderNode(Node):
         self.writer = None
         self.last_window = None    # monotonic time of the last window
         self.streams: dict[str, dict] = {}
+        self._offsets: dict[tuple, np.ndarray] = {}   # (n, period) -> per-sample stamp offsets [ns]
         self.subs = []
         for topic in topics:
             cls, kind = stream_kind(topic)
@@ -168,7 +169,7 @@ class RecorderNode(Node):
             return
         s = self.streams[topic]
         try:
-            win = window_from_msg(msg, where=f"{topic} (first_sample {msg.first_sample})")
+            win = window_from_msg(msg, where=lambda: f"{topic} (first_sample {msg.first_sample})")
         except WindowError as exc:
             self._problem(f"rejected window: {exc}")
             return
@@ -185,7 +186,12 @@ class RecorderNode(Node):
             s["first"] = win.first_sample
         # per-sample stamps [ns]: the window's exact stamp + i * period
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        t = stamp + np.round(np.arange(win.n) * (win.sample_period * 1e9)).astype(np.int64)
+        key = (win.n, win.sample_period)
+        offsets = self._offsets.get(key)
+        if offsets is None:        # issue 12: the same offsets for every window of a stream
+            offsets = self._offsets[key] = np.round(
+                np.arange(win.n) * (win.sample_period * 1e9)).astype(np.int64)
+        t = stamp + offsets
         if s["buf"] and s["buf"][-1][0] != win.wheel:   # (the wheel names the bag topic)
             self._flush(s)
         s["buf"].append((win.wheel, t, win.arrays))

@@ -8,6 +8,8 @@ the bags (:mod:`roadcalc_ros.io.sensors`).
 """
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, JointState
@@ -45,6 +47,8 @@ def _sentinels(k: int) -> np.ndarray:
 
 
 _SENTINEL_SEC, _SENTINEL_NSEC = 0x5A5A_1234, 987_654_321
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
 
 
 def serialized_batch(make, rows: np.ndarray, stamps_ns: np.ndarray) -> list[bytes] | None:
@@ -220,6 +224,74 @@ class SensorPublisher:
         return rows, make
 
 
+def _cdr_string(b: bytes, o: int) -> tuple[str, int]:
+    """(string, offset after it) of a CDR string at ``o`` (aligned to 4 first)."""
+    o += -o % 4
+    (n,) = _U32.unpack_from(b, o)
+    if n < 1 or o + 4 + n > len(b):
+        raise ValueError("string out of bounds")
+    return b[o + 4:o + 3 + n].decode(), o + 4 + n
+
+
+def _cdr_doubles(b: bytes, o: int, n: int) -> tuple[np.ndarray, int]:
+    """n float64 at ``o`` (aligned to 8 first; little endian)."""
+    o += -o % 8
+    if o + 8 * n > len(b):
+        raise ValueError("doubles out of bounds")
+    return np.frombuffer(b, dtype="<f8", count=n, offset=o), o + 8 * n
+
+
+def _cdr_header(b: bytes) -> tuple[int, int, str, int]:
+    """(sec, nanosec, frame_id, offset) of a std_msgs/Header at the start of the CDR body."""
+    sec, nsec = _STAMP.unpack_from(b, 0)
+    frame, o = _cdr_string(b, 8)
+    return sec, nsec, frame, o
+
+
+def parse_raw(attr: str, data: bytes):
+    """Issue 12: the fields :meth:`SensorInbox.add` reads from a serialised (CDR, little
+    endian) Odometry / Imu / JointState, without rclpy's conversion into a Python message
+    (~25-35 us of each of a drive's ~1000 messages per second); None when the bytes are not in
+    the layout expected (the caller deserialises them then). The body's offsets count from
+    after the 4-byte encapsulation header (CDR alignment)."""
+    if len(data) < 16 or data[:2] != b"\x00\x01":
+        return None
+    b = data[4:]
+    try:
+        sec, nsec, frame, o = _cdr_header(b)
+        t = sec + nsec * 1e-9
+        if attr == "joints":
+            o += -o % 4
+            (k,) = _U32.unpack_from(b, o)
+            o += 4
+            if k > 64:
+                return None
+            names = []
+            for _ in range(k):
+                s, o = _cdr_string(b, o)
+                names.append(s)
+            out = [t, frame, names]
+            for _ in range(2):           # position, velocity
+                o += -o % 4
+                (m,) = _U32.unpack_from(b, o)
+                o += 4
+                if m > 64:
+                    return None
+                v, o = _cdr_doubles(b, o, m) if m else (np.empty(0), o)
+                out.append(v)
+            return out
+        if attr == "imu":
+            d, o = _cdr_doubles(b, o, 37)   # orientation 4 + cov 9, gyro 3 + 9, accel 3 + 9
+            return [t, frame, d]
+        if attr == "odom":
+            child, o = _cdr_string(b, o)
+            d, o = _cdr_doubles(b, o, 85)   # pose 7 + cov 36, twist 6 + cov 36
+            return [t, frame, child, d]
+    except (ValueError, UnicodeDecodeError, struct.error):
+        return None
+    return None
+
+
 class SensorInbox:
     """Collects live sensor messages; :meth:`take` returns the new ones as records (or None).
 
@@ -235,33 +307,67 @@ class SensorInbox:
         self.last_t = {"odom": -np.inf, "imu": -np.inf, "joints": -np.inf}
 
     def add(self, attr: str, msg) -> None:
-        t = stamp_to_sec(msg.header.stamp)
+        if attr == "odom":
+            p, o = msg.pose.pose.position, msg.pose.pose.orientation
+            tw = msg.twist.twist
+            self._add(attr, [stamp_to_sec(msg.header.stamp), msg.header.frame_id,
+                             msg.child_frame_id,
+                             [p.x, p.y, p.z, o.x, o.y, o.z, o.w] + list(msg.pose.covariance)
+                             + [tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x,
+                                tw.angular.y, tw.angular.z] + list(msg.twist.covariance)])
+        elif attr == "imu":
+            o, g, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
+            self._add(attr, [stamp_to_sec(msg.header.stamp), msg.header.frame_id,
+                             [o.x, o.y, o.z, o.w, msg.orientation_covariance[0], 0, 0, 0, 0, 0,
+                              0, 0, 0, g.x, g.y, g.z, 0, 0, 0, 0, 0, 0, 0, 0, 0, a.x, a.y, a.z]])
+        else:
+            self._add(attr, [stamp_to_sec(msg.header.stamp), msg.header.frame_id,
+                             list(msg.name), msg.position, msg.velocity])
+
+    def add_raw(self, attr: str, data: bytes) -> bool:
+        """:meth:`add` of a serialised message (issue 12: :func:`parse_raw`); False when the
+        bytes are not in the expected layout (nothing added: deserialise and :meth:`add`)."""
+        f = parse_raw(attr, data)
+        if f is None:
+            return False
+        if attr == "odom":
+            f[3] = f[3].tolist()
+        elif attr == "imu":
+            f[2] = f[2].tolist()
+        self._add(attr, f)
+        return True
+
+    def _add(self, attr: str, f: list) -> None:
+        """One message's fields: [t, frame_id, ...]; odom: child_frame_id, the 85 doubles of
+        pose (position, orientation, covariance) and twist (linear, angular, covariance); imu:
+        the 37 doubles (orientation, its covariance, angular velocity, its covariance, linear
+        acceleration, ...: only the first of each covariance is read); joints: names,
+        positions, velocities."""
+        t = f[0]
         n = self.received[attr]
         self.received[attr] += 1
         if t <= self.last_t[attr]:
             self.report(f"{attr}: message {n} at t = {t:.6f} s not after the previous one; dropped")
             return
         if attr == "odom":
-            if msg.header.frame_id != self.frames[1] or msg.child_frame_id != self.frames[2]:
-                self.report(f"chassis/odom message {n}: frames {msg.header.frame_id!r} -> "
-                            f"{msg.child_frame_id!r}, expected {self.frames[1]!r} -> "
+            frame, child, d = f[1], f[2], f[3]
+            if frame != self.frames[1] or child != self.frames[2]:
+                self.report(f"chassis/odom message {n}: frames {frame!r} -> "
+                            f"{child!r}, expected {self.frames[1]!r} -> "
                             f"{self.frames[2]!r}; dropped")
                 return
-            p, o = msg.pose.pose.position, msg.pose.pose.orientation
-            tw = msg.twist.twist
-            row = [t, p.x, p.y, p.z, o.x, o.y, o.z, o.w, tw.linear.x, tw.linear.y, tw.linear.z,
-                   tw.angular.x, tw.angular.y, tw.angular.z]
-            self.rows["odom"].append((row, list(msg.pose.covariance), list(msg.twist.covariance)))
+            row = [t] + d[0:7] + d[43:49]
+            self.rows["odom"].append((row, d[7:43], d[49:85]))
         elif attr == "imu":
-            if msg.header.frame_id != self.frames[0]:
-                self.report(f"chassis/imu message {n}: frame {msg.header.frame_id!r}, expected "
+            frame, d = f[1], f[2]
+            if frame != self.frames[0]:
+                self.report(f"chassis/imu message {n}: frame {frame!r}, expected "
                             f"{self.frames[0]!r}; dropped")
                 return
-            g, a, o = msg.angular_velocity, msg.linear_acceleration, msg.orientation
-            has_q = msg.orientation_covariance[0] != -1.0
-            self.rows["imu"].append([t, g.x, g.y, g.z, a.x, a.y, a.z, o.x, o.y, o.z, o.w, has_q])
+            has_q = d[4] != -1.0
+            self.rows["imu"].append([t] + d[13:16] + d[25:28] + d[0:4] + [has_q])
         else:
-            names = list(msg.name)
+            names, position, velocity = f[2], f[3], f[4]
             if self._order is None or self._order[0] != names:
                 if sorted(names) != sorted(WHEELS):
                     self.report(f"spindle/joint_states message {n}: joint names {names}, expected "
@@ -269,11 +375,11 @@ class SensorInbox:
                     return
                 self._order = (names, [names.index(w) for w in WHEELS])
             k = self._order[1]
-            if len(msg.position) != 4 or len(msg.velocity) != 4:
-                self.report(f"spindle/joint_states message {n}: {len(msg.position)} positions, "
-                            f"{len(msg.velocity)} velocities for 4 names; dropped")
+            if len(position) != 4 or len(velocity) != 4:
+                self.report(f"spindle/joint_states message {n}: {len(position)} positions, "
+                            f"{len(velocity)} velocities for 4 names; dropped")
                 return
-            pos, vel = np.asarray(msg.position), np.asarray(msg.velocity)
+            pos, vel = np.asarray(position), np.asarray(velocity)
             self.rows["joints"].append(np.concatenate(([t], pos[k], vel[k])))
         self.last_t[attr] = t
 

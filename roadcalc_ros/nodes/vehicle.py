@@ -87,8 +87,10 @@ class VehicleNode(Node):
         # wrench window that follows them
         from roadcalc_ros.nodes.sensors import LIVE_TOPICS, SENSOR_QOS, SensorInbox
         self.inbox = SensorInbox(self._problem)
+        # raw (issue 12): the CDR bytes, read by SensorInbox.add_raw without rclpy's conversion
+        # into Python messages (a 1 kHz joint-state stream: ~30 us per message saved)
         self.sensor_subs = [self.create_subscription(typ, topic, lambda m, a=attr: self._on_sensor(a, m),
-                                                     SENSOR_QOS)
+                                                     SENSOR_QOS, raw=True)
                             for topic, (typ, attr) in LIVE_TOPICS.items()]
         self._sensor_sub = {attr: sub for (_, (_, attr)), sub in zip(LIVE_TOPICS.items(),
                                                                      self.sensor_subs)}
@@ -100,6 +102,8 @@ class VehicleNode(Node):
                      for w in WHEELS]
         self.pubs = {w: self.create_publisher(SpindleStateWindow, f"spindle/{w}/state_window", WINDOW_QOS)
                      for w in WHEELS}
+        # reused: filled and serialised by each publish (issue 12)
+        self._out_msgs = {w: SpindleStateWindow() for w in WHEELS}
         self.progress = ProgressReporter(self, bool(g("report_progress")))
         self.progress.announce_when_ready(
             self.subs + ([self._sensor_sub[a] for a in self._uses()] if self.setup else []))
@@ -185,10 +189,10 @@ class VehicleNode(Node):
         # only collected here: the estimator and step 1 run per wrench window and on a timer with
         # every message collected so far (one push per message costs about a millisecond each,
         # which a 1 kHz joint-state stream cannot afford)
-        self.inbox.add(attr, msg)
+        sub = self._sensor_sub[attr]
+        self._add_sensor(attr, msg, sub.msg_type)
         # take what else is queued on this subscription now: an executor hands over one message
         # per subscription and wait cycle, far fewer than 1000 joint states per second of drive
-        sub = self._sensor_sub[attr]
         for _ in range(5000):
             try:
                 with sub.handle:
@@ -197,7 +201,16 @@ class VehicleNode(Node):
                 return
             if got is None:
                 return
-            self.inbox.add(attr, got[0])
+            self._add_sensor(attr, got[0], sub.msg_type)
+
+    def _add_sensor(self, attr: str, msg, typ) -> None:
+        """A sensor message (or its CDR bytes, from a raw subscription) into the inbox."""
+        if isinstance(msg, bytes):
+            if self.inbox.add_raw(attr, msg):
+                return
+            from rclpy.serialization import deserialize_message
+            msg = deserialize_message(msg, typ)      # a layout parse_raw does not know
+        self.inbox.add(attr, msg)
 
     def _flush_sensors(self) -> None:
         if self.setup is None or self.stream is None or self._final_wait is not None \
@@ -349,7 +362,7 @@ class VehicleNode(Node):
         first = self.drive_first + k
         for j, w in enumerate(WHEELS):
             self.pubs[w].publish(fill_window_msg(
-                SpindleStateWindow(), wheel=w, first_sample=first, sample_period=self.dt,
+                self._out_msgs[w], wheel=w, first_sample=first, sample_period=self.dt,
                 final=final, t0=self.t_first + k * self.dt,
                 position=pos[j], velocity=vel[j], acceleration=acc[j]))
         self.samples_out += n

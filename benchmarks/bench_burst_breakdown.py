@@ -1,0 +1,300 @@
+"""Where the wall time of a one-process burst goes (issue 12: ``roadcalc run``, window 50).
+
+Runs the suite in one process (``build_suite``: replay -> vehicle -> four inversions ->
+recorder, one executor, as ``bench_suite.py``'s one-process burst) on the last ``--span`` s of
+the reference drive and times, around every callback the executor calls and every publish the
+nodes make (``time.perf_counter``, ~1 us per call added):
+
+- ``numerics``: step 1 (the vehicle node's ``compute_time``: RK4 + the sensor guidance's
+  estimator) and the inverters' ``push`` (their ``solve_times``);
+- ``publish``: rclpy's ``Publisher.publish`` (conversion of the Python message + Fast DDS
+  write, one process: the reader's copy too);
+- ``bag close``: the recorder's finalisation (MCAP summary, metadata.yaml), inside the data phase;
+- ``our Python``: the rest of the callbacks (validation, alignment, bookkeeping, messages);
+- ``executor + take``: the rest of the wall (rclpy's EventsExecutor: wait, take, conversion
+  of each message into a Python message, the call).
+
+and then the floor: a bare publisher -> subscriber pair in one process (the same QoS and
+executor) moving the same number of messages of each type (``bench_rclpy_floor.py``'s
+measurement), i.e. what rclpy + Fast DDS alone cost for the run's messages.  All figures per
+window (of all four wheels) and in total.
+
+    .venv/bin/python benchmarks/bench_burst_breakdown.py [--span 4] [--window 50]
+        [--guides truth ins] [--repeat 3] [--floor-count 2000]
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
+os.environ.setdefault("ROS_DOMAIN_ID", str(170 + os.getpid() % 50))
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="bench_roslog_"))
+os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+
+import rclpy  # noqa: E402
+
+from roadcalc_ros.io.bags import read_drive  # noqa: E402
+from roadcalc_ros.nodes.entry import build_suite, make_executor  # noqa: E402
+
+
+class Meter:
+    """Accumulated perf_counter time and calls per key; nested meters subtract (callback time
+    is net of the publishes made inside it)."""
+
+    def __init__(self):
+        self.t = collections.Counter()
+        self.n = collections.Counter()
+        self.stack = []
+
+    def wrap(self, key, fn):
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            self.stack.append(0.0)
+            try:
+                return fn(*a, **k)
+            finally:
+                dt = time.perf_counter() - t0
+                inner = self.stack.pop()
+                self.t[key] += dt - inner
+                self.n[key] += 1
+                if self.stack:
+                    self.stack[-1] += dt
+        return timed
+
+
+def kind_of(msg_type) -> str:
+    return msg_type.__name__
+
+
+def no_args(fn):
+    """A timer callback without parameters (rclpy passes TimerInfo to one that takes any)."""
+    def call():
+        return fn()
+    return call
+
+
+def instrument(nodes, meter, only_new=False):
+    """Wrap every subscription's and timer's callback and every publisher's publish
+    (``only_new``: the timers made since, e.g. the progress reporters' at their first report)."""
+    for nd in nodes:
+        name = type(nd).__name__.replace("Node", "").lower()
+        for tm in nd.timers:
+            if not getattr(tm, "_bd_wrapped", False):
+                tm.callback = no_args(meter.wrap(("timer", name, ""), tm.callback))
+                tm._bd_wrapped = True
+        if only_new:
+            continue
+        for sub in nd.subscriptions:
+            sub.callback = meter.wrap(("cb", name, kind_of(sub.msg_type)), sub.callback)
+        for pub in nd.publishers:
+            typ = kind_of(pub.msg_type)
+            pub.publish = meter.wrap(("pub", name, typ), pub.publish)
+        close = getattr(nd, "close", None)
+        if close is not None:
+            nd.close = meter.wrap(("close", name, ""), close)
+
+
+def run_suite(bag, out, window, offset, guide):
+    from bench_suite import warm_up_in_process
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        nodes = build_suite(ctx, bag=str(bag), output=str(out), namespace=f"/bd_{os.getpid()}",
+                            window=window, rate=0.0, start_offset=offset, overwrite=True,
+                            guide=guide)
+        ex = make_executor(ctx)
+        warm_up_in_process(nodes)
+        meter = Meter()
+        for nd in nodes:
+            ex.add_node(nd)
+        replay = nodes[-1]
+        while replay.t_wall0 is None:
+            ex.spin_once(timeout_sec=0.01)
+        instrument(nodes, meter)
+        n_timers = sum(len(list(nd.timers)) for nd in nodes)
+        t0, c0 = time.perf_counter(), time.process_time()
+        while not nodes[0].done.done():
+            ex.spin_once(timeout_sec=0.01)
+            if sum(len(list(nd.timers)) for nd in nodes) != n_timers:   # made since: wrap them too
+                instrument(nodes, meter, only_new=True)
+                n_timers = sum(len(list(nd.timers)) for nd in nodes)
+        wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0
+        num_step1 = nodes[1].compute_time_total
+        num_inv = sum(nd.solve_time_total for nd in nodes[2:6])
+        sensors = dict(getattr(getattr(nodes[1], "inbox", None), "received", {}) or {})
+        return dict(wall=wall, cpu=cpu, step1=num_step1, inv=num_inv, meter=meter,
+                    windows=len(replay.windows), sensors=sensors)
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def takes_from(meter):
+    """Messages taken per type (one callback each) and published per type."""
+    takes, pubs = collections.Counter(), collections.Counter()
+    for (what, _node, typ), n in meter.n.items():
+        if what == "cb":
+            takes[typ] += n
+        elif what == "pub":
+            pubs[typ] += n
+    return takes, pubs
+
+
+def sample_message(typ: str, n: int):
+    """A message of the type as the suite sends it (window of n samples)."""
+    import array
+
+    from diagnostic_msgs.msg import KeyValue
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Imu, JointState
+
+    from roadcalc_ros import msg as rmsg
+
+    if typ in ("WrenchWindow", "SpindleStateWindow", "RoadProfileWindow"):
+        m = getattr(rmsg, typ)()
+        m.wheel, m.first_sample, m.sample_period = "fl", 1000, 1e-3
+        m.header.frame_id = "fl_spindle"
+        for f in {"WrenchWindow": ("wrench",), "RoadProfileWindow": ("displacement",),
+                  "SpindleStateWindow": ("position", "velocity", "acceleration")}[typ]:
+            setattr(m, f, array.array("d", bytes(8 * 6 * n)))
+        return m
+    if typ == "JointState":
+        return JointState(name=["fl", "fr", "rl", "rr"], position=[0.1] * 4, velocity=[1.0] * 4)
+    if typ == "Imu":
+        m = Imu()
+        m.header.frame_id = "imu_link"
+        return m
+    if typ == "Odometry":
+        m = Odometry()
+        m.header.frame_id, m.child_frame_id = "odom", "base_link"
+        return m
+    if typ == "KeyValue":
+        return KeyValue(key="/bd/inversion_fl", value="123456")
+    return None
+
+
+def floor_per_message(kinds, window, count):
+    """{type: (publish s, take s)} per message of a bare publisher -> subscriber pair in one
+    process: WINDOW_QOS, the run's executor, ``count`` messages published back to back, then
+    taken (executor wait + take + conversion to a Python message + an empty callback)."""
+    from roadcalc_ros.nodes.common import WINDOW_QOS
+
+    out = {}
+    for typ in kinds:
+        msg = sample_message(typ, window)
+        if msg is None:
+            continue
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        try:
+            a = rclpy.create_node("floor_pub", context=ctx, namespace=f"/floor_{os.getpid()}")
+            b = rclpy.create_node("floor_sub", context=ctx, namespace=f"/floor_{os.getpid()}")
+            got = [0]
+
+            def cb(m):
+                got[0] += 1
+            b.create_subscription(type(msg), "floor", cb, WINDOW_QOS)
+            pub = a.create_publisher(type(msg), "floor", WINDOW_QOS)
+            ex = make_executor(ctx)
+            ex.add_node(a)
+            ex.add_node(b)
+            t_end = time.monotonic() + 10
+            while pub.get_subscription_count() < 1 and time.monotonic() < t_end:
+                ex.spin_once(timeout_sec=0.05)
+            best = None
+            for _ in range(2):
+                got[0] = 0
+                w0 = time.perf_counter()
+                for _ in range(count):
+                    pub.publish(msg)
+                w1 = time.perf_counter()
+                t_end = time.monotonic() + 60
+                while got[0] < count and time.monotonic() < t_end:
+                    ex.spin_once(timeout_sec=0.1)
+                w2 = time.perf_counter()
+                r = ((w1 - w0) / count, (w2 - w1) / count)
+                best = r if best is None or sum(r) < sum(best) else best
+            out[typ] = best
+            ex.shutdown()
+        finally:
+            rclpy.try_shutdown(context=ctx)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--span", type=float, default=4.0)
+    ap.add_argument("--window", type=int, default=50)
+    ap.add_argument("--guides", nargs="+", default=["truth", "ins"])
+    ap.add_argument("--repeat", type=int, default=3, help="runs per guide (the fastest is shown)")
+    ap.add_argument("--floor-count", type=int, default=2000)
+    args = ap.parse_args()
+    bag = sorted(REPO.glob("bags/ref_*"))[0]
+    d = read_drive(bag)
+    offset = max(0.0, float(d.t[-1] - d.t[0]) - args.span)
+    n = d.n - int(round(offset / d.sample_period))
+    sim = n * d.sample_period
+    print(f"drive {bag.name}, last {sim:.3f} s, window {args.window}, executor "
+          f"{os.environ.get('ROADCALC_EXECUTOR', 'auto')}, load {os.getloadavg()[0]:.1f}")
+    floors = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for g in args.guides:
+            runs = [run_suite(bag, Path(tmp) / f"{g}{i}", args.window, offset, g)
+                    for i in range(args.repeat)]
+            r = min(runs, key=lambda x: x["wall"])
+            m = r["meter"]
+            W = r["windows"]
+            pub = sum(v for k, v in m.t.items() if k[0] == "pub")
+            close = sum(v for k, v in m.t.items() if k[0] == "close")
+            cbs = sum(v for k, v in m.t.items() if k[0] in ("cb", "timer"))
+            numer = r["step1"] + r["inv"]
+            ours = cbs - numer
+            execu = r["wall"] - cbs - pub - close
+            print(f"\nguide {g}: data phase wall {r['wall']:.3f} s = {sim / r['wall']:.1f} x real "
+                  f"time (CPU {r['cpu']:.3f} s; best of {args.repeat}: "
+                  f"{', '.join(format(x['wall'], '.3f') for x in runs)}), {W} windows x 4 wheels")
+            print(f"  {'part':34s} {'total [s]':>9s} {'per window [ms]':>15s} {'share':>6s}")
+            for label, v in (("numerics: step 1", r["step1"]), ("numerics: 4 inverters", r["inv"]),
+                             ("our Python in callbacks", ours), ("rclpy publish", pub),
+                             ("bag close (recorder)", close),
+                             ("executor + take (rest of wall)", execu)):
+                print(f"  {label:34s} {v:9.3f} {v / W * 1e3:15.3f} {v / r['wall']:6.1%}")
+            print("  our Python per callback kind [us per call] (calls):")
+            for k in sorted(m.t, key=lambda k: -m.t[k]):
+                if k[0] in ("cb", "timer"):
+                    extra = 0.0
+                    if k[1] == "vehicle" and k[2] == "WrenchWindow":
+                        extra = r["step1"]       # (step 1 runs in these, and in the timer)
+                    if k[1] == "inversion" and k[0] == "cb":
+                        extra = 0.0
+                    print(f"    {k[0]:5s} {k[1]:9s} {k[2]:19s} {m.t[k] / m.n[k] * 1e6:8.1f} "
+                          f"({m.n[k]}; total {m.t[k]:.3f} s incl. numerics)")
+            takes, pubs = takes_from(m)
+            for attr, typ in (("joints", "JointState"), ("imu", "Imu"), ("odom", "Odometry")):
+                if r["sensors"].get(attr):   # taken inside the vehicle's callbacks too
+                    takes[typ] = r["sensors"][attr]
+            print("  messages: taken " + ", ".join(f"{t} {c}" for t, c in takes.items())
+                  + "; published " + ", ".join(f"{t} {c}" for t, c in pubs.items()))
+            kinds = sorted((set(takes) | set(pubs)) - set(floors))
+            floors.update(floor_per_message(kinds, args.window, args.floor_count))
+            fl = sum(pubs[t] * floors[t][0] + takes[t] * floors[t][1] for t in floors)
+            unknown = [t for t in set(takes) | set(pubs) if t not in floors]
+            print(f"  floor (bare pair, same messages): {fl:.3f} s = {fl / W * 1e3:.3f} ms per "
+                  f"window, {fl / r['wall']:.0%} of the wall"
+                  + (f" (not measured: {', '.join(unknown)})" if unknown else ""))
+            print("    per message [us] publish/take: " + ", ".join(
+                f"{t} {floors[t][0] * 1e6:.0f}/{floors[t][1] * 1e6:.0f}" for t in floors))
+
+
+if __name__ == "__main__":
+    main()

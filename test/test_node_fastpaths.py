@@ -1,0 +1,266 @@
+"""Issue 12, burst at small windows: the nodes' per-message fast paths give what the general
+paths give.
+
+- ``SensorInbox.add_raw`` (the vehicle node's raw sensor subscriptions: CDR bytes read
+  without rclpy's conversion into Python messages) collects the same rows as ``add`` of the
+  deserialised message, for frame names of every length mod 8 (CDR alignment), any joint
+  order, empty and odd sequences, and reports the same problems; bytes of another layout
+  give False (the node deserialises them then);
+- ``window_from_msg``'s fast check accepts exactly what ``Window.from_flat`` accepts, with the
+  same arrays, and a bad window raises ``from_flat``'s error, naming the place;
+- a window message reused for every publication serialises to what a fresh one does;
+- ``ProgressReporter`` coalesces the reports made while the executor is busy into one
+  publication of the latest value, and never withholds the last one.
+"""
+from __future__ import annotations
+
+import array
+import time
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Imu, JointState
+
+from roadcalc_ros.io.stream import Window, WindowError
+from roadcalc_ros.msg import RoadProfileWindow, SpindleStateWindow, WrenchWindow
+from roadcalc_ros.nodes.common import fill_window_msg, window_from_msg
+from roadcalc_ros.nodes.sensors import SensorInbox, parse_raw
+
+RNG = np.random.default_rng(12)
+
+
+def _odom(t_ns, frame="odom", child="base_link"):
+    m = Odometry()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+    m.header.frame_id, m.child_frame_id = frame, child
+    v = RNG.normal(size=13).tolist()
+    p, o, tw = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
+    p.x, p.y, p.z, o.x, o.y, o.z, o.w = v[:7]
+    tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y, tw.angular.z = v[7:]
+    m.pose.covariance = RNG.normal(size=36).tolist()
+    m.twist.covariance = RNG.normal(size=36).tolist()
+    return m
+
+
+def _imu(t_ns, frame="imu_link", has_q=True):
+    m = Imu()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+    m.header.frame_id = frame
+    v = RNG.normal(size=10).tolist()
+    o, g, a = m.orientation, m.angular_velocity, m.linear_acceleration
+    o.x, o.y, o.z, o.w = v[:4]
+    g.x, g.y, g.z, a.x, a.y, a.z = v[4:]
+    m.orientation_covariance = ([0.1] if has_q else [-1.0]) + RNG.normal(size=8).tolist()
+    m.angular_velocity_covariance = RNG.normal(size=9).tolist()
+    m.linear_acceleration_covariance = RNG.normal(size=9).tolist()
+    return m
+
+
+def _joints(t_ns, names=("fl", "fr", "rl", "rr"), n=4, nv=4, frame="", effort=0):
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+    m.header.frame_id = frame
+    m.name = list(names)
+    m.position = RNG.normal(size=n).tolist()
+    m.velocity = RNG.normal(size=nv).tolist()
+    m.effort = RNG.normal(size=effort).tolist()
+    return m
+
+
+def _both(messages, attr):
+    """(rows, reports) of ``add`` of each message and of ``add_raw`` of its CDR bytes."""
+    out = []
+    for raw in (False, True):
+        reports = []
+        inbox = SensorInbox(reports.append)
+        for m in messages:
+            if raw:
+                assert inbox.add_raw(attr, serialize_message(m)), m
+            else:
+                inbox.add(attr, m)
+        out.append((inbox.take(), reports, dict(inbox.received)))
+    return out
+
+
+def _assert_same_records(a, b):
+    for ra, rb in zip(a, b):
+        assert (ra is None) == (rb is None)
+        if ra is None:
+            continue
+        for k, va in vars(ra).items():
+            vb = getattr(rb, k)
+            if va is None or vb is None:
+                assert va is None and vb is None, k
+            else:
+                np.testing.assert_array_equal(va, vb, err_msg=k)
+
+
+@pytest.mark.parametrize("attr", ["odom", "imu", "joints"])
+def test_raw_sensor_messages_give_the_rows_of_the_messages(attr):
+    """Frame ids of 0..9 characters move every later field through all CDR alignments; a
+    stamp that goes back, wrong frames, a joint order other than fl fr rl rr, wrong joint
+    names and lengths (0 and 5 values, a trailing effort) are reported alike."""
+    msgs = []
+    t = 1_700_000_000_123_456_789
+    for k in range(10):
+        t += 1_000_000 + 7 * k
+        if attr == "odom":
+            msgs.append(_odom(t, child="base_link" if k != 6 else "chassis" + "x" * k))
+            if k == 3:
+                msgs.append(_odom(t + 1, frame="map"))
+        elif attr == "imu":
+            msgs.append(_imu(t, frame="imu_link" if k != 5 else "i" * k, has_q=k % 2 == 0))
+        else:
+            msgs.append(_joints(t, frame="x" * k, effort=k % 3,
+                                names=("rr", "fl", "rl", "fr") if k >= 4 else
+                                ("fl", "fr", "rl", "rr")))
+            if k == 7:
+                msgs += [_joints(t + 1, names=("fl", "fr", "rl", "xx")),
+                         _joints(t + 2, n=5, names=("fl", "fr", "rl", "rr", "fl")),
+                         _joints(t + 3, nv=0)]
+        if k == 2:
+            msgs.append(msgs[-1])        # same stamp: not after the previous one
+    (rec_msg, rep_msg, n_msg), (rec_raw, rep_raw, n_raw) = _both(msgs, attr)
+    assert rep_msg == rep_raw and n_msg == n_raw
+    assert len(rep_msg) >= 2, rep_msg        # the cases above were reported
+    _assert_same_records(rec_msg, rec_raw)
+    assert any(r is not None for r in rec_msg)
+
+
+def test_raw_bytes_of_another_layout_are_refused():
+    m = _joints(1_000_000_000)
+    b = serialize_message(m)
+    assert parse_raw("joints", b[:20]) is None              # cut short
+    assert parse_raw("joints", b"\x00\x00" + b[2:]) is None  # big-endian CDR: not parsed here
+    assert parse_raw("imu", serialize_message(_imu(5))[:40]) is None
+    inbox = SensorInbox(lambda s: None)
+    assert not inbox.add_raw("odom", serialize_message(_odom(5))[:100])
+    assert inbox.received["odom"] == 0
+
+
+def _window(cls, n, wheel="fl", **over):
+    m = cls()
+    fields = {"WrenchWindow": ("wrench",), "RoadProfileWindow": ("displacement",),
+              "SpindleStateWindow": ("position", "velocity", "acceleration")}[cls.__name__]
+    arrays = {f: RNG.normal(size=(n, 6)) for f in fields}
+    fill_window_msg(m, wheel=wheel, first_sample=17, sample_period=1e-3, final=False,
+                    t0=12.345, **arrays)
+    for k, v in over.items():
+        setattr(m, k, v)
+    return m, arrays
+
+
+def test_window_fast_check_equals_from_flat():
+    for cls in (WrenchWindow, SpindleStateWindow, RoadProfileWindow):
+        m, arrays = _window(cls, 7)
+        w = window_from_msg(m, where="x")
+        ref = Window.from_flat(wheel=m.wheel, first_sample=m.first_sample,
+                               sample_period=m.sample_period, final=m.final,
+                               t0=m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, where="x",
+                               **{f: np.asarray(a).ravel() for f, a in arrays.items()})
+        assert (w.wheel, w.first_sample, w.sample_period, w.final, w.t0) == \
+            (ref.wheel, ref.first_sample, ref.sample_period, ref.final, ref.t0)
+        assert w.arrays.keys() == ref.arrays.keys()
+        for f in arrays:
+            np.testing.assert_array_equal(w.arrays[f], arrays[f])
+            assert w.arrays[f].shape == (7, 6)
+
+
+@pytest.mark.parametrize("case", ["nan", "inf", "length", "empty", "mismatch", "wheel", "period"])
+def test_bad_window_raises_from_flats_error(case):
+    cls = SpindleStateWindow
+    m, _ = _window(cls, 5)
+    if case == "nan":
+        a = np.asarray(m.velocity)
+        a[13] = np.nan
+        m.velocity = array.array("d", a.tobytes())
+    elif case == "inf":
+        a = np.asarray(m.position)
+        a[29] = -np.inf
+        m.position = array.array("d", a.tobytes())
+    elif case == "length":
+        m.position = array.array("d", bytes(8 * 31))
+    elif case == "empty":
+        for f in ("position", "velocity", "acceleration"):
+            setattr(m, f, array.array("d"))
+    elif case == "mismatch":
+        m.acceleration = array.array("d", bytes(8 * 24))
+    elif case == "wheel":
+        m.wheel = "xx"
+    else:
+        m.sample_period = 0.0
+    calls = []
+
+    def where():
+        calls.append(1)
+        return "topic t (first_sample 17)"
+    with pytest.raises(WindowError) as fast:
+        window_from_msg(m, where=where)
+    with pytest.raises(WindowError) as ref:
+        Window.from_flat(wheel=m.wheel, first_sample=m.first_sample,
+                         sample_period=m.sample_period, final=m.final, t0=0.0,
+                         where="topic t (first_sample 17)",
+                         **{f: np.asarray(getattr(m, f)) for f in ("position", "velocity",
+                                                                   "acceleration")})
+    assert str(fast.value) == str(ref.value)
+    assert str(fast.value).startswith("topic t (first_sample 17): ")
+    assert calls == [1]
+    if case == "nan":
+        assert "sample 19 (channel 1" in str(fast.value)       # 17 + 13 // 6, 13 % 6
+
+
+def test_reused_window_message_serialises_like_a_fresh_one():
+    reused = WrenchWindow()
+    for k, n in enumerate((50, 3, 50, 1)):
+        a = RNG.normal(size=(n, 6))
+        kw = dict(wheel="rl", first_sample=100 + k, sample_period=1e-3, final=k == 3,
+                  t0=1.5 + k, wrench=a)
+        fresh = serialize_message(fill_window_msg(WrenchWindow(), **kw))
+        again = serialize_message(fill_window_msg(reused, **kw))
+        # (bytes may differ only in CDR padding, which rclpy leaves undefined)
+        assert len(again) == len(fresh)
+        back = deserialize_message(fresh, WrenchWindow)
+        assert deserialize_message(again, WrenchWindow) == back
+        np.testing.assert_array_equal(np.asarray(back.wrench).reshape(-1, 6), a)
+
+
+def test_progress_reports_coalesce_and_the_last_is_published(ros_context):
+    """Five reports inside one callback: one publication, of the last value (EventsExecutor:
+    the timer runs after what was queued; SingleThreadedExecutor: at its next spin)."""
+    import rclpy
+    from diagnostic_msgs.msg import KeyValue
+
+    from conftest import uniq
+    from roadcalc_ros.nodes.common import PROGRESS_QOS, PROGRESS_TOPIC, ProgressReporter
+    from roadcalc_ros.nodes.entry import make_executor
+
+    ns = uniq("progress_coalesce")
+    node = rclpy.create_node("consumer", context=ros_context, namespace=ns)
+    listener = rclpy.create_node("listener", context=ros_context, namespace=ns)
+    heard = []
+    listener.create_subscription(KeyValue, PROGRESS_TOPIC, lambda m: heard.append(m.value),
+                                 PROGRESS_QOS)
+    rep = ProgressReporter(node)
+    ex = make_executor(ros_context)
+    ex.add_node(node)
+    ex.add_node(listener)
+    t_end = time.monotonic() + 10
+    while rep._pub.get_subscription_count() < 1 and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    kick = node.create_timer(0.0, lambda: ([rep.report(v) for v in (50, 100, 100, 150, 200)],
+                                           kick.cancel()))
+
+    def spin(until):
+        t_end = time.monotonic() + 5
+        while not until() and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.02)
+    spin(lambda: heard)
+    spin(lambda: False if time.monotonic() < t_end else True)   # nothing more comes
+    assert heard == ["200"], heard
+    rep.report(200)                 # unchanged: nothing
+    rep.report(250)
+    spin(lambda: len(heard) > 1)
+    assert heard == ["200", "250"], heard
+    ex.shutdown()
