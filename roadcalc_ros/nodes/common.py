@@ -141,11 +141,12 @@ class ProgressReporter:
         self._pub = node.create_publisher(KeyValue, PROGRESS_TOPIC, PROGRESS_QOS) if enabled else None
         self._last = None
         self._announcer = None
-        self._inputs: list = []
+        self._inputs = list
 
-    def announce_when_ready(self, subscriptions: Iterable, period: float = ANNOUNCE_PERIOD_S) -> None:
+    def announce_when_ready(self, subscriptions, period: float = ANNOUNCE_PERIOD_S) -> None:
         """Until the first progress report: every ``period`` s, once each of ``subscriptions``
-        (the consumer's inputs) has a matched publisher, say so on ``replay/progress`` with
+        (the consumer's inputs: a list, or a callable giving the current list, for a node that
+        may replace a subscription) has a matched publisher, say so on ``replay/progress`` with
         value 0 (the consumer needs the drive from its first sample on). A replay with
         ``wait_for_consumers`` starts only when it has heard that many consumers, i.e. once
         every edge into them is matched: DDS matches each pair of endpoints on its own, and a
@@ -154,13 +155,13 @@ class ProgressReporter:
         Repeated because the report itself may precede the replay's match of this publisher."""
         if self._pub is None:
             return
-        self._inputs = list(subscriptions)
+        self._inputs = subscriptions if callable(subscriptions) else list(subscriptions).copy
         self._announcer = self._node.create_timer(period, self._announce)
 
     def _announce(self) -> None:
         if self._announcer is None:
             return
-        if all(s.get_publisher_count() > 0 for s in self._inputs):
+        if all(_matched(s) for s in self._inputs()):
             self._pub.publish(self._KeyValue(key=self._key, value="0"))
 
     def _stop_announcing(self) -> None:
@@ -177,6 +178,14 @@ class ProgressReporter:
         self._stop_announcing()
         self._last = end_sample
         self._pub.publish(self._KeyValue(key=self._key, value=str(int(end_sample))))
+
+
+def _matched(sub) -> bool:
+    """Has the subscription a publisher? (A subscription destroyed meanwhile has none.)"""
+    try:
+        return sub.get_publisher_count() > 0
+    except Exception:      # rclpy InvalidHandle: destruction was requested
+        return False
 
 
 def _key(win) -> tuple:

@@ -101,8 +101,9 @@ class VehicleNode(Node):
         self.pubs = {w: self.create_publisher(SpindleStateWindow, f"spindle/{w}/state_window", WINDOW_QOS)
                      for w in WHEELS}
         self.progress = ProgressReporter(self, bool(g("report_progress")))
+        # a callable: the inputs as they are at each check (a test replaces the sensor ones)
         self.progress.announce_when_ready(
-            self.subs + ([self._sensor_sub[a] for a in self._uses()] if self.setup else []))
+            lambda: self.subs + ([self._sensor_sub[a] for a in self._uses()] if self.setup else []))
         self.problems: list[str] = []
         self.failure: str | None = None
         self.inputs = JoinedInputs({w: f"spindle/{w}/wrench_window" for w in WHEELS},
