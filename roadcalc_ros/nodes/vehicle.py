@@ -105,8 +105,9 @@ class VehicleNode(Node):
         # reused: filled and serialised by each publish (issue 12)
         self._out_msgs = {w: SpindleStateWindow() for w in WHEELS}
         self.progress = ProgressReporter(self, bool(g("report_progress")))
+        # a callable: the inputs as they are at each check (a test replaces the sensor ones)
         self.progress.announce_when_ready(
-            self.subs + ([self._sensor_sub[a] for a in self._uses()] if self.setup else []))
+            lambda: self.subs + ([self._sensor_sub[a] for a in self._uses()] if self.setup else []))
         self.problems: list[str] = []
         self.failure: str | None = None
         self.inputs = JoinedInputs({w: f"spindle/{w}/wrench_window" for w in WHEELS},
