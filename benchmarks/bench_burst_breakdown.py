@@ -77,8 +77,11 @@ def kind_of(msg_type) -> str:
 
 def no_args(fn):
     """A timer callback without parameters (rclpy passes TimerInfo to one that takes any)."""
+    import inspect
+
     def call():
         return fn()
+    call.__signature__ = inspect.Signature()   # (rclpy inspects it at every call otherwise)
     return call
 
 
@@ -131,7 +134,9 @@ def run_suite(bag, out, window, offset, guide):
         wall = time.perf_counter() - t0
         cpu = time.process_time() - c0
         num_step1 = nodes[1].compute_time_total
-        num_inv = sum(nd.solve_time_total for nd in nodes[2:6])
+        num_inv = sum(nd.solve_time_total if hasattr(nd, "solve_time_total") else   # (older trees)
+                      nd.last_statistics["solve_ms_per_window"] * 1e-3
+                      * nd.last_statistics["windows"] for nd in nodes[2:6])
         sensors = dict(getattr(getattr(nodes[1], "inbox", None), "received", {}) or {})
         return dict(wall=wall, cpu=cpu, step1=num_step1, inv=num_inv, meter=meter,
                     windows=len(replay.windows), sensors=sensors)

@@ -77,7 +77,10 @@ def _both(messages, attr):
         inbox = SensorInbox(reports.append)
         for m in messages:
             if raw:
-                assert inbox.add_raw(attr, serialize_message(m)), m
+                b = serialize_message(m)
+                if not inbox.add_raw(attr, b):       # as the vehicle node: deserialised then
+                    assert len(getattr(m, "velocity", (1,))) == 0, m   # (only the empty one)
+                    inbox.add(attr, deserialize_message(b, type(m)))
             else:
                 inbox.add(attr, m)
         out.append((inbox.take(), reports, dict(inbox.received)))
@@ -264,3 +267,47 @@ def test_progress_reports_coalesce_and_the_last_is_published(ros_context):
     spin(lambda: len(heard) > 1)
     assert heard == ["200", "250"], heard
     ex.shutdown()
+
+
+@pytest.mark.parametrize("cls", [WrenchWindow, SpindleStateWindow, RoadProfileWindow])
+def test_raw_window_reads_like_the_message(cls):
+    """``window_msg`` of a window's CDR bytes (the nodes' raw subscriptions) gives the fields
+    and arrays of the deserialised message, for wheel and frame names of every length mod 8
+    (alignment), both ``final`` values and first samples beyond 2**32; the arrays writable
+    and aligned like a message's (the compiled kernels take them); empty arrays (another
+    alignment) and bytes of another layout go through rclpy's deserialisation."""
+    from roadcalc_ros.nodes.common import RawWindowMsg, parse_window, window_msg
+
+    fields = {"WrenchWindow": ("wrench",), "RoadProfileWindow": ("displacement",),
+              "SpindleStateWindow": ("position", "velocity", "acceleration")}[cls.__name__]
+    for k in range(9):
+        m, _ = _window(cls, 1 + 5 * k, wheel="fl" if k % 3 else "w" * k,
+                       first_sample=2**33 + k, final=bool(k % 2))
+        m.header.frame_id = "f" * k
+        b = serialize_message(m)
+        got = window_msg(b, cls)
+        assert isinstance(got, RawWindowMsg)
+        ref = deserialize_message(b, cls)
+        assert (got.wheel, got.first_sample, got.sample_period, got.final, got.header.frame_id,
+                got.header.stamp.sec, got.header.stamp.nanosec) == \
+            (ref.wheel, ref.first_sample, ref.sample_period, ref.final, ref.header.frame_id,
+             ref.header.stamp.sec, ref.header.stamp.nanosec)
+        for f in fields:
+            a = getattr(got, f)
+            np.testing.assert_array_equal(a, np.asarray(getattr(ref, f)))
+            assert a.flags.writeable and a.flags.aligned and a.dtype == np.float64
+        w, wr = (window_from_msg(x, where="t") if x.wheel in ("fl",) else None for x in (got, ref))
+        if w is not None:
+            assert (w.first_sample, w.t0, w.final) == (wr.first_sample, wr.t0, wr.final)
+    m, _ = _window(cls, 3)
+    for f in fields:
+        setattr(m, f, array.array("d"))
+    b = serialize_message(m)
+    assert parse_window(b, cls.__name__) is None
+    back = window_msg(b, cls)
+    assert not isinstance(back, RawWindowMsg) and back == deserialize_message(b, cls)
+    assert parse_window(b[:30], cls.__name__) is None
+    assert parse_window(b"\x00\x00" + serialize_message(_window(cls, 2)[0])[2:],
+                        cls.__name__) is None         # big-endian CDR: not read here
+    msg = _window(cls, 2)[0]
+    assert window_msg(msg, cls) is msg                # a message object: as it is

@@ -27,7 +27,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from roadcalc_ros import WHEELS
 from roadcalc_ros.msg import WrenchWindow
-from roadcalc_ros.nodes.common import WINDOW_QOS, describe, fill_window_msg, reject_changes
+from roadcalc_ros.nodes.common import (WINDOW_QOS, describe, fill_window_msg, reject_changes,
+                                        timer_callback)
 
 
 class BatcherNode(Node):
@@ -64,7 +65,7 @@ class BatcherNode(Node):
         self.drives = 0
         self.windows_sent = 0
         self._reset()
-        self.create_timer(max(0.01, self.idle_timeout / 5), self._check_idle)
+        self.create_timer(max(0.01, self.idle_timeout / 5), timer_callback(self._check_idle))
 
     def _reset(self) -> None:
         self.t_start_ns: int | None = None

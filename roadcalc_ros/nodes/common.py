@@ -5,7 +5,9 @@ The only place (with the node modules) that touches rclpy and the generated mess
 from __future__ import annotations
 
 import array
+import inspect
 import math
+import struct
 import time
 from typing import Any, Iterable
 
@@ -53,6 +55,21 @@ FIELDS = {
 }
 
 
+_NO_PARAMETERS = inspect.Signature()
+
+
+def timer_callback(fn):
+    """``fn`` as a timer callback whose signature is known (issue 12): rclpy's executors look
+    at a timer callback's signature on every call (for a TimerInfo parameter), and
+    ``inspect.signature`` of a bound method takes ~30 us, as much as the replay's whole burst
+    tick; a function with ``__signature__`` set answers in ~2 us."""
+    def call():
+        return fn()
+    call.__signature__ = _NO_PARAMETERS
+    call.__name__ = getattr(fn, "__name__", "timer_callback")
+    return call
+
+
 def stamp_to_sec(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
@@ -64,6 +81,83 @@ def sec_to_stamp(t: float, stamp) -> Any:
     return stamp
 
 
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_TAIL = struct.Struct("<Qd?")      # first_sample, sample_period, final (8-aligned)
+
+
+class _Stamp:
+    __slots__ = ("sec", "nanosec")
+
+
+class _Header:
+    __slots__ = ("stamp", "frame_id")
+
+
+class RawWindowMsg:
+    """A window message read from its CDR bytes (:func:`window_msg`): the fields the nodes
+    read, the arrays as float64 numpy views of the bytes."""
+
+    __slots__ = ("kind", "header", "wheel", "first_sample", "sample_period", "final",
+                 "wrench", "position", "velocity", "acceleration", "displacement")
+
+
+def _cdr_string(b, o: int):
+    o += -o % 4
+    (n,) = _U32.unpack_from(b, o)
+    if n < 1 or o + 4 + n > len(b):
+        raise ValueError("string out of bounds")
+    return b[o + 4:o + 3 + n].decode(), o + 4 + n
+
+
+def parse_window(data: bytes, kind: str):
+    """Issue 12: a window message (``kind``: WrenchWindow, SpindleStateWindow,
+    RoadProfileWindow) from its serialised bytes (CDR, little endian) without rclpy's
+    conversion into a Python message; None when the bytes are not in that layout. Offsets
+    count from after the 4-byte encapsulation header (CDR alignment)."""
+    if len(data) < 16 or data[:2] != b"\x00\x01":
+        return None
+    # a writable, aligned copy: the arrays are numpy views of it, as of a message's buffers
+    # (a read-only or unaligned array would make the compiled kernels specialise anew)
+    b = bytearray(memoryview(data)[4:])
+    try:
+        m = RawWindowMsg()
+        m.kind = kind
+        h = m.header = _Header()
+        st = h.stamp = _Stamp()
+        st.sec, st.nanosec = _STAMP.unpack_from(b, 0)
+        h.frame_id, o = _cdr_string(b, 8)
+        m.wheel, o = _cdr_string(b, o)
+        o += -o % 8
+        m.first_sample, m.sample_period, m.final = _TAIL.unpack_from(b, o)
+        o += 17
+        for name in FIELDS[kind]:
+            o += -o % 4
+            (n,) = _U32.unpack_from(b, o)
+            o += 4 + -(o + 4) % 8
+            if n == 0 or o + 8 * n > len(b):    # (an empty array: rclpy's reading, rare)
+                return None
+            setattr(m, name, np.frombuffer(b, dtype="<f8", count=n, offset=o))
+            o += 8 * n
+        if len(b) - o >= 8:                      # more than padding left: not this layout
+            return None
+        return m
+    except (ValueError, UnicodeDecodeError, struct.error):
+        return None
+
+
+def window_msg(data, cls):
+    """The window message of a raw subscription's bytes (:func:`parse_window`, or rclpy's
+    deserialisation for another layout); a message object is returned as it is."""
+    if not isinstance(data, bytes):
+        return data
+    m = parse_window(data, cls.__name__)
+    if m is None:
+        from rclpy.serialization import deserialize_message
+        m = deserialize_message(data, cls)
+    return m
+
+
 def window_from_msg(msg, where) -> Window:
     """Validate a window message and turn it into a :class:`Window` (raises WindowError).
 
@@ -71,7 +165,7 @@ def window_from_msg(msg, where) -> Window:
     formatted when the window is bad). Issue 12: the arrays are views of the message's buffers
     and a valid window is checked in a few numpy calls; a bad one goes through
     :meth:`Window.from_flat`, which names the problem."""
-    fields = FIELDS[type(msg).__name__]
+    fields = FIELDS[msg.kind if type(msg) is RawWindowMsg else type(msg).__name__]
     arrays = {}
     n = None
     ok = True
@@ -189,7 +283,7 @@ class ProgressReporter:
         if self._pub is None:
             return
         self._inputs = subscriptions if callable(subscriptions) else list(subscriptions).copy
-        self._announcer = self._node.create_timer(period, self._announce)
+        self._announcer = self._node.create_timer(period, timer_callback(self._announce))
 
     def _announce(self) -> None:
         if self._announcer is None:
@@ -218,7 +312,7 @@ class ProgressReporter:
         self._stop_announcing()
         self._last = end_sample
         if self._sender is None:
-            self._sender = self._node.create_timer(0.0, self._send)
+            self._sender = self._node.create_timer(0.0, timer_callback(self._send))
         elif self._sender.is_canceled():
             self._sender.reset()
 

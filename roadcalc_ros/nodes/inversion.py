@@ -46,6 +46,7 @@ from roadcalc_ros.nodes.common import (
     describe,
     fill_window_msg,
     reject_changes,
+    window_msg,
 )
 
 
@@ -76,10 +77,13 @@ class InversionNode(Node):
         self.cfg = load_two_step_config(g("vehicle"), g("surrogate") or None)
         w = self.wheel
         self.topics = {"wrench": f"spindle/{w}/wrench_window", "state": f"spindle/{w}/state_window"}
+        # raw (issue 12): the CDR bytes, read by window_msg without a Python message
         subs = [self.create_subscription(WrenchWindow, self.topics["wrench"],
-                                         lambda m: self._on_window("wrench", m), WINDOW_QOS),
+                                         lambda m: self._on_window("wrench", m), WINDOW_QOS,
+                                         raw=True),
                 self.create_subscription(SpindleStateWindow, self.topics["state"],
-                                         lambda m: self._on_window("state", m), WINDOW_QOS)]
+                                         lambda m: self._on_window("state", m), WINDOW_QOS,
+                                         raw=True)]
         self.pub = self.create_publisher(RoadProfileWindow, f"road/{w}/profile_window", WINDOW_QOS)
         self._out_msg = RoadProfileWindow()   # reused: filled and serialised by each publish
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -121,7 +125,8 @@ class InversionNode(Node):
 
     def _on_window(self, kind: str, msg) -> None:
         now = time.monotonic()
-        win = self.inputs.receive(kind, msg)
+        win = self.inputs.receive(kind, window_msg(
+            msg, WrenchWindow if kind == "wrench" else SpindleStateWindow))
         if win is None:
             return
         if kind == "wrench":

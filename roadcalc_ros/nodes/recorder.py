@@ -31,7 +31,9 @@ from roadcalc_ros.nodes.common import (
     ProgressReporter,
     describe,
     reject_changes,
+    timer_callback,
     window_from_msg,
+    window_msg,
 )
 
 SUFFIXES = {
@@ -106,16 +108,19 @@ class RecorderNode(Node):
         for topic in topics:
             cls, kind = stream_kind(topic)
             self.streams[topic] = dict(kind=kind, tracker=StreamTracker(), final=False,
-                                       samples=0, windows=0, first=None, buf=[], buffered=0)
+                                       samples=0, windows=0, first=None, buf=[], buffered=0,
+                                       cls=cls)
+            # raw (issue 12): the CDR bytes, read by window_msg without a Python message
             self.subs.append(self.create_subscription(
-                cls, topic, lambda msg, topic=topic: self._on_window(topic, msg), WINDOW_QOS))
+                cls, topic, lambda msg, topic=topic: self._on_window(topic, msg), WINDOW_QOS,
+                raw=True))
         self.progress = ProgressReporter(self, bool(self.get_parameter("report_progress").value))
         self.progress.announce_when_ready(self.subs)
         self.done = Future()
         self.problems: list[str] = []
         self.closed = False
         self.lost_publishers: set[str] = set()
-        self.watch = self.create_timer(1.0, self._watch)
+        self.watch = self.create_timer(1.0, timer_callback(self._watch))
         self._warm = self._start_warm_up()
         self.get_logger().info(f"recording {len(topics)} streams to {output}")
 
@@ -168,6 +173,7 @@ class RecorderNode(Node):
         if self.closed:
             return
         s = self.streams[topic]
+        msg = window_msg(msg, s["cls"])
         try:
             win = window_from_msg(msg, where=lambda: f"{topic} (first_sample {msg.first_sample})")
         except WindowError as exc:

@@ -46,6 +46,7 @@ from roadcalc_ros.nodes.common import (
     fill_window_msg,
     reject_changes,
     sec_to_stamp,
+    timer_callback,
 )
 
 
@@ -184,7 +185,7 @@ class ReplayNode(Node):
             self.create_subscription(KeyValue, PROGRESS_TOPIC, self._on_progress, PROGRESS_QOS)
         if self.pace > 0:
             # stall detection (ack_timeout) and a safety net for a missed wake-up
-            self.create_timer(0.2, self._resume_if_credit)
+            self.create_timer(0.2, timer_callback(self._resume_if_credit))
 
         self.done = Future()
         self.passes = 0
@@ -195,13 +196,13 @@ class ReplayNode(Node):
         self.windows_sent = 0
         self.lags: list[float] = []    # paced: publication - due time of each window [s]
         self.summary = ""
-        self.timer = self.create_timer(0.001 if self.rate > 0 else 0.0, self._tick)
+        self.timer = self.create_timer(0.001 if self.rate > 0 else 0.0, timer_callback(self._tick))
         # issue 12: until the subscribers are there (and start_delay is over) a 10 ms timer
         # looks for them; the data timer (burst: period 0, i.e. run again at once) starts then.
         # The data timer polling instead kept a burst replay busy at 100 % of a core while the
         # other processes of the suite were still starting on the same cores.
         self.timer.cancel()
-        self.start_timer = self.create_timer(START_POLL_S, self._wait_start)
+        self.start_timer = self.create_timer(START_POLL_S, timer_callback(self._wait_start))
         self.get_logger().info(
             f"replaying {bag}: samples {self.i0}..{self.i1 - 1} ({(self.i1 - self.i0) * self.dt:.3f} s), "
             f"{len(self.windows)} windows of {self.window}, rate {self.rate or 'burst'}")

@@ -277,7 +277,9 @@ def parse_raw(attr: str, data: bytes):
                 o += 4
                 if m > 64:
                     return None
-                v, o = _cdr_doubles(b, o, m) if m else (np.empty(0), o)
+                if m == 0:             # (its alignment: rclpy's reading, rare)
+                    return None
+                v, o = _cdr_doubles(b, o, m)
                 out.append(v)
             return out
         if attr == "imu":

@@ -42,6 +42,8 @@ from roadcalc_ros.nodes.common import (
     describe,
     fill_window_msg,
     reject_changes,
+    timer_callback,
+    window_msg,
 )
 
 
@@ -96,9 +98,11 @@ class VehicleNode(Node):
                                                                      self.sensor_subs)}
         self._final_wait = None
         self._started: set[str] = set()   # sensor streams whose first message was checked
-        self.create_timer(0.02, self._flush_sensors)
+        self.create_timer(0.02, timer_callback(self._flush_sensors))
+        # raw (issue 12): the CDR bytes, read by window_msg without a Python message
         self.subs = [self.create_subscription(WrenchWindow, f"spindle/{w}/wrench_window",
-                                              lambda m, w=w: self._on_window(w, m), WINDOW_QOS)
+                                              lambda m, w=w: self._on_window(w, m), WINDOW_QOS,
+                                              raw=True)
                      for w in WHEELS]
         self.pubs = {w: self.create_publisher(SpindleStateWindow, f"spindle/{w}/state_window", WINDOW_QOS)
                      for w in WHEELS}
@@ -278,7 +282,7 @@ class VehicleNode(Node):
         self.problems.append(text)
 
     def _on_window(self, wheel: str, msg) -> None:
-        if self.inputs.receive(wheel, msg) is not None:
+        if self.inputs.receive(wheel, window_msg(msg, WrenchWindow)) is not None:
             self._process()
 
     def _process(self) -> None:
@@ -327,7 +331,7 @@ class VehicleNode(Node):
             if self.setup is not None and self.stream is not None:
                 # the sensor messages up to the drive's end may still be on their way
                 self._final_wait = time.monotonic()
-                self._final_timer = self.create_timer(0.01, self._check_final)
+                self._final_timer = self.create_timer(0.01, timer_callback(self._check_final))
                 self._check_final()
             else:
                 self._end_drive(final=True)
