@@ -116,6 +116,7 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
                 return 2
             for n in nodes:
                 executor.add_node(n)
+            freeze_heap(context)
             if own_context:                   # an executable: one node per name on the domain
                 clash = _name_clash(nodes, executor, stop, started_ns)
                 if clash:
@@ -172,6 +173,27 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
                 status = stop.status
             _teardown(executor, nodes, context if own_context else None, prog)
     return status
+
+
+_frozen_for = [None]     # the context freeze_heap last ran for
+
+
+def freeze_heap(context) -> None:
+    """Issue 12: once the nodes are built, collect the start-up garbage and move everything
+    left (modules, the compiled kernels, models, bags read: ~150k objects) into the garbage
+    collector's permanent generation (``gc.freeze``), so that a full collection during the
+    drive no longer traverses it: one cost 50-170 ms of a 0.5 s burst here, at a random
+    moment. Objects are freed by reference counting as before; what was frozen by an earlier
+    build is unfrozen first (a test process builds many suites), so nothing piles up.
+    Once per context (``build_suite`` and ``run_nodes`` both call it)."""
+    import gc
+
+    if _frozen_for[0] is context:
+        return
+    _frozen_for[0] = context
+    gc.unfreeze()
+    gc.collect()
+    gc.freeze()
 
 
 #: values of ROADCALC_EXECUTOR: ``auto`` (the default: rclpy's EventsExecutor), ``events`` (the
@@ -443,6 +465,9 @@ def build_suite(context, *, bag: str, output: str, namespace: str = "", window: 
         P("start_offset", value=float(start_offset)), P("duration", value=float(duration)),
         P("pace", value=len(nodes)), P("wait_for_subscribers", value=1),
         P("max_ahead", value=int(max_ahead)), P("sensors", value=guide != "truth")]))
+    for nd in nodes[2:6]:       # issue 12: the inverters' set-up before the drive starts
+        nd.prepare(nodes[-1].dt)
+    freeze_heap(context)
     return nodes
 
 

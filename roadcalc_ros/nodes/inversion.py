@@ -95,9 +95,29 @@ class InversionNode(Node):
                                    on_gap=lambda: self._end_drive(final=False), what="the inversion")
         self.aligner = self.inputs.aligner
         self.done = None
+        self._warm = None             # background preparation (prepare)
         self.solve_time_total = 0.0   # inverter time of all drives [s] (benchmarks)
         self._new_drive()
         start_kernels(self, ("sample_map",))  # issue 12: compiled inversion, loaded in the background
+
+    def prepare(self, sample_period: float):
+        """Issue 12: build the inverter's precomputed sample map for drives of
+        ``sample_period`` (cached, shared by the wheels; ~10-30 ms) in a background thread
+        while the node waits for its first window (``roadcalc run`` knows the drive's period
+        before the start), instead of at the first window; that window joins it."""
+        import threading
+
+        cfg, wheel = self.cfg, self.wheel
+
+        def run():
+            try:
+                from roadcalc_ros.core.method.twostep import make_inverter
+                make_inverter(cfg, wheel, float(sample_period))
+            except Exception:        # the first window makes it again and reports
+                pass
+        self._warm = threading.Thread(target=run, name="roadcalc-inversion-warm-up", daemon=True)
+        self._warm.start()
+        return self._warm
 
     def _new_drive(self) -> None:
         self.inverter = None
@@ -143,6 +163,9 @@ class InversionNode(Node):
             if self.inverter is None:
                 from roadcalc_ros.core.method.twostep import make_inverter
 
+                if self._warm is not None:     # the background preparation (done by now)
+                    self._warm.join()
+                    self._warm = None
                 self.dt = self.aligner.sample_period
                 self.t_first = self.aligner.t0 - wr["wrench"].shape[0] * self.dt
                 self.drive_first = first
