@@ -297,6 +297,9 @@ def main():
             print(f"  floor (bare pair, same messages): {fl:.3f} s = {fl / W * 1e3:.3f} ms per "
                   f"window, {fl / r['wall']:.0%} of the wall"
                   + (f" (not measured: {', '.join(unknown)})" if unknown else ""))
+            bound = fl + numer + close
+            print(f"  bound with none of our Python: floor + numerics + bag close = {bound:.3f} s "
+                  f"-> at most {sim / bound:.1f} x real time (now {sim / r['wall']:.1f})")
             print("    per message [us] publish/take: " + ", ".join(
                 f"{t} {floors[t][0] * 1e6:.0f}/{floors[t][1] * 1e6:.0f}" for t in floors))
 

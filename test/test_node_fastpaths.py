@@ -311,3 +311,18 @@ def test_raw_window_reads_like_the_message(cls):
                         cls.__name__) is None         # big-endian CDR: not read here
     msg = _window(cls, 2)[0]
     assert window_msg(msg, cls) is msg                # a message object: as it is
+
+
+def test_latency_runs_equal_the_per_sample_search():
+    """The inversion node's per-sample latency bookkeeping as runs (issue 12) gives, for every
+    sample, the window index that the per-sample search gave (clamped to the last window)."""
+    from roadcalc_ros.nodes.inversion import _runs
+
+    for trial in range(300):
+        ends = np.cumsum(RNG.integers(1, 60, size=RNG.integers(1, 8))).tolist()
+        lo = int(RNG.integers(0, ends[-1] + 20))
+        hi = lo + int(RNG.integers(1, 120))
+        got = np.repeat(*np.array(_runs(ends, lo, hi)).T) if _runs(ends, lo, hi) else []
+        ref = np.minimum(np.searchsorted(np.asarray(ends), np.arange(lo, hi), side="right"),
+                         len(ends) - 1)
+        np.testing.assert_array_equal(got, ref)

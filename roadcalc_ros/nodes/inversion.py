@@ -55,6 +55,24 @@ from roadcalc_ros.nodes.common import (
 STEP1_LAG = Step1Stream.lag
 
 
+def _runs(ends: list, lo: int, hi: int) -> list:
+    """For the samples j = lo..hi-1: the index of the first of the (sorted) window ``ends``
+    that is > j, clamped to the last window (the drive's end), as runs [(index, count)]
+    (what ``np.minimum(np.searchsorted(ends, j, 'right'), len(ends) - 1)`` gives per j)."""
+    top = len(ends) - 1
+    out = []
+    j = lo
+    while j < hi:
+        i = bisect.bisect_right(ends, j)
+        if i >= top:
+            out.append((top, hi - j))
+            break
+        stop = min(hi, ends[i])
+        out.append((i, stop - j))
+        j = stop
+    return out
+
+
 class InversionNode(Node):
     """Step 2 of one wheel as a node (see module docstring)."""
 
@@ -130,9 +148,9 @@ class InversionNode(Node):
         self._wa_end: list[int] = []      # ends of the wrench windows that may still be needed
         self._wa_t: list[float] = []      # their arrival times
         self.t_first_pub = None           # the drive's first profile publication
-        self.lat_own: list[np.ndarray] = []
-        self.lat_ready: list[np.ndarray] = []
-        self.lat_startup: list[np.ndarray] = []
+        self.lat_own: list[tuple[float, int]] = []      # (latency [s], samples) runs
+        self.lat_ready: list[tuple[float, int]] = []
+        self.lat_startup: list[tuple[bool, int]] = []
         self.solve_times: list[float] = []
         self.samples_out = 0
         self.windows_out = 0
@@ -209,18 +227,16 @@ class InversionNode(Node):
             # only the windows that these samples can need (the front is dropped below): a
             # backlog of received windows (the inverter behind) must not make every
             # publication convert and search the whole list (issue 12: O(backlog) each)
-            top = len(self._wa_end) - 1
-            hi = min(top, bisect.bisect_right(self._wa_end, end - 1 + self.inverter.lag + STEP1_LAG))
-            ends = np.asarray(self._wa_end[:hi + 1])
-            js = np.arange(first, end)
-            own = np.minimum(np.searchsorted(ends, js, side="right"), top)
-            need = np.minimum(np.searchsorted(ends, js + self.inverter.lag + STEP1_LAG,
-                                              side="right"), top)
-            t = np.asarray(self._wa_t[:hi + 1])
-            self.lat_own.append(now - t[own])
-            self.lat_ready.append(now - t[need])
-            self.lat_startup.append(t[own] <= self.t_first_pub)
-            drop = int(own.min())          # earlier windows are needed by no later sample
+            # issue 12: as runs of equal values ((value, count): the samples of one window
+            # share their window), in Python floats; statistics() expands them
+            look = self.inverter.lag + STEP1_LAG
+            t = self._wa_t
+            own = _runs(self._wa_end, first, end)
+            self.lat_own += [(now - t[i], c) for i, c in own]
+            self.lat_ready += [(now - t[i], c) for i, c in _runs(self._wa_end, first + look,
+                                                                  end + look)]
+            self.lat_startup += [(t[i] <= self.t_first_pub, c) for i, c in own]
+            drop = own[0][0]               # earlier windows are needed by no later sample
             if drop:
                 del self._wa_end[:drop], self._wa_t[:drop]
         self.samples_out += n
@@ -242,7 +258,11 @@ class InversionNode(Node):
     def statistics(self) -> dict[str, float]:
         lat = np.asarray(self.latencies) * 1e3
         st = np.asarray(self.solve_times) * 1e3
-        cat = lambda parts: np.concatenate(parts) if parts else np.empty(0)  # noqa: E731
+        def cat(runs):
+            if not runs:
+                return np.empty(0)
+            v, c = zip(*runs)
+            return np.repeat(np.asarray(v), np.asarray(c, dtype=np.int64))
         own, ready = cat(self.lat_own) * 1e3, cat(self.lat_ready) * 1e3
         steady = ~cat(self.lat_startup).astype(bool)
         pct = (("p50", np.median), ("p99", lambda a: np.percentile(a, 99)), ("max", np.max))
