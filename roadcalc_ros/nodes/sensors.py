@@ -48,6 +48,7 @@ def _sentinels(k: int) -> np.ndarray:
 
 _SENTINEL_SEC, _SENTINEL_NSEC = 0x5A5A_1234, 987_654_321
 _U32 = struct.Struct("<I")
+_D4 = struct.Struct("<4d")
 _STAMP = struct.Struct("<iI")
 
 
@@ -279,8 +280,13 @@ def parse_raw(attr: str, data: bytes):
                     return None
                 if m == 0:             # (its alignment: rclpy's reading, rare)
                     return None
-                v, o = _cdr_doubles(b, o, m)
-                out.append(v)
+                if m == 4:             # the usual four wheels: Python floats, no numpy
+                    o += -o % 8
+                    out.append(_D4.unpack_from(b, o))
+                    o += 32
+                else:
+                    v, o = _cdr_doubles(b, o, m)
+                    out.append(v)
             return out
         if attr == "imu":
             d, o = _cdr_doubles(b, o, 37)   # orientation 4 + cov 9, gyro 3 + 9, accel 3 + 9
@@ -381,8 +387,12 @@ class SensorInbox:
                 self.report(f"spindle/joint_states message {n}: {len(position)} positions, "
                             f"{len(velocity)} velocities for 4 names; dropped")
                 return
-            pos, vel = np.asarray(position), np.asarray(velocity)
-            self.rows["joints"].append(np.concatenate(([t], pos[k], vel[k])))
+            if type(position) is tuple and type(velocity) is tuple:    # add_raw: floats
+                self.rows["joints"].append([t] + [position[i] for i in k]
+                                           + [velocity[i] for i in k])
+            else:
+                pos, vel = np.asarray(position), np.asarray(velocity)
+                self.rows["joints"].append(np.concatenate(([t], pos[k], vel[k])))
         self.last_t[attr] = t
 
     def take(self):
