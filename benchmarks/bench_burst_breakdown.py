@@ -6,18 +6,21 @@ the reference drive and times, around every callback the executor calls and ever
 nodes make (``time.perf_counter``, ~1 us per call added):
 
 - ``numerics``: step 1 (the vehicle node's ``compute_time``: RK4 + the sensor guidance's
-  estimator) and the inverters' ``push`` (their ``solve_times``);
+  estimator, whose per-sample Python is in core) and the inverters' ``push`` (their
+  ``solve_times``, with the surrogate's own input checks);
 - ``publish``: rclpy's ``Publisher.publish`` (conversion of the Python message + Fast DDS
   write, one process: the reader's copy too);
 - ``bag close``: the recorder's finalisation (MCAP summary, metadata.yaml), inside the data phase;
 - ``our Python``: the rest of the callbacks (validation, alignment, bookkeeping, messages);
-- ``executor + take``: the rest of the wall (rclpy's EventsExecutor: wait, take, conversion
-  of each message into a Python message, the call).
+- ``executor + take``: the rest of the wall (rclpy's EventsExecutor: wait, take - the
+  nodes take windows and sensor messages as CDR bytes, progress reports as Python
+  messages -, the call, this script's spin loop).
 
 and then the floor: a bare publisher -> subscriber pair in one process (the same QoS and
-executor) moving the same number of messages of each type (``bench_rclpy_floor.py``'s
-measurement), i.e. what rclpy + Fast DDS alone cost for the run's messages.  All figures per
-window (of all four wheels) and in total.
+executor) moving the same number of messages of each type as the suite moves them (raw where
+it is raw; and, for comparison, all as Python messages), i.e. what rclpy + Fast DDS alone cost
+for the run's messages, and the bound that leaves: floor + numerics + bag close, the wall with
+none of our Python. All figures per window (of all four wheels) and in total.
 
     .venv/bin/python benchmarks/bench_burst_breakdown.py [--span 4] [--window 50]
         [--guides truth ins] [--repeat 3] [--floor-count 2000]
@@ -188,10 +191,16 @@ def sample_message(typ: str, n: int):
     return None
 
 
-def floor_per_message(kinds, window, count):
+def floor_per_message(kinds, window, count, raw=True):
     """{type: (publish s, take s)} per message of a bare publisher -> subscriber pair in one
     process: WINDOW_QOS, the run's executor, ``count`` messages published back to back, then
-    taken (executor wait + take + conversion to a Python message + an empty callback)."""
+    taken (executor wait + take + an empty callback), each as the suite moves it: ``raw``
+    (the default): sensor messages published as CDR bytes (the replay's serialized batch),
+    windows and sensors taken as bytes (the nodes' raw subscriptions), progress reports as
+    Python messages; ``raw=False``: everything as Python messages (the suite before issue 12's
+    raw subscriptions)."""
+    from rclpy.serialization import serialize_message
+
     from roadcalc_ros.nodes.common import WINDOW_QOS
 
     out = {}
@@ -208,8 +217,11 @@ def floor_per_message(kinds, window, count):
 
             def cb(m):
                 got[0] += 1
-            b.create_subscription(type(msg), "floor", cb, WINDOW_QOS)
+            b.create_subscription(type(msg), "floor", cb, WINDOW_QOS,
+                                  raw=raw and typ != "KeyValue")
             pub = a.create_publisher(type(msg), "floor", WINDOW_QOS)
+            if raw and typ in ("JointState", "Imu", "Odometry"):
+                msg = serialize_message(msg)
             ex = make_executor(ctx)
             ex.add_node(a)
             ex.add_node(b)
@@ -229,7 +241,17 @@ def floor_per_message(kinds, window, count):
                 w2 = time.perf_counter()
                 r = ((w1 - w0) / count, (w2 - w1) / count)
                 best = r if best is None or sum(r) < sum(best) else best
-            out[typ] = best
+            # one at a time, as in the suite (publish, then the executor takes it): the
+            # per-message wake-up of the executor (Fast DDS's listener thread -> the
+            # EventsExecutor's queue) that a back-to-back batch does not pay
+            got[0] = 0
+            w0 = time.perf_counter()
+            for i in range(count // 2):
+                pub.publish(msg)
+                while got[0] <= i:
+                    ex.spin_once(timeout_sec=0.1)
+            one = (time.perf_counter() - w0) / (count // 2)
+            out[typ] = (*best, one)
             ex.shutdown()
         finally:
             rclpy.try_shutdown(context=ctx)
@@ -251,7 +273,7 @@ def main():
     sim = n * d.sample_period
     print(f"drive {bag.name}, last {sim:.3f} s, window {args.window}, executor "
           f"{os.environ.get('ROADCALC_EXECUTOR', 'auto')}, load {os.getloadavg()[0]:.1f}")
-    floors = {}
+    floors, floors_py = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for g in args.guides:
             runs = [run_suite(bag, Path(tmp) / f"{g}{i}", args.window, offset, g)
@@ -292,16 +314,30 @@ def main():
                   + "; published " + ", ".join(f"{t} {c}" for t, c in pubs.items()))
             kinds = sorted((set(takes) | set(pubs)) - set(floors))
             floors.update(floor_per_message(kinds, args.window, args.floor_count))
+            floors_py.update(floor_per_message(kinds, args.window, args.floor_count, raw=False))
             fl = sum(pubs[t] * floors[t][0] + takes[t] * floors[t][1] for t in floors)
+            # one at a time: publish + take of each delivery (a window published once and
+            # taken by three nodes: one publish + three takes; counted as takes x the pair's
+            # round trip, the publishes beyond the takes as publishes)
+            fl_one = sum(takes[t] * floors[t][2] + max(0, pubs[t] - takes[t]) * floors[t][0]
+                         for t in floors)
+            fl_py = sum(pubs[t] * floors_py[t][0] + takes[t] * floors_py[t][1] for t in floors_py)
             unknown = [t for t in set(takes) | set(pubs) if t not in floors]
             print(f"  floor (bare pair, same messages): {fl:.3f} s = {fl / W * 1e3:.3f} ms per "
                   f"window, {fl / r['wall']:.0%} of the wall"
                   + (f" (not measured: {', '.join(unknown)})" if unknown else ""))
-            bound = fl + numer + close
+            print(f"  floor one message at a time (publish, then take, as the suite does): "
+                  f"{fl_one:.3f} s = {fl_one / W * 1e3:.3f} ms per window")
+            print(f"  floor with every message a Python message (no raw publish or take): "
+                  f"{fl_py:.3f} s = {fl_py / W * 1e3:.3f} ms per window")
+            bound = max(fl, fl_one) + numer + close
             print(f"  bound with none of our Python: floor + numerics + bag close = {bound:.3f} s "
                   f"-> at most {sim / bound:.1f} x real time (now {sim / r['wall']:.1f})")
             print("    per message [us] publish/take: " + ", ".join(
-                f"{t} {floors[t][0] * 1e6:.0f}/{floors[t][1] * 1e6:.0f}" for t in floors))
+                f"{t} {floors[t][0] * 1e6:.0f}/{floors[t][1] * 1e6:.0f} "
+                f"(one at a time {floors[t][2] * 1e6:.0f})" for t in floors)
+                  + "; as Python messages " + ", ".join(
+                f"{t} {floors_py[t][0] * 1e6:.0f}/{floors_py[t][1] * 1e6:.0f}" for t in floors_py))
 
 
 if __name__ == "__main__":
