@@ -326,3 +326,42 @@ def test_latency_runs_equal_the_per_sample_search():
         ref = np.minimum(np.searchsorted(np.asarray(ends), np.arange(lo, hi), side="right"),
                          len(ends) - 1)
         np.testing.assert_array_equal(got, ref)
+
+
+def test_recorder_publishes_its_last_progress_before_it_finishes(ros_context, tmp_path):
+    """The recorder's process ends with its bag: its final progress report (pending on the
+    reporter's timer) is published when it closes, without another spin - a replay paced by
+    it waited for it (ack_timeout, 30 s: found in bench_suite's seven-process burst)."""
+    import rclpy
+    from diagnostic_msgs.msg import KeyValue
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from conftest import uniq
+    from roadcalc_ros.nodes.common import PROGRESS_QOS, PROGRESS_TOPIC
+    from roadcalc_ros.nodes.recorder import RecorderNode
+
+    ns = uniq("rec_last_progress")
+    rec = RecorderNode(context=ros_context, namespace=ns, parameter_overrides=[
+        Parameter("output", value=str(tmp_path / "out")),
+        Parameter("topics", value=["spindle/fl/wrench_window"])])
+    listener = rclpy.create_node("listener", context=ros_context, namespace=ns)
+    heard = []
+    listener.create_subscription(KeyValue, PROGRESS_TOPIC, lambda m: heard.append(m.value),
+                                 PROGRESS_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)    # the listener only: the recorder is
+    ex.add_node(listener)                               # never spun
+    t_end = time.monotonic() + 10
+    while rec.progress._pub.get_subscription_count() < 1 and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    for k in range(3):
+        rec._on_window("spindle/fl/wrench_window", fill_window_msg(
+            WrenchWindow(), wheel="fl", first_sample=10 * k, sample_period=1e-3, final=k == 2,
+            t0=1.0 + 0.01 * k, wrench=RNG.normal(size=(10, 6))))
+    assert rec.done.done() and rec.done.result()[0], rec.problems
+    t_end = time.monotonic() + 5
+    while "30" not in heard and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    assert heard and heard[-1] == "30", heard
+    ex.shutdown()
+    rec.destroy_node()

@@ -244,6 +244,9 @@ class RecorderNode(Node):
         if self.closed:
             return
         self.closed = True
+        # the last progress report (ProgressReporter sends it from a timer) goes out now: the
+        # recorder's process ends with its bag, and a replay paced by it waits for it
+        self.progress.flush()
         unfinished = [t for t, s in self.streams.items() if not s["final"]]
         starts = [s["first"] for s in self.streams.values() if s["first"] is not None]
         for topic, s in self.streams.items():  # a stream that began late (consumer started late)
