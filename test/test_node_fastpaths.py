@@ -365,3 +365,27 @@ def test_recorder_publishes_its_last_progress_before_it_finishes(ros_context, tm
     assert heard and heard[-1] == "30", heard
     ex.shutdown()
     rec.destroy_node()
+
+
+def test_progress_far_ahead_is_published_at_once(ros_context):
+    """A report COALESCE_SAMPLES or more ahead of the last one published goes out at once
+    (no spin between), so a busy consumer's progress is never that stale."""
+    import rclpy
+
+    from conftest import uniq
+    from roadcalc_ros.nodes.common import COALESCE_SAMPLES, ProgressReporter
+
+    node = rclpy.create_node("consumer", context=ros_context, namespace=uniq("progress_far"))
+    rep = ProgressReporter(node)
+    sent = []
+    rep._pub.publish = lambda m: sent.append(m.value)
+    rep.report(100)
+    assert sent == []                          # the first: waits for the executor
+    rep._send()                                # (what the timer does)
+    assert sent == ["100"]
+    rep.report(100 + COALESCE_SAMPLES - 1)
+    assert sent == ["100"]
+    rep.report(100 + COALESCE_SAMPLES)
+    assert sent == ["100", str(100 + COALESCE_SAMPLES)]
+    rep._send()                                # nothing new pending: nothing sent
+    assert sent == ["100", str(100 + COALESCE_SAMPLES)]

@@ -45,6 +45,10 @@ PROGRESS_TOPIC = "replay/progress"
 PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
+#: a consumer's progress report waits for the executor's queue (ProgressReporter.report) only
+#: while it is less than this far ahead of the last one published [samples]: a tenth of the
+#: default credit (max_ahead 2000)
+COALESCE_SAMPLES = 200
 #: how often a consumer says on replay/progress that its inputs are matched, until its first report
 ANNOUNCE_PERIOD_S = 0.2
 
@@ -304,20 +308,27 @@ class ProgressReporter:
         at once: with rclpy's EventsExecutor it runs after the events already queued, so the
         reports of a burst of windows (one per window and stream, ~6 per window of the suite)
         go out as one, with the latest value. Never withheld: the timer runs as soon as the
-        executor has served what was queued before it (the replay's credit waits for it)."""
+        executor has served what was queued before it (the replay's credit waits for it); and
+        never more than ``COALESCE_SAMPLES`` behind: a report that far ahead of the last one
+        published goes out at once (a consumer busy with a long queue in its own process
+        would otherwise hold a replay in another process back)."""
         if self._pub is None or end_sample is None or end_sample == self._last:
             return
         # same thread as the announcer's timer (one executor): every announcement is published
         # before the first report, so the replay never sees this consumer's progress go back
         self._stop_announcing()
         self._last = end_sample
+        if self._sent is not None and end_sample - self._sent >= COALESCE_SAMPLES:
+            self._send()
+            return
         if self._sender is None:
             self._sender = self._node.create_timer(0.0, timer_callback(self._send))
         elif self._sender.is_canceled():
             self._sender.reset()
 
     def _send(self) -> None:
-        self._sender.cancel()
+        if self._sender is not None:
+            self._sender.cancel()
         if self._last is not None and self._last != self._sent:
             self._sent = self._last
             self._pub.publish(self._KeyValue(key=self._key, value=str(int(self._last))))
