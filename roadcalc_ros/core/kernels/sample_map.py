@@ -16,42 +16,180 @@ from ._jit import kernel
 
 
 @kernel
-def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, state, x_first, g, start,
-            i0, i1, b_rest, y_rest, x_next, y, cur):
+def _stencil(gt, kk, taps, c_act, L, p, o, r, n_int, out, i0):
+    """``out[kk, r, i0:i0 + n_int]`` = the stencil sums of row r of DoF kk for the interior intervals j (stencil
+    samples ``gt[kk, ic, j:j + L]``, ic the active channels): per channel
+    ``sc = 0.0; sc += g[s + l] * taps[o, kk, r, l p + c]`` for l = 0..L-1 (np.convolve's order),
+    the channels added to 0.0 in order.  Every value is summed in that order; the loop over the
+    intervals is the inner one (vectorised); the default L = 8 with two channels has both
+    channels' add chains in one loop and the taps in registers."""
+    nc = c_act.size
+    if L == 8 and nc == 2:
+        ca, cb = c_act[0], c_act[1]
+        a0, a1, a2, a3 = (taps[o, kk, r, ca], taps[o, kk, r, p + ca], taps[o, kk, r, 2 * p + ca],
+                          taps[o, kk, r, 3 * p + ca])
+        a4, a5, a6, a7 = (taps[o, kk, r, 4 * p + ca], taps[o, kk, r, 5 * p + ca],
+                          taps[o, kk, r, 6 * p + ca], taps[o, kk, r, 7 * p + ca])
+        b0, b1, b2, b3 = (taps[o, kk, r, cb], taps[o, kk, r, p + cb], taps[o, kk, r, 2 * p + cb],
+                          taps[o, kk, r, 3 * p + cb])
+        b4, b5, b6, b7 = (taps[o, kk, r, 4 * p + cb], taps[o, kk, r, 5 * p + cb],
+                          taps[o, kk, r, 6 * p + cb], taps[o, kk, r, 7 * p + cb])
+        ga, gb = gt[kk, 0], gt[kk, 1]
+        for j in range(n_int):
+            sa = 0.0
+            sb = 0.0
+            sa += ga[j] * a0
+            sb += gb[j] * b0
+            sa += ga[j + 1] * a1
+            sb += gb[j + 1] * b1
+            sa += ga[j + 2] * a2
+            sb += gb[j + 2] * b2
+            sa += ga[j + 3] * a3
+            sb += gb[j + 3] * b3
+            sa += ga[j + 4] * a4
+            sb += gb[j + 4] * b4
+            sa += ga[j + 5] * a5
+            sb += gb[j + 5] * b5
+            sa += ga[j + 6] * a6
+            sb += gb[j + 6] * b6
+            sa += ga[j + 7] * a7
+            sb += gb[j + 7] * b7
+            t = 0.0
+            t += sa
+            t += sb
+            out[kk, r, i0 + j] = t
+        return
+    for j in range(n_int):
+        out[kk, r, i0 + j] = 0.0
+    for ic in range(nc):
+        c = c_act[ic]
+        gc = gt[kk, ic]
+        for j in range(n_int):
+            sc = 0.0
+            for l in range(L):
+                sc += gc[j + l] * taps[o, kk, r, l * p + c]
+            out[kk, r, i0 + j] += sc
+
+
+@kernel
+def _dot_einsum(a, s, n):
+    """``sum_i a[i] s[i]`` (i < n) as numpy's einsum sums it on this machine (its
+    ``sum_of_products_contig_contig_outstride0_two`` with two-lane vectors, no FMA: lanes
+    i mod 2, blocks of 8 added highest first, the zero-filled tail, the lanes added, then to the
+    0.0 of the output).  Used only where :func:`einsum_check` found it equal to np.einsum."""
+    acc0 = 0.0
+    acc1 = 0.0
+    i = 0
+    while n - i >= 8:
+        t0 = acc0 + a[i + 6] * s[i + 6]
+        t1 = acc1 + a[i + 7] * s[i + 7]
+        t0 = t0 + a[i + 4] * s[i + 4]
+        t1 = t1 + a[i + 5] * s[i + 5]
+        t0 = t0 + a[i + 2] * s[i + 2]
+        t1 = t1 + a[i + 3] * s[i + 3]
+        acc0 = t0 + a[i] * s[i]
+        acc1 = t1 + a[i + 1] * s[i + 1]
+        i += 8
+    while i < n:
+        acc0 = acc0 + a[i] * s[i]
+        if i + 1 < n:
+            acc1 = acc1 + a[i + 1] * s[i + 1]
+        else:
+            acc1 = acc1 + 0.0 * 0.0
+        i += 2
+    return 0.0 + (acc0 + acc1)
+
+
+@kernel
+def einsum_check(mats, sig, out):
+    """``np.einsum("kal,mkl->mka", mats, sig)`` for sig (1, k, l) by :func:`_dot_einsum`."""
+    for kk in range(mats.shape[0]):
+        for a in range(mats.shape[1]):
+            out[0, kk, a] = _dot_einsum(mats[kk, a], sig[0, kk], mats.shape[2])
+
+
+@kernel
+def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, x_first, g, s_first,
+            i0, i1, bnd, start, offset, b, yl, x_next, y, cur):
     """x_next (m, k, nd), y (m, k, n_alg); ``cur`` (k, nd) enters as the state, leaves as the
-    new state.  Intervals i0..i1-1 are interior (stencil offset L/2 - 1): their stencil sums
-    are computed here in np.convolve's order (per forcing channel, ascending stencil node,
-    channels added to 0 in order); the others' come in ``b_rest`` / ``y_rest`` (the
-    reference's einsum)."""
-    m = start.size
+    new state.  Intervals i0..i1-1 are interior (stencil offset L/2 - 1, start s_first + j):
+    their stencil sums ``b[:, :, i0:i1]`` (k, nd, m) and ``yl`` (k, n_alg, m) are computed here
+    in np.convolve's order (:func:`_stencil`, on the active channels of g (n, k, p) copied per
+    DoF and channel into contiguous rows); the other columns of ``b`` / ``yl`` come filled (the
+    reference's einsum), or with ``bnd`` are computed here as the einsum sums them
+    (:func:`_dot_einsum`, stencil ``start``/``offset``).  Then the recursion, DoF by DoF (its state in registers for the modal
+    2x2 map), each value in the reference's order."""
+    m = b.shape[2]
     k, nd = gam.shape[1], gam.shape[2]
     na = lam_out.shape[2]
     L = gam.shape[3] // p
     o = L // 2 - 1
-    b = np.empty(nd)
-    xprev = x_first.copy()
-    x = np.empty(nd)
-    for mi in range(m):
-        s0 = start[mi]
-        inner = i0 <= mi < i1
+    n_int = i1 - i0
+    if n_int > 0:
+        nc = active.size
+        gt = np.empty((k, nc, n_int + L - 1))
+        for j in range(n_int + L - 1):
+            for kk in range(k):
+                for ic in range(nc):
+                    gt[kk, ic, j] = g[s_first + j, kk, active[ic]]
         for kk in range(k):
             for r in range(nd):
-                if inner:
-                    acc = 0.0
-                    for ic in range(active.size):
-                        c = active[ic]
-                        sc = 0.0
-                        for l in range(L):
-                            sc += g[s0 + l, kk, c] * gam[o, kk, r, l * p + c]
-                        acc += sc
-                    b[r] = acc
-                else:
-                    b[r] = b_rest[mi, kk, r]
+                _stencil(gt, kk, gam, active, L, p, o, r, n_int, b, i0)
+            for q in range(na):
+                _stencil(gt, kk, lam_out, active, L, p, o, q, n_int, yl, i0)
+    if bnd:
+        lp = L * p
+        sg = np.empty(lp)
+        for mi in range(m):
+            if i0 <= mi < i1:
+                continue
+            om, sm = offset[mi], start[mi]
+            for kk in range(k):
+                for l in range(L):
+                    for c in range(p):
+                        sg[l * p + c] = g[sm + l, kk, c]
+                for r in range(nd):
+                    b[kk, r, mi] = _dot_einsum(gam[om, kk, r], sg, lp)
+                for q in range(na):
+                    yl[kk, q, mi] = _dot_einsum(lam_out[om, kk, q], sg, lp)
+    if modal and nd == 2:
+        for kk in range(k):
+            lam0, lam1 = lam[kk, 0], lam[kk, 1]
+            vi00, vi01, vi10, vi11 = vinv[kk, 0, 0], vinv[kk, 0, 1], vinv[kk, 1, 0], vinv[kk, 1, 1]
+            v00, v01, v10, v11 = vec[kk, 0, 0], vec[kk, 0, 1], vec[kk, 1, 0], vec[kk, 1, 1]
+            z0, z1 = cur[kk, 0], cur[kk, 1]
+            xp0, xp1 = x_first[kk, 0], x_first[kk, 1]
+            for mi in range(m):
+                b0, b1 = b[kk, 0, mi], b[kk, 1, mi]
+                ca0 = vi00 * b0
+                ca0 = ca0 + vi01 * b1
+                ca1 = vi10 * b0
+                ca1 = ca1 + vi11 * b1
+                z0 = lam0 * z0 + ca0
+                z1 = lam1 * z1 + ca1
+                xa = v00 * z0
+                xa = xa + v01 * z1
+                xb = v10 * z0
+                xb = xb + v11 * z1
+                x0, x1 = xa.real, xb.real
+                for q in range(na):
+                    acc = pi[kk, q, 0] * xp0
+                    acc = acc + pi[kk, q, 1] * xp1
+                    y[mi, kk, q] = acc + yl[kk, q, mi]
+                x_next[mi, kk, 0] = x0
+                x_next[mi, kk, 1] = x1
+                xp0, xp1 = x0, x1
+            cur[kk, 0] = z0
+            cur[kk, 1] = z1
+        return
+    x = np.empty(nd)
+    for mi in range(m):
+        for kk in range(k):
             if modal:
                 for a in range(nd):
-                    ca = vinv[kk, a, 0] * b[0]
+                    ca = vinv[kk, a, 0] * b[kk, 0, mi]
                     for r in range(1, nd):
-                        ca = ca + vinv[kk, a, r] * b[r]
+                        ca = ca + vinv[kk, a, r] * b[kk, r, mi]
                     cur[kk, a] = lam[kk, a] * cur[kk, a] + ca
                 for a in range(nd):
                     xa = vec[kk, a, 0] * cur[kk, 0]
@@ -63,35 +201,39 @@ def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, state, x_
                     xa = phi_s[kk, a, 0] * cur[kk, 0]
                     for r in range(1, nd):
                         xa = xa + phi_s[kk, a, r] * cur[kk, r]
-                    x[a] = (xa + b[a]).real
+                    x[a] = (xa + b[kk, a, mi]).real
                 for a in range(nd):
                     cur[kk, a] = x[a]
             for q in range(na):
                 if nd > 0:
-                    acc = pi[kk, q, 0] * xprev[kk, 0]
-                    for r in range(1, nd):
-                        acc = acc + pi[kk, q, r] * xprev[kk, r]
+                    if mi == 0:
+                        acc = pi[kk, q, 0] * x_first[kk, 0]
+                        for r in range(1, nd):
+                            acc = acc + pi[kk, q, r] * x_first[kk, r]
+                    else:
+                        acc = pi[kk, q, 0] * x_next[mi - 1, kk, 0]
+                        for r in range(1, nd):
+                            acc = acc + pi[kk, q, r] * x_next[mi - 1, kk, r]
                 else:
                     acc = 0.0
-                if inner:
-                    ay = 0.0
-                    for ic in range(active.size):
-                        c = active[ic]
-                        sc = 0.0
-                        for l in range(L):
-                            sc += g[s0 + l, kk, c] * lam_out[o, kk, q, l * p + c]
-                        ay += sc
-                else:
-                    ay = y_rest[mi, kk, q]
-                y[mi, kk, q] = acc + ay
+                y[mi, kk, q] = acc + yl[kk, q, mi]
             for a in range(nd):
                 x_next[mi, kk, a] = x[a]
-        for kk in range(k):
-            for a in range(nd):
-                xprev[kk, a] = x_next[mi, kk, a]
 
 
-ENTRIES = (run_map,)
+@kernel
+def dae_forcing(coef, q, v, a, w, out):
+    """``diagonal._dae_forcing`` into ``out`` (n, k, 3): coef (4, k) = k_body, d_body, mass,
+    hub_mass; the same expressions in the same order (numpy's elementwise operations)."""
+    for i in range(q.shape[0]):
+        for j in range(q.shape[1]):
+            kb, db, ms, hm = coef[0, j], coef[1, j], coef[2, j], coef[3, j]
+            out[i, j, 0] = 0.0
+            out[i, j, 1] = (kb * q[i, j] + db * v[i, j]) / ms
+            out[i, j, 2] = ((-kb) * q[i, j] - db * v[i, j] + hm * a[i, j] - w[i, j]) / db
+
+
+ENTRIES = (run_map, dae_forcing, einsum_check)
 
 
 def _arrays(smap):
@@ -114,6 +256,56 @@ def _arrays(smap):
     return a
 
 
+_NO_INTERVALS = np.zeros(0, dtype=np.int64)
+_model_ok = None
+
+
+def _einsum_model():
+    """True if :func:`_dot_einsum` sums as np.einsum does here (numpy's SIMD build: checked once
+    on random operands of the surrogate maps' shapes, with zeros as the inactive channels
+    have); otherwise the boundary intervals go through np.einsum itself."""
+    global _model_ok
+    if _model_ok is None:
+        rng = np.random.default_rng(12)
+        ok = True
+        for t in range(200):
+            k, rows, lp = 6, 1 + t % 3, 3 * (2 + 2 * (t % 5))
+            mats = rng.standard_normal((k, rows, lp)) * 10.0 ** rng.integers(-8, 8, (k, rows, 1))
+            sig = rng.standard_normal((1, k, lp))
+            if t % 2:
+                sig[..., 0::3] = 0.0
+            got = np.empty((1, k, rows))
+            einsum_check(mats, sig, got)
+            if not np.array_equal(got, np.einsum("kal,mkl->mka", mats, sig)):
+                ok = False
+                break
+        _model_ok = ok
+    return _model_ok
+
+
+def _boundary(smap, g, start, offset, rest, b, yl):
+    """The boundary intervals ``rest`` through the reference's einsum (``_SampleMap.apply``):
+    the same stencil samples (``sigma``), one einsum per stencil offset on operands of the same
+    shapes and values, so the same bits; columns ``rest`` of b (k, nd, m) and yl (k, n_alg, m)."""
+    orr = offset[rest].tolist()
+    sig = smap.sigma(g, start[rest])
+    na = yl.shape[2]
+    if len(set(orr)) == len(orr):   # each offset once (always, for _SampleMap.stencil)
+        for i, o in enumerate(orr):
+            s, row = sig[i:i + 1], int(rest[i])
+            b[:, :, row] = np.einsum("kal,mkl->mka", smap.gam[o], s)[0]
+            if na:
+                yl[:, :, row] = np.einsum("kal,mkl->mka", smap.lam_out[o], s)[0]
+        return
+    orr = np.array(orr)
+    for o in np.unique(orr):
+        sel = orr == o
+        rows, s = rest[sel], sig[sel]
+        b[:, :, rows] = np.einsum("kal,mkl->mka", smap.gam[o], s).transpose(1, 2, 0)
+        if na:
+            yl[:, :, rows] = np.einsum("kal,mkl->mka", smap.lam_out[o], s).transpose(1, 2, 0)
+
+
 def run(smap, state, x_first, g, start, offset):
     """``_SampleMap.run`` compiled, bit-identical to the reference: (x_next, y_alg, new state),
     None for an empty window. The interior intervals' stencil sums (the reference's FIR from
@@ -123,43 +315,60 @@ def run(smap, state, x_first, g, start, offset):
     m = int(np.size(start))
     if m == 0:
         return None
-    inner = np.flatnonzero(offset == smap.interior)
     modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, dt = _arrays(smap)
-    k, nd = gam.shape[1], gam.shape[2]
-    if inner.size >= smap.fir_min:
-        i0, i1 = int(inner[0]), int(inner[-1]) + 1
+    k, nd, na = gam.shape[1], gam.shape[2], lam_out.shape[2]
+    it = smap.interior
+    b = np.empty((k, nd, m))      # stencil sums, the intervals last (contiguous per DoF and row)
+    yl = np.empty((k, na, m))
+    bnd = False
+    if offset[0] == it and offset[-1] == it and smap.fir_min <= m:
+        i0, i1 = 0, m       # a streamed window: interior only (the reference's run: inner[0]..inner[-1])
+    else:
+        inner = np.flatnonzero(offset == it)
+        if inner.size >= smap.fir_min and inner.size:
+            i0, i1 = int(inner[0]), int(inner[-1]) + 1
+        else:     # no interior interval: every stencil sum by the reference's einsum
+            i0 = i1 = 0
         rest = np.concatenate([np.arange(i0), np.arange(i1, m)])
-    else:     # no interior interval: every stencil sum by the reference's einsum
-        i0 = i1 = 0
-        rest = np.arange(m)
-    b_rest = np.zeros((m, k, nd))
-    y_rest = np.zeros((m, k, lam_out.shape[2]))
-    if rest.size:   # the boundary intervals through the reference's own einsum path
-        b_rest[rest] = smap.apply(smap.gam, g, start[rest], offset[rest])
-        if lam_out.shape[2]:
-            y_rest[rest] = smap.apply(smap.lam_out, g, start[rest], offset[rest])
+        if rest.size:
+            orr = offset[rest]
+            if _einsum_model() and len(set(orr.tolist())) == orr.size:
+                bnd = True      # each offset once (always, for _SampleMap.stencil): in the kernel
+            else:
+                _boundary(smap, g, start, offset, rest, b, yl)
     cur = np.array(state, dtype=dt)
     x_next = np.empty((m, k, nd))
-    y = np.empty((m, k, lam_out.shape[2]))
-    run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, cur,
+    y = np.empty((m, k, na))
+    s_first = int(start[i0]) if i1 > i0 else 0
+    if bnd:
+        start, offset = (np.ascontiguousarray(a, dtype=np.int64) for a in (start, offset))
+    else:
+        start = offset = _NO_INTERVALS
+    run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p,
             np.ascontiguousarray(x_first, dtype=float), np.ascontiguousarray(g, dtype=float),
-            np.ascontiguousarray(start, dtype=np.int64), i0, i1, b_rest, y_rest, x_next, y, cur)
-    if lam_out.shape[2] == 0:
-        y = np.empty(x_next.shape[:2] + (0,))
+            s_first, i0, i1, bnd, start, offset, b, yl, x_next, y, cur)
     return x_next, y, cur
 
 
 def warm():
-    """Compile (or load) run_map for the real and the complex modal form and the plain one."""
+    """Compile (or load) run_map for the real and the complex modal form and the plain one,
+    with and without algebraic outputs (the inversion DAE and the forward ODE)."""
     k, nd, L, p = 6, 2, 8, 3
-    gam, lo = np.zeros((L - 1, k, nd, L * p)), np.zeros((L - 1, k, 1, L * p))
     pi, phi = np.zeros((k, 1, nd)), np.zeros((k, nd, nd))
     g = np.zeros((L + 2, k, p))
-    st, off = np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int64)
-    act = np.array([1, 2], dtype=np.int64)
-    for dt, modal in ((np.complex128, True), (np.float64, True), (np.float64, False)):
-        cur = np.zeros((k, nd), dtype=dt)
-        run_map(modal, np.zeros((k, nd), dtype=dt), np.zeros((k, nd, nd), dtype=dt),
-                np.zeros((k, nd, nd), dtype=dt), phi, pi, gam, lo, act, p, cur, np.zeros((k, nd)),
-                g, st, 0, 1, np.zeros((2, k, nd)), np.zeros((2, k, 1)), np.empty((2, k, nd)),
-                np.empty((2, k, 1)), cur)
+    x0 = np.zeros((k, nd))
+    st0 = np.zeros(2, dtype=np.int64)
+    for na, act in ((1, np.array([1, 2], dtype=np.int64)), (0, np.array([1], dtype=np.int64))):
+        gam, lo = np.zeros((L - 1, k, nd, L * p)), np.zeros((L - 1, k, na, L * p))
+        pi = np.zeros((k, na, nd))
+        for dt, modal in ((np.complex128, True), (np.float64, True), (np.float64, False)):
+            cur = np.zeros((k, nd), dtype=dt)
+            run_map(modal, np.zeros((k, nd), dtype=dt), np.zeros((k, nd, nd), dtype=dt),
+                    np.zeros((k, nd, nd), dtype=dt), phi, pi, gam, lo, act, p, x0, g, 0, 0, 1,
+                    False, st0, st0, np.zeros((k, nd, 2)), np.zeros((k, na, 2)),
+                    np.empty((2, k, nd)),
+                    np.empty((2, k, na)), cur)
+    _einsum_model()                    # compiles einsum_check
+    coef = np.ones((4, k))
+    coef.setflags(write=False)         # as diagonal._forcing_coef shares it
+    dae_forcing(coef, x0, x0, x0, x0, np.empty((k, nd, 3)))

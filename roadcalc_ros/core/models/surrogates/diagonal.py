@@ -114,13 +114,17 @@ DEFAULT_SUBSTEPS = 16
 DEFAULT_STENCIL = 8
 
 
+@lru_cache(maxsize=8)
 def _derivative_weights(npts):
-    """Weights w with sum_j w_j f(j) = f'(0) for polynomials of degree < npts."""
+    """Weights w with sum_j w_j f(j) = f'(0) for polynomials of degree < npts (cached, read-only:
+    one solve per stencil length, issue 12)."""
     x = np.arange(npts, dtype=float)
     van = np.vander(x, npts, increasing=True).T  # row i: x_j ** i
     rhs = np.zeros(npts)
     rhs[1] = 1.0
-    return np.linalg.solve(van, rhs)
+    w = np.linalg.solve(van, rhs)
+    w.setflags(write=False)
+    return w
 
 
 # --------------------------------------------------------------------------
@@ -275,9 +279,8 @@ def _check_series(x, name, n):
     x = np.asarray(x, dtype=float)
     if x.shape != (n, 6):
         raise ValueError(f"{name}: expected shape ({n}, 6), got {x.shape}")
-    bad = np.argwhere(~np.isfinite(x))
-    if bad.size:
-        i, j = bad[0]
+    if not np.isfinite(x).all():   # the search for the first bad value only on failure
+        i, j = np.argwhere(~np.isfinite(x))[0]
         raise ValueError(f"{name}[{i}, {j}] (sample {i}, DoF {DOF_NAMES[j]}) is not finite")
     return x
 
@@ -540,6 +543,15 @@ def _dae_forcing(p, q_r, v_r, a_r, w):
     return g
 
 
+@lru_cache(maxsize=32)
+def _forcing_coef(key):
+    """(4, 6) k_body, d_body, mass, hub_mass of a parameter set (:func:`_key`), for the
+    compiled :func:`_dae_forcing` (core.kernels.sample_map.dae_forcing); read-only, shared."""
+    c = np.array([key[PARAM_KEYS.index(k)] for k in ("k_body", "d_body", "mass", "hub_mass")])
+    c.setflags(write=False)
+    return c
+
+
 def _ode_matrices(p):
     m, kb, db, ku = p.mass, p.k_body, p.d_body, p.k_road
     a = np.zeros((6, 2, 2))
@@ -629,8 +641,12 @@ class SurrogateInverter(Inverter):
         if not np.isfinite(h) or h <= 0:
             raise ValueError(f"sample_period: must be finite and > 0, got {sample_period}")
         self.h = h
-        self._map = _sample_map("dae", _key(params), h, substeps, stencil)
-        self._g = np.empty((0, 6, 3))  # forcing samples still needed by a stencil
+        key = _key(params)
+        self._map = _sample_map("dae", key, h, substeps, stencil)
+        self._coef = _forcing_coef(key)
+        self._gbuf = np.empty((0, 6, 3))  # buffer of the forcing samples: rows _glo.._ghi
+        self._glo = self._ghi = 0
+        self._g = self._gbuf  # forcing samples still needed by a stencil (a view of _gbuf)
         self._g0 = 0  # sample index of self._g[0]
         self._n = 0  # samples received
         self._done = 0  # intervals integrated
@@ -676,7 +692,7 @@ class SurrogateInverter(Inverter):
         if self._head is not None and len(self._head[2]) < self._map.L:
             self._head[2] = np.concatenate([self._head[2], a_r[:self._map.L]])[:self._map.L]
             self._head[3] = np.concatenate([self._head[3], w[:self._map.L]])[:self._map.L]
-        self._g = np.concatenate([self._g, _dae_forcing(self.params, q_r, v_r, a_r, w)])
+        self._append_forcing(q_r, v_r, a_r, w)
         self._n += m
         # interior interval k needs samples up to k + L/2; the first ones 0..L-1
         stop = self._n - self._map.L // 2 if self._n >= self._map.L else 0
@@ -684,6 +700,28 @@ class SurrogateInverter(Inverter):
         if u_new is not None:
             out.append(u_new)
         return first, (np.concatenate(out) if out else np.empty((0, 6)))
+
+    def _append_forcing(self, q_r, v_r, a_r, w):
+        """g of the new samples after the ones kept (``_g``), in a buffer that grows by doubling
+        instead of a concatenation per push (issue 12); compiled when the kernels are."""
+        m = q_r.shape[0]
+        lo, hi = self._glo, self._ghi
+        if hi + m > self._gbuf.shape[0]:   # move the kept rows to the front of a (new) buffer
+            kept = hi - lo
+            buf = self._gbuf
+            if kept + m > buf.shape[0] // 2:
+                buf = np.empty((max(2 * (kept + m), 64), 6, 3))
+            buf[:kept] = self._gbuf[lo:hi]
+            self._gbuf, lo, hi = buf, 0, kept
+        from roadcalc_ros.core import kernels
+        km = kernels.ready("sample_map") if m else None
+        if km is None:
+            self._gbuf[hi:hi + m] = _dae_forcing(self.params, q_r, v_r, a_r, w)
+        else:
+            km.dae_forcing(self._coef, *(np.ascontiguousarray(x) for x in (q_r, v_r, a_r, w)),
+                           self._gbuf[hi:hi + m])
+        self._glo, self._ghi = lo, hi + m
+        self._g = self._gbuf[lo:hi + m]
 
     def finish(self):
         """Integrate the remaining intervals; return ``(first_index, u (j, 6))``."""
@@ -722,7 +760,8 @@ class SurrogateInverter(Inverter):
         self._v_b.append(x_next[:, :, 1])
         self._done = stop
         keep = max(self._done - (self._map.L - 2), 0)  # earliest stencil start still to come
-        self._g = self._g[keep - self._g0:]
+        self._glo += keep - self._g0
+        self._g = self._gbuf[self._glo:self._ghi]
         self._g0 = keep
         return y[:, :, 0] if u0 is None else np.concatenate([u0, y[:, :, 0]])
 
