@@ -108,117 +108,205 @@ def einsum_check(mats, sig, out):
             out[0, kk, a] = _dot_einsum(mats[kk, a], sig[0, kk], mats.shape[2])
 
 
+#: intervals per chunk of run_map: its scratch arrays stay small (cache, no fresh pages)
+CHUNK = 256
+
+
+@kernel
+def _boundary_sums(gam, lam_out, g, p, L, start, offset, i0, i1, bh, bt, yh, yt):
+    """Stencil sums of the boundary intervals (mi < i0 into bh/yh, mi >= i1 into bt/yt) as
+    np.einsum sums them (:func:`_dot_einsum`); the stencil samples as ``_SampleMap.sigma``."""
+    m = start.size
+    k, nd, na = gam.shape[1], gam.shape[2], lam_out.shape[2]
+    lp = L * p
+    sg = np.empty(lp)
+    for mi in range(m):
+        if i0 <= mi < i1:
+            continue
+        om, sm = offset[mi], start[mi]
+        for kk in range(k):
+            for l in range(L):
+                for c in range(p):
+                    sg[l * p + c] = g[sm + l, kk, c]
+            for r in range(nd):
+                v = _dot_einsum(gam[om, kk, r], sg, lp)
+                if mi < i0:
+                    bh[kk, r, mi] = v
+                else:
+                    bt[kk, r, mi - i1] = v
+            for q in range(na):
+                v = _dot_einsum(lam_out[om, kk, q], sg, lp)
+                if mi < i0:
+                    yh[kk, q, mi] = v
+                else:
+                    yt[kk, q, mi - i1] = v
+
+
 @kernel
 def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, x_first, g, s_first,
-            i0, i1, bnd, start, offset, b, yl, x_next, y, cur):
-    """x_next (m, k, nd), y (m, k, n_alg); ``cur`` (k, nd) enters as the state, leaves as the
-    new state.  Intervals i0..i1-1 are interior (stencil offset L/2 - 1, start s_first + j):
-    their stencil sums ``b[:, :, i0:i1]`` (k, nd, m) and ``yl`` (k, n_alg, m) are computed here
-    in np.convolve's order (:func:`_stencil`, on the active channels of g (n, k, p) copied per
-    DoF and channel into contiguous rows); the other columns of ``b`` / ``yl`` come filled (the
-    reference's einsum), or with ``bnd`` are computed here as the einsum sums them
-    (:func:`_dot_einsum`, stencil ``start``/``offset``).  Then the recursion, DoF by DoF (its state in registers for the modal
-    2x2 map), each value in the reference's order."""
-    m = b.shape[2]
+            i0, i1, bnd, start, offset, bh, bt, yh, yt, x_next, y, cur):
+    """x_next (nd, m, k), y (n_alg, m, k) (the caller's (m, k, .) transposed: per component one
+    contiguous (m, k) block); ``cur`` (k, nd) enters as the state, leaves as the new state.
+
+    Intervals i0..i1-1 are interior (stencil offset L/2 - 1, start s_first + j): their stencil
+    sums are computed here in np.convolve's order (:func:`_stencil`, on the active channels of
+    g (n, k, p) copied per DoF and channel into contiguous rows).  The boundary intervals' sums
+    come in bh/yh (k, ., i0: intervals before i0) and bt/yt (k, ., m - i1: from i1 on), filled
+    by the reference's einsum, or with ``bnd`` computed here as the einsum sums them
+    (:func:`_boundary_sums`, stencils ``start``/``offset``).  Then the recursion, each value in
+    the reference's order.  Chunks of :data:`CHUNK` intervals, the state carried over."""
+    m = x_next.shape[1]
     k, nd = gam.shape[1], gam.shape[2]
     na = lam_out.shape[2]
     L = gam.shape[3] // p
     o = L // 2 - 1
-    n_int = i1 - i0
-    if n_int > 0:
-        nc = active.size
-        gt = np.empty((k, nc, n_int + L - 1))
-        for j in range(n_int + L - 1):
-            for kk in range(k):
-                for ic in range(nc):
-                    gt[kk, ic, j] = g[s_first + j, kk, active[ic]]
-        for kk in range(k):
-            for r in range(nd):
-                _stencil(gt, kk, gam, active, L, p, o, r, n_int, b, i0)
-            for q in range(na):
-                _stencil(gt, kk, lam_out, active, L, p, o, q, n_int, yl, i0)
+    nc = active.size
     if bnd:
-        lp = L * p
-        sg = np.empty(lp)
-        for mi in range(m):
-            if i0 <= mi < i1:
-                continue
-            om, sm = offset[mi], start[mi]
-            for kk in range(k):
-                for l in range(L):
-                    for c in range(p):
-                        sg[l * p + c] = g[sm + l, kk, c]
-                for r in range(nd):
-                    b[kk, r, mi] = _dot_einsum(gam[om, kk, r], sg, lp)
-                for q in range(na):
-                    yl[kk, q, mi] = _dot_einsum(lam_out[om, kk, q], sg, lp)
-    if modal and nd == 2:
-        for kk in range(k):
-            lam0, lam1 = lam[kk, 0], lam[kk, 1]
-            vi00, vi01, vi10, vi11 = vinv[kk, 0, 0], vinv[kk, 0, 1], vinv[kk, 1, 0], vinv[kk, 1, 1]
-            v00, v01, v10, v11 = vec[kk, 0, 0], vec[kk, 0, 1], vec[kk, 1, 0], vec[kk, 1, 1]
-            z0, z1 = cur[kk, 0], cur[kk, 1]
-            xp0, xp1 = x_first[kk, 0], x_first[kk, 1]
-            for mi in range(m):
-                b0, b1 = b[kk, 0, mi], b[kk, 1, mi]
-                ca0 = vi00 * b0
-                ca0 = ca0 + vi01 * b1
-                ca1 = vi10 * b0
-                ca1 = ca1 + vi11 * b1
-                z0 = lam0 * z0 + ca0
-                z1 = lam1 * z1 + ca1
-                xa = v00 * z0
-                xa = xa + v01 * z1
-                xb = v10 * z0
-                xb = xb + v11 * z1
-                x0, x1 = xa.real, xb.real
-                for q in range(na):
-                    acc = pi[kk, q, 0] * xp0
-                    acc = acc + pi[kk, q, 1] * xp1
-                    y[mi, kk, q] = acc + yl[kk, q, mi]
-                x_next[mi, kk, 0] = x0
-                x_next[mi, kk, 1] = x1
-                xp0, xp1 = x0, x1
-            cur[kk, 0] = z0
-            cur[kk, 1] = z1
-        return
+        _boundary_sums(gam, lam_out, g, p, L, start, offset, i0, i1, bh, bt, yh, yt)
+    nb = min(CHUNK, m)
+    b = np.empty((k, nd, nb))
+    yl = np.empty((k, na, nb))
+    gt = np.empty((k, nc, nb + L - 1))
+    zc = np.empty((k, nd, nb), dtype=cur.dtype)
     x = np.empty(nd)
-    for mi in range(m):
-        for kk in range(k):
-            if modal:
-                for a in range(nd):
-                    ca = vinv[kk, a, 0] * b[kk, 0, mi]
-                    for r in range(1, nd):
-                        ca = ca + vinv[kk, a, r] * b[kk, r, mi]
-                    cur[kk, a] = lam[kk, a] * cur[kk, a] + ca
-                for a in range(nd):
-                    xa = vec[kk, a, 0] * cur[kk, 0]
-                    for r in range(1, nd):
-                        xa = xa + vec[kk, a, r] * cur[kk, r]
-                    x[a] = xa.real
-            else:
-                for a in range(nd):
-                    xa = phi_s[kk, a, 0] * cur[kk, 0]
-                    for r in range(1, nd):
-                        xa = xa + phi_s[kk, a, r] * cur[kk, r]
-                    x[a] = (xa + b[kk, a, mi]).real
-                for a in range(nd):
-                    cur[kk, a] = x[a]
-            for q in range(na):
-                if nd > 0:
-                    if mi == 0:
-                        acc = pi[kk, q, 0] * x_first[kk, 0]
-                        for r in range(1, nd):
-                            acc = acc + pi[kk, q, r] * x_first[kk, r]
-                    else:
-                        acc = pi[kk, q, 0] * x_next[mi - 1, kk, 0]
-                        for r in range(1, nd):
-                            acc = acc + pi[kk, q, r] * x_next[mi - 1, kk, r]
+    for c0 in range(0, m, CHUNK):
+        n = min(CHUNK, m - c0)
+        for j in range(n):
+            mi = c0 + j
+            if mi < i0:
+                for kk in range(k):
+                    for r in range(nd):
+                        b[kk, r, j] = bh[kk, r, mi]
+                    for q in range(na):
+                        yl[kk, q, j] = yh[kk, q, mi]
+            elif mi >= i1:
+                for kk in range(k):
+                    for r in range(nd):
+                        b[kk, r, j] = bt[kk, r, mi - i1]
+                    for q in range(na):
+                        yl[kk, q, j] = yt[kk, q, mi - i1]
+        ja, jb = max(i0, c0) - c0, min(i1, c0 + n) - c0
+        if jb > ja:     # interior intervals of the chunk: columns ja..jb-1
+            s0 = s_first + c0 + ja - i0
+            for t in range(jb - ja + L - 1):
+                for kk in range(k):
+                    for ic in range(nc):
+                        gt[kk, ic, t] = g[s0 + t, kk, active[ic]]
+            for kk in range(k):
+                for r in range(nd):
+                    _stencil(gt, kk, gam, active, L, p, o, r, jb - ja, b, ja)
+                for q in range(na):
+                    _stencil(gt, kk, lam_out, active, L, p, o, q, jb - ja, yl, ja)
+        if modal and nd == 2:
+            # the modal 2x2 map in three passes: c = V^-1 b (vectorised over the intervals), the
+            # recursion z = lam z + c (three DoF's six modes together: independent chains),
+            # x = V z and y = Pi x_prev + yl per DoF
+            for kk in range(k):
+                vi00, vi01 = vinv[kk, 0, 0], vinv[kk, 0, 1]
+                vi10, vi11 = vinv[kk, 1, 0], vinv[kk, 1, 1]
+                for j in range(n):
+                    ca0 = vi00 * b[kk, 0, j]
+                    zc[kk, 0, j] = ca0 + vi01 * b[kk, 1, j]
+                for j in range(n):
+                    ca1 = vi10 * b[kk, 0, j]
+                    zc[kk, 1, j] = ca1 + vi11 * b[kk, 1, j]
+            kk = 0
+            while kk + 3 <= k:
+                l0, l1, l2, l3, l4, l5 = (lam[kk, 0], lam[kk, 1], lam[kk + 1, 0], lam[kk + 1, 1],
+                                          lam[kk + 2, 0], lam[kk + 2, 1])
+                z0, z1, z2, z3, z4, z5 = (cur[kk, 0], cur[kk, 1], cur[kk + 1, 0], cur[kk + 1, 1],
+                                          cur[kk + 2, 0], cur[kk + 2, 1])
+                for j in range(n):
+                    z0 = l0 * z0 + zc[kk, 0, j]
+                    z1 = l1 * z1 + zc[kk, 1, j]
+                    z2 = l2 * z2 + zc[kk + 1, 0, j]
+                    z3 = l3 * z3 + zc[kk + 1, 1, j]
+                    z4 = l4 * z4 + zc[kk + 2, 0, j]
+                    z5 = l5 * z5 + zc[kk + 2, 1, j]
+                    zc[kk, 0, j] = z0
+                    zc[kk, 1, j] = z1
+                    zc[kk + 1, 0, j] = z2
+                    zc[kk + 1, 1, j] = z3
+                    zc[kk + 2, 0, j] = z4
+                    zc[kk + 2, 1, j] = z5
+                cur[kk, 0], cur[kk, 1], cur[kk + 1, 0], cur[kk + 1, 1] = z0, z1, z2, z3
+                cur[kk + 2, 0], cur[kk + 2, 1] = z4, z5
+                kk += 3
+            while kk < k:
+                l0, l1 = lam[kk, 0], lam[kk, 1]
+                z0, z1 = cur[kk, 0], cur[kk, 1]
+                for j in range(n):
+                    z0 = l0 * z0 + zc[kk, 0, j]
+                    z1 = l1 * z1 + zc[kk, 1, j]
+                    zc[kk, 0, j] = z0
+                    zc[kk, 1, j] = z1
+                cur[kk, 0], cur[kk, 1] = z0, z1
+                kk += 1
+            for kk in range(k):
+                v00, v01, v10, v11 = vec[kk, 0, 0], vec[kk, 0, 1], vec[kk, 1, 0], vec[kk, 1, 1]
+                if c0 == 0:
+                    xp0, xp1 = x_first[kk, 0], x_first[kk, 1]
                 else:
-                    acc = 0.0
-                y[mi, kk, q] = acc + yl[kk, q, mi]
-            for a in range(nd):
-                x_next[mi, kk, a] = x[a]
+                    xp0, xp1 = x_next[0, c0 - 1, kk], x_next[1, c0 - 1, kk]
+                p0 = pi[kk, 0, 0] if na == 1 else 0.0
+                p1 = pi[kk, 0, 1] if na == 1 else 0.0
+                for j in range(n):
+                    z0, z1 = zc[kk, 0, j], zc[kk, 1, j]
+                    xa = v00 * z0
+                    xa = xa + v01 * z1
+                    xb = v10 * z0
+                    xb = xb + v11 * z1
+                    x0, x1 = xa.real, xb.real
+                    if na == 1:     # the inversion DAE: one algebraic output (u)
+                        acc = p0 * xp0
+                        acc = acc + p1 * xp1
+                        y[0, c0 + j, kk] = acc + yl[kk, 0, j]
+                    else:
+                        for q in range(na):
+                            acc = pi[kk, q, 0] * xp0
+                            acc = acc + pi[kk, q, 1] * xp1
+                            y[q, c0 + j, kk] = acc + yl[kk, q, j]
+                    x_next[0, c0 + j, kk] = x0
+                    x_next[1, c0 + j, kk] = x1
+                    xp0, xp1 = x0, x1
+            continue
+        for j in range(n):
+            mi = c0 + j
+            for kk in range(k):
+                if modal:
+                    for a in range(nd):
+                        ca = vinv[kk, a, 0] * b[kk, 0, j]
+                        for r in range(1, nd):
+                            ca = ca + vinv[kk, a, r] * b[kk, r, j]
+                        cur[kk, a] = lam[kk, a] * cur[kk, a] + ca
+                    for a in range(nd):
+                        xa = vec[kk, a, 0] * cur[kk, 0]
+                        for r in range(1, nd):
+                            xa = xa + vec[kk, a, r] * cur[kk, r]
+                        x[a] = xa.real
+                else:
+                    for a in range(nd):
+                        xa = phi_s[kk, a, 0] * cur[kk, 0]
+                        for r in range(1, nd):
+                            xa = xa + phi_s[kk, a, r] * cur[kk, r]
+                        x[a] = (xa + b[kk, a, j]).real
+                    for a in range(nd):
+                        cur[kk, a] = x[a]
+                for q in range(na):
+                    if nd > 0:
+                        if mi == 0:
+                            acc = pi[kk, q, 0] * x_first[kk, 0]
+                            for r in range(1, nd):
+                                acc = acc + pi[kk, q, r] * x_first[kk, r]
+                        else:
+                            acc = pi[kk, q, 0] * x_next[0, mi - 1, kk]
+                            for r in range(1, nd):
+                                acc = acc + pi[kk, q, r] * x_next[r, mi - 1, kk]
+                    else:
+                        acc = 0.0
+                    y[q, mi, kk] = acc + yl[kk, q, j]
+                for a in range(nd):
+                    x_next[a, mi, kk] = x[a]
 
 
 @kernel
@@ -233,7 +321,18 @@ def dae_forcing(coef, q, v, a, w, out):
             out[i, j, 2] = ((-kb) * q[i, j] - db * v[i, j] + hm * a[i, j] - w[i, j]) / db
 
 
-ENTRIES = (run_map, dae_forcing, einsum_check)
+@kernel
+def all_finite(q, v, a, w):
+    """True if every value of the four (m, k) arrays is finite (x - x is 0 exactly then)."""
+    ok = True
+    for x in (q, v, a, w):
+        for i in range(x.shape[0]):
+            for j in range(x.shape[1]):
+                ok &= x[i, j] - x[i, j] == 0.0
+    return ok
+
+
+ENTRIES = (run_map, dae_forcing, einsum_check, all_finite)
 
 
 def _arrays(smap):
@@ -283,62 +382,60 @@ def _einsum_model():
     return _model_ok
 
 
-def _boundary(smap, g, start, offset, rest, b, yl):
+def _boundary(smap, g, start, offset, rest, i0, i1, bh, bt, yh, yt):
     """The boundary intervals ``rest`` through the reference's einsum (``_SampleMap.apply``):
     the same stencil samples (``sigma``), one einsum per stencil offset on operands of the same
-    shapes and values, so the same bits; columns ``rest`` of b (k, nd, m) and yl (k, n_alg, m)."""
-    orr = offset[rest].tolist()
+    shapes and values, so the same bits; into bh/yh (intervals < i0) and bt/yt (>= i1)."""
+    orr = offset[rest]
     sig = smap.sigma(g, start[rest])
-    na = yl.shape[2]
-    if len(set(orr)) == len(orr):   # each offset once (always, for _SampleMap.stencil)
-        for i, o in enumerate(orr):
-            s, row = sig[i:i + 1], int(rest[i])
-            b[:, :, row] = np.einsum("kal,mkl->mka", smap.gam[o], s)[0]
-            if na:
-                yl[:, :, row] = np.einsum("kal,mkl->mka", smap.lam_out[o], s)[0]
-        return
-    orr = np.array(orr)
+    na = yh.shape[1]
     for o in np.unique(orr):
-        sel = orr == o
-        rows, s = rest[sel], sig[sel]
-        b[:, :, rows] = np.einsum("kal,mkl->mka", smap.gam[o], s).transpose(1, 2, 0)
-        if na:
-            yl[:, :, rows] = np.einsum("kal,mkl->mka", smap.lam_out[o], s).transpose(1, 2, 0)
+        sel = np.flatnonzero(orr == o)
+        s = sig[sel]
+        e = np.einsum("kal,mkl->mka", smap.gam[o], s)
+        ey = np.einsum("kal,mkl->mka", smap.lam_out[o], s) if na else None
+        for n, row in enumerate(rest[sel].tolist()):
+            tb, ty, col = (bh, yh, row) if row < i0 else (bt, yt, row - i1)
+            tb[:, :, col] = e[n]
+            if na:
+                ty[:, :, col] = ey[n]
 
 
 def run(smap, state, x_first, g, start, offset):
     """``_SampleMap.run`` compiled, bit-identical to the reference: (x_next, y_alg, new state),
     None for an empty window. The interior intervals' stencil sums (the reference's FIR from
-    ``smap.fir_min`` of them on: any window that has one) are computed here, the boundary ones come
-    from the reference's einsum; the recursion as the reference's per-sample loop (short
-    windows) or lfilter, the same arithmetic in the same order."""
+    ``smap.fir_min`` of them on: any window that has one) are computed in np.convolve's order,
+    the boundary ones as the reference's einsum sums them; the recursion as the reference's
+    per-sample loop (short windows) or lfilter, the same arithmetic in the same order."""
     m = int(np.size(start))
     if m == 0:
         return None
     modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, dt = _arrays(smap)
     k, nd, na = gam.shape[1], gam.shape[2], lam_out.shape[2]
     it = smap.interior
-    b = np.empty((k, nd, m))      # stencil sums, the intervals last (contiguous per DoF and row)
-    yl = np.empty((k, na, m))
     bnd = False
     if offset[0] == it and offset[-1] == it and smap.fir_min <= m:
         i0, i1 = 0, m       # a streamed window: interior only (the reference's run: inner[0]..inner[-1])
+        bh = bt = _no_sums(k, nd)
+        yh = yt = _no_sums(k, na)
     else:
         inner = np.flatnonzero(offset == it)
         if inner.size >= smap.fir_min and inner.size:
             i0, i1 = int(inner[0]), int(inner[-1]) + 1
         else:     # no interior interval: every stencil sum by the reference's einsum
             i0 = i1 = 0
+        bh, bt = np.empty((k, nd, i0)), np.empty((k, nd, m - i1))
+        yh, yt = np.empty((k, na, i0)), np.empty((k, na, m - i1))
         rest = np.concatenate([np.arange(i0), np.arange(i1, m)])
         if rest.size:
             orr = offset[rest]
             if _einsum_model() and len(set(orr.tolist())) == orr.size:
                 bnd = True      # each offset once (always, for _SampleMap.stencil): in the kernel
             else:
-                _boundary(smap, g, start, offset, rest, b, yl)
+                _boundary(smap, g, start, offset, rest, i0, i1, bh, bt, yh, yt)
     cur = np.array(state, dtype=dt)
-    x_next = np.empty((m, k, nd))
-    y = np.empty((m, k, na))
+    x_next = np.empty((nd, m, k))
+    y = np.empty((na, m, k))
     s_first = int(start[i0]) if i1 > i0 else 0
     if bnd:
         start, offset = (np.ascontiguousarray(a, dtype=np.int64) for a in (start, offset))
@@ -346,29 +443,42 @@ def run(smap, state, x_first, g, start, offset):
         start = offset = _NO_INTERVALS
     run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p,
             np.ascontiguousarray(x_first, dtype=float), np.ascontiguousarray(g, dtype=float),
-            s_first, i0, i1, bnd, start, offset, b, yl, x_next, y, cur)
-    return x_next, y, cur
+            s_first, i0, i1, bnd, start, offset, bh, bt, yh, yt, x_next, y, cur)
+    # (m, k, .) views: x_next[:, :, j] and y[:, :, j] are contiguous (m, k) blocks
+    return x_next.transpose(1, 2, 0), y.transpose(1, 2, 0), cur
+
+
+_EMPTY = {}
+
+
+def _no_sums(k, rows):
+    """A shared empty (k, rows, 0) array (no boundary intervals); read by the kernel only."""
+    a = _EMPTY.get((k, rows))
+    if a is None:
+        a = _EMPTY[(k, rows)] = np.empty((k, rows, 0))
+    return a
 
 
 def warm():
-    """Compile (or load) run_map for the real and the complex modal form and the plain one,
-    with and without algebraic outputs (the inversion DAE and the forward ODE)."""
+    """Compile (or load) the kernels: run_map for the real and the complex modal form and the
+    plain one (the inversion DAE with its algebraic output, the forward ODE without)."""
     k, nd, L, p = 6, 2, 8, 3
-    pi, phi = np.zeros((k, 1, nd)), np.zeros((k, nd, nd))
-    g = np.zeros((L + 2, k, p))
+    phi = np.zeros((k, nd, nd))
+    g = np.zeros((L + 4, k, p))
     x0 = np.zeros((k, nd))
-    st0 = np.zeros(2, dtype=np.int64)
+    st = np.zeros(3, dtype=np.int64)
     for na, act in ((1, np.array([1, 2], dtype=np.int64)), (0, np.array([1], dtype=np.int64))):
         gam, lo = np.zeros((L - 1, k, nd, L * p)), np.zeros((L - 1, k, na, L * p))
         pi = np.zeros((k, na, nd))
         for dt, modal in ((np.complex128, True), (np.float64, True), (np.float64, False)):
             cur = np.zeros((k, nd), dtype=dt)
             run_map(modal, np.zeros((k, nd), dtype=dt), np.zeros((k, nd, nd), dtype=dt),
-                    np.zeros((k, nd, nd), dtype=dt), phi, pi, gam, lo, act, p, x0, g, 0, 0, 1,
-                    False, st0, st0, np.zeros((k, nd, 2)), np.zeros((k, na, 2)),
-                    np.empty((2, k, nd)),
-                    np.empty((2, k, na)), cur)
+                    np.zeros((k, nd, nd), dtype=dt), phi, pi, gam, lo, act, p, x0, g, 0, 1, 2,
+                    True, st, st, np.zeros((k, nd, 1)), np.zeros((k, nd, 1)),
+                    np.zeros((k, na, 1)), np.zeros((k, na, 1)), np.empty((nd, 3, k)),
+                    np.empty((na, 3, k)), cur)
     _einsum_model()                    # compiles einsum_check
     coef = np.ones((4, k))
     coef.setflags(write=False)         # as diagonal._forcing_coef shares it
     dae_forcing(coef, x0, x0, x0, x0, np.empty((k, nd, 3)))
+    all_finite(x0, x0, x0, x0)

@@ -301,6 +301,28 @@ def _check_window(q_r, v_r, a_r, wrench, first_sample):
     return arrs
 
 
+def _fast_window(q_r, v_r, a_r, wrench):
+    """The four window arrays as :func:`_check_window` returns them when they pass its checks,
+    with the finiteness checked by one compiled pass (issue 12: a push of a live window); None
+    when something is wrong or the compiled path is off (then _check_window checks, and
+    raises its message)."""
+    from roadcalc_ros.core import kernels
+    km = kernels.ready("sample_map")
+    if km is None:
+        return None
+    try:
+        arrs = [np.asarray(a, dtype=float) for a in (q_r, v_r, a_r, wrench)]
+    except (TypeError, ValueError):
+        return None
+    shape = arrs[0].shape
+    if len(shape) != 2 or shape[1] != 6:
+        return None
+    for a in arrs:
+        if a.shape != shape or not a.flags.c_contiguous:
+            return None
+    return arrs if km.all_finite(*arrs) else None
+
+
 def _check_params(params):
     if not isinstance(params, SurrogateParams):
         raise ValueError(f"params: expected SurrogateParams, got {type(params).__name__}")
@@ -431,7 +453,10 @@ class _SampleMap:
     def stencil(self, first, stop, n_total):
         """Stencil start and offset of intervals first..stop-1 (grid of n_total samples)."""
         k = np.arange(first, stop)
-        start = np.clip(k - self.interior, 0, n_total - self.L)
+        if first - self.interior >= 0 and stop - 1 - self.interior <= n_total - self.L:
+            start = k - self.interior     # all interior: the clip would change nothing
+        else:
+            start = np.clip(k - self.interior, 0, n_total - self.L)
         return start, k - start
 
     def sigma(self, g, start):
@@ -676,7 +701,10 @@ class SurrogateInverter(Inverter):
         """Feed m samples (arrays (m, 6)); return ``(first_index, u (j, 6))``."""
         if self._finished:
             raise ValueError("push: the inverter is finished; create a new one")
-        return self._push(*_check_window(q_r, v_r, a_r, wrench, self._n))
+        arrs = _fast_window(q_r, v_r, a_r, wrench)
+        if arrs is None:   # the reference's checks: they raise the first problem's message
+            arrs = _check_window(q_r, v_r, a_r, wrench, self._n)
+        return self._push(*arrs)
 
     def _push(self, q_r, v_r, a_r, w):
         m = q_r.shape[0]
