@@ -322,14 +322,20 @@ def dae_forcing(coef, q, v, a, w, out):
 
 
 @kernel
+def _bad_count(x):
+    """Number of non-finite values of a C-contiguous array (x - x is 0 exactly for finite x;
+    an integer sum, so the loop vectorises)."""
+    f = x.ravel()
+    s = 0
+    for i in range(f.size):
+        s += np.int64(not (f[i] - f[i] == 0.0))
+    return s
+
+
+@kernel
 def all_finite(q, v, a, w):
-    """True if every value of the four (m, k) arrays is finite (x - x is 0 exactly then)."""
-    ok = True
-    for x in (q, v, a, w):
-        for i in range(x.shape[0]):
-            for j in range(x.shape[1]):
-                ok &= x[i, j] - x[i, j] == 0.0
-    return ok
+    """True if every value of the four C-contiguous (m, k) arrays is finite."""
+    return _bad_count(q) + _bad_count(v) + _bad_count(a) + _bad_count(w) == 0
 
 
 ENTRIES = (run_map, dae_forcing, einsum_check, all_finite)

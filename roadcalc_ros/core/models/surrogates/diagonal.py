@@ -593,7 +593,13 @@ def _ode_forcing(p, q_r, v_r, u):
 
 
 def _key(p):
-    return tuple(tuple(float(v) for v in getattr(p, k)) for k in PARAM_KEYS)
+    """The parameters as a hashable tuple (the maps' cache key); kept on the (frozen, read-only)
+    parameter object after the first call (issue 12: one per inverter)."""
+    key = p.__dict__.get("_cache_key")
+    if key is None:
+        key = tuple(tuple(float(v) for v in getattr(p, k)) for k in PARAM_KEYS)
+        object.__setattr__(p, "_cache_key", key)
+    return key
 
 
 @lru_cache(maxsize=32)
