@@ -5,7 +5,8 @@
 and 50 samples, the inversion node's windows): CPU per push.
 
 Prints best-of-N ``time.process_time`` figures (ms) for the compiled path and the numpy
-reference path, and with ``--profile`` the cProfile table of 20 compiled calls.  ``--root DIR``
+reference path (and the minor page faults per call: fresh memory costs ~3 us a page on this
+machine's VM, so the allocator's state matters), and with ``--profile`` the cProfile table of 20 compiled calls.  ``--root DIR``
 runs another source tree (e.g. ``git archive main roadcalc_ros | tar -x -C DIR``) with the same
 inputs, so two trees can be compared side by side, alternately, on a shared machine::
 
@@ -17,6 +18,7 @@ inputs, so two trees can be compared side by side, alternately, on a shared mach
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 import time
 from pathlib import Path
@@ -75,15 +77,23 @@ def main(argv=None):
             out.append(iv.finish()[1])
         return out
 
+    def faults(fn, n=10):
+        f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        for _ in range(n):
+            fn()
+        return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0) / n
+
     with kernels.using("compiled"):
         a = inv()
         tc = best(inv, args.repeat)
+        fc = faults(inv)
     with kernels.using("numpy"):
         b = inv()
         tn = best(inv, max(args.repeat // 3, 3))
+        fn_ = faults(inv, 3)
     same = all(np.array_equal(x, y) for x, y in zip(a, b))
     print(f"  inversion, one push per wheel: compiled {1e3 * tc:.3f} ms, numpy {1e3 * tn:.3f} ms"
-          f" (bit-identical: {same})")
+          f" (bit-identical: {same}; minor page faults per call {fc:.0f} / {fn_:.0f})")
 
     ns = min(int(round(args.stream_span * 1000)) + 1, pos.shape[1])
     for win in (int(s) for s in args.windows.split(",")):

@@ -54,6 +54,7 @@ as the paper does (Fig. 3a).
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Mapping
@@ -611,6 +612,20 @@ def _sample_map(kind, key, h, substeps, stencil):
     return _SampleMap([1.0, 1.0], _ode_matrices(p), h, substeps, stencil, (1,))
 
 
+#: pushes of _SCRATCH_MIN.._SCRATCH_MAX samples compute their forcing in a per-thread scratch
+#: buffer (SurrogateInverter._append_forcing), reused from push to push
+_SCRATCH_MIN, _SCRATCH_MAX = 256, 20000
+_scratch = threading.local()
+
+
+def _g_scratch(rows):
+    """This thread's forcing scratch buffer, at least ``rows`` rows (n, 6, 3)."""
+    buf = getattr(_scratch, "g", None)
+    if buf is None or buf.shape[0] < rows:
+        buf = _scratch.g = np.empty((max(rows, 2 * _SCRATCH_MIN), 6, 3))
+    return buf
+
+
 @dataclass
 class InversionResult:
     """Result of :func:`invert_surrogate`; arrays (n, 6).
@@ -726,29 +741,43 @@ class SurrogateInverter(Inverter):
         if self._head is not None and len(self._head[2]) < self._map.L:
             self._head[2] = np.concatenate([self._head[2], a_r[:self._map.L]])[:self._map.L]
             self._head[3] = np.concatenate([self._head[3], w[:self._map.L]])[:self._map.L]
-        self._append_forcing(q_r, v_r, a_r, w)
-        self._n += m
-        # interior interval k needs samples up to k + L/2; the first ones 0..L-1
-        stop = self._n - self._map.L // 2 if self._n >= self._map.L else 0
-        u_new = self._advance(stop, self._n)
+        scratch = self._append_forcing(q_r, v_r, a_r, w)
+        try:
+            self._n += m
+            # interior interval k needs samples up to k + L/2; the first ones 0..L-1
+            stop = self._n - self._map.L // 2 if self._n >= self._map.L else 0
+            u_new = self._advance(stop, self._n)
+        finally:
+            if scratch:     # keep only the rows still needed, in a buffer of our own
+                own = self._gbuf[self._glo:self._ghi].copy()
+                self._gbuf, self._glo, self._ghi, self._g = own, 0, own.shape[0], own
         if u_new is not None:
             out.append(u_new)
-        return first, (np.concatenate(out) if out else np.empty((0, 6)))
+        return first, (out[0] if len(out) == 1 else np.concatenate(out) if out else
+                       np.empty((0, 6)))
 
     def _append_forcing(self, q_r, v_r, a_r, w):
         """g of the new samples after the ones kept (``_g``), in a buffer that grows by doubling
-        instead of a concatenation per push (issue 12); compiled when the kernels are."""
+        instead of a concatenation per push (issue 12); compiled when the kernels are.  A long
+        push (compiled) uses the thread's scratch buffer instead (no fresh memory to fault in):
+        returns True then, and the caller moves the rows still needed to a buffer of its own
+        before returning."""
+        from roadcalc_ros.core import kernels
         m = q_r.shape[0]
+        km = kernels.ready("sample_map") if m else None
         lo, hi = self._glo, self._ghi
-        if hi + m > self._gbuf.shape[0]:   # move the kept rows to the front of a (new) buffer
+        scratch = km is not None and _SCRATCH_MIN <= m and hi - lo + m <= _SCRATCH_MAX
+        if scratch:
+            buf = _g_scratch(hi - lo + m)
+            buf[:hi - lo] = self._gbuf[lo:hi]
+            self._gbuf, lo, hi = buf, 0, hi - lo
+        elif hi + m > self._gbuf.shape[0]:   # move the kept rows to the front of a (new) buffer
             kept = hi - lo
             buf = self._gbuf
             if kept + m > buf.shape[0] // 2:
                 buf = np.empty((max(2 * (kept + m), 64), 6, 3))
             buf[:kept] = self._gbuf[lo:hi]
             self._gbuf, lo, hi = buf, 0, kept
-        from roadcalc_ros.core import kernels
-        km = kernels.ready("sample_map") if m else None
         if km is None:
             self._gbuf[hi:hi + m] = _dae_forcing(self.params, q_r, v_r, a_r, w)
         else:
@@ -756,6 +785,7 @@ class SurrogateInverter(Inverter):
                            self._gbuf[hi:hi + m])
         self._glo, self._ghi = lo, hi + m
         self._g = self._gbuf[lo:hi + m]
+        return scratch
 
     def finish(self):
         """Integrate the remaining intervals; return ``(first_index, u (j, 6))``."""
