@@ -17,13 +17,15 @@ from ._jit import kernel
 
 @kernel
 def _stencil(gt, kk, taps, c_act, L, p, o, r, n_int, out, i0):
-    """``out[kk, r, i0:i0 + n_int]`` = the stencil sums of row r of DoF kk for the interior intervals j (stencil
+    """``out[kk, r, i0:i0 + n_int]`` = the stencil sums of row r of DoF kk, interior intervals j (stencil
     samples ``gt[kk, ic, j:j + L]``, ic the active channels): per channel
     ``sc = 0.0; sc += g[s + l] * taps[o, kk, r, l p + c]`` for l = 0..L-1 (np.convolve's order),
     the channels added to 0.0 in order.  Every value is summed in that order; the loop over the
     intervals is the inner one (vectorised); the default L = 8 with two channels has both
     channels' add chains in one loop and the taps in registers."""
     nc = c_act.size
+    if i0 < 0 or n_int <= 0:    # (never) - tells the compiler i0 + j >= 0: contiguous stores
+        return
     if L == 8 and nc == 2:
         ca, cb = c_act[0], c_act[1]
         a0, a1, a2, a3 = (taps[o, kk, r, ca], taps[o, kk, r, p + ca], taps[o, kk, r, 2 * p + ca],
@@ -168,6 +170,8 @@ def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, x_first, 
     yl = np.empty((k, na, nb))
     gt = np.empty((k, nc, nb + L - 1))
     zc = np.empty((k, nd, nb), dtype=cur.dtype)
+    xs = np.empty((nd, nb + 1))
+    ys = np.empty(nb)
     x = np.empty(nd)
     for c0 in range(0, m, CHUNK):
         n = min(CHUNK, m - c0)
@@ -245,30 +249,26 @@ def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, x_first, 
             for kk in range(k):
                 v00, v01, v10, v11 = vec[kk, 0, 0], vec[kk, 0, 1], vec[kk, 1, 0], vec[kk, 1, 1]
                 if c0 == 0:
-                    xp0, xp1 = x_first[kk, 0], x_first[kk, 1]
+                    xs[0, 0], xs[1, 0] = x_first[kk, 0], x_first[kk, 1]
                 else:
-                    xp0, xp1 = x_next[0, c0 - 1, kk], x_next[1, c0 - 1, kk]
-                p0 = pi[kk, 0, 0] if na == 1 else 0.0
-                p1 = pi[kk, 0, 1] if na == 1 else 0.0
+                    xs[0, 0], xs[1, 0] = x_next[0, c0 - 1, kk], x_next[1, c0 - 1, kk]
+                for j in range(n):      # x = V z (vectorised), xs[:, j + 1]
+                    xa = v00 * zc[kk, 0, j]
+                    xs[0, j + 1] = (xa + v01 * zc[kk, 1, j]).real
                 for j in range(n):
-                    z0, z1 = zc[kk, 0, j], zc[kk, 1, j]
-                    xa = v00 * z0
-                    xa = xa + v01 * z1
-                    xb = v10 * z0
-                    xb = xb + v11 * z1
-                    x0, x1 = xa.real, xb.real
-                    if na == 1:     # the inversion DAE: one algebraic output (u)
-                        acc = p0 * xp0
-                        acc = acc + p1 * xp1
-                        y[0, c0 + j, kk] = acc + yl[kk, 0, j]
-                    else:
-                        for q in range(na):
-                            acc = pi[kk, q, 0] * xp0
-                            acc = acc + pi[kk, q, 1] * xp1
-                            y[q, c0 + j, kk] = acc + yl[kk, q, j]
-                    x_next[0, c0 + j, kk] = x0
-                    x_next[1, c0 + j, kk] = x1
-                    xp0, xp1 = x0, x1
+                    xb = v10 * zc[kk, 0, j]
+                    xs[1, j + 1] = (xb + v11 * zc[kk, 1, j]).real
+                for q in range(na):     # y = Pi x_prev + yl (vectorised)
+                    p0, p1 = pi[kk, q, 0], pi[kk, q, 1]
+                    for j in range(n):
+                        acc = p0 * xs[0, j]
+                        acc = acc + p1 * xs[1, j]
+                        ys[j] = acc + yl[kk, q, j]
+                    for j in range(n):
+                        y[q, c0 + j, kk] = ys[j]
+                for j in range(n):
+                    x_next[0, c0 + j, kk] = xs[0, j + 1]
+                    x_next[1, c0 + j, kk] = xs[1, j + 1]
             continue
         for j in range(n):
             mi = c0 + j
