@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import _njit, kernel
 
 
 @kernel
@@ -309,10 +309,11 @@ def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, x_first, 
                     x_next[a, mi, kk] = x[a]
 
 
-@kernel
+@_njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
 def dae_forcing(coef, q, v, a, w, out):
     """``diagonal._dae_forcing`` into ``out`` (n, k, 3): coef (4, k) = k_body, d_body, mass,
-    hub_mass; the same expressions in the same order (numpy's elementwise operations)."""
+    hub_mass; the same expressions in the same order (numpy's elementwise operations).  numpy's
+    error model (the divisors are validated > 0): no zero-division branch in the loop."""
     for i in range(q.shape[0]):
         for j in range(q.shape[1]):
             kb, db, ms, hm = coef[0, j], coef[1, j], coef[2, j], coef[3, j]
@@ -432,7 +433,8 @@ def run(smap, state, x_first, g, start, offset):
             i0 = i1 = 0
         bh, bt = np.empty((k, nd, i0)), np.empty((k, nd, m - i1))
         yh, yt = np.empty((k, na, i0)), np.empty((k, na, m - i1))
-        rest = np.concatenate([np.arange(i0), np.arange(i1, m)])
+        rest = (np.arange(i1, m) if i0 == 0 else np.arange(i0) if i1 == m else
+                np.concatenate([np.arange(i0), np.arange(i1, m)]))
         if rest.size:
             orr = offset[rest]
             if _einsum_model() and len(set(orr.tolist())) == orr.size:

@@ -456,8 +456,8 @@ class _SampleMap:
         k = np.arange(first, stop)
         if first - self.interior >= 0 and stop - 1 - self.interior <= n_total - self.L:
             start = k - self.interior     # all interior: the clip would change nothing
-        else:
-            start = np.clip(k - self.interior, 0, n_total - self.L)
+        else:   # np.clip's value (lo <= hi: the record has >= L samples) without its overhead
+            start = np.minimum(np.maximum(k - self.interior, 0), n_total - self.L)
         return start, k - start
 
     def sigma(self, g, start):
@@ -803,8 +803,8 @@ class SurrogateInverter(Inverter):
         p = self.params
         q_r0, v_r0, a_r, w = self._head
         dw = _derivative_weights(self._map.L) / self.h
-        w_dot = (dw[:, None] * w).sum(0)  # v_REF'(t0)
-        jerk = (dw[:, None] * a_r).sum(0)  # aR'(t0)
+        w_dot = np.add.reduce(dw[:, None] * w, 0)  # v_REF'(t0) (= .sum(0), without its wrapper)
+        jerk = np.add.reduce(dw[:, None] * a_r, 0)  # aR'(t0)
         q0, v0 = self._x[:, 0], self._x[:, 1]
         # d/dt eq. 47: K_B (vB - vR) + D_B (aB - aR) + M~ aR' - v_REF' = 0
         a_b0 = a_r[0] + (w_dot - p.hub_mass * jerk - p.k_body * (v0 - v_r0[0])) / p.d_body
