@@ -179,6 +179,29 @@ def test_push_first_problem_reported_as_reference():
     np.testing.assert_array_equal(u_f, u_c)
 
 
+def test_read_only_and_strided_input_no_new_specialisation():
+    """Read-only windows (a bag's buffers) and strided ones run the reference's checks and
+    forcing instead of compiling new kernel specialisations inside a callback; same u."""
+    arrs = [x[:300].copy() for x in _drive(n=300)]
+    ro = []
+    for x in arrs:
+        y = x.copy()
+        y.setflags(write=False)
+        ro.append(y)
+    strided = [np.repeat(x, 2, axis=0)[::2] for x in arrs]
+    with kernels.using("compiled"):
+        kernels.get("sample_map")
+        n_sig = {f.__name__: len(f.signatures) for f in km.ENTRIES}
+        res = []
+        for a in (arrs, ro, strided):
+            inv = sg.SurrogateInverter(P, H)
+            res.append(np.concatenate([inv.push(*(x[:120] for x in a))[1],
+                                       inv.push(*(x[120:] for x in a))[1], inv.finish()[1]]))
+        assert {f.__name__: len(f.signatures) for f in km.ENTRIES} == n_sig
+    np.testing.assert_array_equal(res[1], res[0])
+    np.testing.assert_array_equal(res[2], res[0])
+
+
 def test_cached_constants_read_only_and_shared():
     """The per-map constants the push path caches are computed once and cannot be changed by a
     caller (a write raises instead of corrupting every later inversion)."""
@@ -189,7 +212,7 @@ def test_cached_constants_read_only_and_shared():
     np.testing.assert_allclose(w @ np.polyval(c[::-1], np.arange(8.0)), c[1], rtol=1e-9)
     coef = sg._forcing_coef(sg._key(P))
     assert coef is sg._forcing_coef(sg._key(P))
-    np.testing.assert_array_equal(coef, [P.k_body, P.d_body, P.mass, P.hub_mass])
+    np.testing.assert_array_equal(coef, [P.k_body, P.d_body, P.mass, P.hub_mass, P.k_road])
     for arr in (w, coef):
         with pytest.raises(ValueError, match="read-only"):
             arr[0] = 1.0

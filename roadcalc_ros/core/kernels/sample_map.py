@@ -323,6 +323,25 @@ def dae_forcing(coef, q, v, a, w, out):
 
 
 @kernel
+def initial_road(coef, dw, h, q_r0, v_r0, a_r, w, x, u0):
+    """``diagonal.SurrogateInverter._initial_road`` into ``u0`` (k,): coef (5, k) = k_body,
+    d_body, mass, hub_mass, k_road; dw the derivative weights (L,), a_r and w (L, k), x (k, 2)
+    = (qB, vB) at t0.  numpy's operations in its order: elementwise, and the sums over the
+    stencil (``add.reduce`` over axis 0) from the first row on, row by row."""
+    L = dw.size
+    for j in range(q_r0.size):
+        kb, db, ms, hm, ku = coef[0, j], coef[1, j], coef[2, j], coef[3, j], coef[4, j]
+        w_dot = (dw[0] / h) * w[0, j]
+        jerk = (dw[0] / h) * a_r[0, j]
+        for i in range(1, L):
+            w_dot = w_dot + (dw[i] / h) * w[i, j]
+            jerk = jerk + (dw[i] / h) * a_r[i, j]
+        q0, v0 = x[j, 0], x[j, 1]
+        a_b0 = a_r[0, j] + ((w_dot - hm * jerk) - kb * (v0 - v_r0[j])) / db
+        u0[j] = q0 + ((ms * a_b0 - kb * (q_r0[j] - q0)) - db * (v_r0[j] - v0)) / ku
+
+
+@kernel
 def _bad_count(x):
     """Number of non-finite values of a C-contiguous array (x - x is 0 exactly for finite x;
     an integer sum, so the loop vectorises)."""
@@ -339,7 +358,7 @@ def all_finite(q, v, a, w):
     return _bad_count(q) + _bad_count(v) + _bad_count(a) + _bad_count(w) == 0
 
 
-ENTRIES = (run_map, dae_forcing, einsum_check, all_finite)
+ENTRIES = (run_map, dae_forcing, einsum_check, all_finite, initial_road)
 
 
 def _arrays(smap):
@@ -486,7 +505,13 @@ def warm():
                     np.zeros((k, na, 1)), np.zeros((k, na, 1)), np.empty((nd, 3, k)),
                     np.empty((na, 3, k)), cur)
     _einsum_model()                    # compiles einsum_check
-    coef = np.ones((4, k))
+    coef = np.ones((5, k))
     coef.setflags(write=False)         # as diagonal._forcing_coef shares it
     dae_forcing(coef, x0, x0, x0, x0, np.empty((k, nd, 3)))
     all_finite(x0, x0, x0, x0)
+    dw = np.ones(L)
+    dw.setflags(write=False)           # as diagonal._derivative_weights caches it
+    coef5 = np.ones((5, k))
+    coef5.setflags(write=False)
+    initial_road(coef5, dw, 1e-3, x0[:, 0].copy(), x0[:, 0].copy(), np.zeros((L, k)),
+                 np.zeros((L, k)), x0, np.empty(k))

@@ -318,8 +318,8 @@ def _fast_window(q_r, v_r, a_r, wrench):
     shape = arrs[0].shape
     if len(shape) != 2 or shape[1] != 6:
         return None
-    for a in arrs:
-        if a.shape != shape or not a.flags.c_contiguous:
+    for a in arrs:   # (read-only or strided arrays: another specialisation of the kernels)
+        if a.shape != shape or not (a.flags.c_contiguous and a.flags.writeable):
             return None
     return arrs if km.all_finite(*arrs) else None
 
@@ -571,9 +571,11 @@ def _dae_forcing(p, q_r, v_r, a_r, w):
 
 @lru_cache(maxsize=32)
 def _forcing_coef(key):
-    """(4, 6) k_body, d_body, mass, hub_mass of a parameter set (:func:`_key`), for the
-    compiled :func:`_dae_forcing` (core.kernels.sample_map.dae_forcing); read-only, shared."""
-    c = np.array([key[PARAM_KEYS.index(k)] for k in ("k_body", "d_body", "mass", "hub_mass")])
+    """(5, 6) k_body, d_body, mass, hub_mass, k_road of a parameter set (:func:`_key`), for the
+    compiled :func:`_dae_forcing` and u(t0) (core.kernels.sample_map.dae_forcing,
+    initial_road); read-only, shared."""
+    c = np.array([key[PARAM_KEYS.index(k)]
+                  for k in ("k_body", "d_body", "mass", "hub_mass", "k_road")])
     c.setflags(write=False)
     return c
 
@@ -765,6 +767,8 @@ class SurrogateInverter(Inverter):
         from roadcalc_ros.core import kernels
         m = q_r.shape[0]
         km = kernels.ready("sample_map") if m else None
+        if km is not None and not all(x.flags.writeable for x in (q_r, v_r, a_r, w)):
+            km = None     # read-only input: the reference's forcing (same bits, no new compile)
         lo, hi = self._glo, self._ghi
         scratch = km is not None and _SCRATCH_MIN <= m and hi - lo + m <= _SCRATCH_MAX
         if scratch:
@@ -802,6 +806,15 @@ class SurrogateInverter(Inverter):
         """u(t0) from eq. 45 with aB(t0) from the differentiated eq. 47 (module docstring)."""
         p = self.params
         q_r0, v_r0, a_r, w = self._head
+        self._head = None
+        from roadcalc_ros.core import kernels
+        km = kernels.ready("sample_map")
+        if km is not None:      # the same expressions, compiled (issue 12)
+            u0 = np.empty((1, 6))
+            km.initial_road(self._coef, _derivative_weights(self._map.L), self.h,
+                            *(np.array(x, dtype=float) for x in (q_r0[0], v_r0[0], a_r, w,
+                                                                  self._x)), u0[0])
+            return u0
         dw = _derivative_weights(self._map.L) / self.h
         w_dot = np.add.reduce(dw[:, None] * w, 0)  # v_REF'(t0) (= .sum(0), without its wrapper)
         jerk = np.add.reduce(dw[:, None] * a_r, 0)  # aR'(t0)
@@ -810,7 +823,6 @@ class SurrogateInverter(Inverter):
         a_b0 = a_r[0] + (w_dot - p.hub_mass * jerk - p.k_body * (v0 - v_r0[0])) / p.d_body
         # eq. 45 solved for u
         u0 = q0 + (p.mass * a_b0 - p.k_body * (q_r0[0] - q0) - p.d_body * (v_r0[0] - v0)) / p.k_road
-        self._head = None
         return u0[None]
 
     def _advance(self, stop, n_total):
