@@ -1,12 +1,23 @@
 """The surrogate's fixed-step Radau IIA sample-map recursion (``surrogate._SampleMap.run``) as one
 numba kernel: stencil sums of the forcing (the reference's FIR / einsum), the modal (or plain)
 recursion ``x_{k+1} = Phi_S x_k + Gamma_o sigma_k`` and the algebraic outputs
-``y_{k+1} = Pi x_k + Lambda_o sigma_k``, in one pass over the samples.
+``y_{k+1} = Pi x_k + Lambda_o sigma_k``; plus the inverter's push helpers (forcing g, u(t0),
+the finiteness check of a window).
 
-The interior intervals' stencil sums run in np.convolve's order (sequential per channel), the
-modal recursion as lfilter's, the boundary intervals through the reference's einsum, so the
-result is bit-identical for windows of any length (issue 12: the reference runs the interior
-as FIR from ``_SampleMap.fir_min`` = 1 interval on, so short live windows run compiled too).
+Every value is computed with the reference's operations in the reference's order, so the result
+is bit-identical for windows of any length: the interior intervals' stencil sums in
+np.convolve's order (sequential per channel, channels added to 0), the modal recursion as
+lfilter's, the boundary intervals as np.einsum sums them (:func:`_dot_einsum`, checked against
+np.einsum once per process by :func:`_einsum_model`; where it differs, np.einsum itself runs).
+Only the loop order differs (issue 12): the intervals run in chunks of :data:`CHUNK` (small
+scratch arrays: no fresh memory to fault in), the stencil sums of a chunk vectorised over the
+intervals (both channels' add chains in one loop, the taps in registers), then ``c = V^-1 b``,
+the recursion of three DoF's six modes together (independent chains), ``x = V z`` and
+``y = Pi x_prev + yl`` as separate passes.  The reference runs the interior as FIR from
+``_SampleMap.fir_min`` = 1 interval on, so short live windows run compiled too.
+
+Not bit-identical: complex modes (the forward ODE of ``simulate_surrogate``) - numpy's complex
+multiply may round differently from the scalar formula (within 1e-12 relative; as before).
 """
 from __future__ import annotations
 
