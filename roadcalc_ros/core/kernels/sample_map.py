@@ -203,10 +203,14 @@ def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, x_first, 
         ja, jb = max(i0, c0) - c0, min(i1, c0 + n) - c0
         if jb > ja:     # interior intervals of the chunk: columns ja..jb-1
             s0 = s_first + c0 + ja - i0
-            for t in range(jb - ja + L - 1):
-                for kk in range(k):
-                    for ic in range(nc):
-                        gt[kk, ic, t] = g[s0 + t, kk, active[ic]]
+            if s0 < 0:          # (never) - lets the compiler drop negative-index handling
+                return
+            nt = jb - ja + L - 1
+            for kk in range(k):
+                for ic in range(nc):
+                    c = active[ic]
+                    for t in range(nt):
+                        gt[kk, ic, t] = g[s0 + t, kk, c]
             for kk in range(k):
                 for r in range(nd):
                     _stencil(gt, kk, gam, active, L, p, o, r, jb - ja, b, ja)
@@ -225,8 +229,8 @@ def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, x_first, 
                 for j in range(n):
                     ca1 = vi10 * b[kk, 0, j]
                     zc[kk, 1, j] = ca1 + vi11 * b[kk, 1, j]
-            kk = 0
-            while kk + 3 <= k:
+            for k3 in range(k // 3):
+                kk = 3 * k3
                 l0, l1, l2, l3, l4, l5 = (lam[kk, 0], lam[kk, 1], lam[kk + 1, 0], lam[kk + 1, 1],
                                           lam[kk + 2, 0], lam[kk + 2, 1])
                 z0, z1, z2, z3, z4, z5 = (cur[kk, 0], cur[kk, 1], cur[kk + 1, 0], cur[kk + 1, 1],
@@ -246,8 +250,7 @@ def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, x_first, 
                     zc[kk + 2, 1, j] = z5
                 cur[kk, 0], cur[kk, 1], cur[kk + 1, 0], cur[kk + 1, 1] = z0, z1, z2, z3
                 cur[kk + 2, 0], cur[kk + 2, 1] = z4, z5
-                kk += 3
-            while kk < k:
+            for kk in range(3 * (k // 3), k):
                 l0, l1 = lam[kk, 0], lam[kk, 1]
                 z0, z1 = cur[kk, 0], cur[kk, 1]
                 for j in range(n):
@@ -256,7 +259,6 @@ def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, x_first, 
                     zc[kk, 0, j] = z0
                     zc[kk, 1, j] = z1
                 cur[kk, 0], cur[kk, 1] = z0, z1
-                kk += 1
             for kk in range(k):
                 v00, v01, v10, v11 = vec[kk, 0, 0], vec[kk, 0, 1], vec[kk, 1, 0], vec[kk, 1, 1]
                 if c0 == 0:
