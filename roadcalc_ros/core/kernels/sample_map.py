@@ -186,21 +186,19 @@ def run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, x_first, 
     x = np.empty(nd)
     for c0 in range(0, m, CHUNK):
         n = min(CHUNK, m - c0)
-        for j in range(n):
-            mi = c0 + j
-            if mi < i0:
-                for kk in range(k):
-                    for r in range(nd):
-                        b[kk, r, j] = bh[kk, r, mi]
-                    for q in range(na):
-                        yl[kk, q, j] = yh[kk, q, mi]
-            elif mi >= i1:
-                for kk in range(k):
-                    for r in range(nd):
-                        b[kk, r, j] = bt[kk, r, mi - i1]
-                    for q in range(na):
-                        yl[kk, q, j] = yt[kk, q, mi - i1]
         ja, jb = max(i0, c0) - c0, min(i1, c0 + n) - c0
+        for j in range(min(ja, n)):       # boundary intervals before i0
+            for kk in range(k):
+                for r in range(nd):
+                    b[kk, r, j] = bh[kk, r, c0 + j]
+                for q in range(na):
+                    yl[kk, q, j] = yh[kk, q, c0 + j]
+        for j in range(max(jb, 0), n):    # and from i1 on
+            for kk in range(k):
+                for r in range(nd):
+                    b[kk, r, j] = bt[kk, r, c0 + j - i1]
+                for q in range(na):
+                    yl[kk, q, j] = yt[kk, q, c0 + j - i1]
         if jb > ja:     # interior intervals of the chunk: columns ja..jb-1
             s0 = s_first + c0 + ja - i0
             if s0 < 0:          # (never) - lets the compiler drop negative-index handling
