@@ -167,6 +167,15 @@ def bench_dae():
         row(f"solve_dae, car axis, 1e-8, Python rhs, THET {thet:g} ({ra.nsteps} steps, "
             f"{ra.nfev} rhs calls), ms (× Fortran RADAU5 1.1 ms: {tb / fortran:.0f} / "
             f"{ta / fortran:.0f})", 1e3 * tb, 1e3 * ta, "≤ 50× Fortran (55 ms)", " ms")
+    # a Python rhs written on rows (test/data/testset_problems.caraxis_vectorized): the same
+    # arithmetic as the numba one, the difference Jacobian's 10 points in one call
+    fv = tp.caraxis_vectorized()
+    tb, rb = timed(lambda: run(fv, loop="python", vectorized=True), "numpy", 3)
+    ta, ra = timed(lambda: run(fv, loop="compiled", vectorized=True), "compiled", 5)
+    row(f"solve_dae, car axis, 1e-8, Python rhs on rows, vectorized=True ({ra.nsteps} steps, "
+        f"{ra.njev} block calls for {10 * ra.njev} Jacobian points), ms (× Fortran RADAU5 "
+        f"1.1 ms: {tb / fortran:.0f} / {ta / fortran:.0f})", 1e3 * tb, 1e3 * ta,
+        "≤ 50× Fortran (55 ms)", " ms")
     tb, rb = timed(lambda: run(pr["fun"]), "numpy", 3)
     ta, ra = timed(lambda: run(fc), "compiled", 5)
     row(f"solve_dae, car axis, 1e-8, compiled rhs ({ra.nsteps} steps), ms "

@@ -126,6 +126,45 @@ def test_compiled_loop_equals_python_loop_on_the_car_axis():
     assert c.nsteps > 400
 
 
+@pytest.mark.parametrize("loop", ["python", "compiled"])
+def test_vectorized_jacobian_takes_the_same_steps_bit_for_bit(loop):
+    """vectorized=True: the difference Jacobian's n points in one call of a rhs that takes
+    (n, k); with a rhs whose columns equal single calls (caraxis_vectorized) every step, count
+    and number equals vectorized=False, in the Python loop and in the compiled loop driven by
+    that Python rhs; and the result keeps the Test Set accuracy."""
+    pr = tp.caraxis()
+    f = tp.caraxis_vectorized()
+    calls = {"single": 0, "block": 0}
+
+    def counted(t, y):
+        calls["single" if y.ndim == 1 else "block"] += 1
+        return f(t, y)
+
+    def run(v):
+        for k in calls:
+            calls[k] = 0
+        r = solve_dae(counted, pr["t_span"], pr["y0"], mass=pr["mass"], index=pr["var_index"],
+                      rtol=1e-8, atol=1e-8, loop=loop, vectorized=v)
+        return r, dict(calls)
+    (a, ca), (b, cb) = run(False), run(True)
+    assert a.success and b.success and a.message == b.message
+    for k in ("nfev", "njev", "nlu", "nsol", "nsteps", "naccept", "nreject"):
+        assert getattr(a, k) == getattr(b, k), k
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.y, b.y)
+    # every Jacobian (the start one included) in one block call of its n = 10 points
+    assert ca["block"] == 0 and cb["block"] == a.njev
+    assert cb["single"] == ca["single"] - 10 * a.njev
+    assert tp.mescd(b.y[:, -1], pr["ref"], 1e-8, 1e-8) >= 4.0
+
+
+def test_vectorized_with_a_rhs_that_is_not_refuses_naming_the_shapes():
+    pr = tp.caraxis()
+    with pytest.raises(ValueError, match=r"vectorized=True must return shape \(10, 10\).*got \(10,\)"):
+        solve_dae(lambda t, y: pr["fun"](t, y).reshape(-1)[:10], pr["t_span"], pr["y0"],
+                  mass=pr["mass"], index=pr["var_index"], vectorized=True)
+
+
 # Hairer's Fortran RADAU5 (version of 2002; assimulo-testing 3.9.0b2's f2py build,
 # assimulo.lib.radau5) on the same car axis, rtol = atol = 1e-8, h0 = 1e-6, finite-difference
 # Jacobian, IWORK(5..7) = 4, 4, 2: (WORK(3) = THET) -> (NSTEP, NACCPT, NREJCT, NJAC, NDEC,

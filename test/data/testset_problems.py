@@ -233,6 +233,35 @@ def caraxis():
 PROBLEMS = {"transistor": transistor, "fekete": fekete, "caraxis": caraxis}
 
 
+def caraxis_vectorized():
+    """The car axis right-hand side for ``solve_dae(..., vectorized=True)``: ``y`` of shape (10,)
+    or (10, k) (one point per column), the result of the same shape. The arithmetic of
+    :func:`caraxis_compiled` (``x * x`` for squares) written on rows, so a column of a
+    vectorised call equals a single call bit for bit; no list of rows turned into an array."""
+    rb, w, L, L0 = _RB, _W, _L, _L0
+    mg = _MASS * _EPS * _EPS * _G / 2.0
+
+    def f(t, y):
+        yb = rb * np.sin(w * t)
+        xb = np.sqrt(L * L - yb * yb)
+        xl, yl, xr, yr = y[0], y[1], y[2], y[3]
+        lam1, lam2 = y[8], y[9]
+        Ll = np.sqrt(xl * xl + yl * yl)
+        dxr, dyr = xr - xb, yr - yb
+        Lr = np.sqrt(dxr * dxr + dyr * dyr)
+        dx, dy = xl - xr, yl - yr
+        out = np.empty(y.shape)
+        out[0:4] = y[4:8]
+        out[4] = (L0 - Ll) * xl / Ll + lam1 * xb + 2.0 * lam2 * dx
+        out[5] = (L0 - Ll) * yl / Ll + lam1 * yb + 2.0 * lam2 * dy - mg
+        out[6] = (L0 - Lr) * dxr / Lr - 2.0 * lam2 * dx
+        out[7] = (L0 - Lr) * dyr / Lr - 2.0 * lam2 * dy - mg
+        out[8] = xb * xl + yb * yl
+        out[9] = dx * dx + dy * dy - L * L
+        return out
+    return f
+
+
 def caraxis_compiled():
     """The car axis right-hand side as a numba ``@njit`` function (solve_dae then runs its
     compiled loop, core/kernels/dae.py); the same arithmetic as :func:`_caraxis_f` except that

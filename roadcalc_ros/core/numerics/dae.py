@@ -149,8 +149,29 @@ def _check_fun_output(f, n, what="fun(t0, y0)"):
     return f.astype(float, copy=False)
 
 
-def _make_jac(fun, jac, n):
+def _vectorized_call(fun, t, Y, n):
+    """``fun(t, Y)`` for the columns of Y (n, k) at once (``vectorized=True``), shape checked."""
+    F = np.asarray(fun(t, Y), dtype=float)
+    if F.shape != Y.shape:
+        raise ValueError(f"fun(t, y) with vectorized=True must return shape {Y.shape} for y of "
+                         f"shape {Y.shape} (one column per point), got {F.shape}")
+    return F
+
+
+def _make_jac(fun, jac, n, vectorized=False):
     """Return jac_impl(t, y, f) -> (J, nfev_used)."""
+    if jac is None and vectorized:
+
+        def jac_impl(t, y, f):
+            # the same forward differences (RADAU5's increments), the n points in one call:
+            # column j of P is y with y_j + delta_j
+            delta = np.sqrt(EPS * np.maximum(1e-5, np.abs(y)))
+            P = np.repeat(y[:, None], n, axis=1)
+            P[np.arange(n), np.arange(n)] = y + delta
+            dy = np.diagonal(P) - y
+            return (_vectorized_call(fun, t, P, n) - f[:, None]) / dy, n
+
+        return jac_impl
     if jac is None:
 
         def jac_impl(t, y, f):
@@ -453,6 +474,7 @@ def solve_dae(
     max_steps=DEFAULT_MAX_STEPS,
     thet=THET,
     loop="auto",
+    vectorized=False,
 ) -> DaeResult:
     """Integrate ``M y' = f(t, y)`` with the 3-stage Radau IIA method (RADAU5).
 
@@ -506,6 +528,14 @@ def solve_dae(
         functions (all compiled, once per process and rhs), else the Python
         loop. The compiled loop runs only with the compiled kernels on
         (ROADCALC_KERNELS, core/kernels); otherwise the Python loop runs.
+
+    vectorized : bool
+        ``fun(t, Y)`` also takes Y of shape (n, k) and returns (n, k), column by column as
+        ``fun(t, Y[:, j])`` would (scipy.integrate.solve_ivp's ``vectorized``): the
+        finite-difference Jacobian (without ``jac``) then evaluates its n points in one call
+        instead of n. Same steps and numbers when the columns are computed as single calls
+        would be; ``nfev`` still counts points. Worth it for a Python ``fun``: about half of
+        RADAU5's evaluations are Jacobian columns at its default ``thet``.
 
     Returns
     -------
@@ -587,7 +617,7 @@ def solve_dae(
     if not np.all(np.isfinite(f0)):
         bad = np.flatnonzero(~np.isfinite(f0))
         raise ValueError(f"fun(t0, y0) is not finite at index {bad.tolist()}")
-    jac_impl = _make_jac(fun, jac, n)
+    jac_impl = _make_jac(fun, jac, n, bool(vectorized))
 
     h_abs = first_step if first_step is not None else 1e-6
     h_abs = min(h_abs, max_step, span)
@@ -616,7 +646,8 @@ def solve_dae(
             from roadcalc_ros.core import kernels
             km = kernels.get("dae")
             st, t_fail, h_abs, t, y, rec_t, rec_h, rec_y, rec_Q, counts = _drive(
-                km, fun, jac_impl, jac is not None, t0, t_end, y0, n, kargs)
+                km, fun, jac_impl, jac is not None, t0, t_end, y0, n, kargs,
+                vectorized=bool(vectorized))
         nfev, njev, nlu, nsteps, naccept, nreject, nsol = (int(c) for c in counts)
         nfev += nf
         status = 0 if st == km.OK else -1
@@ -793,7 +824,7 @@ def _kernels_on():
     return kernels.enabled()
 
 
-def _drive(km, fun, jac_impl, use_jac, t0, t_end, y0, n, kargs):
+def _drive(km, fun, jac_impl, use_jac, t0, t_end, y0, n, kargs, vectorized=False):
     """Run the compiled loop (``kernels/dae.py``'s generator ``steps``) with a Python ``fun``:
     it stops at every right-hand side it needs, Python evaluates it into the exchange arrays
     and resumes it.  ``fun`` gets a row of the exchange array as ``y`` (valid during the call,
@@ -814,8 +845,11 @@ def _drive(km, fun, jac_impl, use_jac, t0, t_end, y0, n, kargs):
             F2[:] = fun(t3, Y2)
         elif code == JACFD:                     # the n points of a difference Jacobian
             tj = io_t.item(0)
-            for p, fp in fd_rows:
-                fp[:] = fun(tj, p)
+            if vectorized:                      # point j is row j of io_P: columns of io_P.T
+                io_FP[:] = _vectorized_call(fun, tj, io_P.T, n).T
+            else:
+                for p, fp in fd_rows:
+                    fp[:] = fun(tj, p)
         elif code == EVAL1:
             F0[:] = fun(io_t.item(0), Y0)
         elif code == ACCEPT:
