@@ -54,6 +54,7 @@ as the paper does (Fig. 3a).
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Mapping
@@ -114,13 +115,17 @@ DEFAULT_SUBSTEPS = 16
 DEFAULT_STENCIL = 8
 
 
+@lru_cache(maxsize=8)
 def _derivative_weights(npts):
-    """Weights w with sum_j w_j f(j) = f'(0) for polynomials of degree < npts."""
+    """Weights w with sum_j w_j f(j) = f'(0) for polynomials of degree < npts (cached, read-only:
+    one solve per stencil length, issue 12)."""
     x = np.arange(npts, dtype=float)
     van = np.vander(x, npts, increasing=True).T  # row i: x_j ** i
     rhs = np.zeros(npts)
     rhs[1] = 1.0
-    return np.linalg.solve(van, rhs)
+    w = np.linalg.solve(van, rhs)
+    w.setflags(write=False)
+    return w
 
 
 # --------------------------------------------------------------------------
@@ -275,9 +280,8 @@ def _check_series(x, name, n):
     x = np.asarray(x, dtype=float)
     if x.shape != (n, 6):
         raise ValueError(f"{name}: expected shape ({n}, 6), got {x.shape}")
-    bad = np.argwhere(~np.isfinite(x))
-    if bad.size:
-        i, j = bad[0]
+    if not np.isfinite(x).all():   # the search for the first bad value only on failure
+        i, j = np.argwhere(~np.isfinite(x))[0]
         raise ValueError(f"{name}[{i}, {j}] (sample {i}, DoF {DOF_NAMES[j]}) is not finite")
     return x
 
@@ -296,6 +300,28 @@ def _check_window(q_r, v_r, a_r, wrench, first_sample):
         except ValueError as exc:
             raise ValueError(f"{exc} (window starting at sample {first_sample})") from None
     return arrs
+
+
+def _fast_window(q_r, v_r, a_r, wrench):
+    """The four window arrays as :func:`_check_window` returns them when they pass its checks,
+    with the finiteness checked by one compiled pass (issue 12: a push of a live window); None
+    when something is wrong or the compiled path is off (then _check_window checks, and
+    raises its message)."""
+    from roadcalc_ros.core import kernels
+    km = kernels.ready("sample_map")
+    if km is None:
+        return None
+    try:
+        arrs = [np.asarray(a, dtype=float) for a in (q_r, v_r, a_r, wrench)]
+    except (TypeError, ValueError):
+        return None
+    shape = arrs[0].shape
+    if len(shape) != 2 or shape[1] != 6:
+        return None
+    for a in arrs:   # (read-only or strided arrays: another specialisation of the kernels)
+        if a.shape != shape or not (a.flags.c_contiguous and a.flags.writeable):
+            return None
+    return arrs if km.all_finite(*arrs) else None
 
 
 def _check_params(params):
@@ -428,7 +454,10 @@ class _SampleMap:
     def stencil(self, first, stop, n_total):
         """Stencil start and offset of intervals first..stop-1 (grid of n_total samples)."""
         k = np.arange(first, stop)
-        start = np.clip(k - self.interior, 0, n_total - self.L)
+        if first - self.interior >= 0 and stop - 1 - self.interior <= n_total - self.L:
+            start = k - self.interior     # all interior: the clip would change nothing
+        else:   # np.clip's value (lo <= hi: the record has >= L samples) without its overhead
+            start = np.minimum(np.maximum(k - self.interior, 0), n_total - self.L)
         return start, k - start
 
     def sigma(self, g, start):
@@ -540,6 +569,17 @@ def _dae_forcing(p, q_r, v_r, a_r, w):
     return g
 
 
+@lru_cache(maxsize=32)
+def _forcing_coef(key):
+    """(5, 6) k_body, d_body, mass, hub_mass, k_road of a parameter set (:func:`_key`), for the
+    compiled :func:`_dae_forcing` and u(t0) (core.kernels.sample_map.dae_forcing,
+    initial_road); read-only, shared."""
+    c = np.array([key[PARAM_KEYS.index(k)]
+                  for k in ("k_body", "d_body", "mass", "hub_mass", "k_road")])
+    c.setflags(write=False)
+    return c
+
+
 def _ode_matrices(p):
     m, kb, db, ku = p.mass, p.k_body, p.d_body, p.k_road
     a = np.zeros((6, 2, 2))
@@ -556,7 +596,13 @@ def _ode_forcing(p, q_r, v_r, u):
 
 
 def _key(p):
-    return tuple(tuple(float(v) for v in getattr(p, k)) for k in PARAM_KEYS)
+    """The parameters as a hashable tuple (the maps' cache key); kept on the (frozen, read-only)
+    parameter object after the first call (issue 12: one per inverter)."""
+    key = p.__dict__.get("_cache_key")
+    if key is None:
+        key = tuple(tuple(float(v) for v in getattr(p, k)) for k in PARAM_KEYS)
+        object.__setattr__(p, "_cache_key", key)
+    return key
 
 
 @lru_cache(maxsize=32)
@@ -566,6 +612,20 @@ def _sample_map(kind, key, h, substeps, stencil):
     if kind == "dae":
         return _SampleMap([1.0, 1.0, 0.0], _dae_matrices(p), h, substeps, stencil, (1, 2))
     return _SampleMap([1.0, 1.0], _ode_matrices(p), h, substeps, stencil, (1,))
+
+
+#: pushes of _SCRATCH_MIN.._SCRATCH_MAX samples compute their forcing in a per-thread scratch
+#: buffer (SurrogateInverter._append_forcing), reused from push to push
+_SCRATCH_MIN, _SCRATCH_MAX = 256, 20000
+_scratch = threading.local()
+
+
+def _g_scratch(rows):
+    """This thread's forcing scratch buffer, at least ``rows`` rows (n, 6, 3)."""
+    buf = getattr(_scratch, "g", None)
+    if buf is None or buf.shape[0] < rows:
+        buf = _scratch.g = np.empty((max(rows, 2 * _SCRATCH_MIN), 6, 3))
+    return buf
 
 
 @dataclass
@@ -629,8 +689,12 @@ class SurrogateInverter(Inverter):
         if not np.isfinite(h) or h <= 0:
             raise ValueError(f"sample_period: must be finite and > 0, got {sample_period}")
         self.h = h
-        self._map = _sample_map("dae", _key(params), h, substeps, stencil)
-        self._g = np.empty((0, 6, 3))  # forcing samples still needed by a stencil
+        key = _key(params)
+        self._map = _sample_map("dae", key, h, substeps, stencil)
+        self._coef = _forcing_coef(key)
+        self._gbuf = np.empty((0, 6, 3))  # buffer of the forcing samples: rows _glo.._ghi
+        self._glo = self._ghi = 0
+        self._g = self._gbuf  # forcing samples still needed by a stencil (a view of _gbuf)
         self._g0 = 0  # sample index of self._g[0]
         self._n = 0  # samples received
         self._done = 0  # intervals integrated
@@ -660,7 +724,10 @@ class SurrogateInverter(Inverter):
         """Feed m samples (arrays (m, 6)); return ``(first_index, u (j, 6))``."""
         if self._finished:
             raise ValueError("push: the inverter is finished; create a new one")
-        return self._push(*_check_window(q_r, v_r, a_r, wrench, self._n))
+        arrs = _fast_window(q_r, v_r, a_r, wrench)
+        if arrs is None:   # the reference's checks: they raise the first problem's message
+            arrs = _check_window(q_r, v_r, a_r, wrench, self._n)
+        return self._push(*arrs)
 
     def _push(self, q_r, v_r, a_r, w):
         m = q_r.shape[0]
@@ -676,14 +743,53 @@ class SurrogateInverter(Inverter):
         if self._head is not None and len(self._head[2]) < self._map.L:
             self._head[2] = np.concatenate([self._head[2], a_r[:self._map.L]])[:self._map.L]
             self._head[3] = np.concatenate([self._head[3], w[:self._map.L]])[:self._map.L]
-        self._g = np.concatenate([self._g, _dae_forcing(self.params, q_r, v_r, a_r, w)])
-        self._n += m
-        # interior interval k needs samples up to k + L/2; the first ones 0..L-1
-        stop = self._n - self._map.L // 2 if self._n >= self._map.L else 0
-        u_new = self._advance(stop, self._n)
+        scratch = self._append_forcing(q_r, v_r, a_r, w)
+        try:
+            self._n += m
+            # interior interval k needs samples up to k + L/2; the first ones 0..L-1
+            stop = self._n - self._map.L // 2 if self._n >= self._map.L else 0
+            u_new = self._advance(stop, self._n)
+        finally:
+            if scratch:     # keep only the rows still needed, in a buffer of our own
+                own = self._gbuf[self._glo:self._ghi].copy()
+                self._gbuf, self._glo, self._ghi, self._g = own, 0, own.shape[0], own
         if u_new is not None:
             out.append(u_new)
-        return first, (np.concatenate(out) if out else np.empty((0, 6)))
+        return first, (out[0] if len(out) == 1 else np.concatenate(out) if out else
+                       np.empty((0, 6)))
+
+    def _append_forcing(self, q_r, v_r, a_r, w):
+        """g of the new samples after the ones kept (``_g``), in a buffer that grows by doubling
+        instead of a concatenation per push (issue 12); compiled when the kernels are.  A long
+        push (compiled) uses the thread's scratch buffer instead (no fresh memory to fault in):
+        returns True then, and the caller moves the rows still needed to a buffer of its own
+        before returning."""
+        from roadcalc_ros.core import kernels
+        m = q_r.shape[0]
+        km = kernels.ready("sample_map") if m else None
+        if km is not None and not all(x.flags.writeable for x in (q_r, v_r, a_r, w)):
+            km = None     # read-only input: the reference's forcing (same bits, no new compile)
+        lo, hi = self._glo, self._ghi
+        scratch = km is not None and _SCRATCH_MIN <= m and hi - lo + m <= _SCRATCH_MAX
+        if scratch:
+            buf = _g_scratch(hi - lo + m)
+            buf[:hi - lo] = self._gbuf[lo:hi]
+            self._gbuf, lo, hi = buf, 0, hi - lo
+        elif hi + m > self._gbuf.shape[0]:   # move the kept rows to the front of a (new) buffer
+            kept = hi - lo
+            buf = self._gbuf
+            if kept + m > buf.shape[0] // 2:
+                buf = np.empty((max(2 * (kept + m), 64), 6, 3))
+            buf[:kept] = self._gbuf[lo:hi]
+            self._gbuf, lo, hi = buf, 0, kept
+        if km is None:
+            self._gbuf[hi:hi + m] = _dae_forcing(self.params, q_r, v_r, a_r, w)
+        else:
+            km.dae_forcing(self._coef, *(np.ascontiguousarray(x) for x in (q_r, v_r, a_r, w)),
+                           self._gbuf[hi:hi + m])
+        self._glo, self._ghi = lo, hi + m
+        self._g = self._gbuf[lo:hi + m]
+        return scratch
 
     def finish(self):
         """Integrate the remaining intervals; return ``(first_index, u (j, 6))``."""
@@ -700,15 +806,23 @@ class SurrogateInverter(Inverter):
         """u(t0) from eq. 45 with aB(t0) from the differentiated eq. 47 (module docstring)."""
         p = self.params
         q_r0, v_r0, a_r, w = self._head
+        self._head = None
+        from roadcalc_ros.core import kernels
+        km = kernels.ready("sample_map")
+        if km is not None:      # the same expressions, compiled (issue 12)
+            u0 = np.empty((1, 6))
+            km.initial_road(self._coef, _derivative_weights(self._map.L), self.h,
+                            *(np.array(x, dtype=float) for x in (q_r0[0], v_r0[0], a_r, w,
+                                                                  self._x)), u0[0])
+            return u0
         dw = _derivative_weights(self._map.L) / self.h
-        w_dot = (dw[:, None] * w).sum(0)  # v_REF'(t0)
-        jerk = (dw[:, None] * a_r).sum(0)  # aR'(t0)
+        w_dot = np.add.reduce(dw[:, None] * w, 0)  # v_REF'(t0) (= .sum(0), without its wrapper)
+        jerk = np.add.reduce(dw[:, None] * a_r, 0)  # aR'(t0)
         q0, v0 = self._x[:, 0], self._x[:, 1]
         # d/dt eq. 47: K_B (vB - vR) + D_B (aB - aR) + M~ aR' - v_REF' = 0
         a_b0 = a_r[0] + (w_dot - p.hub_mass * jerk - p.k_body * (v0 - v_r0[0])) / p.d_body
         # eq. 45 solved for u
         u0 = q0 + (p.mass * a_b0 - p.k_body * (q_r0[0] - q0) - p.d_body * (v_r0[0] - v0)) / p.k_road
-        self._head = None
         return u0[None]
 
     def _advance(self, stop, n_total):
@@ -722,7 +836,8 @@ class SurrogateInverter(Inverter):
         self._v_b.append(x_next[:, :, 1])
         self._done = stop
         keep = max(self._done - (self._map.L - 2), 0)  # earliest stencil start still to come
-        self._g = self._g[keep - self._g0:]
+        self._glo += keep - self._g0
+        self._g = self._gbuf[self._glo:self._ghi]
         self._g0 = keep
         return y[:, :, 0] if u0 is None else np.concatenate([u0, y[:, :, 0]])
 
