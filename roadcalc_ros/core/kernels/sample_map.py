@@ -486,6 +486,58 @@ def run(smap, state, x_first, g, start, offset):
     return x_next.transpose(1, 2, 0), y.transpose(1, 2, 0), cur
 
 
+def run_range(smap, state, x_first, g, g0, first, stop, n_total):
+    """:func:`run` for the intervals ``first..stop-1`` of a grid of ``n_total`` samples with
+    the stencils of ``_SampleMap.stencil`` (g from sample ``g0`` on): the interior run and the
+    boundary intervals found by integer arithmetic instead of the stencil arrays (issue 12: the
+    inverter's push), the same kernel call with the same operands, so the same bits as
+    ``run(smap, state, x_first, g, *smap.stencil(first, stop, n_total))`` shifted by g0.  None
+    where that path is not the kernel's own (no boundary model: the caller runs :func:`run`)."""
+    m = stop - first
+    if m <= 0:
+        return None
+    a = smap.__dict__.get("_kernel_arrays")
+    if a is None:
+        a = _arrays(smap)
+    modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p, dt = a
+    k, nd, na = gam.shape[1], gam.shape[2], lam_out.shape[2]
+    it, L = smap.interior, smap.L
+    # interval j is interior (offset == it) iff 0 <= j - it <= n_total - L
+    klo, khi = max(first, it), min(stop, n_total - L + it + 1)
+    if khi > klo and khi - klo >= smap.fir_min:
+        i0, i1 = klo - first, khi - first
+        s_first = klo - it - g0
+    else:
+        i0 = i1 = 0
+        s_first = 0
+    if i0 == 0 and i1 == m:
+        bh = bt = _no_sums(k, nd)
+        yh = yt = _no_sums(k, na)
+        bnd = False
+        start = offset = _NO_INTERVALS
+    else:
+        if not _einsum_model():
+            return None
+        bnd = True
+        bh, bt = np.empty((k, nd, i0)), np.empty((k, nd, m - i1))
+        yh, yt = np.empty((k, na, i0)), np.empty((k, na, m - i1))
+        start = np.empty(m, dtype=np.int64)      # read by the kernel at the boundary only
+        offset = np.empty(m, dtype=np.int64)
+        hi = n_total - L
+        for mi in (*range(i0), *range(i1, m)):
+            j = first + mi
+            s = min(max(j - it, 0), hi)
+            start[mi] = s - g0
+            offset[mi] = j - s
+    cur = np.array(state, dtype=dt)
+    x_next = np.empty((nd, m, k))
+    y = np.empty((na, m, k))
+    run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p,
+            np.ascontiguousarray(x_first, dtype=float), np.ascontiguousarray(g, dtype=float),
+            s_first, i0, i1, bnd, start, offset, bh, bt, yh, yt, x_next, y, cur)
+    return x_next.transpose(1, 2, 0), y.transpose(1, 2, 0), cur
+
+
 _EMPTY = {}
 
 

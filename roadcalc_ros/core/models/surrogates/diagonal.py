@@ -62,6 +62,7 @@ from typing import Mapping
 import numpy as np
 
 from roadcalc_ros.core.models.surrogates.base import CoupledTerms, Inverter, Surrogate, register
+from roadcalc_ros.core import kernels as _kernels
 
 __all__ = [
     "WHEELS",
@@ -307,8 +308,7 @@ def _fast_window(q_r, v_r, a_r, wrench):
     with the finiteness checked by one compiled pass (issue 12: a push of a live window); None
     when something is wrong or the compiled path is off (then _check_window checks, and
     raises its message)."""
-    from roadcalc_ros.core import kernels
-    km = kernels.ready("sample_map")
+    km = _kernels.ready("sample_map")
     if km is None:
         return None
     try:
@@ -533,8 +533,8 @@ class _SampleMap:
         Returns ``(x_next (m, k, nd), y_alg (m, k, n_alg), new state)``:
         differential and algebraic components at the interval ends.
         """
-        from roadcalc_ros.core import kernels   # issue 12: compiled twin (equal to rounding)
-        km = kernels.ready("sample_map") if np.size(start) else None   # short windows too
+        # issue 12: compiled twin (equal to rounding)
+        km = _kernels.ready("sample_map") if np.size(start) else None   # short windows too
         out = None if km is None else km.run(self, state, x_first, g, start, offset)
         if out is not None:
             return out
@@ -603,6 +603,25 @@ def _key(p):
         key = tuple(tuple(float(v) for v in getattr(p, k)) for k in PARAM_KEYS)
         object.__setattr__(p, "_cache_key", key)
     return key
+
+
+def _dae_map(p, h, substeps, stencil):
+    """``(_sample_map("dae", ...), _forcing_coef(...))`` of a parameter set, remembered on the
+    (frozen, read-only) parameter object per (h, substeps, stencil) (issue 12: one lookup per
+    inverter instead of hashing the parameter tuple twice).  Both are read-only / immutable
+    for the inverters: their state lives in the inverter."""
+    memo = p.__dict__.get("_dae_maps")
+    if memo is None:
+        memo = {}
+        object.__setattr__(p, "_dae_maps", memo)
+    ck = (h, substeps, stencil)
+    v = memo.get(ck)
+    if v is None:
+        key = _key(p)
+        v = (_sample_map("dae", key, h, substeps, stencil), _forcing_coef(key))
+        if len(memo) < 8:
+            memo[ck] = v
+    return v
 
 
 @lru_cache(maxsize=32)
@@ -689,9 +708,7 @@ class SurrogateInverter(Inverter):
         if not np.isfinite(h) or h <= 0:
             raise ValueError(f"sample_period: must be finite and > 0, got {sample_period}")
         self.h = h
-        key = _key(params)
-        self._map = _sample_map("dae", key, h, substeps, stencil)
-        self._coef = _forcing_coef(key)
+        self._map, self._coef = _dae_map(params, h, substeps, stencil)
         self._gbuf = np.empty((0, 6, 3))  # buffer of the forcing samples: rows _glo.._ghi
         self._glo = self._ghi = 0
         self._g = self._gbuf  # forcing samples still needed by a stencil (a view of _gbuf)
@@ -733,14 +750,21 @@ class SurrogateInverter(Inverter):
         m = q_r.shape[0]
         out = []
         first = self._done + 1 if self._done else 0
+        L = self._map.L
         if m and self._n == 0:
-            q0, v0, _ = steady_state(self.params, q_r[0], v_r[0], a_r[0], w[0])
-            self._x = np.stack([q0, v0], axis=-1)
-            self._state = self._map.initial_state(self._x)
-            self._q_b.append(q0[None])
-            self._v_b.append(v0[None])
-            self._head = [q_r[:1], v_r[:1], np.empty((0, 6)), np.empty((0, 6))]
-        if self._head is not None and len(self._head[2]) < self._map.L:
+            # steady_state's (q_b0, v_b0), the same expressions (its u0 is not needed here)
+            p = self.params
+            x = self._x = np.empty((6, 2))
+            x[:, 0] = q_r[0] + (w[0] - p.hub_mass * a_r[0]) / p.k_body
+            x[:, 1] = v_r[0]
+            self._state = self._map.initial_state(x)
+            self._q_b.append(x[None, :, 0].copy())
+            self._v_b.append(x[None, :, 1].copy())
+            if m >= L:      # the whole stencil of u(t0) in this window (no concatenation)
+                self._head = [q_r[:1], v_r[:1], a_r[:L], w[:L]]
+            else:
+                self._head = [q_r[:1], v_r[:1], np.empty((0, 6)), np.empty((0, 6))]
+        if self._head is not None and len(self._head[2]) < L:
             self._head[2] = np.concatenate([self._head[2], a_r[:self._map.L]])[:self._map.L]
             self._head[3] = np.concatenate([self._head[3], w[:self._map.L]])[:self._map.L]
         scratch = self._append_forcing(q_r, v_r, a_r, w)
@@ -764,9 +788,8 @@ class SurrogateInverter(Inverter):
         push (compiled) uses the thread's scratch buffer instead (no fresh memory to fault in):
         returns True then, and the caller moves the rows still needed to a buffer of its own
         before returning."""
-        from roadcalc_ros.core import kernels
         m = q_r.shape[0]
-        km = kernels.ready("sample_map") if m else None
+        km = _kernels.ready("sample_map") if m else None
         if km is not None and not all(x.flags.writeable for x in (q_r, v_r, a_r, w)):
             km = None     # read-only input: the reference's forcing (same bits, no new compile)
         lo, hi = self._glo, self._ghi
@@ -807,13 +830,13 @@ class SurrogateInverter(Inverter):
         p = self.params
         q_r0, v_r0, a_r, w = self._head
         self._head = None
-        from roadcalc_ros.core import kernels
-        km = kernels.ready("sample_map")
+        km = _kernels.ready("sample_map")
         if km is not None:      # the same expressions, compiled (issue 12)
             u0 = np.empty((1, 6))
             km.initial_road(self._coef, _derivative_weights(self._map.L), self.h,
-                            *(np.array(x, dtype=float) for x in (q_r0[0], v_r0[0], a_r, w,
-                                                                  self._x)), u0[0])
+                            *(x if x.flags.c_contiguous and x.flags.writeable else
+                              np.array(x, dtype=float) for x in
+                              (q_r0[0], v_r0[0], a_r, w, self._x)), u0[0])
             return u0
         dw = _derivative_weights(self._map.L) / self.h
         w_dot = np.add.reduce(dw[:, None] * w, 0)  # v_REF'(t0) (= .sum(0), without its wrapper)
@@ -829,8 +852,13 @@ class SurrogateInverter(Inverter):
         if stop <= self._done:
             return None
         u0 = self._initial_road() if self._done == 0 else None
-        start, off = self._map.stencil(self._done, stop, n_total)
-        x_next, y, self._state = self._map.run(self._state, self._x, self._g, start - self._g0, off)
+        km = _kernels.ready("sample_map")
+        out = None if km is None else km.run_range(self._map, self._state, self._x, self._g,
+                                                   self._g0, self._done, stop, n_total)
+        if out is None:
+            start, off = self._map.stencil(self._done, stop, n_total)
+            out = self._map.run(self._state, self._x, self._g, start - self._g0, off)
+        x_next, y, self._state = out
         self._x = x_next[-1]
         self._q_b.append(x_next[:, :, 0])
         self._v_b.append(x_next[:, :, 1])
