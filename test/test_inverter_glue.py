@@ -93,3 +93,8 @@ def test_run_range_equals_stencil_route():
                 continue
             for x, y in zip(got, want):
                 np.testing.assert_array_equal(x, y)
+            x1, y1, s1 = km.run_range(smap, st0, x0, gg, g0, first, stop, n_total, lead=1)
+            assert y1.shape == (stop - first + 1, 6, 1)     # row 0 left for u(t0)
+            np.testing.assert_array_equal(y1[1:], want[1])
+            np.testing.assert_array_equal(x1, want[0])
+            np.testing.assert_array_equal(s1, want[2])

@@ -486,13 +486,15 @@ def run(smap, state, x_first, g, start, offset):
     return x_next.transpose(1, 2, 0), y.transpose(1, 2, 0), cur
 
 
-def run_range(smap, state, x_first, g, g0, first, stop, n_total):
+def run_range(smap, state, x_first, g, g0, first, stop, n_total, lead=0):
     """:func:`run` for the intervals ``first..stop-1`` of a grid of ``n_total`` samples with
     the stencils of ``_SampleMap.stencil`` (g from sample ``g0`` on): the interior run and the
     boundary intervals found by integer arithmetic instead of the stencil arrays (issue 12: the
     inverter's push), the same kernel call with the same operands, so the same bits as
     ``run(smap, state, x_first, g, *smap.stencil(first, stop, n_total))`` shifted by g0.  None
-    where that path is not the kernel's own (no boundary model: the caller runs :func:`run`)."""
+    where that path is not the kernel's own (no boundary model: the caller runs :func:`run`).
+    ``lead`` = 1 (one algebraic output): y gets one more row in front, left for the caller
+    (the inverter's u(t0): no concatenation of the window's output)."""
     m = stop - first
     if m <= 0:
         return None
@@ -531,11 +533,15 @@ def run_range(smap, state, x_first, g, g0, first, stop, n_total):
             offset[mi] = j - s
     cur = np.array(state, dtype=dt)
     x_next = np.empty((nd, m, k))
-    y = np.empty((na, m, k))
+    if lead and na == 1:    # (1, m, k) slice of (1, 1 + m, k): C-contiguous, same specialisation
+        yf = np.empty((1, 1 + m, k))
+        y = yf[:, 1:]
+    else:
+        yf = y = np.empty((na, m, k))
     run_map(modal, lam, vec, vinv, phi_s, pi, gam, lam_out, active, p,
             np.ascontiguousarray(x_first, dtype=float), np.ascontiguousarray(g, dtype=float),
             s_first, i0, i1, bnd, start, offset, bh, bt, yh, yt, x_next, y, cur)
-    return x_next.transpose(1, 2, 0), y.transpose(1, 2, 0), cur
+    return x_next.transpose(1, 2, 0), yf.transpose(1, 2, 0), cur
 
 
 _EMPTY = {}

@@ -853,12 +853,19 @@ class SurrogateInverter(Inverter):
             return None
         u0 = self._initial_road() if self._done == 0 else None
         km = _kernels.ready("sample_map")
+        lead = 0 if u0 is None else 1
         out = None if km is None else km.run_range(self._map, self._state, self._x, self._g,
-                                                   self._g0, self._done, stop, n_total)
+                                                   self._g0, self._done, stop, n_total, lead)
         if out is None:
             start, off = self._map.stencil(self._done, stop, n_total)
             out = self._map.run(self._state, self._x, self._g, start - self._g0, off)
         x_next, y, self._state = out
+        if lead and y.shape[0] == x_next.shape[0] + 1:     # run_range left row 0 for u(t0)
+            u = y[:, :, 0]
+            u[0] = u0[0]
+            u0 = None
+        else:
+            u = y[:, :, 0] if u0 is None else None
         self._x = x_next[-1]
         self._q_b.append(x_next[:, :, 0])
         self._v_b.append(x_next[:, :, 1])
@@ -867,7 +874,7 @@ class SurrogateInverter(Inverter):
         self._glo += keep - self._g0
         self._g = self._gbuf[self._glo:self._ghi]
         self._g0 = keep
-        return y[:, :, 0] if u0 is None else np.concatenate([u0, y[:, :, 0]])
+        return u if u0 is None else np.concatenate([u0, y[:, :, 0]])
 
     def state(self):
         """Surrogate state of the samples done so far: ``(q_b, v_b)`` (j, 6) each (from sample
