@@ -521,8 +521,10 @@ def run_range(smap, state, x_first, g, g0, first, stop, n_total, lead=0):
         if not _einsum_model():
             return None
         bnd = True
-        bh, bt = np.empty((k, nd, i0)), np.empty((k, nd, m - i1))
-        yh, yt = np.empty((k, na, i0)), np.empty((k, na, m - i1))
+        bh = np.empty((k, nd, i0)) if i0 else _no_sums(k, nd)
+        yh = np.empty((k, na, i0)) if i0 else _no_sums(k, na)
+        bt = np.empty((k, nd, m - i1)) if i1 < m else _no_sums(k, nd)
+        yt = np.empty((k, na, m - i1)) if i1 < m else _no_sums(k, na)
         start = np.empty(m, dtype=np.int64)      # read by the kernel at the boundary only
         offset = np.empty(m, dtype=np.int64)
         hi = n_total - L

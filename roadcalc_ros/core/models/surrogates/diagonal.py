@@ -54,6 +54,7 @@ as the paper does (Fig. 3a).
 
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass
 from functools import lru_cache
@@ -705,7 +706,7 @@ class SurrogateInverter(Inverter):
             h = float(sample_period)
         except (TypeError, ValueError):
             raise ValueError(f"sample_period: expected a number, got {sample_period!r}") from None
-        if not np.isfinite(h) or h <= 0:
+        if not math.isfinite(h) or h <= 0:
             raise ValueError(f"sample_period: must be finite and > 0, got {sample_period}")
         self.h = h
         self._map, self._coef = _dae_map(params, h, substeps, stencil)
