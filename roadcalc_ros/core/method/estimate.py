@@ -1767,6 +1767,19 @@ def step1_reference(info: dict, t, truth_spindle_pos=None):
                           spindle_vel=sv, drive_torque=T, target_speed=info["target_speed"])
 
 
+class _TableReference:
+    """A Guide reference callable r(t) with ``half_step_rows(t0, h, lo, hi)``: r at the half
+    steps t0 + k2 h / 2, k2 = lo..hi, as one array (or None: call r at each of them)."""
+
+    __slots__ = ("fn", "half_step_rows")
+
+    def __init__(self, fn, rows):
+        self.fn, self.half_step_rows = fn, rows
+
+    def __call__(self, t):
+        return self.fn(t)
+
+
 class GuidanceTable:
     """Guidance rows arriving window by window as the callables ``core.method.step1.Guide`` accepts
     (``reference=table.pose``, ``spin_reference=table.spin``), with exactly the arithmetic of
@@ -1838,6 +1851,54 @@ class GuidanceTable:
             rate = (a[j + 1] - a[j - 1]) / (2.0 * h)
         return np.concatenate((a[j], rate))
 
+    def _rows(self, a, t0, h, lo, hi):
+        """:meth:`_at` at the half steps ``t0 + k2 h / 2``, k2 = lo..hi, as one (hi - lo + 1,
+        2 width) array with the same arithmetic element by element (issue 12: the live step 1
+        read every half step through a Python call, ~30 us each); None when any of them is
+        not answerable as :meth:`_at` answers it (the caller then asks :meth:`_at`, which raises
+        the error of the first one) or does not map to the same row."""
+        k2 = np.arange(lo, hi + 1)
+        if k2.size == 0:
+            return np.empty((0, 2 * a.shape[1]))
+        t = t0 + 0.5 * k2 * h                       # the times Guide asks for (_RefTable.at)
+        if not np.array_equal(np.rint((t - self.t0) / (0.5 * self.h)), k2):
+            return None
+        k, odd = np.divmod(k2, 2)
+        odd = odd.astype(bool)
+        n = self.n_rows
+        j = k - self._off
+        last = self.closed & (k == n - 1)
+        need = np.where(odd | ~last, k + 1, k)
+        if j[0] < 0 or int(need.max()) >= n:
+            return None
+        hh = self.h
+        w = a.shape[1]
+        out = np.empty((k2.size, 2 * w))
+        jo = j[odd]
+        if jo.size:
+            lo_r, hi_r = a[jo], a[jo + 1]
+            out[odd, :w] = 0.5 * (lo_r + hi_r)
+            out[odd, w:] = (hi_r - lo_r) / hh
+        ev = ~odd
+        je, ke, le = j[ev], k[ev], last[ev]
+        if je.size:
+            out[ev, :w] = a[je]
+            mid = (ke != 0) & ~le
+            rate = np.empty((je.size, w))
+            if mid.any():
+                jm = je[mid]
+                rate[mid] = (a[jm + 1] - a[jm - 1]) / (2.0 * hh)
+            first = ke == 0
+            if first.any():
+                jf = je[first]
+                rate[first] = (a[jf + 1] - a[jf]) / hh
+            end = le & ~first
+            if end.any():
+                jl = je[end]
+                rate[end] = (a[jl] - a[jl - 1]) / hh
+            out[ev, w:] = rate
+        return out
+
     def pose(self, t):
         """Chassis pose reference and rate (12,) at time t (a Guide ``reference`` callable)."""
         return self._at(self._pose, t)
@@ -1845,3 +1906,18 @@ class GuidanceTable:
     def spin(self, t):
         """Spin reference and rate (8,) at time t (a Guide ``spin_reference`` callable)."""
         return self._at(self._spin, t)
+
+    def references(self):
+        """(pose, spin): the Guide ``reference`` and ``spin_reference`` callables of this table
+        (:meth:`pose`, :meth:`spin`) with their ``half_step_rows`` (:meth:`pose_rows`,
+        :meth:`spin_rows`), which the compiled step 1 reads a window's half steps through."""
+        return _TableReference(self.pose, self.pose_rows), _TableReference(self.spin, self.spin_rows)
+
+    def pose_rows(self, t0, h, lo, hi):
+        """:meth:`pose` at the half steps t0 + k2 h / 2, k2 = lo..hi, in one array (or None:
+        ask :meth:`pose`); what ``Step1Stream``'s compiled loop reads (``half_step_rows``)."""
+        return self._rows(self._pose, t0, h, lo, hi)
+
+    def spin_rows(self, t0, h, lo, hi):
+        """:meth:`spin` at the half steps k2 = lo..hi in one array (or None), as :meth:`pose_rows`."""
+        return self._rows(self._spin, t0, h, lo, hi)

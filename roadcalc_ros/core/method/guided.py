@@ -59,11 +59,12 @@ class SensorStep1Stream:
         self.t0, self.h = float(t0), float(h)
         self.table = GuidanceTable(t0, h)
         proto = self.gs.guide(np.zeros((2, 6)), np.zeros((2, 4)))
+        pose_ref, spin_ref = self.table.references()
         self.guide = Guide(horizontal_bandwidth=proto.horizontal_bandwidth,
                            horizontal_damping=proto.horizontal_damping,
                            vertical_bandwidth=proto.vertical_bandwidth,
                            vertical_damping=proto.vertical_damping,
-                           reference=self.table.pose, spin_reference=self.table.spin,
+                           reference=pose_ref, spin_reference=spin_ref,
                            spin_bandwidth=proto.spin_bandwidth)
         self._w = np.empty((4, 0, 6))      # wrench samples received, not yet given to step 1
         self._w0 = None

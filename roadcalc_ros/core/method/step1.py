@@ -467,6 +467,23 @@ def _compiled_step1(stream, k_start, k_stop, X, XD):
     return m.run_step1(stream, k_start, k_stop, X, XD)
 
 
+def _fill_rows(tab, dst, lo, hi, b2) -> bool:
+    """dst[k2 - b2] = tab.at(k2) for k2 = lo..hi through the callable's ``half_step_rows``
+    (same values, the same last-value cache afterwards); False (dst untouched) when it has none
+    or it cannot answer every one of them."""
+    rows_fn = getattr(tab.fn, "half_step_rows", None)
+    if rows_fn is None or hi < lo:
+        return False
+    got = rows_fn(tab.t0, tab.h, lo, hi)
+    if got is None or got.shape != (hi - lo + 1, 2 * tab.width):
+        return False
+    dst[lo - b2:hi + 1 - b2] = got
+    if tab._k2 is not None and lo <= tab._k2 <= hi:   # at() returns its cached value there
+        dst[tab._k2 - b2] = tab._v
+    tab._k2, tab._v = hi, np.array(dst[hi - b2])
+    return True
+
+
 def _compiled_step1_callable(m, stream, k_start, k_stop, X, XD):
     """The compiled loop for a Guide whose references are callables (the live sensor guidance,
     ``core.method.estimate.GuidanceTable``): the callables are evaluated here, in the reference
@@ -510,7 +527,14 @@ def _compiled_step1_callable(m, stream, k_start, k_stop, X, XD):
     else:
         rtab, fill_pose = table(pose_tab, 6)
     stab, fill_spin = table(spin_tab, 4)
-    for k2 in range(2 * k_start, k2_max + 1):
+    # issue 12: a reference with ``half_step_rows`` (GuidanceTable.references) gives the
+    # window's half steps in one array, equal to its per-call values; else (or when it cannot
+    # answer all of them: the per-call loop raises the first one's error) one call per half step
+    if fill_pose and _fill_rows(pose_tab, rtab, 2 * k_start, k2_max, b2):
+        fill_pose = False
+    if fill_spin and _fill_rows(spin_tab, stab, 2 * k_start, k2_max, b2):
+        fill_spin = False
+    for k2 in range(2 * k_start, k2_max + 1) if (fill_pose or fill_spin) else ():
         if fill_pose:
             rtab[k2 - b2] = pose_tab.at(k2)
         if fill_spin:
