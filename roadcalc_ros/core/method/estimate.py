@@ -1838,8 +1838,9 @@ class GuidanceTable:
         j = k - self._off
         h = self.h
         need = k + 1 if (odd or not (self.closed and k == n - 1)) else k
-        if j < 0 or need >= n:
-            raise ValueError(f"GuidanceTable: guidance row {need} needed at t = {t!r} s, the "
+        if j < 0 or need >= n or (j == 0 and k > 0 and not odd):   # (a rate reads row k - 1)
+            row = k - 1 if j == 0 and need < n else need
+            raise ValueError(f"GuidanceTable: guidance row {row} needed at t = {t!r} s, the "
                              f"table holds rows {self._off}..{n - 1}")
         if odd:
             return np.concatenate((0.5 * (a[j] + a[j + 1]), (a[j + 1] - a[j]) / h))
@@ -1857,46 +1858,54 @@ class GuidanceTable:
         read every half step through a Python call, ~30 us each); None when any of them is
         not answerable as :meth:`_at` answers it (the caller then asks :meth:`_at`, which raises
         the error of the first one) or does not map to the same row."""
-        k2 = np.arange(lo, hi + 1)
-        if k2.size == 0:
-            return np.empty((0, 2 * a.shape[1]))
-        t = t0 + 0.5 * k2 * h                       # the times Guide asks for (_RefTable.at)
-        if not np.array_equal(np.rint((t - self.t0) / (0.5 * self.h)), k2):
-            return None
-        k, odd = np.divmod(k2, 2)
-        odd = odd.astype(bool)
-        n = self.n_rows
-        j = k - self._off
-        last = self.closed & (k == n - 1)
-        need = np.where(odd | ~last, k + 1, k)
-        if j[0] < 0 or int(need.max()) >= n:
-            return None
-        hh = self.h
         w = a.shape[1]
-        out = np.empty((k2.size, 2 * w))
-        jo = j[odd]
-        if jo.size:
-            lo_r, hi_r = a[jo], a[jo + 1]
-            out[odd, :w] = 0.5 * (lo_r + hi_r)
-            out[odd, w:] = (hi_r - lo_r) / hh
-        ev = ~odd
-        je, ke, le = j[ev], k[ev], last[ev]
-        if je.size:
-            out[ev, :w] = a[je]
-            mid = (ke != 0) & ~le
-            rate = np.empty((je.size, w))
-            if mid.any():
-                jm = je[mid]
-                rate[mid] = (a[jm + 1] - a[jm - 1]) / (2.0 * hh)
-            first = ke == 0
-            if first.any():
-                jf = je[first]
-                rate[first] = (a[jf + 1] - a[jf]) / hh
-            end = le & ~first
-            if end.any():
-                jl = je[end]
-                rate[end] = (a[jl] - a[jl - 1]) / hh
-            out[ev, w:] = rate
+        m = hi - lo + 1
+        if m <= 0:
+            return np.empty((0, 2 * w))
+        # the rows the times Guide asks for (_RefTable.at) map to, as _at maps them
+        for k2 in (lo, hi):
+            if int(round((t0 + 0.5 * k2 * h - self.t0) / (0.5 * self.h))) != k2:
+                return None
+        if m > 2:
+            k2s = np.arange(lo, hi + 1)
+            if not np.array_equal(np.rint((t0 + 0.5 * k2s * h - self.t0) / (0.5 * self.h)), k2s):
+                return None
+        n, off, hh = self.n_rows, self._off, self.h
+        k_lo, k_hi = lo // 2, hi // 2
+        # validity as in _at: rows k - off >= 0 and the row after k (its need) held, except
+        # the closed table's last row at an even half step, which needs only itself
+        need_hi = k_hi if (hi % 2 == 0 and self.closed and k_hi == n - 1) else k_hi + 1
+        if k_lo - off < 0 or need_hi >= n:
+            return None
+        out = np.empty((m, 2 * w))
+        # odd half steps 2k + 1: k = ko0..ko1
+        e0 = lo if lo % 2 == 0 else lo + 1                  # first even half step
+        o0 = lo if lo % 2 == 1 else lo + 1                  # first odd half step
+        if o0 <= hi:
+            ko0, ko1 = o0 // 2, (hi - 1) // 2 if hi % 2 == 0 else hi // 2
+            A = a[ko0 - off:ko1 - off + 1]
+            B = a[ko0 - off + 1:ko1 - off + 2]
+            dst = out[o0 - lo::2]
+            dst[:, :w] = 0.5 * (A + B)
+            dst[:, w:] = (B - A) / hh
+        if e0 <= hi:
+            ke0, ke1 = e0 // 2, (hi if hi % 2 == 0 else hi - 1) // 2
+            if ke0 > 0 and ke0 == off:      # (a central difference before the rows held)
+                return None
+            dst = out[e0 - lo::2]
+            dst[:, :w] = a[ke0 - off:ke1 - off + 1]
+            # central differences for 0 < k (< n - 1 when closed), one-sided at the ends
+            c0 = max(ke0, 1)
+            c1 = ke1 - 1 if (self.closed and ke1 == n - 1) else ke1
+            if c1 >= c0:
+                dst[c0 - ke0:c1 - ke0 + 1, w:] = \
+                    (a[c0 - off + 1:c1 - off + 2] - a[c0 - off - 1:c1 - off]) / (2.0 * hh)
+            if ke0 == 0:
+                j = -off
+                dst[0, w:] = (a[j + 1] - a[j]) / hh
+            if self.closed and ke1 == n - 1 and ke1 != 0:
+                j = ke1 - off
+                dst[ke1 - ke0, w:] = (a[j] - a[j - 1]) / hh
         return out
 
     def pose(self, t):
