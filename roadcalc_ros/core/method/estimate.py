@@ -264,13 +264,13 @@ def _comp(kind, lp, la, tau, p, a, p_const=None, out=None):
         if p.shape != a.shape:
             return None
         xp = p
-        zp = np.stack([np.asarray(g.z, dtype=float).reshape(-1) for g in lp])
+        zp = _zstack(lp)
         pc = np.zeros(a.shape[1])
     else:
         xp = np.zeros((1, 1))
         zp = np.zeros((len(la), 1))
         pc = np.ascontiguousarray(np.broadcast_to(p_const, (a.shape[1],)), dtype=float)
-    za = np.stack([np.asarray(g.z, dtype=float).reshape(-1) for g in la])
+    za = _zstack(la)
     if za.shape[1] != a.shape[1] or (lp is not None and zp.shape[1] != a.shape[1]):
         return None
     if out is None:
@@ -279,12 +279,32 @@ def _comp(kind, lp, la, tau, p, a, p_const=None, out=None):
         return None
     k.comp(kind, xp, a, len(la), float(l0.b0), float(l0.b0), float(-l0.a1), zp, za, float(tau),
            pc, out)
-    for i, g in enumerate(la):
-        g.z = za[i].reshape(np.shape(g.z))
+    _zviews(la, za)
     if lp is not None:
-        for i, g in enumerate(lp):
-            g.z = zp[i].reshape(np.shape(g.z))
+        _zviews(lp, zp)
     return out
+
+
+def _zstack(lags):
+    """The lags' states stacked (len, c) for a compiled filter, which updates it in place.
+    Issue 12: after :func:`_zviews` the lags' ``z`` are views of that array's rows: it is
+    reused as it is while they still are (no copy per window); else a new stack."""
+    zs = getattr(lags[0], "_zs", None)
+    if zs is not None and len(zs[1]) == len(lags) and \
+            all(g.z is v for g, v in zip(lags, zs[1])):
+        return zs[0]
+    return np.stack([np.asarray(g.z, dtype=float).reshape(-1) for g in lags])
+
+
+def _zviews(lags, Z):
+    """Set the lags' states to the rows of Z (views; see :func:`_zstack`)."""
+    zs = getattr(lags[0], "_zs", None)
+    if zs is not None and zs[0] is Z:
+        return                               # (their z are these views already)
+    views = tuple(Z[i].reshape(np.shape(g.z)) for i, g in enumerate(lags))
+    for g, v in zip(lags, views):
+        g.z = v
+    lags[0]._zs = (Z, views)
 
 
 def _into(out, y):
