@@ -5,7 +5,8 @@ drive window by window: before each wrench window of ``--window`` samples the se
 stamped up to the window's last sample (as ``replay_node`` publishes them: first the last
 message before the span's start, then everything stamped <= the window's last sample), then
 ``finish``. Prints the CPU time (``time.process_time``) of the pushes per ``--span`` s of
-drive, best of ``--repeat``; ``--profile`` prints cProfile's top entries of one pass;
+drive, best of ``--repeat``
+(``--setup truth``: the truth-guided stream on the same windows, for comparison); ``--profile`` prints cProfile's top entries of one pass;
 ``--save FILE.npz`` stores the spindle states (to compare two trees bit for bit).
 
     .venv/bin/python benchmarks/profile_sensor_stream.py [--bag bags/ref_isoC_50kmh_10s]
@@ -70,6 +71,14 @@ def batches(records, t, i0, edges):
 
 
 def setup_run(bag, span, window, setup):
+    if setup == "truth":              # the truth-guided stream (vehicle_node's other path)
+        from roadcalc_ros.io.inputs import load_reference, load_two_step_config
+        drive = read_drive(bag)
+        n = drive.t.size
+        i0 = max(0, n - int(round(span / drive.sample_period)))
+        return dict(drive=drive, W=drive.wrench_array(), i0=i0, setup=setup,
+                    edges=list(range(i0, n, window)) + [n], cfg=load_two_step_config("ref", None),
+                    reference=load_reference(bag))
     veh = load_vehicle("ref")
     drive = read_drive(bag)
     topics = bag_topics(bag)
@@ -88,6 +97,12 @@ def setup_run(bag, span, window, setup):
 
 def one_pass(r):
     d, W, edges = r["drive"], r["W"], r["edges"]
+    if r["setup"] == "truth":
+        from roadcalc_ros.core.method.twostep import make_step1_stream
+        s = make_step1_stream(r["cfg"], float(d.t[r["i0"]]), d.sample_period, W[:, r["i0"]],
+                              r["reference"])
+        outs = [s.push(W[:, k0:k1]) for k0, k1 in zip(edges[:-1], edges[1:])] + [s.finish()]
+        return tuple(np.concatenate([o[i] for o in outs], axis=1) for i in (1, 2, 3))
     s = SensorStep1Stream(r["model"], float(d.t[r["i0"]]), d.sample_period, r["setup"],
                           r["speed"], **r["kw"])
     outs = []
@@ -104,7 +119,7 @@ def main(argv=None):
     ap.add_argument("--bag", default=str(REPO / "bags" / "ref_isoC_50kmh_10s"))
     ap.add_argument("--span", type=float, default=4.0)
     ap.add_argument("--window", type=int, default=50)
-    ap.add_argument("--setup", default="ins", choices=("ins", "imu", "wheels"))
+    ap.add_argument("--setup", default="ins", choices=("ins", "imu", "wheels", "truth"))
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--save", default=None)

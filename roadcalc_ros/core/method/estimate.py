@@ -1136,16 +1136,15 @@ class SensorGuideStream:
         s2, lg = self._t_f
         if kern is not None and s2.l1.b0 == s2.l2.b0 and s2.l1.a1 == s2.l2.a1:
             # compiled: the same operations in one pass
-            zs = np.stack([np.asarray(s2.l1.z, dtype=float).reshape(-1),
-                           np.asarray(s2.l2.z, dtype=float).reshape(-1)])
+            pair = (s2.l1, s2.l2)
+            zs = _zstack(pair)                    # (updated in place by the kernel)
             zl = np.array(lg.z, dtype=float).reshape(-1)
             Td = np.empty((T.size, 1))
             kern.drive_torque(np.ascontiguousarray(T, dtype=float),
                               np.ascontiguousarray(speed, dtype=float), float(s2.l1.b0),
                               float(-s2.l1.a1), zs, float(lg.b0), float(-lg.a1), zl,
                               float(self.model.params.kp), Td)
-            s2.l1.z = zs[0].reshape(np.shape(s2.l1.z))
-            s2.l2.z = zs[1].reshape(np.shape(s2.l2.z))
+            _zviews(pair, zs)
             lg.z = zl.reshape(np.shape(lg.z))
             return Td
         x = np.column_stack((T, speed))
