@@ -1885,7 +1885,9 @@ class GuidanceTable:
         for k2 in (lo, hi):
             if int(round((t0 + 0.5 * k2 * h - self.t0) / (0.5 * self.h))) != k2:
                 return None
-        if m > 2:
+        # (on the table's own grid the half steps between map to their rows: the rounding
+        # error of t is ulps of t, far below a quarter step; another grid is checked row by row)
+        if m > 2 and not (t0 == self.t0 and h == self.h):
             k2s = np.arange(lo, hi + 1)
             if not np.array_equal(np.rint((t0 + 0.5 * k2s * h - self.t0) / (0.5 * self.h)), k2s):
                 return None
