@@ -6,7 +6,8 @@ stamped up to the window's last sample (as ``replay_node`` publishes them: first
 message before the span's start, then everything stamped <= the window's last sample), then
 ``finish``. Prints the CPU time (``time.process_time``) of the pushes per ``--span`` s of
 drive, best of ``--repeat``
-(``--setup truth``: the truth-guided stream on the same windows, for comparison); ``--profile`` prints cProfile's top entries of one pass;
+(``--setup truth``: the truth-guided stream on the same windows, for comparison);
+``--profile`` prints cProfile's top entries of one pass;
 ``--save FILE.npz`` stores the spindle states (to compare two trees bit for bit).
 
     .venv/bin/python benchmarks/profile_sensor_stream.py [--bag bags/ref_isoC_50kmh_10s]
@@ -106,7 +107,8 @@ def one_pass(r):
     s = SensorStep1Stream(r["model"], float(d.t[r["i0"]]), d.sample_period, r["setup"],
                           r["speed"], **r["kw"])
     outs = []
-    use = {"ins": ("odom", "imu", "joints"), "imu": ("imu", "joints"), "wheels": ("joints",)}[r["setup"]]
+    use = {"ins": ("odom", "imu", "joints"), "imu": ("imu", "joints"),
+           "wheels": ("joints",)}[r["setup"]]
     for (k0, k1), sp in zip(zip(edges[:-1], edges[1:]), r["sens"]):
         outs.append(s.push(W[:, k0:k1], **{a: (sp[a] if a in use else None)
                                             for a in ("odom", "imu", "joints")}))

@@ -55,7 +55,8 @@ def test_rows_equal_per_call_values(closed, release):
                     continue
                 if _answerable(ref, lo, hi):
                     assert got is not None, (lo, hi)
-                    np.testing.assert_array_equal(got, _per_call(ref, lo, hi), err_msg=f"{lo}..{hi}")
+                    np.testing.assert_array_equal(got, _per_call(ref, lo, hi),
+                                                  err_msg=f"{lo}..{hi}")
                     checked += 1
                 else:
                     assert got is None, (lo, hi)

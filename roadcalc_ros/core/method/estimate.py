@@ -1941,7 +1941,8 @@ class GuidanceTable:
         """(pose, spin): the Guide ``reference`` and ``spin_reference`` callables of this table
         (:meth:`pose`, :meth:`spin`) with their ``half_step_rows`` (:meth:`pose_rows`,
         :meth:`spin_rows`), which the compiled step 1 reads a window's half steps through."""
-        return _TableReference(self.pose, self.pose_rows), _TableReference(self.spin, self.spin_rows)
+        return (_TableReference(self.pose, self.pose_rows),
+                _TableReference(self.spin, self.spin_rows))
 
     def pose_rows(self, t0, h, lo, hi):
         """:meth:`pose` at the half steps t0 + k2 h / 2, k2 = lo..hi, in one array (or None:
@@ -1949,5 +1950,6 @@ class GuidanceTable:
         return self._rows(self._pose, t0, h, lo, hi)
 
     def spin_rows(self, t0, h, lo, hi):
-        """:meth:`spin` at the half steps k2 = lo..hi in one array (or None), as :meth:`pose_rows`."""
+        """:meth:`spin` at the half steps k2 = lo..hi in one array (or None), as
+        :meth:`pose_rows`."""
         return self._rows(self._spin, t0, h, lo, hi)
