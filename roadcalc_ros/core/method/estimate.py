@@ -264,13 +264,13 @@ def _comp(kind, lp, la, tau, p, a, p_const=None, out=None):
         if p.shape != a.shape:
             return None
         xp = p
-        zp = np.stack([np.asarray(g.z, dtype=float).reshape(-1) for g in lp])
+        zp = _zstack(lp)
         pc = np.zeros(a.shape[1])
     else:
         xp = np.zeros((1, 1))
         zp = np.zeros((len(la), 1))
         pc = np.ascontiguousarray(np.broadcast_to(p_const, (a.shape[1],)), dtype=float)
-    za = np.stack([np.asarray(g.z, dtype=float).reshape(-1) for g in la])
+    za = _zstack(la)
     if za.shape[1] != a.shape[1] or (lp is not None and zp.shape[1] != a.shape[1]):
         return None
     if out is None:
@@ -279,12 +279,32 @@ def _comp(kind, lp, la, tau, p, a, p_const=None, out=None):
         return None
     k.comp(kind, xp, a, len(la), float(l0.b0), float(l0.b0), float(-l0.a1), zp, za, float(tau),
            pc, out)
-    for i, g in enumerate(la):
-        g.z = za[i].reshape(np.shape(g.z))
+    _zviews(la, za)
     if lp is not None:
-        for i, g in enumerate(lp):
-            g.z = zp[i].reshape(np.shape(g.z))
+        _zviews(lp, zp)
     return out
+
+
+def _zstack(lags):
+    """The lags' states stacked (len, c) for a compiled filter, which updates it in place.
+    Issue 12: after :func:`_zviews` the lags' ``z`` are views of that array's rows: it is
+    reused as it is while they still are (no copy per window); else a new stack."""
+    zs = getattr(lags[0], "_zs", None)
+    if zs is not None and len(zs[1]) == len(lags) and \
+            all(g.z is v for g, v in zip(lags, zs[1])):
+        return zs[0]
+    return np.stack([np.asarray(g.z, dtype=float).reshape(-1) for g in lags])
+
+
+def _zviews(lags, Z):
+    """Set the lags' states to the rows of Z (views; see :func:`_zstack`)."""
+    zs = getattr(lags[0], "_zs", None)
+    if zs is not None and zs[0] is Z:
+        return                               # (their z are these views already)
+    views = tuple(Z[i].reshape(np.shape(g.z)) for i, g in enumerate(lags))
+    for g, v in zip(lags, views):
+        g.z = v
+    lags[0]._zs = (Z, views)
 
 
 def _into(out, y):
@@ -1116,16 +1136,15 @@ class SensorGuideStream:
         s2, lg = self._t_f
         if kern is not None and s2.l1.b0 == s2.l2.b0 and s2.l1.a1 == s2.l2.a1:
             # compiled: the same operations in one pass
-            zs = np.stack([np.asarray(s2.l1.z, dtype=float).reshape(-1),
-                           np.asarray(s2.l2.z, dtype=float).reshape(-1)])
+            pair = (s2.l1, s2.l2)
+            zs = _zstack(pair)                    # (updated in place by the kernel)
             zl = np.array(lg.z, dtype=float).reshape(-1)
             Td = np.empty((T.size, 1))
             kern.drive_torque(np.ascontiguousarray(T, dtype=float),
                               np.ascontiguousarray(speed, dtype=float), float(s2.l1.b0),
                               float(-s2.l1.a1), zs, float(lg.b0), float(-lg.a1), zl,
                               float(self.model.params.kp), Td)
-            s2.l1.z = zs[0].reshape(np.shape(s2.l1.z))
-            s2.l2.z = zs[1].reshape(np.shape(s2.l2.z))
+            _zviews(pair, zs)
             lg.z = zl.reshape(np.shape(lg.z))
             return Td
         x = np.column_stack((T, speed))
@@ -1767,6 +1786,19 @@ def step1_reference(info: dict, t, truth_spindle_pos=None):
                           spindle_vel=sv, drive_torque=T, target_speed=info["target_speed"])
 
 
+class _TableReference:
+    """A Guide reference callable r(t) with ``half_step_rows(t0, h, lo, hi)``: r at the half
+    steps t0 + k2 h / 2, k2 = lo..hi, as one array (or None: call r at each of them)."""
+
+    __slots__ = ("fn", "half_step_rows")
+
+    def __init__(self, fn, rows):
+        self.fn, self.half_step_rows = fn, rows
+
+    def __call__(self, t):
+        return self.fn(t)
+
+
 class GuidanceTable:
     """Guidance rows arriving window by window as the callables ``core.method.step1.Guide`` accepts
     (``reference=table.pose``, ``spin_reference=table.spin``), with exactly the arithmetic of
@@ -1825,8 +1857,9 @@ class GuidanceTable:
         j = k - self._off
         h = self.h
         need = k + 1 if (odd or not (self.closed and k == n - 1)) else k
-        if j < 0 or need >= n:
-            raise ValueError(f"GuidanceTable: guidance row {need} needed at t = {t!r} s, the "
+        if j < 0 or need >= n or (j == 0 and k > 0 and not odd):   # (a rate reads row k - 1)
+            row = k - 1 if j == 0 and need < n else need
+            raise ValueError(f"GuidanceTable: guidance row {row} needed at t = {t!r} s, the "
                              f"table holds rows {self._off}..{n - 1}")
         if odd:
             return np.concatenate((0.5 * (a[j] + a[j + 1]), (a[j + 1] - a[j]) / h))
@@ -1838,6 +1871,64 @@ class GuidanceTable:
             rate = (a[j + 1] - a[j - 1]) / (2.0 * h)
         return np.concatenate((a[j], rate))
 
+    def _rows(self, a, t0, h, lo, hi):
+        """:meth:`_at` at the half steps ``t0 + k2 h / 2``, k2 = lo..hi, as one (hi - lo + 1,
+        2 width) array with the same arithmetic element by element (issue 12: the live step 1
+        read every half step through a Python call, ~30 us each); None when any of them is
+        not answerable as :meth:`_at` answers it (the caller then asks :meth:`_at`, which raises
+        the error of the first one) or does not map to the same row."""
+        w = a.shape[1]
+        m = hi - lo + 1
+        if m <= 0:
+            return np.empty((0, 2 * w))
+        # the rows the times Guide asks for (_RefTable.at) map to, as _at maps them
+        for k2 in (lo, hi):
+            if int(round((t0 + 0.5 * k2 * h - self.t0) / (0.5 * self.h))) != k2:
+                return None
+        # (on the table's own grid the half steps between map to their rows: the rounding
+        # error of t is ulps of t, far below a quarter step; another grid is checked row by row)
+        if m > 2 and not (t0 == self.t0 and h == self.h):
+            k2s = np.arange(lo, hi + 1)
+            if not np.array_equal(np.rint((t0 + 0.5 * k2s * h - self.t0) / (0.5 * self.h)), k2s):
+                return None
+        n, off, hh = self.n_rows, self._off, self.h
+        k_lo, k_hi = lo // 2, hi // 2
+        # validity as in _at: rows k - off >= 0 and the row after k (its need) held, except
+        # the closed table's last row at an even half step, which needs only itself
+        need_hi = k_hi if (hi % 2 == 0 and self.closed and k_hi == n - 1) else k_hi + 1
+        if k_lo - off < 0 or need_hi >= n:
+            return None
+        out = np.empty((m, 2 * w))
+        # odd half steps 2k + 1: k = ko0..ko1
+        e0 = lo if lo % 2 == 0 else lo + 1                  # first even half step
+        o0 = lo if lo % 2 == 1 else lo + 1                  # first odd half step
+        if o0 <= hi:
+            ko0, ko1 = o0 // 2, (hi - 1) // 2 if hi % 2 == 0 else hi // 2
+            A = a[ko0 - off:ko1 - off + 1]
+            B = a[ko0 - off + 1:ko1 - off + 2]
+            dst = out[o0 - lo::2]
+            dst[:, :w] = 0.5 * (A + B)
+            dst[:, w:] = (B - A) / hh
+        if e0 <= hi:
+            ke0, ke1 = e0 // 2, (hi if hi % 2 == 0 else hi - 1) // 2
+            if ke0 > 0 and ke0 == off:      # (a central difference before the rows held)
+                return None
+            dst = out[e0 - lo::2]
+            dst[:, :w] = a[ke0 - off:ke1 - off + 1]
+            # central differences for 0 < k (< n - 1 when closed), one-sided at the ends
+            c0 = max(ke0, 1)
+            c1 = ke1 - 1 if (self.closed and ke1 == n - 1) else ke1
+            if c1 >= c0:
+                dst[c0 - ke0:c1 - ke0 + 1, w:] = \
+                    (a[c0 - off + 1:c1 - off + 2] - a[c0 - off - 1:c1 - off]) / (2.0 * hh)
+            if ke0 == 0:
+                j = -off
+                dst[0, w:] = (a[j + 1] - a[j]) / hh
+            if self.closed and ke1 == n - 1 and ke1 != 0:
+                j = ke1 - off
+                dst[ke1 - ke0, w:] = (a[j] - a[j - 1]) / hh
+        return out
+
     def pose(self, t):
         """Chassis pose reference and rate (12,) at time t (a Guide ``reference`` callable)."""
         return self._at(self._pose, t)
@@ -1845,3 +1936,20 @@ class GuidanceTable:
     def spin(self, t):
         """Spin reference and rate (8,) at time t (a Guide ``spin_reference`` callable)."""
         return self._at(self._spin, t)
+
+    def references(self):
+        """(pose, spin): the Guide ``reference`` and ``spin_reference`` callables of this table
+        (:meth:`pose`, :meth:`spin`) with their ``half_step_rows`` (:meth:`pose_rows`,
+        :meth:`spin_rows`), which the compiled step 1 reads a window's half steps through."""
+        return (_TableReference(self.pose, self.pose_rows),
+                _TableReference(self.spin, self.spin_rows))
+
+    def pose_rows(self, t0, h, lo, hi):
+        """:meth:`pose` at the half steps t0 + k2 h / 2, k2 = lo..hi, in one array (or None:
+        ask :meth:`pose`); what ``Step1Stream``'s compiled loop reads (``half_step_rows``)."""
+        return self._rows(self._pose, t0, h, lo, hi)
+
+    def spin_rows(self, t0, h, lo, hi):
+        """:meth:`spin` at the half steps k2 = lo..hi in one array (or None), as
+        :meth:`pose_rows`."""
+        return self._rows(self._spin, t0, h, lo, hi)
