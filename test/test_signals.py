@@ -261,3 +261,23 @@ def test_a_signal_inside_an_import_is_raised_after_it(tmp_path):
         p = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
                            timeout=60)
         assert p.stdout.split() == ["imported", "True", "raised", expect], (p.stdout, p.stderr)
+
+
+def test_main_forgets_a_deferred_signal_and_restores_the_alarm_handler(tmp_path):
+    """After an offline command (here one refused with exit 2) no signal deferred by
+    `_on_signal` may be raised later by its re-check alarm — outside main's handlers a
+    KeyboardInterrupt would end the process by SIGINT (status -2) instead of 130 — and the
+    SIGALRM handler is what it was before."""
+    from roadcalc_ros import cli
+
+    before = signal.getsignal(signal.SIGALRM)
+    cli._deferred = signal.SIGINT                 # as if a signal had come inside an import
+    signal.signal(signal.SIGALRM, cli._on_alarm)
+    try:
+        status = cli.main(["invert", str(tmp_path / "missing"), "-o", str(tmp_path / "out")])
+        assert status == 2
+        assert cli._deferred is None
+        assert signal.getsignal(signal.SIGALRM) is cli._on_alarm   # main found it installed
+    finally:
+        cli._deferred = None
+        signal.signal(signal.SIGALRM, before)

@@ -62,12 +62,13 @@ def _on_signal(signum, frame):
     So the signal is re-checked every 20 ms (SIGALRM) until the main thread is out of it."""
     import signal
 
+    global _deferred
     if _in_import(frame):
-        global _deferred
         _deferred = signum
         signal.signal(signal.SIGALRM, _on_alarm)
         signal.setitimer(signal.ITIMER_REAL, 0.02)
         return
+    _deferred = None     # delivered: a later alarm must not raise it a second time
     raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
 
@@ -90,6 +91,7 @@ def main(argv=None) -> int:
     args = build_parser(command).parse_args(argv)
     # the node commands (run, replay) handle SIGINT/SIGTERM themselves (nodes.entry.StopSignals)
     if threading_main():
+        old_alrm = signal.getsignal(signal.SIGALRM)
         old_term = signal.signal(signal.SIGTERM, _on_signal)
         old_int = signal.signal(signal.SIGINT, _on_signal)
     try:
@@ -116,7 +118,14 @@ def main(argv=None) -> int:
         status = 1
     finally:
         if threading_main():
+            # no deferred signal may be raised after this point (outside the handlers above,
+            # a KeyboardInterrupt would end the process by SIGINT, status -2, not 130): the
+            # deferred signal forgotten, the re-check alarm off, its handler restored
+            global _deferred
+            _deferred = None
             signal.setitimer(signal.ITIMER_REAL, 0)
+            if old_alrm is not None:
+                signal.signal(signal.SIGALRM, old_alrm)
             signal.signal(signal.SIGTERM, old_term)
             signal.signal(signal.SIGINT, old_int)
     if argv is None and args.command in ("run", "replay"):
