@@ -11,35 +11,7 @@ from roadcalc_ros.core import kernels
 from roadcalc_ros.core.kernels import sample_map as km
 from roadcalc_ros.core.models.surrogates import diagonal as sg
 
-PARAMS = dict(
-    mass=[8.0, 8.0, 8.0, 0.35, 0.7, 0.35],
-    k_body=[5e5, 3e5, 5e5, 3e4, 6e4, 2e4],
-    d_body=[400.0, 300.0, 400.0, 20.0, 40.0, 15.0],
-    k_road=[3e5, 2e5, 5e5, 2e4, 4e4, 1.5e4],
-    hub_mass=[8.0, 8.0, 8.0, 0.35, 0.7, 0.35],
-)
-P = sg.SurrogateParams.from_dict({"surrogate": PARAMS})
-H = 1e-3
-
-
-def _drive(n, seed):
-    rng = np.random.default_rng(seed)
-    t = np.arange(n)[:, None] * H
-    f = rng.uniform(0.5, 12.0, (3, 6))
-    ph = rng.uniform(0, 2 * np.pi, (3, 6))
-    q = 0.01 * np.sin(2 * np.pi * f[0] * t + ph[0])
-    v = np.gradient(q, H, axis=0)
-    a = np.gradient(v, H, axis=0)
-    w = 3500.0 * np.array([0, 0, 1, 0, 0, 0]) + 400.0 * np.sin(2 * np.pi * f[2] * t + ph[2])
-    return q, v, a, w
-
-
-def _alone(arrs, win):
-    inv = sg.SurrogateInverter(P, H)
-    n = arrs[0].shape[0]
-    parts = [inv.push(*(x[i:i + win] for x in arrs))[1] for i in range(0, n, win)]
-    parts.append(inv.finish()[1])
-    return np.concatenate(parts), *inv.state()
+from test_sample_map_kernel import H, P, _drive, _stream
 
 
 @pytest.mark.parametrize("mode", ["numpy", "compiled"])
@@ -47,9 +19,9 @@ def test_two_inverters_of_one_wheel_do_not_share_state(mode):
     """Same parameters and period (so the same cached map and coefficients), different drives,
     pushes interleaved (window 7 and 300): each output equals that drive inverted alone."""
     n = 900
-    d1, d2 = _drive(n, 1), _drive(n, 2)
+    d1, d2 = _drive(n, seed=1), _drive(n, seed=2)
     with kernels.using(mode):
-        ref1, ref2 = _alone(d1, 7), _alone(d2, 300)
+        ref1, ref2 = _stream(mode, 7, d1), _stream(mode, 300, d2)
         a, b = sg.SurrogateInverter(P, H), sg.SurrogateInverter(P, H)
         assert a._map is b._map and a._coef is b._coef            # shared, read-only
         assert not a._coef.flags.writeable
@@ -74,7 +46,7 @@ def test_run_range_equals_stencil_route():
     """run_range (integer bookkeeping) == run with _SampleMap.stencil's arrays, bit for bit:
     the first push (head boundary), the interior, the tail (finish), a grid without interior
     intervals, and g given from a later sample (g0 > 0)."""
-    q, v, a, w = _drive(60, 3)
+    q, v, a, w = _drive(60, seed=3)
     smap = sg._sample_map("dae", sg._key(P), H, sg.DEFAULT_SUBSTEPS, sg.DEFAULT_STENCIL)
     g = sg._dae_forcing(P, q, v, a, w)
     x0 = np.stack([q[0], v[0]], axis=-1)

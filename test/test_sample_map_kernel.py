@@ -13,14 +13,8 @@ from roadcalc_ros.core import kernels
 from roadcalc_ros.core.kernels import sample_map as km
 from roadcalc_ros.core.models.surrogates import diagonal as sg
 
-PARAMS = dict(
-    mass=[8.0, 8.0, 8.0, 0.35, 0.7, 0.35],
-    k_body=[5e5, 3e5, 5e5, 3e4, 6e4, 2e4],
-    d_body=[400.0, 300.0, 400.0, 20.0, 40.0, 15.0],
-    k_road=[3e5, 2e5, 5e5, 2e4, 4e4, 1.5e4],
-    hub_mass=[8.0, 8.0, 8.0, 0.35, 0.7, 0.35],
-)
-P = sg.SurrogateParams.from_dict({"surrogate": PARAMS})
+from test_surrogate import P        # the surrogate parameters of test_surrogate.py
+
 H = 1e-3
 N = 3 * km.CHUNK + 77          # several chunks and a partial one
 
