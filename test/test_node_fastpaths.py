@@ -389,3 +389,113 @@ def test_progress_far_ahead_is_published_at_once(ros_context):
     assert sent == ["100", str(100 + COALESCE_SAMPLES)]
     rep._send()                                # nothing new pending: nothing sent
     assert sent == ["100", str(100 + COALESCE_SAMPLES)]
+
+
+# -- SensorInbox.add_raw_batch (issue 12: a subscription's queued messages read at once) ----
+def _one_by_one(messages, attr, takes):
+    """(records per take, reports, counts) of ``add`` of each message (the reference path),
+    taking after the message indices in ``takes``."""
+    reports = []
+    inbox = SensorInbox(reports.append)
+    recs = []
+    for i, m in enumerate(messages):
+        inbox.add(attr, m)
+        if i in takes:
+            recs.append(inbox.take())
+    recs.append(inbox.take())
+    return recs, reports, dict(inbox.received), dict(inbox.last_t)
+
+
+def _batched(messages, attr, sizes, takes):
+    """The same through ``add_raw_batch`` of the CDR bytes in batches of ``sizes`` (cycled),
+    a batch never across a take; returns also how many rows came in bulk."""
+    reports = []
+    inbox = SensorInbox(reports.append)
+    data = [serialize_message(m) for m in messages]
+    recs, bulk, i, j = [], 0, 0, 0
+    cuts = sorted(set(takes) | {len(data) - 1})
+    while i < len(data):
+        stop = min(i + sizes[j % len(sizes)], next(c for c in cuts if c >= i) + 1)
+        j += 1
+        inbox.add_raw_batch(attr, data[i:stop])
+        i = stop
+        if stop - 1 in takes or i == len(data):
+            bulk += sum(len(r[0]) for r in inbox.rows[attr] if type(r).__name__ == "_Bulk")
+            recs.append(inbox.take())
+    return recs, reports, dict(inbox.received), dict(inbox.last_t), bulk
+
+
+def _stream(attr, n, bad=()):
+    """n messages of one stream as a replay sends them (one layout, increasing stamps), with
+    the disturbances ``bad`` (index -> kind) in place of some."""
+    out = []
+    t = 1_700_000_000_123_456_789
+    for k in range(n):
+        t += 1_000_000
+        kind = dict(bad).get(k)
+        if attr == "odom":
+            m = _odom(t, frame="map" if kind == "frame" else "odom")
+        elif attr == "imu":
+            m = _imu(t, frame="imu" if kind == "frame" else "imu_link", has_q=kind != "no_q")
+        else:
+            m = _joints(t, names=("rr", "fl", "rl", "fr") if kind == "order" else
+                        ("fl", "fr", "rl", "xx") if kind == "frame" else ("fl", "fr", "rl", "rr"),
+                        n=5 if kind == "long" else 4, frame="wft" if kind == "layout" else "")
+        if kind == "back":
+            m.header.stamp = out[-3].header.stamp
+        out.append(m)
+    return out
+
+
+@pytest.mark.parametrize("attr", ["odom", "imu", "joints"])
+@pytest.mark.parametrize("sizes", [(1,), (2, 5), (7,), (64,), (300,)])
+def test_raw_batches_give_the_records_of_the_messages_one_by_one(attr, sizes):
+    """Batches of every size, taken in between: the same records (bit for bit), reports
+    (naming the topic and message index), counts and last stamps as ``add`` one by one, with
+    stamps that go back, wrong frames or names, another joint order, another layout (a frame
+    id that moves every field) and 5 positions inside the batches; and the batches that are
+    clean come in bulk."""
+    bad = {5: "back", 40: "frame", 41: "frame", 77: "layout", 78: "layout", 120: "back",
+           200: "long", 230: "no_q", **{k: "order" for k in range(140, 170)}}
+    if attr == "odom":
+        bad = {k: v for k, v in bad.items() if v in ("back", "frame")}
+    elif attr == "imu":
+        bad = {k: v for k, v in bad.items() if v in ("back", "frame", "no_q")}
+    msgs = _stream(attr, 300, bad)
+    takes = {33, 99, 180}
+    recs, reports, counts, last = _one_by_one(msgs, attr, takes)
+    recs_b, reports_b, counts_b, last_b, bulk = _batched(msgs, attr, sizes, takes)
+    assert reports_b == reports and counts_b == counts and last_b == last
+    assert len(reports) >= 3, reports
+    assert len(recs_b) == len(recs)
+    for a, b in zip(recs, recs_b):
+        _assert_same_records(a, b)
+    if sizes == (1,):
+        assert bulk == 0              # (one message: one by one)
+    else:
+        assert bulk >= (150 if sizes[0] >= 7 else 50), bulk   # the clean stretches in bulk
+
+
+def test_raw_layout_reads_where_parse_raw_reads():
+    """For frame ids of 0..9 characters (every CDR alignment): the doubles at raw_layout's
+    offsets are the ones parse_raw returns; a string's bytes are among its fixed bytes."""
+    from roadcalc_ros.nodes.sensors import raw_layout
+    for k in range(10):
+        for attr, m in (("joints", _joints(5, frame="x" * k)), ("imu", _imu(5, frame="y" * k)),
+                        ("odom", _odom(5, child="z" * (k + 1)))):
+            b = serialize_message(m)
+            fixed, at = raw_layout(attr, b)
+            f = parse_raw(attr, b)
+            raw = np.frombuffer(b, dtype=np.uint8)
+            if attr == "joints":
+                got = [np.frombuffer(b, "<f8", 4, a).tolist() for a in at]
+                assert got == [list(f[3]), list(f[4])]
+                name = b"fl\x00"
+            else:
+                n = 37 if attr == "imu" else 85
+                assert np.frombuffer(b, "<f8", n, at[0]).tolist() == f[-1].tolist()
+                name = (b"y" if attr == "imu" else b"z") * k
+            i = b.find(name, 12) if name else 12
+            assert set(range(i, i + len(name))) <= set(fixed.tolist())
+            assert not set(range(4, 12)) & set(fixed.tolist())     # the stamp is not fixed
+            assert raw_layout("joints", serialize_message(_joints(5, n=5))) is None

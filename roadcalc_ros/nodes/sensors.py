@@ -300,6 +300,76 @@ def parse_raw(attr: str, data: bytes):
     return None
 
 
+def raw_layout(attr: str, data: bytes):
+    """Issue 12: where :func:`parse_raw` reads in these CDR bytes: ``(fixed, doubles)`` with
+    ``fixed`` the byte indices (of ``data``) that decide the layout and its strings - the
+    encapsulation header, every string and sequence length, every string's bytes - and
+    ``doubles`` the offsets of the float64 runs parse_raw reads (joints: position and velocity,
+    4 each; imu: 37; odom: 85). Another message whose ``fixed`` bytes are the same and whose
+    length is the same is parsed by parse_raw at the same offsets, i.e. gives the same frames
+    and names and its doubles at ``doubles`` (what :meth:`SensorInbox.add_raw_batch` reads for
+    a whole batch at once). None when parse_raw would not parse it or the layout is not the
+    usual one (joints: other than 4 positions and 4 velocities)."""
+    if len(data) < 16 or data[:2] != b"\x00\x01":
+        return None
+    b = data[4:]
+    spans = [(0, 4)]
+
+    def string(o):
+        o += -o % 4
+        (n,) = _U32.unpack_from(b, o)
+        if n < 1 or o + 4 + n > len(b):
+            raise ValueError("string out of bounds")
+        spans.append((4 + o, 8 + o + n))
+        return o + 4 + n
+
+    def doubles(o, n):
+        o += -o % 8
+        if o + 8 * n > len(b):
+            raise ValueError("doubles out of bounds")
+        return 4 + o, o + 8 * n
+
+    try:
+        o = string(8)
+        at = []
+        if attr == "joints":
+            o += -o % 4
+            (k,) = _U32.unpack_from(b, o)
+            spans.append((4 + o, 8 + o))
+            o += 4
+            if k > 64:
+                return None
+            for _ in range(k):
+                o = string(o)
+            for _ in range(2):           # position, velocity
+                o += -o % 4
+                (m,) = _U32.unpack_from(b, o)
+                spans.append((4 + o, 8 + o))
+                o += 4
+                if m != 4:
+                    return None
+                a, o = doubles(o, 4)
+                at.append(a)
+        elif attr == "imu":
+            a, o = doubles(o, 37)
+            at.append(a)
+        elif attr == "odom":
+            o = string(o)
+            a, o = doubles(o, 85)
+            at.append(a)
+        else:
+            return None
+    except (ValueError, struct.error):
+        return None
+    fixed = np.concatenate([np.arange(lo, hi) for lo, hi in spans])
+    return fixed, tuple(at)
+
+
+class _Bulk(tuple):
+    """A batch of rows of one sensor stream in :attr:`SensorInbox.rows`: the arrays that
+    :meth:`SensorInbox.take` stacks, as from the rows of its messages one by one."""
+
+
 class SensorInbox:
     """Collects live sensor messages; :meth:`take` returns the new ones as records (or None).
 
@@ -313,6 +383,7 @@ class SensorInbox:
         self.received = {"odom": 0, "imu": 0, "joints": 0}
         self._order = None
         self.last_t = {"odom": -np.inf, "imu": -np.inf, "joints": -np.inf}
+        self._layout = {}     # attr -> layout of an accepted message (add_raw_batch)
 
     def add(self, attr: str, msg) -> None:
         if attr == "odom":
@@ -343,6 +414,74 @@ class SensorInbox:
         elif attr == "imu":
             f[2] = f[2].tolist()
         self._add(attr, f)
+        return True
+
+    def add_raw_batch(self, attr: str, batch: list, refused=None) -> None:
+        """:meth:`add_raw` of each of the CDR byte strings in ``batch``, in order (what a raw
+        subscription had queued), with ``refused(data)`` called in its place for one that
+        add_raw refuses (default: deserialised and :meth:`add`).
+
+        Issue 12: the batch is read at once (numpy, no Python per message) when every message
+        has the layout of one the inbox accepted before (:func:`raw_layout`: the same length,
+        frames, names and sequence lengths; the replay's messages all have), and its stamps
+        increase; otherwise, and for the first message of a layout, one by one. Either way the
+        rows, reports and counts are those of add_raw message by message."""
+        i = 0
+        n = len(batch)
+        while i < n:
+            if self._bulk(attr, batch, i):
+                return
+            data = batch[i]
+            i += 1
+            before = len(self.rows[attr])
+            if not self.add_raw(attr, data):
+                (refused or self._deserialise_add)(attr, data)
+            elif len(self.rows[attr]) > before and type(data) is bytes:   # accepted: its layout
+                lay = raw_layout(attr, data)
+                if lay is not None:
+                    fixed, at = lay
+                    tmpl = np.frombuffer(data, dtype=np.uint8)
+                    perm = self._order[1] if attr == "joints" else None   # its joint order
+                    self._layout[attr] = (len(data), fixed, tmpl[fixed].copy(), at, perm)
+
+    def _deserialise_add(self, attr: str, data: bytes) -> None:
+        from rclpy.serialization import deserialize_message
+        typ = next(t for t, a in LIVE_TOPICS.values() if a == attr)
+        self.add(attr, deserialize_message(data, typ))
+
+    def _bulk(self, attr: str, batch: list, i: int) -> bool:
+        """Rows of batch[i:] at once (:meth:`add_raw_batch`), or False (nothing added)."""
+        lay = self._layout.get(attr)
+        n = len(batch) - i
+        if lay is None or n < 2:
+            return False
+        size, fixed, want, at, perm = lay
+        for k in range(i, len(batch)):
+            d = batch[k]
+            if type(d) is not bytes or len(d) != size:
+                return False
+        a = np.frombuffer(b"".join(batch[i:] if i else batch), dtype=np.uint8).reshape(n, size)
+        if not (a[:, fixed] == want).all():
+            return False
+        sec = a[:, 4:8].view("<i4")[:, 0]
+        nsec = a[:, 8:12].view("<u4")[:, 0]
+        t = sec.astype(np.float64) + nsec.astype(np.float64) * 1e-9     # = stamp_to_sec's
+        if not t[0] > self.last_t[attr] or (n > 1 and not (t[1:] > t[:-1]).all()):
+            return False                       # reported one by one
+        if attr == "joints":
+            p = a[:, at[0]:at[0] + 32].view("<f8")
+            v = a[:, at[1]:at[1] + 32].view("<f8")
+            self.rows[attr].append(_Bulk((np.column_stack((t, p[:, perm], v[:, perm])),)))
+        elif attr == "imu":
+            d = a[:, at[0]:at[0] + 8 * 37].view("<f8")
+            self.rows[attr].append(_Bulk((np.column_stack(
+                (t, d[:, 13:16], d[:, 25:28], d[:, 0:4], d[:, 4] != -1.0)).astype(float),)))
+        else:
+            d = a[:, at[0]:at[0] + 8 * 85].view("<f8")
+            self.rows[attr].append(_Bulk((np.column_stack((t, d[:, 0:7], d[:, 43:49])),
+                                          d[:, 7:43].copy(), d[:, 49:85].copy())))
+        self.received[attr] += n
+        self.last_t[attr] = float(t[-1])
         return True
 
     def _add(self, attr: str, f: list) -> None:
@@ -405,19 +544,47 @@ class SensorInbox:
                 out.append(None)
                 continue
             if attr == "odom":
-                a = np.array([r[0] for r in rows])
+                a, pc, tc = self._stacked(attr, rows)
                 out.append(OdomRecord(t=a[:, 0], position=a[:, 1:4], rpy=quat_to_euler(a[:, 4:8]),
                                       linear=a[:, 8:11], angular=a[:, 11:14],
-                                      pose_cov=np.array([r[1] for r in rows]),
-                                      twist_cov=np.array([r[2] for r in rows])))
+                                      pose_cov=pc, twist_cov=tc))
             elif attr == "imu":
-                a = np.array(rows, dtype=float)
+                (a,) = self._stacked(attr, rows)
                 rpy = quat_to_euler(a[:, 7:11]) if a[:, 11].all() else None
                 out.append(ImuRecord(t=a[:, 0], gyro=a[:, 1:4], accel=a[:, 4:7], rpy=rpy))
             else:
-                a = np.array(rows)
+                (a,) = self._stacked(attr, rows)
                 out.append(JointRecord(t=a[:, 0], angle=a[:, 1:5], rate=a[:, 5:9]))
         return tuple(out)
+
+    @staticmethod
+    def _arrays(attr: str, rows: list) -> tuple:
+        """The arrays of rows added one by one (what take reads)."""
+        if attr == "odom":
+            return (np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+                    np.array([r[2] for r in rows]))
+        if attr == "imu":
+            return (np.array(rows, dtype=float),)
+        return (np.array(rows),)
+
+    def _stacked(self, attr: str, rows: list) -> tuple:
+        """The arrays of every row in ``rows``: one by one (_add) and batches (_Bulk) alike."""
+        if not any(type(r) is _Bulk for r in rows):
+            return self._arrays(attr, rows)
+        parts, run = [], []
+        for r in rows:
+            if type(r) is _Bulk:
+                if run:
+                    parts.append(self._arrays(attr, run))
+                    run = []
+                parts.append(r)
+            else:
+                run.append(r)
+        if run:
+            parts.append(self._arrays(attr, run))
+        if len(parts) == 1:
+            return tuple(parts[0])
+        return tuple(np.concatenate(x) for x in zip(*parts))
 
     def reset(self) -> None:
         for k in self.rows:

@@ -30,6 +30,7 @@ import time
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 
 from roadcalc_ros import WHEELS
@@ -195,25 +196,34 @@ class VehicleNode(Node):
         # every message collected so far (one push per message costs about a millisecond each,
         # which a 1 kHz joint-state stream cannot afford)
         sub = self._sensor_sub[attr]
-        self._add_sensor(attr, msg, sub.msg_type)
         # take what else is queued on this subscription now: an executor hands over one message
-        # per subscription and wait cycle, far fewer than 1000 joint states per second of drive
-        for _ in range(5000):
-            try:
-                with sub.handle:
-                    got = sub.handle.take_message(sub.msg_type, sub.raw)
-            except Exception:        # rclpy internals not as expected: one per callback then
-                return
-            if got is None:
-                return
-            self._add_sensor(attr, got[0], sub.msg_type)
+        # per subscription and wait cycle, far fewer than 1000 joint states per second of drive;
+        # the CDR bytes of them all are read at once (issue 12: SensorInbox.add_raw_batch)
+        batch = [msg]
+        typ, raw = sub.msg_type, sub.raw
+        try:
+            handle = sub.handle
+            with handle:
+                take = handle.take_message
+                for _ in range(5000):
+                    got = take(typ, raw)
+                    if got is None:
+                        break
+                    batch.append(got[0])
+        except Exception:        # rclpy internals not as expected: one per callback then
+            pass
+        if raw and all(type(m) is bytes for m in batch):
+            self.inbox.add_raw_batch(attr, batch,
+                                     lambda a, m: self.inbox.add(a, deserialize_message(m, typ)))
+        else:
+            for m in batch:
+                self._add_sensor(attr, m, typ)
 
     def _add_sensor(self, attr: str, msg, typ) -> None:
         """A sensor message (or its CDR bytes, from a raw subscription) into the inbox."""
         if isinstance(msg, bytes):
             if self.inbox.add_raw(attr, msg):
                 return
-            from rclpy.serialization import deserialize_message
             msg = deserialize_message(msg, typ)      # a layout parse_raw does not know
         self.inbox.add(attr, msg)
 
