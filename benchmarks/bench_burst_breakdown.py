@@ -107,6 +107,20 @@ def instrument(nodes, meter, only_new=False):
         close = getattr(nd, "close", None)
         if close is not None:
             nd.close = meter.wrap(("close", name, ""), close)
+        sensors = getattr(nd, "sensors", None)
+        if sensors is not None and hasattr(sensors, "publish_many"):
+            # the replay's sensor messages: published a batch per call (timed as publishes,
+            # counted per message)
+            sensors.publish_many = _wrap_many(meter, name, sensors.publish_many)
+
+
+def _wrap_many(meter, name, fn):
+    def many(pub, items):
+        key = ("pub", name, kind_of(pub.msg_type))
+        timed = meter.wrap(key, fn)
+        timed(pub, items)
+        meter.n[key] += len(items) - 1
+    return many
 
 
 def run_suite(bag, out, window, offset, guide):

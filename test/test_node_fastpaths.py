@@ -499,3 +499,67 @@ def test_raw_layout_reads_where_parse_raw_reads():
             assert set(range(i, i + len(name))) <= set(fixed.tolist())
             assert not set(range(4, 12)) & set(fixed.tolist())     # the stamp is not fixed
             assert raw_layout("joints", serialize_message(_joints(5, n=5))) is None
+
+
+def test_sensor_records_still_name_the_bad_sample():
+    """The records' checks (only searched for the index when something is wrong, issue 12)
+    name the stream, field, sample and column as before."""
+    from roadcalc_ros.core.models.sensors import JointRecord, OdomRecord, SensorRecordError
+    t = np.arange(6) * 1e-3
+    ok = np.zeros((6, 4))
+    JointRecord(t=t, angle=ok, rate=ok)
+    bad = ok.copy()
+    bad[4, 2] = np.nan
+    with pytest.raises(SensorRecordError, match=r"joint states: 'rate' is not finite at sample 4, column 2"):
+        JointRecord(t=t, angle=ok, rate=bad)
+    tb = t.copy()
+    tb[3] = tb[2]
+    with pytest.raises(SensorRecordError, match=r"joint states: stamps not increasing at sample 3 "):
+        JointRecord(t=tb, angle=ok, rate=ok)
+    tb = t.copy()
+    tb[5] = np.inf
+    with pytest.raises(SensorRecordError, match=r"odometry: stamp 5 is not finite"):
+        OdomRecord(t=tb, position=ok[:, :3], rpy=ok[:, :3], linear=ok[:, :3], angular=ok[:, :3])
+    c = np.zeros((6, 36))
+    c[0, 35] = np.inf
+    with pytest.raises(SensorRecordError, match=r"odometry: 'twist_cov' is not finite at sample 0, column 35"):
+        OdomRecord(t=t, position=ok[:, :3], rpy=ok[:, :3], linear=ok[:, :3], angular=ok[:, :3],
+                   twist_cov=c)
+
+
+def test_publish_many_sends_every_message_in_order(ros_context):
+    """SensorPublisher.publish_many (the replay's sensor batch, issue 12): each CDR message
+    arrives once, in order, the same bytes, and the vehicle node's bulk read of what a raw
+    subscription received gives the records of the messages."""
+    import rclpy
+
+    from conftest import uniq
+    from roadcalc_ros.nodes.entry import make_executor
+    from roadcalc_ros.nodes.sensors import SENSOR_QOS, SensorPublisher
+
+    ns = uniq("publish_many")
+    a = rclpy.create_node("pub", context=ros_context, namespace=ns)
+    b = rclpy.create_node("sub", context=ros_context, namespace=ns)
+    got = []
+    b.create_subscription(JointState, "js", got.append, SENSOR_QOS, raw=True)
+    pub = a.create_publisher(JointState, "js", SENSOR_QOS)
+    ex = make_executor(ros_context)
+    ex.add_node(a)
+    ex.add_node(b)
+    t_end = time.monotonic() + 10
+    while pub.get_subscription_count() < 1 and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    msgs = _stream("joints", 120)
+    data = [serialize_message(m) for m in msgs]
+    SensorPublisher.publish_many(pub, data[:70])
+    SensorPublisher.publish_many(pub, data[70:])
+    t_end = time.monotonic() + 10
+    while len(got) < len(data) and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    ex.shutdown()
+    assert got == data
+    recs, reports, counts, _ = _one_by_one(msgs, "joints", set())
+    inbox = SensorInbox(reports.append)
+    inbox.add_raw_batch("joints", got)
+    assert not reports and inbox.received == counts
+    _assert_same_records(recs[0], inbox.take())

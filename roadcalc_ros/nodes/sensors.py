@@ -147,8 +147,8 @@ class SensorPublisher:
             i1 = r.t.size if t_to is None else int(np.searchsorted(r.t, t_to + 1e-12, side="right"))
             raw = self._raw.get(attr)
             if raw is not None:
-                for i in range(i0, i1):
-                    pub.publish(raw[i])
+                if i1 > i0:
+                    self.publish_many(pub, raw[i0:i1])
             else:
                 rows, make, ns = self._rows[attr]
                 for i in range(i0, i1):
@@ -156,6 +156,22 @@ class SensorPublisher:
             self.sent[attr] = max(i0, i1)
             n += max(0, i1 - i0)
         return n
+
+    @staticmethod
+    def publish_many(pub, items: list) -> None:
+        """Publish each of ``items`` (CDR bytes) in order, one message each, as
+        ``pub.publish`` does (issue 12: inside one ``with`` of the publisher's handle, without
+        Publisher.publish's type dispatch per message, ~1 us of each of a drive's ~1300
+        messages per second; rclpy without the raw call: Publisher.publish)."""
+        handle = pub.handle
+        send = getattr(handle, "publish_raw", None)
+        if send is None:
+            for b in items:
+                pub.publish(b)
+            return
+        with handle:
+            for b in items:
+                send(b)
 
     # -- the float rows of each record and the message of a row (serialized_batch) ---------
     def _odom_rows(self, r: OdomRecord):

@@ -41,11 +41,13 @@ def _times(name: str, t) -> np.ndarray:
     t = np.ascontiguousarray(t, dtype=float)
     if t.ndim != 1 or t.size < 1:
         raise SensorRecordError(f"{name}: stamps must be a non-empty 1-D array, got shape {t.shape}")
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
+    # (the index searches only when something is wrong: a live stream builds small records
+    # per window, issue 12)
+    if not np.isfinite(t).all():
+        bad = np.flatnonzero(~np.isfinite(t))
         raise SensorRecordError(f"{name}: stamp {int(bad[0])} is not finite")
-    back = np.flatnonzero(np.diff(t) <= 0.0)
-    if back.size:
+    if t.size > 1 and not (t[1:] > t[:-1]).all():
+        back = np.flatnonzero(np.diff(t) <= 0.0)
         k = int(back[0]) + 1
         raise SensorRecordError(f"{name}: stamps not increasing at sample {k} "
                                 f"({float(t[k - 1])!r} -> {float(t[k])!r} s)")
@@ -60,8 +62,8 @@ def _cols(name: str, what: str, a, n: int, k: int, *, optional: bool = False):
     a = np.ascontiguousarray(a, dtype=float)
     if a.shape != (n, k):
         raise SensorRecordError(f"{name}: '{what}' must have shape ({n}, {k}), got {a.shape}")
-    bad = np.argwhere(~np.isfinite(a))
-    if bad.size:
+    if not np.isfinite(a).all():
+        bad = np.argwhere(~np.isfinite(a))
         i, j = (int(v) for v in bad[0])
         raise SensorRecordError(f"{name}: '{what}' is not finite at sample {i}, column {j}")
     return a
