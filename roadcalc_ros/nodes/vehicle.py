@@ -48,6 +48,11 @@ from roadcalc_ros.nodes.common import (
 )
 
 
+#: at most this many queued wrench windows per wheel are taken in one callback (issue 12: one
+#: step-1 push and one state window for all of them)
+DRAIN_WINDOWS = 32
+
+
 class VehicleNode(Node):
     """Step 1 as a node (see module docstring)."""
 
@@ -117,7 +122,7 @@ class VehicleNode(Node):
         self.failure: str | None = None
         self.inputs = JoinedInputs({w: f"spindle/{w}/wrench_window" for w in WHEELS},
                                    {w: w for w in WHEELS}, report=self._problem,
-                                   on_gap=lambda: self._end_drive(final=False), what="step 1")
+                                   on_gap=self._on_gap, what="step 1")
         self.aligner = self.inputs.aligner
         self.stream = None
         self.drive_first = None    # drive index of the stream's sample 0
@@ -195,11 +200,14 @@ class VehicleNode(Node):
         # only collected here: the estimator and step 1 run per wrench window and on a timer with
         # every message collected so far (one push per message costs about a millisecond each,
         # which a 1 kHz joint-state stream cannot afford)
+        self._drain_sensor(attr, [msg])
+
+    def _drain_sensor(self, attr: str, batch: list) -> None:
+        """``batch`` and what else is queued on the attr's subscription now into the inbox: an
+        executor hands over one message per subscription and wait cycle, far fewer than 1000
+        joint states per second of drive; the CDR bytes of them all are read at once (issue
+        12: SensorInbox.add_raw_batch)."""
         sub = self._sensor_sub[attr]
-        # take what else is queued on this subscription now: an executor hands over one message
-        # per subscription and wait cycle, far fewer than 1000 joint states per second of drive;
-        # the CDR bytes of them all are read at once (issue 12: SensorInbox.add_raw_batch)
-        batch = [msg]
         typ, raw = sub.msg_type, sub.raw
         try:
             handle = sub.handle
@@ -212,6 +220,8 @@ class VehicleNode(Node):
                     batch.append(got[0])
         except Exception:        # rclpy internals not as expected: one per callback then
             pass
+        if not batch:
+            return
         if raw and all(type(m) is bytes for m in batch):
             self.inbox.add_raw_batch(attr, batch,
                                      lambda a, m: self.inbox.add(a, deserialize_message(m, typ)))
@@ -292,8 +302,56 @@ class VehicleNode(Node):
         self.problems.append(text)
 
     def _on_window(self, wheel: str, msg) -> None:
-        if self.inputs.receive(wheel, window_msg(msg, WrenchWindow)) is not None:
+        got = self.inputs.receive(wheel, window_msg(msg, WrenchWindow)) is not None
+        if self.stream is None:     # a drive starts with its first window alone, as ever
+            if got:
+                self._process()
+            if self.stream is None:
+                return
+        # issue 12 (burst): the windows queued behind it on the four wheels' subscriptions are
+        # taken now too, so that step 1 runs once over all of them (the aligner pops what the
+        # four wheels have in common in one piece; step 1's and the guidance's results do not
+        # depend on how the samples are cut) and publishes one state window per wheel instead
+        # of one per input window; live (rate 1) nothing is queued and this changes nothing
+        got = self._drain_windows() or got
+        if not got:
+            return
+        if self.setup is not None:       # their sensor messages, published before them
+            for attr in self._uses():
+                self._drain_sensor(attr, [])
+        self._process()
+        for _ in range(100):   # windows of the next drive, released when this one ended
+            if not self.aligner.available() or self._final_wait is not None:
+                break
             self._process()
+
+    def _drain_windows(self, limit: int = DRAIN_WINDOWS) -> bool:
+        """Receive the wrench windows queued on the four subscriptions (at most ``limit`` per
+        wheel); True if any was accepted."""
+        got = False
+        for w, sub in zip(WHEELS, self.subs):
+            try:
+                handle = sub.handle
+                with handle:
+                    take = handle.take_message
+                    msgs = []
+                    for _ in range(limit):
+                        m = take(sub.msg_type, sub.raw)
+                        if m is None:
+                            break
+                        msgs.append(m[0])
+            except Exception:        # rclpy internals not as expected: one per callback then
+                return got
+            for m in msgs:
+                got = (self.inputs.receive(w, window_msg(m, WrenchWindow)) is not None) or got
+        return got
+
+    def _on_gap(self) -> None:
+        """A gap in a wheel's stream: the samples complete before it (windows taken together,
+        see :meth:`_on_window`) are integrated, then the drive so far is flushed (not final)."""
+        if self._final_wait is None:
+            self._process()
+        self._end_drive(final=False)
 
     def _process(self) -> None:
         while (item := self.aligner.pop()) is not None:
