@@ -327,9 +327,13 @@ class VehicleNode(Node):
 
     def _drain_windows(self, limit: int = DRAIN_WINDOWS) -> bool:
         """Receive the wrench windows queued on the four subscriptions (at most ``limit`` per
-        wheel); True if any was accepted."""
-        got = False
-        for w, sub in zip(WHEELS, self.subs):
+        wheel) in the order of their first samples, as a replay publishes them (wheel after
+        wheel, window after window: so that a gap in one wheel is found after the other
+        wheels' windows before it, which are integrated first; a wheel's windows stay in
+        their order, and a drive's windows come before the next drive's); True if any was
+        accepted."""
+        queued = []
+        for i, (w, sub) in enumerate(zip(WHEELS, self.subs)):
             try:
                 handle = sub.handle
                 with handle:
@@ -339,11 +343,19 @@ class VehicleNode(Node):
                         m = take(sub.msg_type, sub.raw)
                         if m is None:
                             break
-                        msgs.append(m[0])
+                        msgs.append(window_msg(m[0], WrenchWindow))
             except Exception:        # rclpy internals not as expected: one per callback then
-                return got
-            for m in msgs:
-                got = (self.inputs.receive(w, window_msg(m, WrenchWindow)) is not None) or got
+                msgs = []
+            run, last = 0, None
+            for j, m in enumerate(msgs):   # runs: a first sample below the last starts a drive
+                if last is not None and m.first_sample < last:
+                    run += 1
+                last = m.first_sample
+                queued.append((run, m.first_sample, i, j, w, m))
+        queued.sort(key=lambda q: q[:4])
+        got = False
+        for *_, w, m in queued:
+            got = (self.inputs.receive(w, m) is not None) or got
         return got
 
     def _on_gap(self) -> None:
