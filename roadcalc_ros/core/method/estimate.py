@@ -1325,10 +1325,11 @@ def quasi_static_state(model: VehicleModel, speed: float, wheel_loads, k=None) -
     residual and its forward-difference Jacobian compiled (kernel module ``k``, default
     ``core.kernels.estimate``): ``VehicleModel.initial_state``'s build and residual with the
     chassis level (its rotation the identity), the Jacobian with scipy's '2-point' steps; the
-    same least_squares(method='lm') run, the same iterates (test/test_estimate_kernels.py)."""
-    from scipy.optimize import least_squares, leastsq
-
+    same least_squares(method='lm') run, the same iterates (test/test_estimate_kernels.py).
+    MINPACK's lmder is called as leastsq calls it (``core.numerics.minpack``: without importing
+    scipy.optimize, ~0.2 s of a ``roadcalc invert``)."""
     from roadcalc_ros.core.models import vehicle as V
+    from roadcalc_ros.core.numerics.minpack import lmder
     if k is None:
         from roadcalc_ros.core.kernels import estimate as k
     speed = float(speed)
@@ -1364,9 +1365,10 @@ def quasi_static_state(model: VehicleModel, speed: float, wheel_loads, k=None) -
     # MINPACK's lmder as least_squares(method='lm', ...) calls it (the same tolerances,
     # max_nfev, factor 100, diag None: x_scale 'jac'), through leastsq, which calls it without
     # least_squares' wrappers and extra evaluations around it: the same iterates
-    q, ier = leastsq(fun, np.zeros(25), Dfun=jac, full_output=False, col_deriv=False,
-                     ftol=1e-15, xtol=1e-15, gtol=1e-15, maxfev=2000, factor=100.0, diag=None)
+    q, ier = lmder(fun, jac, np.zeros(25), ftol=1e-15, xtol=1e-15, gtol=1e-15, maxfev=2000,
+                   factor=100.0, diag=None)
     if ier not in (1, 2, 3, 4):      # (least_squares would say so; let it)
+        from scipy.optimize import least_squares
         q = least_squares(fun, np.zeros(25), jac=jac, method="lm", xtol=1e-15, ftol=1e-15,
                           gtol=1e-15, max_nfev=2000).x
     x0 = base.copy()
