@@ -114,3 +114,72 @@ def test_invert_on_demand_equals_warmed(tmp_path):
     assert ra == rb
     assert (tmp_path / "a" / "o" / "metadata.yaml").read_text() == \
         (tmp_path / "b" / "o" / "metadata.yaml").read_text()
+
+
+def test_invert_opens_its_input_bag_once(tmp_path, monkeypatch):
+    """``roadcalc invert`` of the sensor drive (topics, wrenches, sensors, truth: eight opens
+    before) parses the input's metadata.yaml once (``io.bags.shared_readers``); the output
+    is the bag the command writes without sharing (same records)."""
+    from rosbags.rosbag2 import reader as rr
+
+    from roadcalc_ros.cli import main
+    from roadcalc_ros.io import bags
+    opened = []
+    orig = rr.Reader.open
+
+    def counting(self):
+        opened.append(Path(self.path).name)
+        return orig(self)
+    monkeypatch.setattr(rr.Reader, "open", counting)
+    assert main(["invert", str(BAG), "-o", str(tmp_path / "shared")]) == 0
+    assert opened == [BAG.name]
+    assert getattr(bags._SHARED, "readers", None) is None       # closed at the command's end
+    opened.clear()
+    monkeypatch.setattr(bags, "shared_readers", _NoSharing)      # every open its own reader
+    assert main(["invert", str(BAG), "-o", str(tmp_path / "own")]) == 0
+    assert len(opened) >= 6
+    assert _records(tmp_path / "shared") == _records(tmp_path / "own")
+
+
+class _NoSharing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_shared_readers_reopen_a_rewritten_bag_and_close_at_the_end(tmp_path):
+    import numpy as np
+
+    from roadcalc_ros.io import bags
+    from roadcalc_ros.io.bags import BagWriter, read_drive, shared_readers
+
+    def write(path, value):
+        t = np.arange(20) * 1e-3
+        W = np.full((4, 20, 6), value)
+        with BagWriter(path) as wr:
+            wr.write_wrenches(t, W)
+    p = tmp_path / "d"
+    write(p, 1.0)
+    with shared_readers():
+        r1 = bags._open_reader(p)
+        r2 = bags._open_reader(p)
+        assert r1._reader is r2._reader                          # one reader for both
+        r1.close()                                               # (kept open for r2)
+        assert read_drive(p).wrench_array()[0, 0, 0] == 1.0
+        import shutil
+        shutil.rmtree(p)
+        write(p, 2.0)                                            # rewritten meanwhile
+        assert read_drive(p).wrench_array()[0, 0, 0] == 2.0
+        with shared_readers():                                   # nested: the same readers
+            assert bags._open_reader(p)._reader is bags._open_reader(p)._reader
+        readers = list(bags._SHARED.readers.values())
+        assert len(readers) == 2
+    assert bags._SHARED.readers is None
+    assert all(r.storage is None or not r.storage.storages or
+               all(s.bio is None or s.bio.closed for s in r.storage.storages)
+               for r in readers)
+    own = bags._open_reader(p)                                   # outside: its own reader
+    assert not isinstance(own, bags._Borrowed)
+    own.close()

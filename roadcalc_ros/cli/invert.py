@@ -113,8 +113,11 @@ def run(args) -> int:
 
     from roadcalc_ros.core import kernels
 
+    from roadcalc_ros.io.bags import shared_readers
+
     args.bag = resolve_bag(args.bag)
-    with kernels.on_demand():     # one-shot: only the kernels this drive calls (issue 12)
+    # one-shot: only the kernels this drive calls, and the input bag opened once (issue 12)
+    with kernels.on_demand(), shared_readers():
         s = invert_bag(args.bag, args.output, vehicle=args.vehicle, surrogate=args.surrogate,
                        speed_kmh=args.speed, overwrite=args.overwrite, guide=args.guide,
                        limits=sensor_limits(args), stream=args.stream, window=args.window)

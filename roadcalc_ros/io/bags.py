@@ -557,8 +557,24 @@ def _storage_names(path: Path) -> str:
     return ", ".join(names) or "no storage file"
 
 
-def _open_reader(path: Path) -> Reader:
+def _open_reader(path: Path, *, shared: bool = True) -> Reader:
+    """An open rosbags ``Reader`` of the bag directory ``path`` (BagError naming what is wrong).
+
+    Inside :func:`shared_readers` (and ``shared``) the reader opened first is handed out again
+    while the bag's files are unchanged; its ``close`` then waits for the block's end.  A
+    caller that keeps a reader across a ``yield`` (a generator) passes ``shared=False``."""
     _check_bag_dir(path)
+    cache = getattr(_SHARED, "readers", None) if shared else None
+    if cache is not None:
+        key = _bag_signature(path)
+        r = cache.get(key)
+        if r is None:
+            r = cache[key] = _open_new(path)
+        return _Borrowed(r)
+    return _open_new(path)
+
+
+def _open_new(path: Path) -> Reader:
     try:
         reader = Reader(path)
         reader.open()
@@ -567,6 +583,70 @@ def _open_reader(path: Path) -> Reader:
         raise BagError(f"{path}: cannot open bag (metadata.yaml, {_storage_names(path)}): {err}"
                        f"{_REPAIR_HINT.format(path=path)}") from None
     return reader
+
+
+#: ``readers``: the open readers of :class:`shared_readers` by bag signature (None outside
+#: it), per thread
+_SHARED = threading.local()
+
+
+def _bag_signature(path: Path) -> tuple:
+    """The directory and every file's name, size and modification time: a bag rewritten (or
+    repaired) meanwhile has another signature, so it is opened anew."""
+    files = []
+    for p in sorted(path.iterdir()):
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        files.append((p.name, st.st_size, st.st_mtime_ns))
+    return (str(path.resolve()), tuple(files))
+
+
+class _Borrowed:
+    """A shared reader as its user sees it: everything but ``close`` (and ``with``) passed on."""
+
+    __slots__ = ("_reader",)
+
+    def __init__(self, reader):
+        self._reader = reader
+
+    def __getattr__(self, name):
+        return getattr(self._reader, name)
+
+    def close(self) -> None:
+        """(the reader stays open until :func:`shared_readers` ends)"""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+class shared_readers:
+    """``with shared_readers():`` a bag that the io readers open several times (``roadcalc
+    invert`` opens its input eight times: topics, wrenches, sensors, truth, ...) is opened once
+    in this thread: rosbags parses metadata.yaml with ruamel at every open, ~25 ms for a drive
+    with sensors and truth (issue 12).  The readers are closed when the outermost block ends;
+    a bag whose files change meanwhile is opened again."""
+
+    def __enter__(self):
+        self._outer = getattr(_SHARED, "readers", None) is None
+        if self._outer:
+            _SHARED.readers = {}
+        return self
+
+    def __exit__(self, *exc):
+        if self._outer:
+            readers = _SHARED.readers
+            _SHARED.readers = None
+            for r in readers.values():
+                try:
+                    r.close()
+                except Exception:             # closing only: nothing was written
+                    pass
+        return False
 
 
 def _read_raw(reader: Reader, path: Path, topics: Iterable[str]) -> dict[str, list[tuple[int, bytes]]]:

@@ -108,7 +108,7 @@ class DriveStream:
 
     # ---------------------------------------------------------------- pass 1
     def _messages(self, topics):
-        reader = _b._open_reader(self.path)
+        reader = _b._open_reader(self.path, shared=False)     # (a generator: its own reader)
         conns = [c for c in reader.connections if c.topic in topics]
         seen = {t: 0 for t in topics}
         current = None

@@ -43,11 +43,13 @@ def wants_stream(bag, stream: bool | None) -> bool:
     wheel (metadata.yaml) and no spindle states in the input (step 1 not to be skipped)."""
     if stream is not None:
         return bool(stream)
-    from roadcalc_ros.io.bags import state_topic, wrench_topic
-    from rosbags.rosbag2 import Reader
+    from roadcalc_ros.io.bags import _open_reader, state_topic, wrench_topic
     try:
-        with Reader(Path(bag)) as r:
+        r = _open_reader(Path(bag))          # (shared inside bags.shared_readers)
+        try:
             counts = {c.topic: c.msgcount for c in r.connections}
+        finally:
+            r.close()
     except Exception:
         return False                 # the whole-array reader reports what is wrong
     return counts.get(wrench_topic("fl"), 0) > STREAM_ABOVE and state_topic("fl") not in counts

@@ -373,16 +373,16 @@ def bag_topics(path) -> dict[str, str]:
     BagError
         Not a bag directory, or it cannot be opened.
     """
-    from rosbags.rosbag2 import Reader
+    from roadcalc_ros.io.bags import _open_reader, _topic_types
 
     path = Path(path)
     if not (path / "metadata.yaml").is_file():
         raise BagError(f"{path}: not a bag directory (metadata.yaml missing)")
+    reader = _open_reader(path)          # (shared inside bags.shared_readers)
     try:
-        with Reader(path) as reader:
-            return {name: info.msgtype for name, info in reader.topics.items()}
-    except Exception as err:  # rosbags raises ReaderError, KeyError, ...
-        raise BagError(f"{path}: cannot open bag: {err}") from None
+        return _topic_types(reader)
+    finally:
+        reader.close()
 
 
 def _read(path, topic, msgtype, ref_t, ref_topic, cache=None):
