@@ -310,3 +310,37 @@ def test_batched_merge_of_ragged_and_changing_batches():
     assert isinstance(f["a"], list) and [len(r) for r in f["a"]] == [3, 3, 2, 4, 3]
     assert f["s"].tolist() == ["x", "y", "zz", "w", "v"]
     assert np.array_equal(f["b"], [0, 0, 1, 1, 1])
+
+
+@pytest.mark.parametrize("group_bytes", [1 << 20, 64 << 20])
+def test_truth_copy_by_chunk_groups_equals_message_by_message(tmp_path, monkeypatch, group_bytes):
+    """``drive_stream.copy_topics`` (the streamed invert's /truth copy) by groups of chunks -
+    several groups of ~1 MB, or one - writes every message as rosbags' message-by-message copy
+    does (same stamps and bytes per topic), and counts them."""
+    from roadcalc_ros.io import drive_stream as ds
+    from roadcalc_ros.io.bags import BagWriter, _open_reader
+    from roadcalc_ros.io.truth import bag_topics
+
+    topics = {t: m for t, m in bag_topics(REF).items() if t.startswith("/truth/")}
+    assert len(topics) >= 10
+    groups = []
+    orig = ds._copy_grouped
+
+    def counting(*a):
+        from roadcalc_ros.io import mcapfast
+        groups.append(sum(1 for _ in mcapfast.read_raw_groups(a[1], list(a[3]), a[4], group_bytes)))
+        return orig(*a)
+    monkeypatch.setattr(ds, "COPY_GROUP_BYTES", group_bytes)
+    monkeypatch.setattr(ds, "_copy_grouped", counting)
+    with BagWriter(tmp_path / "grouped") as wr:
+        got = ds.copy_topics(REF, wr, topics)
+    assert (groups[0] > 5) == (group_bytes < (8 << 20))
+    monkeypatch.setattr(ds, "_copy_grouped", lambda *a: False)   # rosbags, message by message
+    with BagWriter(tmp_path / "plain") as wr:
+        want = ds.copy_topics(REF, wr, topics)
+    assert got == want and set(got) == set(topics) and sum(v == 10001 for v in got.values()) >= 10
+    a, b = _raw(tmp_path / "grouped"), _raw(tmp_path / "plain")
+    assert sorted(a) == sorted(topics) and all(a[t] == b[t] for t in topics)
+    r = _open_reader(tmp_path / "grouped")                   # metadata.yaml's counts
+    assert {c.topic: c.msgcount for c in r.connections} == got
+    r.close()

@@ -237,15 +237,26 @@ class DriveStream:
         return float(vx * np.cos(psi) + vy * np.sin(psi))
 
 
+#: decompressed chunk bytes :func:`copy_topics` holds at a time
+COPY_GROUP_BYTES = 64 << 20
+
+
 def copy_topics(path, writer, topics) -> dict[str, int]:
     """Copy the raw messages of ``topics`` (name -> type) from bag ``path`` into an open
-    :class:`~roadcalc_ros.io.bags.BagWriter` (one pass, message by message; CDR bytes as stored)."""
+    :class:`~roadcalc_ros.io.bags.BagWriter` (CDR bytes as stored).
+
+    By groups of chunks (``io.mcapfast.read_raw_groups``: records cut out with numpy, written
+    as MCAP records in bulk by ``io.mcapwrite.write_rows``; memory: one group of about
+    :data:`COPY_GROUP_BYTES`), else (a file layout it does not take) message by message
+    through rosbags.  Either way the counts are checked against metadata.yaml."""
     path = Path(path)
     reader = _b._open_reader(path)
     counts = {t: 0 for t in topics}
     try:
         conns = [c for c in reader.connections if c.topic in topics]
         out = {t: writer._conn(t, m) for t, m in topics.items()}
+        if _copy_grouped(path, reader, writer, topics, conns, out, counts):
+            return counts
         w = writer._writer
         for conn, logtime, raw in reader.messages(connections=conns):
             w.write(out[conn.topic], logtime, raw)
@@ -258,6 +269,35 @@ def copy_topics(path, writer, topics) -> dict[str, int]:
     finally:
         reader.close()
     return counts
+
+
+def _copy_grouped(path, reader, writer, topics, conns, out, counts) -> bool:
+    """:func:`copy_topics` by groups of chunks; False when nothing could be read that way."""
+    from roadcalc_ros.io.mcapfast import read_raw_groups
+    from roadcalc_ros.io.mcapwrite import write_rows
+
+    w = writer._writer
+    for k, group in enumerate(read_raw_groups(reader, list(topics), conns, COPY_GROUP_BYTES)):
+        if group is None:
+            if k == 0 and not any(counts.values()):
+                return False
+            raise BagError(f"{path}: corrupt or truncated storage while copying "
+                           f"{', '.join(topics)}: chunk group {k} unreadable")
+        for t, raw in group.items():
+            if not len(raw):
+                continue
+            if raw.rows is not None:
+                write_rows(writer, out[t], raw.ns, raw.rows)
+            else:
+                for stamp, blob in zip(raw.ns.tolist(), raw.blobs):
+                    w.write(out[t], stamp, blob)
+            counts[t] += len(raw)
+    for t in topics:
+        want = sum(c.msgcount for c in conns if c.topic == t)
+        if counts[t] != want:
+            raise BagError(f"{path}: topic {t}: metadata.yaml counts {want} messages but the "
+                           f"storage yielded {counts[t]} while copying")
+    return True
 
 
 

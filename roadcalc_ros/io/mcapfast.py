@@ -22,7 +22,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
-__all__ = ["RawMessages", "read_raw"]
+__all__ = ["RawMessages", "read_raw", "read_raw_groups"]
 
 _REC_HEAD = 1 + 8 + 2 + 4 + 8 + 8     # opcode, length, channel id, sequence, log, publish time
 
@@ -76,13 +76,61 @@ def _u64(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
     return _rows(buf, at, 8).view("<u8")[:, 0].astype(np.int64)
 
 
-def read_raw(reader, topics, connections) -> dict[str, RawMessages] | None:
+def read_raw(reader, topics, connections, select=None) -> dict[str, RawMessages] | None:
     """The messages of ``topics`` on ``connections`` (of the reader's) from an open rosbags
-    directory ``Reader`` (None: read them through rosbags instead; module docstring)."""
+    directory ``Reader`` (None: read them through rosbags instead; module docstring).
+    ``select(file_index, chunk_index)``: only the chunks it accepts (:func:`read_raw_groups`)."""
     try:
-        return _read_raw(reader, list(topics), list(connections))
+        return _read_raw(reader, list(topics), list(connections), select)
     except Exception:   # anything unexpected: rosbags reads (and reports) it
         return None
+
+
+def read_raw_groups(reader, topics, connections, max_bytes: int = 64 << 20):
+    """:func:`read_raw` in groups of consecutive chunks (per storage file, at most about
+    ``max_bytes`` of decompressed chunk data each, at least one chunk), for a copy whose memory
+    stays bounded by the group, not the drive: yields ``{topic: RawMessages}`` per group, in
+    file and chunk order (within a group rosbags' order; across groups chunk order, which is
+    rosbags' order unless one topic's chunks overlap in time).  Yields a single None when the
+    file's layout does not allow it (nothing read yet: the caller reads through rosbags), and
+    None for a later group whose chunk or index is not as expected."""
+    groups = _chunk_groups(reader, set(topics), list(connections), max_bytes)
+    if groups is None:
+        yield None
+        return
+    for g in groups:
+        yield read_raw(reader, topics, connections, select=lambda si, ci, g=g: (si, ci) in g)
+
+
+def _chunk_groups(reader, wanted, connections, max_bytes):
+    from rosbags.rosbag2.storage_mcap import McapReader
+
+    if sys.byteorder != "little":
+        return None
+    d = getattr(reader, "storage", reader)
+    meta = getattr(d, "metadata", None)
+    storages = getattr(d, "storages", None)
+    if meta is None or meta.compression_mode == "message" or storages is None:
+        return None
+    groups, cur, size = [], set(), 0
+    for si, storage in enumerate(storages):
+        if not isinstance(storage, McapReader) or storage.bio is None:
+            return None
+        cids = [c.id for c in storage.connections if c.topic in wanted and _match(c, connections)]
+        if cids and not storage.chunks:
+            return None
+        for ci, chunk in enumerate(storage.chunks if cids else ()):
+            if not any(chunk.channel_count.get(cid, 0) for cid in cids):
+                continue
+            if cur and size + chunk.uncompressed_size > max_bytes:
+                groups.append(cur)
+                cur, size = set(), 0
+            cur.add((si, ci))
+            size += chunk.uncompressed_size
+        if cur:                                   # a group never spans two files
+            groups.append(cur)
+            cur, size = set(), 0
+    return groups
 
 
 def _match(x, connections) -> bool:
@@ -92,7 +140,7 @@ def _match(x, connections) -> bool:
                and (not x.digest or not y.digest or y.digest == x.digest) for y in connections)
 
 
-def _read_raw(reader, topics, connections):
+def _read_raw(reader, topics, connections, select=None):
     from rosbags.rosbag2.storage_mcap import McapReader, decompress
 
     if sys.byteorder != "little":
@@ -106,7 +154,7 @@ def _read_raw(reader, topics, connections):
         return None
     wanted = set(topics)
     parts: dict[str, list] = {t: [] for t in topics}
-    for storage in storages:
+    for si, storage in enumerate(storages):
         if not isinstance(storage, McapReader) or storage.bio is None:
             return None
         cids = {c.id: c.topic for c in storage.connections
@@ -117,7 +165,9 @@ def _read_raw(reader, topics, connections):
             return None
         per = {t: [] for t in set(cids.values())}     # (ns, chunk offset, record offset, data)
         bio = storage.bio
-        for chunk in storage.chunks:
+        for ci, chunk in enumerate(storage.chunks):
+            if select is not None and not select(si, ci):
+                continue
             mine = [cid for cid in cids if chunk.channel_count.get(cid, 0)]
             if not mine:
                 continue
