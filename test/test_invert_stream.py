@@ -344,3 +344,50 @@ def test_truth_copy_by_chunk_groups_equals_message_by_message(tmp_path, monkeypa
     r = _open_reader(tmp_path / "grouped")                   # metadata.yaml's counts
     assert {c.topic: c.msgcount for c in r.connections} == got
     r.close()
+
+
+def test_a_chunk_group_it_cannot_read_is_read_by_rosbags_from_there_on(tmp_path, monkeypatch):
+    """When a later group of chunks cannot be cut out with numpy (an index or record not as
+    expected, a checksum: ``read_raw_groups`` yields None), the drive stream's pass and the
+    /truth copy go on through rosbags after the messages already taken: per topic the same
+    messages as rosbags alone, none twice."""
+    from roadcalc_ros.io import drive_stream as ds
+    from roadcalc_ros.io import mcapfast
+    from roadcalc_ros.io.bags import BagWriter
+    from roadcalc_ros.io.truth import bag_topics
+
+    real = mcapfast.read_raw_groups
+
+    firsts = []
+
+    def first_group_then_none(*a):
+        first = next(real(*a))
+        firsts.append(sum(len(v) for v in first.values()))
+        yield first
+        yield None
+    topics = {t: m for t, m in bag_topics(REF).items() if t.startswith("/truth/")}
+    monkeypatch.setattr(ds, "COPY_GROUP_BYTES", 2 << 20)
+    monkeypatch.setattr(ds, "GROUP_BYTES", 2 << 20)
+    whole = ds.DriveStream(REF)
+    names = [ds.wrench_topic("fl"), ds.CHASSIS_TOPIC]
+
+    def seq(stream):
+        out = {t: [] for t in names}
+        for t, ns, raw in stream._messages(names):
+            out[t].append((ns, bytes(raw)))
+        return out
+    want = seq(whole)
+    monkeypatch.setattr(mcapfast, "read_raw_groups", first_group_then_none)
+    got = seq(whole)
+    assert all(len(want[t]) == 10001 for t in names)
+    assert 0 < firsts[0] < 2 * 10001                             # rosbags read the rest
+    assert got == want
+    with BagWriter(tmp_path / "c") as wr:
+        counts = ds.copy_topics(REF, wr, topics)
+    assert sum(v == 10001 for v in counts.values()) >= 10
+    monkeypatch.setattr(mcapfast, "read_raw_groups", real)
+    a = _raw(tmp_path / "c")
+    with BagWriter(tmp_path / "d") as wr:
+        ds.copy_topics(REF, wr, topics)
+    b = _raw(tmp_path / "d")
+    assert all(a[t] == b[t] for t in topics)

@@ -24,6 +24,9 @@ from roadcalc_ros.io import bags as _b
 from roadcalc_ros.io.bags import BagError, STATE_TYPE, WRENCH_CHANNELS, WRENCH_TYPE, wrench_topic
 from roadcalc_ros.io.truth import CHASSIS_TOPIC, VECTOR_TYPE, truth_topic
 
+#: decompressed chunk bytes a :class:`DriveStream` pass holds at a time (besides its windows)
+GROUP_BYTES = 32 << 20
+
 __all__ = ["DriveStream", "DriveWindow", "copy_topics", "read_topics_batched"]
 
 
@@ -108,15 +111,33 @@ class DriveStream:
 
     # ---------------------------------------------------------------- pass 1
     def _messages(self, topics):
+        """``(topic, log time, CDR bytes)`` of ``topics``: per topic in storage order, the
+        topics interleaved by groups of chunks (``io.mcapfast.read_raw_groups``: no rosbags
+        record parsing and heap merge per message), else as rosbags' reader yields them."""
         reader = _b._open_reader(self.path, shared=False)     # (a generator: its own reader)
         conns = [c for c in reader.connections if c.topic in topics]
         seen = {t: 0 for t in topics}
         current = None
         try:
-            for conn, logtime, raw in reader.messages(connections=conns):
-                current = conn.topic
-                yield current, logtime, raw
-                seen[current] += 1
+            from roadcalc_ros.io.mcapfast import read_raw_groups
+            by_rosbags = False
+            for group in read_raw_groups(reader, list(topics), conns, GROUP_BYTES):
+                if group is None:        # a layout or chunk it does not take: rosbags reads the
+                    by_rosbags = True    # rest (and says what is wrong)
+                    break
+                for current, raw in group.items():
+                    for logtime, data in raw:
+                        yield current, logtime, data
+                    seen[current] += len(raw)
+            if by_rosbags:
+                skip = dict(seen)        # per topic the storage order is the same: skip those
+                for conn, logtime, raw in reader.messages(connections=conns):   # yielded
+                    current = conn.topic
+                    if skip[current]:
+                        skip[current] -= 1
+                        continue
+                    yield current, logtime, raw
+                    seen[current] += 1
         except BagError:
             raise
         except Exception as err:
@@ -258,7 +279,11 @@ def copy_topics(path, writer, topics) -> dict[str, int]:
         if _copy_grouped(path, reader, writer, topics, conns, out, counts):
             return counts
         w = writer._writer
+        skip = dict(counts)       # copied by groups already (per topic the same order)
         for conn, logtime, raw in reader.messages(connections=conns):
+            if skip[conn.topic]:
+                skip[conn.topic] -= 1
+                continue
             w.write(out[conn.topic], logtime, raw)
             counts[conn.topic] += 1
     except BagError:
@@ -272,17 +297,15 @@ def copy_topics(path, writer, topics) -> dict[str, int]:
 
 
 def _copy_grouped(path, reader, writer, topics, conns, out, counts) -> bool:
-    """:func:`copy_topics` by groups of chunks; False when nothing could be read that way."""
+    """:func:`copy_topics` by groups of chunks; False when a group could not be read that way
+    (``counts``: the messages copied before it)."""
     from roadcalc_ros.io.mcapfast import read_raw_groups
     from roadcalc_ros.io.mcapwrite import write_rows
 
     w = writer._writer
-    for k, group in enumerate(read_raw_groups(reader, list(topics), conns, COPY_GROUP_BYTES)):
-        if group is None:
-            if k == 0 and not any(counts.values()):
-                return False
-            raise BagError(f"{path}: corrupt or truncated storage while copying "
-                           f"{', '.join(topics)}: chunk group {k} unreadable")
+    for group in read_raw_groups(reader, list(topics), conns, COPY_GROUP_BYTES):
+        if group is None:         # rosbags copies the rest (counts: what is written already)
+            return False
         for t, raw in group.items():
             if not len(raw):
                 continue
