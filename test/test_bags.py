@@ -900,3 +900,47 @@ def test_write_samples_fast_path_writes_the_same_bytes(tmp_path, monkeypatch):
     fast, slow = write(tmp_path / "fast", True), write(tmp_path / "slow", False)
     assert len(fast) == 4 * n
     assert fast == slow
+
+
+_TRICKY = ["0o17", "1e3", "1E-3", "yes", "no", "on", "off", "~", "null", "Null", "1:20", "0x1F",
+           ".inf", "-.inf", ".nan", "true", "False", "12", "0755", "", " lead", "a: b", "x\ny",
+           "≥ 3 µs", "2001-01-01", "=", "<<", "-", "1_000", "+1", "0b101", "#", "'q'", '"d"']
+
+
+def test_plain_yaml_dump_reads_back_with_ruamel():
+    """metadata.yaml by libyaml's emitter (bags._dump_plain): YAML 1.2 (ruamel, as rosbags
+    reads it) gives back every value, strings that YAML 1.2 reads as numbers included."""
+    from ruamel.yaml import YAML
+
+    from roadcalc_ros.io.bags import _dump_plain
+    data = {"s": _TRICKY, "n": [0, -1, 2.5, 1e300, None, True, False], "m": {"b": 1, "a": [{}]}}
+    text = _dump_plain(data)
+    assert YAML(typ="safe").load(text) == data
+    assert text.index("  a:") < text.index("  b:")           # sorted keys, as ruamel's
+
+
+def test_metadata_written_by_libyaml_equals_ruamels(tmp_path, monkeypatch):
+    """A bag's metadata.yaml (a partial reason of 300 characters in custom_data) reads back as
+    the one ruamel writes; the long reason stays on one line (a grep finds it)."""
+    from ruamel.yaml import YAML
+
+    from roadcalc_ros.io import bags
+    reason = "stall_timeout 3 s: " + " ".join(["word"] * 60) + " 1e3"
+
+    def write(path):
+        t = _times(30)
+        with BagWriter(path) as bw:
+            bw.write_wrenches(t, _vec(0, 30))
+            bw.mark_partial(reason)
+    write(tmp_path / "lib")
+    monkeypatch.setattr(bags, "_dump_plain", lambda data: None)  # ruamel itself
+    write(tmp_path / "ruamel")
+    y = YAML(typ="safe")
+    a = y.load((tmp_path / "lib" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    b = y.load((tmp_path / "ruamel" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    for m in (a, b):
+        m["relative_file_paths"] = [p.split(".")[-1] for p in m["relative_file_paths"]]
+        m["files"][0]["path"] = "x"
+    assert a == b and a["custom_data"]["roadcalc_ros.partial"] == reason
+    assert any(reason in line for line in (tmp_path / "lib" / "metadata.yaml").read_text().splitlines())
+    assert read_drive(tmp_path / "lib").partial == reason

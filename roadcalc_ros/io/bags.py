@@ -368,12 +368,20 @@ class _MemoYAML:
         return copy.deepcopy(self._memo[key])
 
     def dump(self, data, stream=None, **kw):
-        """ruamel's ``dump``, its text memoised for plain data (dicts, lists, str, int, float,
-        bool, None) under the same settings: rosbags' writer dumps every topic's QoS list
-        (the same one, ~0.6 ms each, 37 topics an invert output)."""
+        """ruamel's ``dump``; for plain data (dicts, lists, str, int, float, bool, None) with
+        rosbags' settings (``typ='safe'``, block style) libyaml's emitter instead
+        (:func:`_dump_plain`: 2 ms instead of 27 for a drive's metadata.yaml, written twice
+        per bag), else its text memoised under the same settings (rosbags' writer dumps every
+        topic's QoS list, the same one)."""
         import io
         if stream is None or kw or self.__dict__.get("_other") or not _plain(data):
             return self._yaml.dump(data, stream, **kw)
+        if self._args == () and self._kwargs == {"typ": "safe"} and \
+                dict(self.__dict__.get("_settings", {})) == {"default_flow_style": "False"}:
+            text = _dump_plain(data)
+            if text is not None:
+                stream.write(text)
+                return None
         key = ("dump", self._key, tuple(sorted(self._settings.items())), repr(data))
         if key not in self._memo:
             buf = io.StringIO()
@@ -395,6 +403,40 @@ class _MemoYAML:
             self.__dict__.setdefault("_settings", {})[name] = repr(value)
 
     _settings: dict = {}
+
+
+_PLAIN_DUMPER = None
+
+
+def _dump_plain(data) -> str | None:
+    """``data`` (plain) as YAML block text by PyYAML's libyaml emitter, keys sorted as ruamel's
+    safe dumper sorts them, no line folding; the strings that YAML 1.2 (ruamel, rosbags' loader)
+    would read as numbers but YAML 1.1 (PyYAML) would not (``0o17``, ``1e3``) quoted, so that
+    loading the text with ruamel gives ``data`` back (test/test_bags.py).  None without
+    libyaml."""
+    global _PLAIN_DUMPER
+    import re
+
+    import yaml
+    if _PLAIN_DUMPER is None:
+        base = getattr(yaml, "CSafeDumper", None)
+        if base is None:
+            _PLAIN_DUMPER = False
+        else:
+            class Dumper(base):
+                pass
+            Dumper.add_implicit_resolver(
+                "tag:yaml.org,2002:int",
+                re.compile(r"^[-+]?(?:0o[0-7]+|0x[0-9a-fA-F]+|[0-9]+)$"), list("-+0123456789"))
+            Dumper.add_implicit_resolver(
+                "tag:yaml.org,2002:float",
+                re.compile(r"^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?$"
+                           r"|^[-+]?\.(?:inf|Inf|INF)$|^\.(?:nan|NaN|NAN)$"), list("-+.0123456789"))
+            _PLAIN_DUMPER = Dumper
+    if not _PLAIN_DUMPER:
+        return None
+    return yaml.dump(data, Dumper=_PLAIN_DUMPER, default_flow_style=False, sort_keys=True,
+                     allow_unicode=True, width=1 << 30)
 
 
 def _plain(x) -> bool:
