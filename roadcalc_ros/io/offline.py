@@ -51,6 +51,19 @@ def preload_kernels(names) -> None:
                          daemon=True).start()
 
 
+def _sharing_readers(fn):
+    """Run ``fn`` inside ``io.bags.shared_readers``: its input bags opened once (issue 12)."""
+    import functools
+
+    @functools.wraps(fn)
+    def run(*args, **kwargs):
+        from roadcalc_ros.io.bags import shared_readers
+        with shared_readers():
+            return fn(*args, **kwargs)
+    return run
+
+
+@_sharing_readers
 def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
                overwrite=False, guide="auto", limits=None) -> dict:
     """``roadcalc invert`` as a function; returns a summary dict (samples, wall time, ...)."""
@@ -135,6 +148,7 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
             "target_speed": speed}
 
 
+@_sharing_readers
 def simulate_bag(profile_bag, output=None, *, vehicle, surrogate=None, reference_bag=None,
                  overwrite=False, guidance=None) -> dict:
     """``roadcalc simulate`` as a function.
