@@ -67,6 +67,13 @@ def preflight(args):
 
 
 def run(args) -> int:
+    from roadcalc_ros.io.bags import shared_readers
+
+    with shared_readers():       # the input bag opened once, not eleven times (issue 12)
+        return _run(args)
+
+
+def _run(args) -> int:
     from roadcalc_ros.io.resources import resolve_bag
 
     args.bag = resolve_bag(args.bag)
