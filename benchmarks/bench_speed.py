@@ -167,6 +167,16 @@ def bench_dae():
         row(f"solve_dae, car axis, 1e-8, Python rhs, THET {thet:g} ({ra.nsteps} steps, "
             f"{ra.nfev} rhs calls), ms (× Fortran RADAU5 1.1 ms: {tb / fortran:.0f} / "
             f"{ta / fortran:.0f})", 1e3 * tb, 1e3 * ta, "≤ 50× Fortran (55 ms)", " ms")
+    # a Python rhs written on floats (test/data/testset_problems.caraxis_floats: math, tolist,
+    # one np.array): how a user writes a small rhs for speed; the Test Set transcription above
+    # builds its result from numpy scalars (its calls alone cost ~47x Fortran's whole solve)
+    ff = tp.caraxis_floats()
+    run(ff, loop="compiled")
+    tb, rb = timed(lambda: run(ff, loop="python"), "numpy", 3)
+    ta, ra = timed(lambda: run(ff, loop="compiled"), "compiled", 5)
+    row(f"solve_dae, car axis, 1e-8, Python rhs on floats, THET 0.001 ({ra.nsteps} steps, "
+        f"{ra.nfev} rhs calls), ms (× Fortran RADAU5 1.1 ms: {tb / fortran:.0f} / "
+        f"{ta / fortran:.0f})", 1e3 * tb, 1e3 * ta, "≤ 50× Fortran (55 ms)", " ms")
     # a Python rhs written on rows (test/data/testset_problems.caraxis_vectorized): the same
     # arithmetic as the numba one, the difference Jacobian's 10 points in one call
     fv = tp.caraxis_vectorized()
@@ -499,7 +509,14 @@ def main():
                     help="runs of roadcalc invert (and of the import floor) per mode: best of N")
     ap.add_argument("--invert-only", action="store_true",
                     help="only the roadcalc invert rows and the import floor")
+    ap.add_argument("--dae-only", action="store_true", help="only the solve_dae rows")
     args = ap.parse_args()
+    if args.dae_only:
+        print(f"bench_speed: load {os.getloadavg()[0]:.1f}", flush=True)
+        bench_dae()
+        for what, b, a, aim, unit in ROWS:
+            print(f"| {what} | {b:.4g}{unit} | {a:.4g}{unit} | {aim} |")
+        return
     if args.invert_only:
         print(f"bench_speed: load {os.getloadavg()[0]:.1f}", flush=True)
         bench_invert(args.invert_repeat)

@@ -158,6 +158,20 @@ def test_vectorized_jacobian_takes_the_same_steps_bit_for_bit(loop):
     assert tp.mescd(b.y[:, -1], pr["ref"], 1e-8, 1e-8) >= 4.0
 
 
+@pytest.mark.parametrize("loop", ["python", "compiled"])
+def test_a_python_rhs_on_floats_keeps_the_test_set_accuracy(loop):
+    """The car axis written in plain Python on floats (caraxis_floats, bench_speed's fast
+    Python rhs): the Test Set accuracy and RADAU5's step count at THET 0.001 (416 steps, as
+    Hairer's Fortran below), the end state as the numpy transcription's to 1e-9."""
+    pr = tp.caraxis()
+    kw = dict(mass=pr["mass"], index=pr["var_index"], rtol=1e-8, atol=1e-8, loop=loop)
+    a = solve_dae(tp.caraxis_floats(), pr["t_span"], pr["y0"], **kw)
+    b = solve_dae(pr["fun"], pr["t_span"], pr["y0"], **kw)
+    assert a.success and a.nsteps == RADAU5_CARAXIS_1E8[0.001][0]
+    assert tp.mescd(a.y[:, -1], pr["ref"], 1e-8, 1e-8) >= 4.0
+    assert np.abs(a.y[:, -1] - b.y[:, -1]).max() <= 1e-9 * np.abs(b.y).max()
+
+
 def test_vectorized_with_a_rhs_that_is_not_refuses_naming_the_shapes():
     pr = tp.caraxis()
     with pytest.raises(ValueError, match=r"vectorized=True must return shape \(10, 10\).*got \(10,\)"):

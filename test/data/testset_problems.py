@@ -262,6 +262,36 @@ def caraxis_vectorized():
     return f
 
 
+def caraxis_floats():
+    """The car axis right-hand side in plain Python on floats (``math``; the state read once
+    with ``tolist``, the result one ``np.array`` of ten floats): how a user would write a small
+    Python rhs for speed - about half the cost of the Test Set's transcription
+    (:func:`_caraxis_f`, numpy scalars and a list of them), the same arithmetic as
+    :func:`caraxis_vectorized` (issue 12's "Python rhs" row of benchmarks/bench_speed.py)."""
+    import math
+
+    rb, w, L, L0 = _RB, _W, _L, _L0
+    mg = _MASS * _EPS * _EPS * _G / 2.0
+    sin, sqrt, array = math.sin, math.sqrt, np.array
+
+    def f(t, y):
+        yb = rb * sin(w * t)
+        xb = sqrt(L * L - yb * yb)
+        xl, yl, xr, yr, v0, v1, v2, v3, lam1, lam2 = y.tolist()
+        Ll = sqrt(xl * xl + yl * yl)
+        dxr, dyr = xr - xb, yr - yb
+        Lr = sqrt(dxr * dxr + dyr * dyr)
+        dx, dy = xl - xr, yl - yr
+        return array((v0, v1, v2, v3,
+                      (L0 - Ll) * xl / Ll + lam1 * xb + 2.0 * lam2 * dx,
+                      (L0 - Ll) * yl / Ll + lam1 * yb + 2.0 * lam2 * dy - mg,
+                      (L0 - Lr) * dxr / Lr - 2.0 * lam2 * dx,
+                      (L0 - Lr) * dyr / Lr - 2.0 * lam2 * dy - mg,
+                      xb * xl + yb * yl,
+                      dx * dx + dy * dy - L * L))
+    return f
+
+
 def caraxis_compiled():
     """The car axis right-hand side as a numba ``@njit`` function (solve_dae then runs its
     compiled loop, core/kernels/dae.py); the same arithmetic as :func:`_caraxis_f` except that
