@@ -944,3 +944,27 @@ def test_metadata_written_by_libyaml_equals_ruamels(tmp_path, monkeypatch):
     assert a == b and a["custom_data"]["roadcalc_ros.partial"] == reason
     assert any(reason in line for line in (tmp_path / "lib" / "metadata.yaml").read_text().splitlines())
     assert read_drive(tmp_path / "lib").partial == reason
+
+
+def test_metadata_parsed_by_libyaml_only_where_yaml_11_and_12_agree():
+    """bags._load_plain: libyaml's result where it equals ruamel's (YAML 1.2, rosbags'
+    loader); None (ruamel parses) for every plain scalar the two versions may read
+    differently, quoted forms of them parsed as strings by both."""
+    from ruamel.yaml import YAML
+
+    from roadcalc_ros.io.bags import _load_plain
+    y = YAML(typ="safe")
+    ok = {"a": [1, -2, 2.5, ".5", None, True, False, "x y", "/spindle/fl/wrench", "RIHS01_ab",
+                "ref_isoC_50kmh_10s.mcap"], "q": "'yes'", "num": 1798081206508196316}
+    text = "a: [1, -2, 2.5, '.5', null, true, false, x y, /spindle/fl/wrench, RIHS01_ab, " \
+           "ref_isoC_50kmh_10s.mcap]\nq: \"'yes'\"\nnum: 1798081206508196316\n"
+    assert _load_plain(text) == y.load(text) == ok
+    for v in ["yes", "No", "on", "OFF", "y", "n", "1_000", "1:20", "0755", "0o17", "0x1F",
+              "0b101", "1e3", "1.5e3", "2001-01-01", "~", "=", "<<"]:
+        t = f"k: {v}\n"
+        assert _load_plain(t) is None, v
+        assert _load_plain(f"k: '{v}'\n") == y.load(f"k: '{v}'\n") == {"k": v}
+    assert _load_plain("k: [unclosed\n") is None                  # ruamel says what is wrong
+    for d in sorted((Path(__file__).resolve().parents[1] / "bags").glob("*/metadata.yaml")):
+        text = d.read_text()
+        assert _load_plain(text) == y.load(text), d

@@ -361,7 +361,10 @@ class _MemoYAML:
             return self._yaml.load(stream)
         key = (self._key, stream)
         if key not in self._memo:
-            value = self._yaml.load(stream)
+            value = _load_plain(stream) if self._args == () and \
+                self._kwargs == {"typ": "safe"} else None
+            if value is None:
+                value = self._yaml.load(stream)
             if len(self._memo) >= self._MAX:
                 self._memo.clear()
             self._memo[key] = value
@@ -403,6 +406,53 @@ class _MemoYAML:
             self.__dict__.setdefault("_settings", {})[name] = repr(value)
 
     _settings: dict = {}
+
+
+#: plain scalars that YAML 1.1 (PyYAML) and 1.2 (ruamel) may read differently: yes/no/on/off/y/n,
+#: numbers with underscores, colons or a leading zero, 0o/0b/0x, exponents, dates, ~, <<, =
+_DOUBTFUL = None
+
+
+def _load_plain(text: str):
+    """``text`` parsed by libyaml (PyYAML's CSafeLoader: ~3 ms instead of ruamel's ~30 for a
+    drive's metadata.yaml) when none of its plain scalars could be read differently by YAML
+    1.1 and 1.2 (:data:`_DOUBTFUL`), so that the result is ruamel's; None otherwise (ruamel
+    parses), or when libyaml is missing or does not take the text (ruamel says what is wrong)."""
+    global _DOUBTFUL
+    import re
+
+    import yaml
+    loader = getattr(yaml, "CSafeLoader", None)
+    if loader is None:
+        return None
+    if _DOUBTFUL is None:
+        _DOUBTFUL = re.compile(
+            r"(?i:yes|no|on|off|y|n)"
+            r"|[-+]?[0-9._]*_[0-9._]*"                       # 1_000
+            r"|[-+]?[0-9][0-9_]*(?::[0-9_]+)+(?:\.[0-9_]*)?"  # 1:20 (sexagesimal)
+            r"|[-+]?0[0-9_]+"                                # 0755
+            r"|[-+]?0[oObBxX][0-9a-fA-F_]*"
+            r"|[-+]?[0-9.][0-9_.]*[eE][-+]?[0-9_]*"          # 1e3, 1.5e3
+            r"|[0-9]{4}-[0-9]{1,2}-[0-9]{1,2}.*|~|<<|=")
+    try:
+        nodes = [yaml.compose(text, Loader=loader)]
+        while nodes:
+            node = nodes.pop()
+            if node is None:
+                continue
+            if isinstance(node, yaml.ScalarNode):     # (plain: style None, or "" from libyaml)
+                if not node.style and (_DOUBTFUL.fullmatch(node.value) or node.tag not in (
+                        "tag:yaml.org,2002:str", "tag:yaml.org,2002:int",
+                        "tag:yaml.org,2002:float", "tag:yaml.org,2002:bool",
+                        "tag:yaml.org,2002:null")):
+                    return None
+            elif isinstance(node, yaml.MappingNode):
+                nodes.extend(x for kv in node.value for x in kv)
+            else:
+                nodes.extend(node.value)
+        return yaml.load(text, Loader=loader)
+    except Exception:
+        return None
 
 
 _PLAIN_DUMPER = None
