@@ -139,6 +139,12 @@ def test_invert_opens_its_input_bag_once(tmp_path, monkeypatch):
     assert main(["invert", str(BAG), "-o", str(tmp_path / "own")]) == 0
     assert len(opened) >= 6
     assert _records(tmp_path / "shared") == _records(tmp_path / "own")
+    # guided by the sensors, the /truth topics are copied as stored (not decoded): the input's
+    # messages byte for byte
+    def truth(records):
+        return sorted((t, lt, data) for t, lt, _, _, data in records if t.startswith("/truth/"))
+    got = truth(_records(tmp_path / "shared"))
+    assert len(got) > 200000 and got == truth(_records(BAG))
 
 
 class _NoSharing:

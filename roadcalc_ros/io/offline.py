@@ -94,8 +94,12 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
     guidance = None
     if drive.states is None:      # step 1's guidance (io.guidance: --guide, sensors' checks)
         guidance = prepare_guidance(bag, drive, guide, cfg.vehicle, limits=limits, topics=topics)
-    # the truth is read once: step 1's reference and the copy into the output
-    truth = read_truth(bag) if CHASSIS_TOPIC in topics else None
+    # the truth: decoded once when it is step 1's reference (the copy into the output from
+    # those arrays), else copied as stored (its raw messages by groups of chunks, issue 12)
+    has_truth = CHASSIS_TOPIC in topics
+    truth_is_reference = drive.states is None and not guidance.from_sensors \
+        and guidance.setup == "truth"
+    truth = read_truth(bag) if has_truth and truth_is_reference else None
     if drive.states is not None:                      # step 1 already done: skip it
         states = tuple(np.stack([drive.states[w][i] for w in ("fl", "fr", "rl", "rr")])
                        for i in range(3))
@@ -134,6 +138,10 @@ def invert_bag(bag, output, *, vehicle="ref", surrogate=None, speed_kmh=None,
             wr.write_profiles(drive.t, res.u)
             if truth is not None:
                 write_truth(wr, truth[0], truth[1])
+            elif has_truth:
+                from roadcalc_ros.io.drive_stream import copy_topics
+                copy_topics(bag, wr, {t: m for t, m in topics.items()
+                                      if t.startswith("/truth/")})
             if sensors:
                 write_guide(wr, drive.t, guidance.guide)
             write_meta(wr, float(drive.t[0]), meta)
