@@ -120,6 +120,7 @@ class VehicleNode(Node):
             lambda: self.subs + ([self._sensor_sub[a] for a in self._uses()] if self.setup else []))
         self.problems: list[str] = []
         self.failure: str | None = None
+        self._failing: str | None = None     # a failure not yet made known (_fail)
         self.inputs = JoinedInputs({w: f"spindle/{w}/wrench_window" for w in WHEELS},
                                    {w: w for w in WHEELS}, report=self._problem,
                                    on_gap=self._on_gap, what="step 1")
@@ -239,7 +240,7 @@ class VehicleNode(Node):
 
     def _flush_sensors(self) -> None:
         if self.setup is None or self.stream is None or self._final_wait is not None \
-                or not any(self.inbox.rows.values()):
+                or self._failing is not None or not any(self.inbox.rows.values()):
             return
         t_start = time.perf_counter()
         out = self.stream.push(np.empty((4, 0, 6)), **self._sensor_batch())
@@ -296,13 +297,32 @@ class VehicleNode(Node):
         self.get_logger().warning(text)
 
     def _fail(self, text: str) -> None:
-        """A drive that cannot go on (``failure``: ``roadcalc run`` ends at once)."""
-        self.failure = text
+        """A drive that cannot go on (``failure``: ``roadcalc run`` ends at once).
+
+        Issue 12: windows taken together (:meth:`_on_window`) may be ahead of what the other
+        nodes of the process were handed of the same publications (a recorder: the loads up
+        to the failure); the failure is made known once the executor has served what is
+        queued now (a zero-period one-shot timer comes after it), and until then this node
+        integrates nothing more (what arrives is kept)."""
         self.get_logger().error(text)
         self.problems.append(text)
+        if self._failing is None:
+            self._failing = text
+            self._fail_timer = self.create_timer(0.0, timer_callback(self._announce_failure))
+
+    def _announce_failure(self) -> None:
+        if self._failing is None:
+            return
+        self._fail_timer.cancel()
+        self.destroy_timer(self._fail_timer)
+        self.failure, self._failing = self._failing, None
+        if self.aligner.available():
+            self._process()
 
     def _on_window(self, wheel: str, msg) -> None:
         got = self.inputs.receive(wheel, window_msg(msg, WrenchWindow)) is not None
+        if self._failing is not None:     # (kept for after the failure is known, see _fail)
+            return
         if self.stream is None:     # a drive starts with its first window alone, as ever
             if got:
                 self._process()
@@ -400,7 +420,11 @@ class VehicleNode(Node):
             else:
                 out = self.stream.push(W)
             if not all(np.isfinite(a).all() for a in out[1:]):
-                self._fail(f"step 1 diverged in samples {first}..{first + W.shape[1] - 1} "
+                # from the first sample whose motion is not finite (windows taken together
+                # are one push: their first sample may be well before it)
+                bad = ~np.isfinite(np.stack(out[1:])).all(axis=(0, 1, 3))
+                lo = max(first, self.drive_first + out[0] + int(np.flatnonzero(bad)[0]))
+                self._fail(f"step 1 diverged in samples {lo}..{first + W.shape[1] - 1} "
                            f"(non-finite spindle motion); drive abandoned")
                 self.stream = None
                 self.aligner.reset()
