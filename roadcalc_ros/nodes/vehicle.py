@@ -48,9 +48,12 @@ from roadcalc_ros.nodes.common import (
 )
 
 
-#: at most this many queued wrench windows per wheel are taken in one callback (issue 12: one
-#: step-1 push and one state window for all of them)
-DRAIN_WINDOWS = 32
+#: queued wrench windows are taken in one callback (issue 12: one step-1 push and one state
+#: window for all of them) until they hold this many samples per wheel: so the state windows
+#: stay small messages (with 32 windows of 50 samples, 230 kB state windows, seven-process
+#: bursts stalled 3 s at a time more often: Fast DDS resending at its heartbeat); at window
+#: 1000 nothing more is taken
+DRAIN_SAMPLES = 250
 
 
 class VehicleNode(Node):
@@ -345,9 +348,9 @@ class VehicleNode(Node):
                 break
             self._process()
 
-    def _drain_windows(self, limit: int = DRAIN_WINDOWS) -> bool:
-        """Receive the wrench windows queued on the four subscriptions (at most ``limit`` per
-        wheel) in the order of their first samples, as a replay publishes them (wheel after
+    def _drain_windows(self, limit: int = DRAIN_SAMPLES) -> bool:
+        """Receive the wrench windows queued on the four subscriptions (per wheel until they
+        hold ``limit`` samples) in the order of their first samples, as a replay publishes them (wheel after
         wheel, window after window: so that a gap in one wheel is found after the other
         wheels' windows before it, which are integrated first; a wheel's windows stay in
         their order, and a drive's windows come before the next drive's); True if any was
@@ -359,11 +362,13 @@ class VehicleNode(Node):
                 with handle:
                     take = handle.take_message
                     msgs = []
-                    for _ in range(limit):
+                    taken = 0
+                    while taken < limit and len(msgs) < limit:
                         m = take(sub.msg_type, sub.raw)
                         if m is None:
                             break
                         msgs.append(window_msg(m[0], WrenchWindow))
+                        taken += len(msgs[-1].wrench) // 6
             except Exception:        # rclpy internals not as expected: one per callback then
                 msgs = []
             run, last = 0, None
