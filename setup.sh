@@ -79,6 +79,14 @@ for where in installed source; do
     (cd /tmp && PYTHONPATH=$pp "$VENV/bin/python" -m roadcalc_ros.core.kernels) || { echo "setup.sh: compiling the kernels failed" >&2; exit 1; }
   fi
 done
+# 3c. ahead-of-time kernels (issue 12, numba.pycc: loaded without importing numba) for the
+#     installed package; the source tree uses them while its kernels equal the installed ones.
+#     Needs a C compiler: without one numba's JIT runs (the cache above).
+if ! (cd /tmp && "$VENV/bin/python" -m roadcalc_ros.core.kernels --aot --check >/dev/null 2>&1); then
+  log "building the kernels ahead of time (installed package; once, about two minutes)"
+  (cd /tmp && "$VENV/bin/python" -m roadcalc_ros.core.kernels --aot) ||
+    log "warning: the AOT build failed; numba's JIT runs the kernels (about 0.6 s more per start)"
+fi
 log "ready: $VENV (roadcalc: $VENV/bin/roadcalc, executables: $VENV/lib/roadcalc_ros/)"
 
 # 4. the main job

@@ -66,3 +66,16 @@ def ref_inverted_truth(tmp_path_factory, ref_bag) -> Path:
     out = tmp_path_factory.mktemp("ref_inverted_truth") / "inv"
     invert_bag(ref_bag, out, guide="truth")
     return out
+
+
+@pytest.fixture(params=["jit", "aot"])
+def kernels_as(request):
+    """The compiled kernels from numba's JIT or from the AOT extensions (issue 12; see
+    test/kernel_variants.py): kernels.get / ready return that variant's modules meanwhile."""
+    from kernel_variants import Select
+    from roadcalc_ros.core.kernels import _aot
+    before = dict(_aot.fallbacks)
+    with Select(request.param) as sel:
+        yield sel
+    if request.param == "aot":      # every compiled call of the test ran an AOT variant
+        assert _aot.fallbacks == before, "AOT calls that fell back to numba's JIT"

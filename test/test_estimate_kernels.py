@@ -95,7 +95,7 @@ def _filters():
 
 
 @pytest.mark.parametrize("name,make", _filters())
-def test_filters_compiled_equal_lfilter(name, make):
+def test_filters_compiled_equal_lfilter(name, make, kernels_as):
     """Each filter streamed in windows 1, 7, 300, rest of a noisy random walk: the compiled
     recursions give lfilter's numbers bit for bit (and carry the same state across windows)."""
     outs = {}
@@ -113,7 +113,7 @@ def test_filters_compiled_equal_lfilter(name, make):
     assert np.array_equal(outs["compiled"], outs["numpy"]), name
 
 
-def test_interpolation_compiled_equals_reference():
+def test_interpolation_compiled_equals_reference(kernels_as):
     """A sensor's linear interpolation at grid times inside, before and after its stamps."""
     rng = np.random.default_rng(5)
     ts = np.cumsum(rng.uniform(0.004, 0.006, 400))
@@ -129,20 +129,20 @@ def test_interpolation_compiled_equals_reference():
 
 
 @pytest.mark.parametrize("vehicle,k", [("ref", 0), ("ref", 1700), ("var1", 0)])
-def test_quasi_static_start_compiled_equals_initial_state(drive, vehicle, k):
+def test_quasi_static_start_compiled_equals_initial_state(drive, vehicle, k, kernels_as):
     """The compiled residual / Jacobian in the same Levenberg-Marquardt: the state of
     ``VehicleModel.initial_state`` under the measured loads of sample k, bit for bit."""
     from roadcalc_ros.io.config import load_vehicle
     t, w, c, veh, rec = drive
     model = VehicleModel(load_vehicle(vehicle), target_speed=13.7)
     want = model.initial_state(13.9, w[:, k])
-    got = E.quasi_static_state(model, 13.9, w[:, k])
+    got = E.quasi_static_state(model, 13.9, w[:, k], kernels_as.module("estimate"))
     assert np.array_equal(got, want)
     assert model.target_speed == 13.7             # the driver override is undone
 
 
 @pytest.mark.parametrize("setup", ["ins", "imu", "wheels"])
-def test_guidance_compiled_equals_reference(drive, setup):
+def test_guidance_compiled_equals_reference(drive, setup, kernels_as):
     """The whole guidance of a set-up from the sensors, compiled and in numpy mode."""
     t, w, c, veh, rec = drive
     res = {}
@@ -226,7 +226,7 @@ def test_start_fit_coarse_jacobian_matches_fine(drive, setup, monkeypatch):
 
 
 @pytest.mark.parametrize("name,make", [f for f in _filters() if f[0].startswith("comp")])
-def test_filters_read_and_write_column_views(name, make):
+def test_filters_read_and_write_column_views(name, make, kernels_as):
     """The complementary filters as the estimator calls them on its compiled path: inputs
     that are column slices of wider arrays (read in place) and ``out`` a column slice of the
     reference (written in place) give the numpy path's numbers on contiguous copies bit for
@@ -299,7 +299,7 @@ def test_start_fit_repeatable_with_cached_projector(drive):
 
 
 @pytest.mark.parametrize("limit", [None, 600.0])
-def test_target_speed_fit_compiled_equals_reference(drive, limit):
+def test_target_speed_fit_compiled_equals_reference(drive, limit, kernels_as):
     """The target-speed fit's per-sample terms (mask, conditional integrals, line terms) in
     one compiled pass: the fitted speed equals the numpy path's bit for bit, on the drive's
     loads and with a torque limit the drive's torque crosses (saturated samples excluded and

@@ -15,7 +15,7 @@ from test_sample_map_kernel import H, P, _drive, _stream
 
 
 @pytest.mark.parametrize("mode", ["numpy", "compiled"])
-def test_two_inverters_of_one_wheel_do_not_share_state(mode):
+def test_two_inverters_of_one_wheel_do_not_share_state(mode, kernels_as):
     """Same parameters and period (so the same cached map and coefficients), different drives,
     pushes interleaved (window 7 and 300): each output equals that drive inverted alone."""
     n = 900
@@ -42,10 +42,11 @@ def test_two_inverters_of_one_wheel_do_not_share_state(mode):
             np.testing.assert_array_equal(x, y)
 
 
-def test_run_range_equals_stencil_route():
+def test_run_range_equals_stencil_route(kernels_as):
     """run_range (integer bookkeeping) == run with _SampleMap.stencil's arrays, bit for bit:
     the first push (head boundary), the interior, the tail (finish), a grid without interior
     intervals, and g given from a later sample (g0 > 0)."""
+    km = kernels_as.module("sample_map")         # the JIT or the AOT kernels
     q, v, a, w = _drive(60, seed=3)
     smap = sg._sample_map("dae", sg._key(P), H, sg.DEFAULT_SUBSTEPS, sg.DEFAULT_STENCIL)
     g = sg._dae_forcing(P, q, v, a, w)

@@ -57,11 +57,12 @@ def test_mode_switch_and_environment(monkeypatch):
     assert kernels._env_mode() == "numpy"
 
 
-def test_vehicle_rhs_kernel_equals_reference(drive):
+def test_vehicle_rhs_kernel_equals_reference(drive, kernels_as):
     """The compiled rhs of system A equals VehicleModel._rhs_lists bit for bit on drive states,
     with and without the guidance wrench and wheel torques."""
     from roadcalc_ros.core.method.twostep import make_model
-    sa = kernels.get("system_a")
+    sa = kernels.get("system_a")              # the kernels_as variant (JIT or AOT)
+    assert sa is kernels_as.module("system_a")
     model = make_model(drive["cfg"], drive["ref"])
     sc, r0, wp = sa.pack_vehicle(model)
     rng = np.random.default_rng(0)
@@ -79,7 +80,7 @@ def test_vehicle_rhs_kernel_equals_reference(drive):
 
 
 @pytest.mark.parametrize("spin", [True, False])
-def test_step1_compiled_equals_reference_streamed(drive, spin):
+def test_step1_compiled_equals_reference_streamed(drive, spin, kernels_as):
     """Step 1 (RK4 + Guide with chassis and spin references) on the drive: compiled == numpy
     bit for bit, for the batch call and for windows of 1, 7 and 250 samples."""
     res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
@@ -119,7 +120,7 @@ def assert_close(got, want, rtol=1e-12, what=""):
     assert err <= rtol * np.abs(want).max(), (what, err / np.abs(want).max())
 
 
-def test_two_step_compiled_equals_reference(drive):
+def test_two_step_compiled_equals_reference(drive, kernels_as):
     """two_step (step 1 + surrogate inversion): states, profiles and surrogate states bit for
     bit (the sample-map kernel sums in np.convolve's and lfilter's order)."""
     res, ref, cfg = drive["res"], drive["ref"], drive["cfg"]
@@ -133,7 +134,7 @@ def test_two_step_compiled_equals_reference(drive):
 
 
 @pytest.mark.parametrize("window", [1, 7, 50, 1000])
-def test_inverter_compiled_streamed_equals_reference(drive, window):
+def test_inverter_compiled_streamed_equals_reference(drive, window, kernels_as):
     """The streaming inversion (diagonal surrogate; modal recursion) in windows of any size:
     compiled == the reference path for the same windows bit for bit, and == the batch
     inversion to 1e-12 of the largest value (as test_surrogate holds the reference)."""
@@ -166,7 +167,7 @@ def test_inverter_compiled_streamed_equals_reference(drive, window):
 
 
 @pytest.mark.parametrize("guided,substeps", [(True, 1), (False, 1), (False, 2)])
-def test_system_ab_compiled_equals_reference(drive, guided, substeps):
+def test_system_ab_compiled_equals_reference(drive, guided, substeps, kernels_as):
     """System AB with the diagonal surrogate on the drive's profiles (guided as in Theorem 2, and
     the paper's unguided AB with 1 and 2 substeps): compiled == scalar reference bit for bit,
     progress reported at the same fractions."""
@@ -194,7 +195,7 @@ def test_system_ab_compiled_equals_reference(drive, guided, substeps):
 
 
 @pytest.mark.parametrize("substeps,antialias", [(1, None), (4, 150.0)])
-def test_measurement_compiled_equals_reference(substeps, antialias):
+def test_measurement_compiled_equals_reference(substeps, antialias, kernels_as):
     """The virtual measurement (system A + four detailed tires, RK4, FIR chain and decimation):
     compiled == reference bit for bit on every recorded channel, same progress reports."""
     vp, tp = load_vehicle("ref"), load_config_file("tire.yaml")
@@ -215,7 +216,7 @@ def test_measurement_compiled_equals_reference(substeps, antialias):
         np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)
 
 
-def test_fir_decimate_compiled_equals_reference():
+def test_fir_decimate_compiled_equals_reference(kernels_as):
     from roadcalc_ros.core.virtual.measure import _fir_decimate, antialias_filter
     h, _ = antialias_filter(150.0, 4000.0, rate=1000.0)
     x = np.random.default_rng(3).standard_normal((4 * 50 + len(h), 4, 6))
@@ -233,7 +234,8 @@ def test_cold_cache_says_compiling_then_loads_quietly(tmp_path):
     import os
     import subprocess
     import sys
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), ROADCALC_KERNELS="compiled")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), ROADCALC_KERNELS="compiled",
+               ROADCALC_AOT="0")     # the JIT path (an AOT build loads quietly anyway)
     code = "from roadcalc_ros.core import kernels; kernels.get('sample_map')"
     runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                            timeout=600) for _ in range(2)]
@@ -274,7 +276,7 @@ def test_background_load_runs_the_reference_meanwhile(drive):
 @pytest.mark.parametrize("config,guided", [("surrogate_nl.yaml", False),
                                            ("surrogate_nl.yaml", True),
                                            ("surrogate_contact.yaml", False)])
-def test_system_ab_nonlinear_and_contact_compiled_equals_reference(drive, config, guided):
+def test_system_ab_nonlinear_and_contact_compiled_equals_reference(drive, config, guided, kernels_as):
     """System AB with the nonlinear and the contact surrogate (the study's, `roadcalc study`) on
     the drive's profiles of that model: the compiled stage function == coupled's numpy stage
     function ``f`` bit for bit (OpenBLAS's dgemm and dgesv repeated), every output, and the

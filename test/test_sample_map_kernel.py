@@ -43,7 +43,7 @@ def _stream(mode, win, arrs, stencil=8):
 
 
 @pytest.mark.parametrize("win", [1, 3, 8, 255, 256, 257, 600, N])
-def test_streamed_inversion_compiled_equals_reference(win):
+def test_streamed_inversion_compiled_equals_reference(win, kernels_as):
     """Pushes of any length, across the kernel's chunk edges: u, q_b, v_b bit for bit."""
     arrs = _drive()
     ref = _stream("numpy", win, arrs)
@@ -54,9 +54,10 @@ def test_streamed_inversion_compiled_equals_reference(win):
         np.testing.assert_array_equal(a, b, err_msg=what)
 
 
-def test_boundary_sums_kernel_and_einsum_fallback(monkeypatch):
+def test_boundary_sums_kernel_and_einsum_fallback(monkeypatch, kernels_as):
     """The boundary intervals (first 3, last 4) are summed by the kernel where its model of
     np.einsum holds on this machine, else by np.einsum: both give the reference's bits."""
+    km = kernels_as.module("sample_map")         # the JIT or the AOT kernels
     arrs = _drive(n=40)
     ref = _stream("numpy", 40, arrs)
     if km._einsum_model():         # the kernel's own sums are used: equal to np.einsum
@@ -73,7 +74,7 @@ def test_boundary_sums_kernel_and_einsum_fallback(monkeypatch):
             np.testing.assert_array_equal(a, b)
 
 
-def test_stencil_other_than_8_compiled_equals_reference():
+def test_stencil_other_than_8_compiled_equals_reference(kernels_as):
     """The generic stencil loop (L = 6 and 10) of the kernel, streamed in windows of 50."""
     arrs = _drive(n=700)
     for stencil in (6, 10):
@@ -83,7 +84,7 @@ def test_stencil_other_than_8_compiled_equals_reference():
             np.testing.assert_array_equal(a, b)
 
 
-def test_forward_simulation_complex_modes_compiled_equals_reference():
+def test_forward_simulation_complex_modes_compiled_equals_reference(kernels_as):
     """simulate_surrogate: the forward ODE's complex modal recursion (no algebraic output, one
     forcing channel) compiled == reference to the issue's 1e-12 relative.  Not bit for bit:
     numpy's complex multiply (its SIMD loops for contiguous operands) may round differently
@@ -103,7 +104,7 @@ def test_forward_simulation_complex_modes_compiled_equals_reference():
         assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max(), k
 
 
-def test_plain_recursion_compiled_equals_reference():
+def test_plain_recursion_compiled_equals_reference(kernels_as):
     """The non-modal map (x_k+1 = Phi_S x_k + b_k, used when the eigenvectors are
     ill-conditioned): a fresh map forced plain, reference and kernel on the same windows."""
     q, v, a, w = _drive(n=600)
@@ -127,7 +128,7 @@ def test_plain_recursion_compiled_equals_reference():
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_push_non_finite_message_names_sample_and_dof(bad):
+def test_push_non_finite_message_names_sample_and_dof(bad, kernels_as):
     """The compiled path's one-pass finiteness check falls back to the reference checks: the
     same message (array, sample, DoF, window start) in both modes, nothing consumed."""
     arrs = [x[:60].copy() for x in _drive(n=60)]
@@ -148,7 +149,7 @@ def test_push_non_finite_message_names_sample_and_dof(bad):
     assert msgs["compiled"] == "a_r[17, 4] (sample 17, DoF ry) is not finite (window starting at sample 20)"
 
 
-def test_push_first_problem_reported_as_reference():
+def test_push_first_problem_reported_as_reference(kernels_as):
     """A window with a bad shape in one array and a NaN in an earlier one: the first problem in
     the reference's order is reported; non-contiguous input is accepted and gives the same u."""
     arrs = [x[:30].copy() for x in _drive(n=30)]
@@ -173,9 +174,18 @@ def test_push_first_problem_reported_as_reference():
     np.testing.assert_array_equal(u_f, u_c)
 
 
-def test_read_only_and_strided_input_no_new_specialisation():
+def _specialisations(km):
+    """The JIT kernels' specialisations, or the AOT wrappers' calls that no variant took."""
+    from roadcalc_ros.core.kernels import _aot
+    if _aot.is_aot(km):
+        return dict(_aot.fallbacks)
+    return {f.__name__: len(f.signatures) for f in km.ENTRIES}
+
+
+def test_read_only_and_strided_input_no_new_specialisation(kernels_as):
     """Read-only windows (a bag's buffers) and strided ones run the reference's checks and
     forcing instead of compiling new kernel specialisations inside a callback; same u."""
+    km = kernels_as.module("sample_map")         # the JIT or the AOT kernels
     arrs = [x[:300].copy() for x in _drive(n=300)]
     ro = []
     for x in arrs:
@@ -185,13 +195,13 @@ def test_read_only_and_strided_input_no_new_specialisation():
     strided = [np.repeat(x, 2, axis=0)[::2] for x in arrs]
     with kernels.using("compiled"):
         kernels.get("sample_map")
-        n_sig = {f.__name__: len(f.signatures) for f in km.ENTRIES}
+        n_sig = _specialisations(km)
         res = []
         for a in (arrs, ro, strided):
             inv = sg.SurrogateInverter(P, H)
             res.append(np.concatenate([inv.push(*(x[:120] for x in a))[1],
                                        inv.push(*(x[120:] for x in a))[1], inv.finish()[1]]))
-        assert {f.__name__: len(f.signatures) for f in km.ENTRIES} == n_sig
+        assert _specialisations(km) == n_sig
     np.testing.assert_array_equal(res[1], res[0])
     np.testing.assert_array_equal(res[2], res[0])
 

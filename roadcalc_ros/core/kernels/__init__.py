@@ -13,7 +13,9 @@ Switch: environment ``ROADCALC_KERNELS=numpy|compiled`` (default ``compiled``; `
 the reference path), or :func:`use` inside a process.  Without numba installed the reference
 path runs.
 
-``python -m roadcalc_ros.core.kernels [--check]`` compiles (or checks) the cache.
+``python -m roadcalc_ros.core.kernels [--check]`` compiles (or checks) the cache;
+``--aot`` builds the ahead-of-time extensions (``_aot.py``: numba.pycc, loaded without
+importing numba; a module whose extension is missing or stale runs through the JIT as above).
 """
 from __future__ import annotations
 
@@ -89,7 +91,10 @@ def enabled() -> bool:
 
 
 def _cached(mod) -> bool:
-    """True if every kernel of module ``mod`` has an on-disk cache index."""
+    """True if every kernel of module ``mod`` has an on-disk cache index (or the module runs
+    from its AOT extension)."""
+    if getattr(mod, "_AOT_EXT", None) is not None:
+        return True
     ok = True
     for f in getattr(mod, "ENTRIES", ()):
         try:   # the index is empty when missing or stale (source changed since)
@@ -110,12 +115,13 @@ def get(name: str):
         if m is not None:
             return m
         m = importlib.import_module(f"{__name__}.{name}")
+        aot = getattr(m, "_AOT_EXT", None) is not None
         if not _cached(m):
             print(f"roadcalc: compiling the {name} kernels (first run after install, "
                   f"cached afterwards)", file=sys.stderr, flush=True)
         if not _on_demand:
             m.warm()
-        else:
+        elif not aot:
             _prepare_target()
         _loaded[name] = m
         return m

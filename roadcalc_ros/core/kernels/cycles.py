@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import bind, kernel
 
 
 @kernel
@@ -150,3 +150,15 @@ def warm():
     x = np.array([0.0, 1.0, -1.0, 2.0, 2.0, -3.0])
     extract_cycles(x)
     reversal_values(x)
+
+
+#: the AOT build's variants of each kernel (_aot.py codes): warm()'s specialisations
+AOT = {
+    "reversals": [
+        "f8[1C],i8[1C],f8[1C]",
+    ],
+    "extract": [
+        "f8[1C],f8[1C],f8[1C],f8[1C],i8[1C],i8[1C]",
+    ],
+}
+bind(globals())

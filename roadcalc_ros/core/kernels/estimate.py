@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import bind, kernel
 from .system_a import pack_vehicle, rhs as _rhs
 
 _SQRT_EPS = math.sqrt(float(np.finfo(np.float64).eps))    # scipy's '2-point' relative step
@@ -618,3 +618,77 @@ def warm():
     qs_resid(np.zeros(25), np.zeros(69), 0.3, np.zeros((4, 6)), sc, r0, wp, np.empty(69),
              np.empty(69), np.empty(25))
     qs_jac(np.zeros(25), np.zeros(69), 0.3, np.zeros((4, 6)), sc, r0, wp, np.empty((25, 25)))
+
+
+#: the AOT build's variants of each kernel (_aot.py codes): warm()'s specialisations
+AOT = {
+    "lag": [
+        "f8[2C],f8,f8,f8,f8[1C],f8[2C]",
+        "f8[2],f8,f8,f8,f8[1C],f8[2C]",
+    ],
+    "chain": [
+        "f8[2C],f8,f8,f8,f8[2C],f8[3C]",
+    ],
+    "comp": [
+        "i8,f8[2C],f8[2C],i8,f8,f8,f8,f8[2C],f8[2C],f8,f8[1C],f8[2C]",
+        "i8,f8[2C],f8[2C],i8,f8,f8,f8,f8[2C],f8[2C],f8,f8[1C],f8[2]",
+        "i8,f8[2],f8[2],i8,f8,f8,f8,f8[2C],f8[2C],f8,f8[1C],f8[2]",
+    ],
+    "interp": [
+        "f8[1C],f8[2C],f8[1C],f8[2C]",
+    ],
+    "qs_resid": [
+        "f8[1C],f8[1C],f8,f8[2C],f8[1C],f8[2C],f8[2C],f8[1C],f8[1C],f8[1C]",
+    ],
+    "qs_jac": [
+        "f8[1C],f8[1C],f8,f8[2C],f8[1C],f8[2C],f8[2C],f8[2C]",
+    ],
+    "rotation": [
+        "f8[2C],f8[3C]",
+    ],
+    "euler_rates": [
+        "f8[2C],f8[2C],f8[2C]",
+    ],
+    "rotation_rates": [
+        "f8[2C],f8[2C],f8[3C],f8[2C]",
+    ],
+    "gravity_tilt": [
+        "f8[2C],f8[2C],f8[1C],f8[1C],f8,f8[2C],f8[2C]",
+    ],
+    "attitude_project": [
+        "f8[2C],f8[2C],f8[1C],f8,f8[1C],f8[1C],f8[1C]",
+    ],
+    "interp_imu": [
+        "f8[1C],f8[2C],f8[1C],f8[2C],f8[2C],f8[2C]",
+    ],
+    "ins_pose": [
+        "f8[1C],f8[2C],f8[1C],f8[2C],f8[1C],f8[1C],f8[2C],f8[2C],f8[2C],f8[2C],f8[1C]",
+    ],
+    "ins_attitude": [
+        "f8[2C],f8[2C],f8[1C],f8,f8[2C],f8[1C],f8[1C],f8[1C],f8[1C]",
+        "f8[2],f8[2C],f8[1C],f8,f8[2C],f8[1C],f8[1C],f8[1C],f8[1C]",
+    ],
+    "attitude_yaw": [
+        "f8[2C],f8[2C],f8[1C],f8,f8[1C],f8[1C],f8[1C],f8[1C],f8[1C]",
+        "f8[2],f8[2C],f8[1C],f8,f8[1C],f8[1C],f8[1C],f8[1C],f8[1C]",
+    ],
+    "spin_inputs": [
+        "f8[2C],f8[2C],f8[2C],f8[2],f8[1C],f8[1C],f8[1C],f8[2C],f8[2C]",
+    ],
+    "drive_torque": [
+        "f8[1C],f8[1C],f8,f8,f8[2C],f8,f8,f8[1C],f8,f8[2C]",
+    ],
+    "odometry": [
+        "f8[1C],f8,f8[1C],f8[1C],f8,f8,f8,f8[1C],f8[2C]",
+    ],
+    "target_speed_terms": [
+        "f8[1C],f8[1C],f8[1C],f8,f8,f8,b1[1C],f8[1C],f8[1C]",
+    ],
+    "mat_vec": [
+        "f8[3C],f8[2C],f8[2C]",
+    ],
+    "times_const": [
+        "f8[2C],f8[2C],f8[2C]",
+    ],
+}
+bind(globals())

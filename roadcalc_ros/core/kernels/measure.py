@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import bind, kernel
 from .system_a import pack_vehicle, rhs
 
 
@@ -243,3 +243,16 @@ def warm():
                 np.empty((L, 4, 6)), np.empty((L, 4, 3)), np.empty((L, 4)), np.empty((L, 4)),
                 status)
     fir_decimate(np.zeros((5, 2, 3)), np.ones(3), 1)
+
+
+#: the AOT build's variants of each kernel (_aot.py codes): warm()'s specialisations
+AOT = {
+    "measure_run": [
+        "f8[1C],i8,i8,i8,i8,i8,f8,i8,f8[1C],f8,f8,f8[3C],f8[1C],f8[2C],f8[2C],f8[2C],f8[2C],"
+         "f8[3C],f8[3C],f8[2C],f8[2C],f8[1C]",
+    ],
+    "_fir2": [
+        "f8[2C],f8[1C],i8,f8[2C]",
+    ],
+}
+bind(globals())

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import _njit, kernel
+from ._jit import bind, kernel, _njit
 
 
 @kernel
@@ -586,3 +586,27 @@ def warm():
     coef5.setflags(write=False)
     initial_road(coef5, dw, 1e-3, x0[:, 0].copy(), x0[:, 0].copy(), np.zeros((L, k)),
                  np.zeros((L, k)), x0, np.empty(k))
+
+
+#: the AOT build's variants of each kernel (_aot.py codes): warm()'s specialisations
+AOT = {
+    "run_map": [
+        "b1,c16[2C],c16[3C],c16[3C],f8[3C],f8[3C],f8[4C],f8[4C],i8[1C],i8,f8[2C],f8[3C],i8,i8,"
+         "i8,b1,i8[1C],i8[1C],f8[3C],f8[3C],f8[3C],f8[3C],f8[3C],f8[3C],c16[2C]",
+        "b1,f8[2C],f8[3C],f8[3C],f8[3C],f8[3C],f8[4C],f8[4C],i8[1C],i8,f8[2C],f8[3C],i8,i8,i8,"
+         "b1,i8[1C],i8[1C],f8[3C],f8[3C],f8[3C],f8[3C],f8[3C],f8[3C],f8[2C]",
+    ],
+    "dae_forcing": [
+        "f8[2C],f8[2C],f8[2C],f8[2C],f8[2C],f8[3C]",
+    ],
+    "einsum_check": [
+        "f8[3C],f8[3C],f8[3C]",
+    ],
+    "all_finite": [
+        "f8[2C],f8[2C],f8[2C],f8[2C]",
+    ],
+    "initial_road": [
+        "f8[2C],f8[1C],f8,f8[1C],f8[1C],f8[2C],f8[2C],f8[2C],f8[1C]",
+    ],
+}
+bind(globals())

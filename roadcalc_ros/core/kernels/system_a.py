@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import bind, kernel
 
 # layout of the scalar parameter vector (pack_vehicle)
 _G, _MCH, _KP, _KI, _TLIM, _VT, _AERO, _IX, _IY, _IZ = range(10)
@@ -340,3 +340,16 @@ def warm():
         X, XD = np.empty((6, ns)), np.empty((6, ns))
         step1_advance(W, np.zeros(ns), 0, 6, 8, 0, 1e-3, sc, r0, wp, True, v6, v6,
                       np.zeros((17, 12)), False, spin, v4, v4, v4, np.zeros((17, 8)), X, XD)
+
+
+#: the AOT build's variants of each kernel (_aot.py codes): warm()'s specialisations
+AOT = {
+    "step1_advance": [
+        "f8[3C],f8[1C],i8,i8,i8,i8,f8,f8[1C],f8[2C],f8[2C],b1,f8[1C],f8[1C],f8[2C],b1,b1,f8[1C],"
+         "f8[1C],f8[1C],f8[2C],f8[2C],f8[2C]",
+    ],
+    "rhs": [
+        "f8[1C],f8[2C],f8[1C],b1,f8[1C],b1,f8[1C],f8[2C],f8[2C],f8[1C]",
+    ],
+}
+bind(globals())

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ._jit import fma as _fma, kernel
+from ._jit import bind, fma as _fma, kernel
 from .system_a import _f_aug, pack_vehicle, step1_setup
 
 
@@ -437,3 +437,14 @@ def warm():
         ab_run(z, 0, n, n, 1, 1e-3, np.zeros((n, 4, 6)), np.zeros((1, n - 1, 4, 6)),
                np.array([[-1, 0, -2]], dtype=np.int64), na, args, kind, m, m, m, m, 0.5 * m, v4,
                np.ones((4, 3)), v4, law, *out)
+
+
+#: the AOT build's variants of each kernel (_aot.py codes): warm()'s specialisations
+AOT = {
+    "ab_run": [
+        "f8[1C],i8,i8,i8,i8,f8,f8[3C],f8[4C],i8[2C],i8,(f8[1C],f8[2C],f8[2C],b1,f8[1C],f8[1C],"
+         "f8[2C],b1,b1,f8[1C],f8[1C],f8[1C],f8[2C]),i8,f8[2C],f8[2C],f8[2C],f8[2C],f8[2C],f8[1C],"
+         "f8[2C],f8[1C],f8[2C],f8[3C],f8[3C],f8[3C],f8[3C],f8[3C],f8[3C]",
+    ],
+}
+bind(globals())

@@ -836,7 +836,7 @@ class SurrogateInverter(Inverter):
             u0 = np.empty((1, 6))
             km.initial_road(self._coef, _derivative_weights(self._map.L), self.h,
                             *(x if x.flags.c_contiguous and x.flags.writeable else
-                              np.array(x, dtype=float) for x in
+                              np.array(x, dtype=float, order="C") for x in
                               (q_r0[0], v_r0[0], a_r, w, self._x)), u0[0])
             return u0
         dw = _derivative_weights(self._map.L) / self.h
