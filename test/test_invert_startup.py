@@ -54,7 +54,8 @@ def test_numba_without_coverage_unless_imported_before():
         pytest.skip("coverage.py not installed: nothing to keep out")
     out = _py("""
         import sys
-        import roadcalc_ros.core.kernels._jit
+        import roadcalc_ros.core.kernels._jit as j
+        j._import_numba()              # as a kernel module that runs through the JIT
         from numba.misc import coverage_support as c
         print("coverage" in sys.modules, c.coverage_available)
     """)
@@ -62,7 +63,8 @@ def test_numba_without_coverage_unless_imported_before():
     out = _py("""
         import sys
         import coverage
-        import roadcalc_ros.core.kernels._jit
+        import roadcalc_ros.core.kernels._jit as j
+        j._import_numba()
         from numba.misc import coverage_support as c
         print("coverage" in sys.modules, c.coverage_available)
     """)
@@ -81,7 +83,7 @@ def test_on_demand_loads_at_first_call():
         m.times_const(np.ones((2, 3)), np.eye(3), out)
         print(len(m.times_const.overloads), out.tolist() == np.ones((2, 3)).tolist())
         print(kernels._on_demand)
-    """, ROADCALC_KERNELS="compiled")
+    """, ROADCALC_KERNELS="compiled", ROADCALC_AOT="0")    # the JIT's on-demand loading
     assert out.split("\n")[:3] == ["0", "1 True", "0"]
 
 
@@ -108,7 +110,7 @@ def test_invert_on_demand_equals_warmed(tmp_path):
         from roadcalc_ros.core import kernels
         kernels.load(("system_a", "sample_map", "estimate"))     # every kernel warmed
         invert_bag({str(BAG)!r}, {str(tmp_path / "b" / "o")!r})
-    """, ROADCALC_KERNELS="compiled")
+    """, ROADCALC_KERNELS="compiled", ROADCALC_AOT="0")   # the JIT (a: the AOT kernels if built)
     ra, rb = _records(tmp_path / "a" / "o"), _records(tmp_path / "b" / "o")
     assert len(ra) == len(rb) > 300000
     assert ra == rb
