@@ -46,8 +46,17 @@ _get = kernels.get
 def get(name):
     main = threading.current_thread() is threading.main_thread()
     t = time.thread_time()
-    if not main and "numba" not in sys.modules:
-        import roadcalc_ros.core.kernels._jit    # numba, as a kernel module imports it
+    try:                                        # the AOT extension (issue 12), if current
+        from roadcalc_ros.core.kernels import _aot
+        aot = _aot.extension(name) is not None
+        if aot:
+            acc("AOT extensions (hash, load)", time.thread_time() - t, "loader")
+            t = time.thread_time()
+    except ImportError:                         # (an older tree)
+        aot = False
+    if not main and not aot and "numba" not in sys.modules:
+        import roadcalc_ros.core.kernels._jit as j   # numba, as a JIT kernel module imports it
+        getattr(j, "_import_numba", lambda: None)()
         acc("import numba (kernels._jit)", time.thread_time() - t, "loader")
         t = time.thread_time()
     nested = T.get("_prep", 0.0)
