@@ -37,7 +37,6 @@ import importlib.util
 import os
 import re
 import sys
-import threading
 import types
 
 import numpy as np
@@ -46,10 +45,13 @@ import numpy as np
 AOT_MODULES = ("system_a", "sample_map", "estimate", "system_ab", "measure", "cycles")
 HERE = os.path.dirname(os.path.abspath(__file__))
 _PKG = __name__.rpartition(".")[0]
-_lock = threading.RLock()
+from . import _lock        # the kernels' lock: loads, JIT twins and extensions one at a time
 _ext = {}                 # module -> loaded extension or None
 _twins = {}               # module -> its JIT twin
 _hash = {}
+#: > 0 while a module is imported for numba's JIT regardless of its AOT build (the JIT twin of
+#: a module, the cache warm-up and the AOT build itself)
+FORCE_JIT = 0
 #: {(module, kernel): calls that no variant took (numba's JIT ran them)}
 fallbacks = {}
 
@@ -323,7 +325,7 @@ def jit_twin(short: str):
     t = _twins.get(short)
     if t is not None:
         return t
-    from . import _jit
+    global FORCE_JIT
     with _lock:
         t = _twins.get(short)
         if t is not None:
@@ -336,11 +338,11 @@ def jit_twin(short: str):
         saved = {n: sys.modules.pop(n) for n in list(sys.modules) if _kernel_module(n)}
         attrs = {s: v for s, v in vars(pkg).items()
                  if isinstance(v, types.ModuleType) and _kernel_module(f"{_PKG}.{s}")}
-        _jit.FORCE_JIT += 1
+        FORCE_JIT += 1
         try:
             mod = importlib.import_module(f"{_PKG}.{short}")
         finally:
-            _jit.FORCE_JIT -= 1
+            FORCE_JIT -= 1
             for n in [n for n in list(sys.modules) if _kernel_module(n)]:
                 fresh = sys.modules.pop(n)
                 s = n.rpartition(".")[2]

@@ -7,9 +7,6 @@ puts the extension's wrappers in the module's globals, and numba stays unimporte
 """
 import sys
 
-#: > 0 while a module is imported for numba's JIT regardless of its AOT build (the JIT twin of
-#: a module, the cache warm-up and the AOT build itself)
-FORCE_JIT = 0
 _registry = {}           # module name -> [(name, plain function, njit options)] (AOT mode)
 _numba = None
 
@@ -36,10 +33,11 @@ def _import_numba():
 
 
 def aot_extension(modname):
-    """The current AOT extension module of kernel module ``modname``, or None (JIT)."""
-    if FORCE_JIT:
-        return None
+    """The current AOT extension module of kernel module ``modname``, or None (JIT; also while
+    ``_aot.FORCE_JIT``)."""
     from . import _aot
+    if _aot.FORCE_JIT:
+        return None
     return _aot.extension(modname.rpartition(".")[2])
 
 
