@@ -361,19 +361,30 @@ class _MemoYAML:
             return self._yaml.load(stream)
         key = (self._key, stream)
         if key not in self._memo:
-            value = self._yaml.load(stream)
+            value = _load_plain(stream) if self._args == () and \
+                self._kwargs == {"typ": "safe"} else None
+            if value is None:
+                value = self._yaml.load(stream)
             if len(self._memo) >= self._MAX:
                 self._memo.clear()
             self._memo[key] = value
         return copy.deepcopy(self._memo[key])
 
     def dump(self, data, stream=None, **kw):
-        """ruamel's ``dump``, its text memoised for plain data (dicts, lists, str, int, float,
-        bool, None) under the same settings: rosbags' writer dumps every topic's QoS list
-        (the same one, ~0.6 ms each, 37 topics an invert output)."""
+        """ruamel's ``dump``; for plain data (dicts, lists, str, int, float, bool, None) with
+        rosbags' settings (``typ='safe'``, block style) libyaml's emitter instead
+        (:func:`_dump_plain`: 2 ms instead of 27 for a drive's metadata.yaml, written twice
+        per bag), else its text memoised under the same settings (rosbags' writer dumps every
+        topic's QoS list, the same one)."""
         import io
         if stream is None or kw or self.__dict__.get("_other") or not _plain(data):
             return self._yaml.dump(data, stream, **kw)
+        if self._args == () and self._kwargs == {"typ": "safe"} and \
+                dict(self.__dict__.get("_settings", {})) == {"default_flow_style": "False"}:
+            text = _dump_plain(data)
+            if text is not None:
+                stream.write(text)
+                return None
         key = ("dump", self._key, tuple(sorted(self._settings.items())), repr(data))
         if key not in self._memo:
             buf = io.StringIO()
@@ -395,6 +406,87 @@ class _MemoYAML:
             self.__dict__.setdefault("_settings", {})[name] = repr(value)
 
     _settings: dict = {}
+
+
+#: plain scalars that YAML 1.1 (PyYAML) and 1.2 (ruamel) may read differently: yes/no/on/off/y/n,
+#: numbers with underscores, colons or a leading zero, 0o/0b/0x, exponents, dates, ~, <<, =
+_DOUBTFUL = None
+
+
+def _load_plain(text: str):
+    """``text`` parsed by libyaml (PyYAML's CSafeLoader: ~3 ms instead of ruamel's ~30 for a
+    drive's metadata.yaml) when none of its plain scalars could be read differently by YAML
+    1.1 and 1.2 (:data:`_DOUBTFUL`), so that the result is ruamel's; None otherwise (ruamel
+    parses), or when libyaml is missing or does not take the text (ruamel says what is wrong)."""
+    global _DOUBTFUL
+    import re
+
+    import yaml
+    loader = getattr(yaml, "CSafeLoader", None)
+    if loader is None:
+        return None
+    if _DOUBTFUL is None:
+        _DOUBTFUL = re.compile(
+            r"(?i:yes|no|on|off|y|n)"
+            r"|[-+]?[0-9._]*_[0-9._]*"                       # 1_000
+            r"|[-+]?[0-9][0-9_]*(?::[0-9_]+)+(?:\.[0-9_]*)?"  # 1:20 (sexagesimal)
+            r"|[-+]?0[0-9_]+"                                # 0755
+            r"|[-+]?0[oObBxX][0-9a-fA-F_]*"
+            r"|[-+]?[0-9.][0-9_.]*[eE][-+]?[0-9_]*"          # 1e3, 1.5e3
+            r"|[0-9]{4}-[0-9]{1,2}-[0-9]{1,2}.*|~|<<|=")
+    try:
+        nodes = [yaml.compose(text, Loader=loader)]
+        while nodes:
+            node = nodes.pop()
+            if node is None:
+                continue
+            if isinstance(node, yaml.ScalarNode):     # (plain: style None, or "" from libyaml)
+                if not node.style and (_DOUBTFUL.fullmatch(node.value) or node.tag not in (
+                        "tag:yaml.org,2002:str", "tag:yaml.org,2002:int",
+                        "tag:yaml.org,2002:float", "tag:yaml.org,2002:bool",
+                        "tag:yaml.org,2002:null")):
+                    return None
+            elif isinstance(node, yaml.MappingNode):
+                nodes.extend(x for kv in node.value for x in kv)
+            else:
+                nodes.extend(node.value)
+        return yaml.load(text, Loader=loader)
+    except Exception:
+        return None
+
+
+_PLAIN_DUMPER = None
+
+
+def _dump_plain(data) -> str | None:
+    """``data`` (plain) as YAML block text by PyYAML's libyaml emitter, keys sorted as ruamel's
+    safe dumper sorts them, no line folding; the strings that YAML 1.2 (ruamel, rosbags' loader)
+    would read as numbers but YAML 1.1 (PyYAML) would not (``0o17``, ``1e3``) quoted, so that
+    loading the text with ruamel gives ``data`` back (test/test_bags.py).  None without
+    libyaml."""
+    global _PLAIN_DUMPER
+    import re
+
+    import yaml
+    if _PLAIN_DUMPER is None:
+        base = getattr(yaml, "CSafeDumper", None)
+        if base is None:
+            _PLAIN_DUMPER = False
+        else:
+            class Dumper(base):
+                pass
+            Dumper.add_implicit_resolver(
+                "tag:yaml.org,2002:int",
+                re.compile(r"^[-+]?(?:0o[0-7]+|0x[0-9a-fA-F]+|[0-9]+)$"), list("-+0123456789"))
+            Dumper.add_implicit_resolver(
+                "tag:yaml.org,2002:float",
+                re.compile(r"^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?$"
+                           r"|^[-+]?\.(?:inf|Inf|INF)$|^\.(?:nan|NaN|NAN)$"), list("-+.0123456789"))
+            _PLAIN_DUMPER = Dumper
+    if not _PLAIN_DUMPER:
+        return None
+    return yaml.dump(data, Dumper=_PLAIN_DUMPER, default_flow_style=False, sort_keys=True,
+                     allow_unicode=True, width=1 << 30)
 
 
 def _plain(x) -> bool:
@@ -557,8 +649,24 @@ def _storage_names(path: Path) -> str:
     return ", ".join(names) or "no storage file"
 
 
-def _open_reader(path: Path) -> Reader:
+def _open_reader(path: Path, *, shared: bool = True) -> Reader:
+    """An open rosbags ``Reader`` of the bag directory ``path`` (BagError naming what is wrong).
+
+    Inside :func:`shared_readers` (and ``shared``) the reader opened first is handed out again
+    while the bag's files are unchanged; its ``close`` then waits for the block's end.  A
+    caller that keeps a reader across a ``yield`` (a generator) passes ``shared=False``."""
     _check_bag_dir(path)
+    cache = getattr(_SHARED, "readers", None) if shared else None
+    if cache is not None:
+        key = _bag_signature(path)
+        r = cache.get(key)
+        if r is None:
+            r = cache[key] = _open_new(path)
+        return _Borrowed(r)
+    return _open_new(path)
+
+
+def _open_new(path: Path) -> Reader:
     try:
         reader = Reader(path)
         reader.open()
@@ -567,6 +675,70 @@ def _open_reader(path: Path) -> Reader:
         raise BagError(f"{path}: cannot open bag (metadata.yaml, {_storage_names(path)}): {err}"
                        f"{_REPAIR_HINT.format(path=path)}") from None
     return reader
+
+
+#: ``readers``: the open readers of :class:`shared_readers` by bag signature (None outside
+#: it), per thread
+_SHARED = threading.local()
+
+
+def _bag_signature(path: Path) -> tuple:
+    """The directory and every file's name, size and modification time: a bag rewritten (or
+    repaired) meanwhile has another signature, so it is opened anew."""
+    files = []
+    for p in sorted(path.iterdir()):
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        files.append((p.name, st.st_size, st.st_mtime_ns))
+    return (str(path.resolve()), tuple(files))
+
+
+class _Borrowed:
+    """A shared reader as its user sees it: everything but ``close`` (and ``with``) passed on."""
+
+    __slots__ = ("_reader",)
+
+    def __init__(self, reader):
+        self._reader = reader
+
+    def __getattr__(self, name):
+        return getattr(self._reader, name)
+
+    def close(self) -> None:
+        """(the reader stays open until :func:`shared_readers` ends)"""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+class shared_readers:
+    """``with shared_readers():`` a bag that the io readers open several times (``roadcalc
+    invert`` opens its input eight times: topics, wrenches, sensors, truth, ...) is opened once
+    in this thread: rosbags parses metadata.yaml with ruamel at every open, ~25 ms for a drive
+    with sensors and truth (issue 12).  The readers are closed when the outermost block ends;
+    a bag whose files change meanwhile is opened again."""
+
+    def __enter__(self):
+        self._outer = getattr(_SHARED, "readers", None) is None
+        if self._outer:
+            _SHARED.readers = {}
+        return self
+
+    def __exit__(self, *exc):
+        if self._outer:
+            readers = _SHARED.readers
+            _SHARED.readers = None
+            for r in readers.values():
+                try:
+                    r.close()
+                except Exception:             # closing only: nothing was written
+                    pass
+        return False
 
 
 def _read_raw(reader: Reader, path: Path, topics: Iterable[str]) -> dict[str, list[tuple[int, bytes]]]:
