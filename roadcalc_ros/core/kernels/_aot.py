@@ -37,6 +37,7 @@ import importlib.util
 import os
 import re
 import sys
+import threading
 import types
 
 import numpy as np
@@ -45,10 +46,14 @@ import numpy as np
 AOT_MODULES = ("system_a", "sample_map", "estimate", "system_ab", "measure", "cycles")
 HERE = os.path.dirname(os.path.abspath(__file__))
 _PKG = __name__.rpartition(".")[0]
-from . import _lock        # the kernels' lock: loads, JIT twins and extensions one at a time
+from . import _lock        # the kernels' lock: the JIT twins are imported under it
 _ext = {}                 # module -> loaded extension or None
 _twins = {}               # module -> its JIT twin
 _hash = {}
+#: the extensions' own lock: taken inside a kernel module's import (its decorators), so not the
+#: kernels' lock, which kernels.get holds while it imports (no lock-order inversion with the
+#: import system's module locks)
+_ext_lock = threading.RLock()
 #: > 0 while a module is imported for numba's JIT regardless of its AOT build (the JIT twin of
 #: a module, the cache warm-up and the AOT build itself)
 FORCE_JIT = 0
@@ -171,7 +176,7 @@ def extension(short: str):
         return _ext[short]
     except KeyError:
         pass
-    with _lock:
+    with _ext_lock:
         if short in _ext:
             return _ext[short]
         m = None
