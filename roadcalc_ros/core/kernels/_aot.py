@@ -272,7 +272,7 @@ def _wrapper(modname, name, fn, variants, calls, fallback):
     w.__doc__ = fn.__doc__
     w.__module__ = modname
     w.__qualname__ = name
-    w.__wrapped__ = fn
+    w.__wrapped__ = w.py_func = fn     # (py_func: as a numba dispatcher names its function)
     w.aot_variants = tuple(variants)
     return w
 
