@@ -151,7 +151,7 @@ def test_stale_extension_is_not_loaded(tmp_path):
         c = kernels.get("cycles")
         print(_aot.is_aot(c), "numba" in sys.modules)
         a = kernels.get("system_a")
-        e = kernels.get("estimate")
+        import roadcalc_ros.core.kernels.estimate as e     # (not warmed: no compiling)
         print(_aot.is_aot(a), _aot.is_aot(e), "numba" in sys.modules, a.__file__)
     """, cwd=tmp_path, **env)
     lines = p.stdout.split("\n")
