@@ -28,6 +28,7 @@ the inverter: each joined wrench + state window).
 from __future__ import annotations
 
 import bisect
+import heapq
 import time
 from collections import deque
 
@@ -53,6 +54,10 @@ from roadcalc_ros.nodes.common import (
 #: samples step 1 (RK4 with midpoint interpolation, vehicle_node) holds back: a profile sample j
 #: needs the wrench up to j + STEP1_LAG + the inverter's lag
 STEP1_LAG = Step1Stream.lag
+
+#: at most this many queued windows per input stream are taken in one callback (issue 12, burst:
+#: one inverter push and one profile window for all of them)
+DRAIN_WINDOWS = 32
 
 
 def _runs(ends: list, lo: int, hi: int) -> list:
@@ -96,7 +101,7 @@ class InversionNode(Node):
         w = self.wheel
         self.topics = {"wrench": f"spindle/{w}/wrench_window", "state": f"spindle/{w}/state_window"}
         # raw (issue 12): the CDR bytes, read by window_msg without a Python message
-        subs = [self.create_subscription(WrenchWindow, self.topics["wrench"],
+        self.subs = subs = [self.create_subscription(WrenchWindow, self.topics["wrench"],
                                          lambda m: self._on_window("wrench", m), WINDOW_QOS,
                                          raw=True),
                 self.create_subscription(SpindleStateWindow, self.topics["state"],
@@ -110,7 +115,7 @@ class InversionNode(Node):
         self.problems: list[str] = []
         self.failure: str | None = None    # a drive that could not go on (roadcalc run ends)
         self.inputs = JoinedInputs(self.topics, {k: w for k in self.topics}, report=self._problem,
-                                   on_gap=lambda: self._end_drive(final=False), what="the inversion")
+                                   on_gap=self._on_gap, what="the inversion")
         self.aligner = self.inputs.aligner
         self.done = None
         self._warm = None             # background preparation (prepare)
@@ -163,15 +168,68 @@ class InversionNode(Node):
 
     def _on_window(self, kind: str, msg) -> None:
         now = time.monotonic()
-        win = self.inputs.receive(kind, window_msg(
-            msg, WrenchWindow if kind == "wrench" else SpindleStateWindow))
-        if win is None:
-            return
-        if kind == "wrench":
+        msg = window_msg(msg, WrenchWindow if kind == "wrench" else SpindleStateWindow)
+        # issue 12 (burst): the windows queued behind it on both subscriptions are taken now
+        # too, so that the inverter pushes once over all their common samples and one (longer)
+        # profile window is published (the inverter's output does not depend on how the samples
+        # are cut; windows are matched by first_sample); live (rate 1) nothing is queued and
+        # this changes nothing
+        taken = self._take_queued(stop=kind if msg.final else None)
+        taken[kind].insert(0, (msg, now))
+        got = False
+        # both streams in the order of their samples (each stream's own order kept), as window
+        # by window: a gap in one stream ends the drive after the other stream's samples
+        # before it were joined
+        for name, m, t in heapq.merge(*([(n, m, t) for m, t in taken[n]] for n in self.topics),
+                                      key=lambda x: x[1].first_sample):
+            got = (self._receive(name, m, t) is not None) or got
+        if got:
+            self._process()
+
+    def _receive(self, kind: str, msg, now: float):
+        """Receive one window message (arrived at ``now``, monotonic); the accepted window."""
+        win = self.inputs.receive(kind, msg)
+        if win is not None and kind == "wrench":
             self.arrivals.append((win.end, now))
             self._wa_end.append(win.end)
             self._wa_t.append(now)
+        return win
+
+    def _take_queued(self, limit: int = DRAIN_WINDOWS, stop=None) -> dict:
+        """The window messages queued now on the wrench and state subscriptions, each with the
+        time it was taken (monotonic; its arrival for the latency statistics), at most ``limit``
+        per stream; a stream's final window ends its part (the next drive's windows wait for
+        the next callback; ``stop`` names a stream whose final window the callback got)."""
+        out = {n: [] for n in self.topics}
+        for kind, sub in zip(("wrench", "state"), self.subs):
+            if kind == stop:
+                continue
+            cls = WrenchWindow if kind == "wrench" else SpindleStateWindow
+            try:
+                handle = sub.handle
+                typ, raw, take = sub.msg_type, sub.raw, handle.take_message
+            except Exception:     # rclpy internals not as expected: one window per callback then
+                return out
+            for _ in range(limit):
+                try:
+                    with handle:
+                        m = take(typ, raw)
+                except Exception:
+                    m = None
+                if m is None:
+                    break
+                msg = window_msg(m[0], cls)      # bad bytes raise here as in the callback
+                out[kind].append((msg, time.monotonic()))
+                if msg.final:
+                    break
+        return out
+
+    def _on_gap(self) -> None:
+        """A gap in a stream: the samples complete before it (windows taken together, see
+        :meth:`_on_window`) are inverted first, then the drive so far is flushed (not final) —
+        what window-by-window processing does."""
         self._process()
+        self._end_drive(final=False)
 
     def _process(self) -> None:
         while (item := self.aligner.pop()) is not None:
