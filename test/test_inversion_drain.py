@@ -1,5 +1,5 @@
 """inversion_node takes the windows queued behind the one its callback got (issue 12, burst):
-one inverter push and one profile window for all of them.
+one inverter push and one profile window for all of them; recorder_node likewise per topic.
 
 References: the same node fed window by window (one spin per window, nothing queued) and the
 streaming inverter fed the whole drive in one push (the inverter is bit-identical for any window
@@ -229,3 +229,89 @@ def test_two_drives_queued_back_to_back_end_each_with_its_final_window(ros_conte
         assert rig.inv.last_statistics["samples"] == 160
     finally:
         rig.close()
+
+
+def test_recorder_takes_queued_windows_and_writes_the_same_bag(ros_context, synthetic_bag,
+                                                               tmp_path):
+    """recorder_node likewise (issue 12): the wrench windows of a whole drive queued before it
+    spins (with a repeated and a NaN window in fl) are taken in far fewer callbacks than
+    windows; the problems reported and the bag equal those of window-by-window calls without
+    DDS, and the bag holds the drive bit for bit."""
+    from roadcalc_ros import WHEELS
+    from roadcalc_ros.io.bags import read_drive
+    from rclpy.parameter import Parameter
+    from roadcalc_ros.nodes.recorder import RecorderNode
+
+    d = read_drive(synthetic_bag)
+    win = 50
+
+    def messages():
+        for first in range(0, d.n, win):
+            last = min(first + win, d.n)
+            for w in WHEELS:
+                def m(wrench=None):
+                    return fill_window_msg(
+                        WrenchWindow(), wheel=w, first_sample=first,
+                        sample_period=d.sample_period, final=last == d.n, t0=0.0,
+                        stamp_ns=int(d.stamps_ns[first]),
+                        wrench=d.wrench[w][first:last] if wrench is None else wrench)
+                if w == "fl" and first == 5 * win:
+                    bad = d.wrench[w][first:last].copy()
+                    bad[2, 1] = np.nan
+                    yield w, m(bad)                          # rejected (NaN at sample 252)
+                yield w, m()
+                if w == "fl" and first == 3 * win:
+                    yield w, m()                             # duplicate
+
+    def recorder(ns, out):
+        return RecorderNode(context=ros_context, namespace=ns,
+                            parameter_overrides=[Parameter("output", value=str(out)),
+                                                 Parameter("report_progress", value=False)])
+
+    direct = recorder(uniq("drain_rec_direct"), tmp_path / "direct")
+    try:
+        for w, m in messages():
+            direct._on_window(f"spindle/{w}/wrench_window", m)
+        assert direct.done.done()
+    finally:
+        direct.destroy_node()
+
+    ns = uniq("drain_rec_dds")
+    rec = recorder(ns, tmp_path / "dds")
+    src = Node("src", context=ros_context, namespace=ns)
+    pubs = {w: src.create_publisher(WrenchWindow, f"spindle/{w}/wrench_window", WINDOW_QOS)
+            for w in WHEELS}
+    calls = []
+    on_window = rec._on_window
+    rec._on_window = lambda topic, msg: (calls.append(topic), on_window(topic, msg))
+    ex = SingleThreadedExecutor(context=ros_context)
+    try:
+        ex.add_node(src)
+        t_end = time.monotonic() + 20
+        while time.monotonic() < t_end and not all(p.get_subscription_count() for p in pubs.values()):
+            time.sleep(0.02)
+        n_msgs = 0
+        for w, m in messages():
+            pubs[w].publish(m)
+            n_msgs += 1
+        time.sleep(0.5)
+        ex.add_node(rec)
+        t_end = time.monotonic() + 30
+        while not rec.done.done() and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.02)
+        assert rec.done.done()
+    finally:
+        ex.shutdown()
+        rec.destroy_node()
+        src.destroy_node()
+    assert len(calls) < n_msgs / 4, (len(calls), n_msgs)
+    assert rec.problems == direct.problems and len(rec.problems) == 2, rec.problems
+    assert "duplicate: window 150..199" in rec.problems[0]
+    assert "(first_sample 250)" in rec.problems[1] and "not finite at sample 252" in rec.problems[1]
+    assert rec.done.result()[1].replace("dds", "direct") == direct.done.result()[1]
+    a, b = read_drive(tmp_path / "dds"), read_drive(tmp_path / "direct")
+    np.testing.assert_array_equal(a.stamps_ns, d.stamps_ns)
+    np.testing.assert_array_equal(a.stamps_ns, b.stamps_ns)
+    for w in WHEELS:
+        np.testing.assert_array_equal(a.wrench[w], d.wrench[w])
+        np.testing.assert_array_equal(b.wrench[w], d.wrench[w])

@@ -50,6 +50,8 @@ FIELDS_OF = {"wrench": ("wrench",), "state": ("position", "velocity", "accelerat
 #: final window, and when the bag is finalised): ~1 s of a 1 kHz drive, about what one MCAP
 #: chunk (1 MiB) of the twelve streams holds anyway before it reaches the file
 FLUSH_SAMPLES = 1000
+#: at most this many queued windows of a topic are taken in one callback (issue 12, burst)
+DRAIN_WINDOWS = 32
 
 
 def default_topics(kinds=("wrench",)) -> list[str]:
@@ -114,6 +116,7 @@ class RecorderNode(Node):
             self.subs.append(self.create_subscription(
                 cls, topic, lambda msg, topic=topic: self._on_window(topic, msg), WINDOW_QOS,
                 raw=True))
+        self._sub_of = dict(zip(self.streams, self.subs))
         self.progress = ProgressReporter(self, bool(self.get_parameter("report_progress").value))
         self.progress.announce_when_ready(self.subs)
         self.done = Future()
@@ -173,17 +176,47 @@ class RecorderNode(Node):
         if self.closed:
             return
         s = self.streams[topic]
+        more = self._window(topic, s, msg)
+        # issue 12 (burst): the windows queued behind it on this topic, handled one by one as
+        # their callbacks would (the same checks, buffer and bag writes), without a trip through
+        # the executor each; live (rate 1) nothing is queued and this changes nothing
+        if more and not self.closed:
+            sub = self._sub_of[topic]
+            try:
+                handle = sub.handle
+                typ, raw, take = sub.msg_type, sub.raw, handle.take_message
+            except Exception:     # rclpy internals not as expected: one window per callback then
+                handle = None
+            for _ in range(DRAIN_WINDOWS if handle is not None else 0):
+                try:
+                    with handle:
+                        m = take(typ, raw)
+                except Exception:
+                    m = None
+                if m is None or not self._window(topic, s, m[0]) or self.closed:
+                    break
+        if not self.closed:
+            self._report_progress()
+
+    def _report_progress(self) -> None:
+        ends = [v["tracker"].expected for v in self.streams.values()]
+        if None not in ends:
+            self.progress.report(min(ends))
+
+    def _window(self, topic: str, s: dict, msg) -> bool:
+        """One window message of ``topic`` checked and buffered (written when due); False after
+        the stream's final window (what is queued behind it waits for the next callback)."""
         msg = window_msg(msg, s["cls"])
         try:
             win = window_from_msg(msg, where=lambda: f"{topic} (first_sample {msg.first_sample})")
         except WindowError as exc:
             self._problem(f"rejected window: {exc}")
-            return
+            return True
         verdict = s["tracker"].check(win.first_sample, win.n)
         if verdict.kind in ("duplicate", "overlap", "gap"):
             self._problem(verdict.message(topic))
             if verdict.kind != "gap":
-                return
+                return True
         s["tracker"].accept(verdict, win.final)
         self.last_window = time.monotonic()
         if self.writer is None:
@@ -206,13 +239,12 @@ class RecorderNode(Node):
             self._flush(s)
         s["samples"] += win.n
         s["windows"] += 1
-        ends = [v["tracker"].expected for v in self.streams.values()]
-        if None not in ends:
-            self.progress.report(min(ends))
         if win.final:
             s["final"] = True
+            self._report_progress()     # before close (which sends the last report)
             if self.exit_on_final and all(v["final"] for v in self.streams.values()):
                 self.close()
+        return not win.final
 
     def _flush(self, s: dict) -> None:
         """Write a stream's buffered windows to the bag in one call (issue 12: the bag writer's
