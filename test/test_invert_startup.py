@@ -9,6 +9,7 @@
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -137,7 +138,7 @@ def test_invert_opens_its_input_bag_once(tmp_path, monkeypatch):
     assert opened == [BAG.name]
     assert getattr(bags._SHARED, "readers", None) is None       # closed at the command's end
     opened.clear()
-    monkeypatch.setattr(bags, "shared_readers", _NoSharing)      # every open its own reader
+    monkeypatch.setattr(bags, "shared_readers", contextlib.nullcontext)   # every open its own
     assert main(["invert", str(BAG), "-o", str(tmp_path / "own")]) == 0
     assert len(opened) >= 6
     assert _records(tmp_path / "shared") == _records(tmp_path / "own")
@@ -147,14 +148,6 @@ def test_invert_opens_its_input_bag_once(tmp_path, monkeypatch):
         return sorted((t, lt, data) for t, lt, _, _, data in records if t.startswith("/truth/"))
     got = truth(_records(tmp_path / "shared"))
     assert len(got) > 200000 and got == truth(_records(BAG))
-
-
-class _NoSharing:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 def test_shared_readers_reopen_a_rewritten_bag_and_close_at_the_end(tmp_path):

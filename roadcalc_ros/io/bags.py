@@ -414,7 +414,7 @@ _DOUBTFUL = None
 
 
 def _load_plain(text: str):
-    """``text`` parsed by libyaml (PyYAML's CSafeLoader: ~3 ms instead of ruamel's ~30 for a
+    """``text`` parsed by libyaml (PyYAML's CSafeLoader: ~2 ms instead of ruamel's ~30 for a
     drive's metadata.yaml) when none of its plain scalars could be read differently by YAML
     1.1 and 1.2 (:data:`_DOUBTFUL`), so that the result is ruamel's; None otherwise (ruamel
     parses), or when libyaml is missing or does not take the text (ruamel says what is wrong)."""
@@ -434,8 +434,10 @@ def _load_plain(text: str):
             r"|[-+]?0[oObBxX][0-9a-fA-F_]*"
             r"|[-+]?[0-9.][0-9_.]*[eE][-+]?[0-9_]*"          # 1e3, 1.5e3
             r"|[0-9]{4}-[0-9]{1,2}-[0-9]{1,2}.*|~|<<|=")
+    parser = loader(text)
     try:
-        nodes = [yaml.compose(text, Loader=loader)]
+        root = parser.get_single_node()          # parsed once: checked, then constructed
+        nodes = [root]
         while nodes:
             node = nodes.pop()
             if node is None:
@@ -450,9 +452,11 @@ def _load_plain(text: str):
                 nodes.extend(x for kv in node.value for x in kv)
             else:
                 nodes.extend(node.value)
-        return yaml.load(text, Loader=loader)
+        return None if root is None else parser.construct_document(root)
     except Exception:
         return None
+    finally:
+        parser.dispose()
 
 
 _PLAIN_DUMPER = None

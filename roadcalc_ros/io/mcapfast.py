@@ -102,15 +102,23 @@ def read_raw_groups(reader, topics, connections, max_bytes: int = 64 << 20):
         yield read_raw(reader, topics, connections, select=lambda si, ci, g=g: (si, ci) in g)
 
 
+def _storages(reader):
+    """The MCAP storages of an open rosbags directory ``Reader`` that this module can cut
+    out with numpy (little endian, chunked files not compressed per message), else None."""
+    if sys.byteorder != "little":
+        return None
+    d = getattr(reader, "storage", reader)      # rosbags Reader -> its DirectoryReader
+    meta = getattr(d, "metadata", None)
+    if meta is None or meta.compression_mode == "message":
+        return None
+    return getattr(d, "storages", None)
+
+
 def _chunk_groups(reader, wanted, connections, max_bytes):
     from rosbags.rosbag2.storage_mcap import McapReader
 
-    if sys.byteorder != "little":
-        return None
-    d = getattr(reader, "storage", reader)
-    meta = getattr(d, "metadata", None)
-    storages = getattr(d, "storages", None)
-    if meta is None or meta.compression_mode == "message" or storages is None:
+    storages = _storages(reader)
+    if storages is None:
         return None
     groups, cur, size = [], set(), 0
     for si, storage in enumerate(storages):
@@ -143,13 +151,7 @@ def _match(x, connections) -> bool:
 def _read_raw(reader, topics, connections, select=None):
     from rosbags.rosbag2.storage_mcap import McapReader, decompress
 
-    if sys.byteorder != "little":
-        return None
-    reader = getattr(reader, "storage", reader)      # rosbags Reader -> its DirectoryReader
-    meta = getattr(reader, "metadata", None)
-    if meta is None or meta.compression_mode == "message":
-        return None
-    storages = getattr(reader, "storages", None)
+    storages = _storages(reader)
     if storages is None:
         return None
     wanted = set(topics)
