@@ -128,12 +128,24 @@ def main(argv=None) -> int:
                 signal.signal(signal.SIGALRM, old_alrm)
             signal.signal(signal.SIGTERM, old_term)
             signal.signal(signal.SIGINT, old_int)
-    if argv is None and args.command in ("run", "replay"):
+    if argv is None and (args.command in ("run", "replay") or status in (130, 143)):
         # rclpy/pybind11 objects destroyed by the interpreter's teardown can raise after an
-        # interrupt: the outputs are final, so leave without it
-        from roadcalc_ros.nodes.entry import exit_hard
+        # interrupt, and a SIGINT still on its way when the teardown has reset the handlers
+        # would end the process with -2 instead of 130 (seen in CI): the outputs are final
+        # (temporaries removed above), so leave without the teardown
         exit_hard(status)
     return status
+
+
+def exit_hard(status: int) -> None:
+    """Flush and leave without the interpreter's teardown (``os._exit``); used by the
+    executables and the commands (rclpy-free, so an offline command can use it)."""
+    import os
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(status)
 
 
 def threading_main() -> bool:

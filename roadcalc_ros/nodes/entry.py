@@ -360,12 +360,9 @@ def _teardown(executor, nodes, context, prog, limit: float = 20.0) -> None:
 
 def exit_hard(status: int) -> None:
     """Flush and leave without the interpreter's teardown (rclpy/pybind11 objects destroyed at
-    exit can raise after an interrupt); used by the executables and ``roadcalc run/replay``."""
-    try:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    finally:
-        os._exit(status)
+    exit can raise after an interrupt); used by the executables (``roadcalc_ros.cli.exit_hard``)."""
+    from roadcalc_ros.cli import exit_hard as leave
+    leave(status)
 
 
 def _main(fn):
