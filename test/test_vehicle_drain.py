@@ -16,7 +16,7 @@ from conftest import uniq
 from roadcalc_ros import WHEELS
 from roadcalc_ros.io.bags import read_drive
 from roadcalc_ros.msg import WrenchWindow
-from roadcalc_ros.nodes.common import WINDOW_QOS, fill_window_msg
+from roadcalc_ros.nodes.common import WINDOW_QOS, fill_window_msg, parse_window
 from roadcalc_ros.nodes.entry import make_executor
 
 N, M = 1500, 50          # samples, window
@@ -49,10 +49,12 @@ def _capture(vehicle):
         real = pub.publish
 
         def publish(m, w=w, real=real):
-            a = [np.frombuffer(getattr(m, f), dtype=np.float64).reshape(-1, 6)
+            # (the node publishes CDR bytes: read back as the subscribers do)
+            v = parse_window(m, "SpindleStateWindow") if isinstance(m, bytes) else m
+            a = [np.frombuffer(getattr(v, f), dtype=np.float64).reshape(-1, 6)
                  for f in ("position", "velocity", "acceleration")]
             for i in range(a[0].shape[0]):
-                rows[w].setdefault(m.first_sample + i, []).append(np.hstack([x[i] for x in a]))
+                rows[w].setdefault(v.first_sample + i, []).append(np.hstack([x[i] for x in a]))
             count[w] += 1
             real(m)
         pub.publish = publish

@@ -227,6 +227,96 @@ def fill_window_msg(msg, *, wheel: str, first_sample: int, sample_period: float,
     return msg
 
 
+_ENCAPSULATION = b"\x00\x01\x00\x00"       # CDR little endian, no options
+
+
+def _same_window(a, b, fields) -> bool:
+    """Two window messages equal field by field (the arrays byte for byte)."""
+    return (a.header.stamp.sec, a.header.stamp.nanosec, a.header.frame_id, a.wheel,
+            a.first_sample, a.final) == (b.header.stamp.sec, b.header.stamp.nanosec,
+                                         b.header.frame_id, b.wheel, b.first_sample, b.final) \
+        and struct.pack("<d", a.sample_period) == struct.pack("<d", b.sample_period) \
+        and all(bytes(memoryview(getattr(a, f)).cast("B"))
+                == bytes(memoryview(getattr(b, f)).cast("B")) for f in fields)
+
+
+class WindowEncoder:
+    """Issue 12: window messages of one type (WrenchWindow, SpindleStateWindow,
+    RoadProfileWindow) as their CDR bytes, for ``Publisher.publish`` (rclpy publishes bytes
+    as they are): no Python message is filled and rclpy does not convert one (~12-15 us of
+    :func:`fill_window_msg` and ~5 us of rclpy's publish per window). Same arguments as
+    :func:`fill_window_msg`. The layout (the one :func:`parse_window` reads) is checked per
+    wheel at its first window: deserialised by rclpy, the bytes must give the message
+    :func:`fill_window_msg` fills; if not (or for an empty window, arrays of different
+    lengths, values out of range) the message is filled and returned instead, as before."""
+
+    def __init__(self, cls):
+        self.cls = cls
+        self.fields = FIELDS[cls.__name__]
+        self._msg = cls()          # the fallback, reused
+        self._heads: dict[str, bytes | None] = {}   # wheel -> constant bytes after the stamp
+
+    def _head(self, wheel: str):
+        """(frame_id and wheel strings padded to the 8-aligned first_sample, the padding
+        before and after each array's length) of ``wheel``'s windows."""
+        out = bytearray()
+        o = 8                                  # after the stamp (offsets from the CDR body)
+        for s in (f"{wheel}_spindle", wheel):
+            data = s.encode() + b"\x00"
+            pad = -o % 4
+            out += bytes(pad) + _U32.pack(len(data)) + data
+            o += pad + 4 + len(data)
+        out += bytes(-o % 8)
+        o += -o % 8 + 17                       # first_sample, sample_period, final
+        pads = []
+        for _ in self.fields:                  # (the arrays are 8 n bytes: o stays 8-aligned)
+            pad = -o % 4
+            o += pad + 4
+            pads.append((bytes(pad), bytes(-o % 8)))
+            o += -o % 8
+        return bytes(out), pads
+
+    def encode(self, *, wheel: str, first_sample: int, sample_period: float, final: bool,
+               t0: float, stamp_ns: int | None = None, **arrays: np.ndarray):
+        head = self._heads.get(wheel, False)
+        if head is None:
+            return self._fill(wheel, first_sample, sample_period, final, t0, stamp_ns, arrays)
+        ns = int(round(t0 * 1e9)) if stamp_ns is None else int(stamp_ns)
+        try:
+            data = [np.ascontiguousarray(arrays[f], dtype=np.float64) for f in self.fields]
+            n = data[0].size
+            if n == 0 or len(arrays) != len(self.fields) or any(a.size != n for a in data):
+                raise ValueError("not the fast layout")
+            if head is False:
+                head = self._head(wheel)
+            parts = [_ENCAPSULATION, _STAMP.pack(*divmod(ns, 1_000_000_000)), head[0],
+                     _TAIL.pack(int(first_sample), float(sample_period), bool(final))]
+            count = _U32.pack(n)
+            for a, (pad, pad8) in zip(data, head[1]):
+                parts += (pad, count, pad8, a.data)
+            raw = b"".join(parts)
+        except (ValueError, struct.error, KeyError, TypeError, OverflowError):
+            return self._fill(wheel, first_sample, sample_period, final, t0, stamp_ns, arrays)
+        if wheel not in self._heads:           # first window of this wheel: check the layout
+            from rclpy.serialization import deserialize_message
+            ref = fill_window_msg(self.cls(), wheel=wheel, first_sample=first_sample,
+                                  sample_period=sample_period, final=final, t0=t0,
+                                  stamp_ns=stamp_ns, **arrays)
+            try:
+                ok = _same_window(deserialize_message(raw, self.cls), ref, self.fields)
+            except Exception:
+                ok = False
+            self._heads[wheel] = head if ok else None
+            if not ok:
+                return ref
+        return raw
+
+    def _fill(self, wheel, first_sample, sample_period, final, t0, stamp_ns, arrays):
+        return fill_window_msg(self._msg, wheel=wheel, first_sample=first_sample,
+                               sample_period=sample_period, final=final, t0=t0,
+                               stamp_ns=stamp_ns, **arrays)
+
+
 def describe(description: str, *, unit: str = "", lo=None, hi=None, integer=False,
              read_only=False) -> ParameterDescriptor:
     """A ParameterDescriptor with a description (unit appended) and an optional range."""

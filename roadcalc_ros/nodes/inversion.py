@@ -44,8 +44,8 @@ from roadcalc_ros.nodes.common import (
     WINDOW_QOS,
     JoinedInputs,
     ProgressReporter,
+    WindowEncoder,
     describe,
-    fill_window_msg,
     reject_changes,
     window_msg,
 )
@@ -108,7 +108,7 @@ class InversionNode(Node):
                                          lambda m: self._on_window("state", m), WINDOW_QOS,
                                          raw=True)]
         self.pub = self.create_publisher(RoadProfileWindow, f"road/{w}/profile_window", WINDOW_QOS)
-        self._out_msg = RoadProfileWindow()   # reused: filled and serialised by each publish
+        self._enc = WindowEncoder(RoadProfileWindow)   # CDR bytes published (issue 12)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.progress = ProgressReporter(self, bool(g("report_progress")))
         self.progress.announce_when_ready(subs)
@@ -269,9 +269,9 @@ class InversionNode(Node):
         if n == 0 and not final:
             return
         first = self.drive_first + k
-        self.pub.publish(fill_window_msg(self._out_msg, wheel=self.wheel, first_sample=first,
-                                         sample_period=self.dt, final=final,
-                                         t0=self.t_first + k * self.dt, displacement=u))
+        self.pub.publish(self._enc.encode(wheel=self.wheel, first_sample=first,
+                                          sample_period=self.dt, final=final,
+                                          t0=self.t_first + k * self.dt, displacement=u))
         now = time.monotonic()
         end = first + n
         while self.arrivals and self.arrivals[0][0] <= end:   # wrench windows now complete

@@ -42,8 +42,8 @@ from roadcalc_ros.nodes.common import (
     PROGRESS_QOS,
     PROGRESS_TOPIC,
     WINDOW_QOS,
+    WindowEncoder,
     describe,
-    fill_window_msg,
     reject_changes,
     sec_to_stamp,
     timer_callback,
@@ -175,7 +175,7 @@ class ReplayNode(Node):
 
         self.pubs = {w: self.create_publisher(WrenchWindow, f"spindle/{w}/wrench_window", WINDOW_QOS)
                      for w in WHEELS}
-        self._out_msgs = {w: WrenchWindow() for w in WHEELS}   # reused (issue 12)
+        self._enc = WindowEncoder(WrenchWindow)   # CDR bytes published (issue 12)
         self.clock_pub = None
         if g("publish_clock"):
             self.clock_pub = self.create_publisher(
@@ -219,8 +219,8 @@ class ReplayNode(Node):
                 self.sensors.skip_before(float(self.drive.t[first]))
             self.sensors.publish_until(None if final else float(self.drive.t[stop - 1]))
         for w in WHEELS:
-            msg = fill_window_msg(self._out_msgs[w], wheel=w, first_sample=first, sample_period=self.dt,
-                                  final=final, t0=t0, stamp_ns=ns, wrench=self.wrench[w][first:stop])
+            msg = self._enc.encode(wheel=w, first_sample=first, sample_period=self.dt,
+                                   final=final, t0=t0, stamp_ns=ns, wrench=self.wrench[w][first:stop])
             self.pubs[w].publish(msg)
         if self.clock_pub is not None:
             c = Clock()

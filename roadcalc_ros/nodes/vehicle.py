@@ -40,8 +40,8 @@ from roadcalc_ros.nodes.common import (
     WINDOW_QOS,
     JoinedInputs,
     ProgressReporter,
+    WindowEncoder,
     describe,
-    fill_window_msg,
     reject_changes,
     timer_callback,
     window_msg,
@@ -115,8 +115,7 @@ class VehicleNode(Node):
                      for w in WHEELS]
         self.pubs = {w: self.create_publisher(SpindleStateWindow, f"spindle/{w}/state_window", WINDOW_QOS)
                      for w in WHEELS}
-        # reused: filled and serialised by each publish (issue 12)
-        self._out_msgs = {w: SpindleStateWindow() for w in WHEELS}
+        self._enc = WindowEncoder(SpindleStateWindow)   # CDR bytes published (issue 12)
         self.progress = ProgressReporter(self, bool(g("report_progress")))
         # a callable: the inputs as they are at each check (a test replaces the sensor ones)
         self.progress.announce_when_ready(
@@ -475,8 +474,8 @@ class VehicleNode(Node):
             return
         first = self.drive_first + k
         for j, w in enumerate(WHEELS):
-            self.pubs[w].publish(fill_window_msg(
-                self._out_msgs[w], wheel=w, first_sample=first, sample_period=self.dt,
+            self.pubs[w].publish(self._enc.encode(
+                wheel=w, first_sample=first, sample_period=self.dt,
                 final=final, t0=self.t_first + k * self.dt,
                 position=pos[j], velocity=vel[j], acceleration=acc[j]))
         self.samples_out += n
