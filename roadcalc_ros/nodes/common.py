@@ -7,7 +7,9 @@ from __future__ import annotations
 import array
 import inspect
 import math
+import os
 import struct
+import sys
 import time
 from typing import Any, Iterable
 
@@ -74,6 +76,57 @@ def timer_callback(fn):
     return call
 
 
+class FastLogger:
+    """A node's logger (``node.get_logger()``) without rclpy's caller search (issue 12): rclpy
+    finds the calling frame with ``inspect.getframeinfo``, which reads the caller's source
+    file - ~2 ms at a call site's first message, ~0.6 ms after; the suite's nodes log at the
+    end of every drive, 5-10 % of a one-process burst of 4 s. This passes the caller's
+    function, file and line to rcutils as rclpy does (the same line on the console, in the log
+    file and on /rosout); rclpy's logger (its filters: once, throttle) when that is not
+    available."""
+
+    def __init__(self, logger):
+        self.logger = logger
+        self.name = logger.name
+        try:
+            from rclpy.impl.implementation_singleton import rclpy_implementation as impl
+            from rclpy.logging import LoggingSeverity
+            self._log, self._enabled = impl.rclpy_logging_rcutils_log, \
+                impl.rclpy_logging_logger_is_enabled_for
+            self._sev = {s: getattr(LoggingSeverity, s.upper()) for s in ("info", "warn", "error")}
+        except (ImportError, AttributeError):
+            self._log = None
+
+    def _emit(self, severity: str, text: str) -> None:
+        if self._log is None:
+            getattr(self.logger, "warning" if severity == "warn" else severity)(text)
+            return
+        sev = self._sev[severity]
+        if not self._enabled(self.name, sev):
+            return
+        f = sys._getframe(2)
+        code = f.f_code
+        self._log(sev, self.name, text, code.co_name, os.path.abspath(code.co_filename),
+                  f.f_lineno)
+
+    def info(self, text: str) -> None:
+        self._emit("info", text)
+
+    def warning(self, text: str) -> None:
+        self._emit("warn", text)
+
+    def error(self, text: str) -> None:
+        self._emit("error", text)
+
+
+def fast_log(node) -> FastLogger:
+    """The node's :class:`FastLogger` (made at the first call)."""
+    log = node.__dict__.get("_roadcalc_fast_log")
+    if log is None:
+        log = node._roadcalc_fast_log = FastLogger(node.get_logger())
+    return log
+
+
 def stamp_to_sec(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
@@ -103,7 +156,7 @@ class RawWindowMsg:
     read, the arrays as float64 numpy views of the bytes."""
 
     __slots__ = ("kind", "header", "wheel", "first_sample", "sample_period", "final",
-                 "wrench", "position", "velocity", "acceleration", "displacement")
+                 "wrench", "position", "velocity", "acceleration", "displacement", "window")
 
 
 def _cdr_string(b, o: int):
@@ -127,6 +180,7 @@ def parse_window(data: bytes, kind: str):
     try:
         m = RawWindowMsg()
         m.kind = kind
+        m.window = None        # the valid Window of it, once window_from_msg has made it
         h = m.header = _Header()
         st = h.stamp = _Stamp()
         st.sec, st.nanosec = _STAMP.unpack_from(b, 0)
@@ -150,15 +204,43 @@ def parse_window(data: bytes, kind: str):
         return None
 
 
+#: issue 12: window messages parsed lately, per type, by their bytes: in one process a
+#: publication reaches several subscriptions (a wrench window: the vehicle node, its wheel's
+#: inversion node and the recorder; a state window: the inversion and the recorder), and each
+#: would parse and validate the same bytes (~20 us a window of 50 samples). The entries are
+#: shared read-only (nothing writes into a received window's arrays); a message above
+#: PARSED_MAX_BYTES is parsed anew (hashing it costs about what parsing does), and the oldest
+#: entries go once they hold more than PARSED_CACHE_BYTES.
+PARSED_CACHE_BYTES = 8 << 20
+PARSED_MAX_BYTES = 64 << 10
+_parsed: dict[str, dict[bytes, RawWindowMsg]] = {k: {} for k in FIELDS}
+_parsed_bytes = [0]
+
+
 def window_msg(data, cls):
     """The window message of a raw subscription's bytes (:func:`parse_window`, or rclpy's
     deserialisation for another layout); a message object is returned as it is."""
     if not isinstance(data, bytes):
         return data
-    m = parse_window(data, cls.__name__)
+    kind = cls.__name__
+    cache = _parsed.get(kind)
+    small = cache is not None and len(data) <= PARSED_MAX_BYTES
+    if small:
+        m = cache.get(data)
+        if m is not None:
+            return m
+    m = parse_window(data, kind)
     if m is None:
         from rclpy.serialization import deserialize_message
-        m = deserialize_message(data, cls)
+        return deserialize_message(data, cls)
+    if small:
+        cache[data] = m
+        _parsed_bytes[0] += 2 * len(data)
+        while _parsed_bytes[0] > PARSED_CACHE_BYTES:
+            for c in _parsed.values():        # the oldest of each type
+                if c:
+                    _parsed_bytes[0] -= 2 * len(next(iter(c)))
+                    del c[next(iter(c))]
     return m
 
 
@@ -168,8 +250,13 @@ def window_from_msg(msg, where) -> Window:
     ``where`` (for the error message): a string, or a callable that returns it (issue 12: only
     formatted when the window is bad). Issue 12: the arrays are views of the message's buffers
     and a valid window is checked in a few numpy calls; a bad one goes through
-    :meth:`Window.from_flat`, which names the problem."""
-    fields = FIELDS[msg.kind if type(msg) is RawWindowMsg else type(msg).__name__]
+    :meth:`Window.from_flat`, which names the problem. A message read from bytes
+    (:class:`RawWindowMsg`, shared by the subscriptions of a process: :func:`window_msg`)
+    keeps its valid Window, which the next subscriber gets as it is."""
+    raw = type(msg) is RawWindowMsg
+    if raw and msg.window is not None:
+        return msg.window
+    fields = FIELDS[msg.kind if raw else type(msg).__name__]
     arrays = {}
     n = None
     ok = True
@@ -187,8 +274,11 @@ def window_from_msg(msg, where) -> Window:
     period = msg.sample_period
     if ok and msg.wheel in _WHEELS and math.isfinite(period) and period > 0:
         st = msg.header.stamp
-        return Window(msg.wheel, int(msg.first_sample), float(period), bool(msg.final),
-                      float(st.sec + st.nanosec * 1e-9), arrays)
+        win = Window(msg.wheel, int(msg.first_sample), float(period), bool(msg.final),
+                     float(st.sec + st.nanosec * 1e-9), arrays)
+        if raw:
+            msg.window = win
+        return win
     return Window.from_flat(
         wheel=msg.wheel,
         first_sample=msg.first_sample,

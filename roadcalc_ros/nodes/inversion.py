@@ -40,6 +40,7 @@ from roadcalc_ros import WHEELS
 from roadcalc_ros.core.method.step1 import Step1Stream
 from roadcalc_ros.msg import RoadProfileWindow, SpindleStateWindow, WrenchWindow
 from roadcalc_ros.nodes.common import (
+    fast_log,
     start_kernels,
     WINDOW_QOS,
     JoinedInputs,
@@ -164,7 +165,7 @@ class InversionNode(Node):
 
     def _problem(self, text: str) -> None:
         self.problems.append(text)
-        self.get_logger().warning(text)
+        fast_log(self).warning(text)
 
     def _on_window(self, kind: str, msg) -> None:
         now = time.monotonic()
@@ -344,7 +345,7 @@ class InversionNode(Node):
     def _report(self, final: bool) -> None:
         s = self.statistics()
         self.last_statistics = s
-        self.get_logger().info(
+        fast_log(self).info(
             f"inversion {self.wheel} {'finished' if final else 'interrupted'}: {int(s['samples'])} "
             f"samples in {int(s['windows'])} windows, solve {s['solve_ms_per_window']:.3f} ms/window, "
             f"latency p50 {s['latency_p50_ms']:.1f} ms p99 {s['latency_p99_ms']:.1f} ms; per sample "

@@ -27,6 +27,7 @@ from roadcalc_ros.io.bags import BagError, BagWriter
 from roadcalc_ros.io.stream import StreamTracker, WindowError
 from roadcalc_ros.msg import RoadProfileWindow, SpindleStateWindow, WrenchWindow
 from roadcalc_ros.nodes.common import (
+    fast_log,
     WINDOW_QOS,
     ProgressReporter,
     describe,
@@ -269,7 +270,7 @@ class RecorderNode(Node):
 
     def _problem(self, text: str) -> None:
         self.problems.append(text)
-        self.get_logger().warning(text)
+        fast_log(self).warning(text)
 
     def close(self, reason: str | None = None) -> None:
         """Finalise the bag (idempotent); mark it partial when anything is missing."""
@@ -309,6 +310,6 @@ class RecorderNode(Node):
                    + (f" (PARTIAL: {'; '.join(reasons)})" if reasons else "")
                    if self.writer is not None else
                    f"{self.output}: not written ({'; '.join(reasons)})")
-        self.get_logger().info(summary)
+        fast_log(self).info(summary)
         if not self.done.done():
             self.done.set_result((not reasons, summary))

@@ -39,6 +39,7 @@ from roadcalc_ros.io.bags import read_drive
 from roadcalc_ros.io.stream import split_windows
 from roadcalc_ros.msg import WrenchWindow
 from roadcalc_ros.nodes.common import (
+    fast_log,
     PROGRESS_QOS,
     PROGRESS_TOPIC,
     WINDOW_QOS,
@@ -237,7 +238,7 @@ class ReplayNode(Node):
                 if pub.get_subscription_count() == 0:
                     break
                 if time.monotonic() >= deadline:
-                    self.get_logger().error(
+                    fast_log(self).error(
                         f"spindle/{w}/wrench_window: no acknowledgement for {self.ack_timeout} s "
                         f"after window {self.k} (sample {self.windows[self.k - 1][0]}); stopping")
                     return False
@@ -382,7 +383,7 @@ class ReplayNode(Node):
         if slowest >= self.i1:
             self._end_of_pass()
         elif time.monotonic() - self.t_published > self.ack_timeout:
-            self.get_logger().warning(
+            fast_log(self).warning(
                 f"{PROGRESS_TOPIC}: consumers at sample {slowest} of {self.i1} {self.ack_timeout} s "
                 f"after the final window ({self.progress})")
             self._end_of_pass()
@@ -402,7 +403,7 @@ class ReplayNode(Node):
         self.summary = (f"replayed {self.i1 - self.i0} samples x {len(WHEELS)} wheels in "
                         f"{len(self.windows)} windows of {self.window}: wall {wall:.3f} s, "
                         f"{sim / wall if wall > 0 else float('inf'):.1f} x real time{paced}")
-        self.get_logger().info(self.summary + (f" (pass {self.passes})" if self.loop else ""))
+        fast_log(self).info(self.summary + (f" (pass {self.passes})" if self.loop else ""))
         self.last_lag = self.lag_statistics()
         if self.loop:
             self.k = 0
@@ -425,7 +426,7 @@ class ReplayNode(Node):
 
     def _finish(self, text: str, ok: bool) -> None:
         if not ok:
-            self.get_logger().error(text)
+            fast_log(self).error(text)
         self.timer.cancel()
         self.start_timer.cancel()
         self.done.set_result((ok, text))

@@ -36,6 +36,7 @@ from rclpy.task import Future
 from roadcalc_ros import WHEELS
 from roadcalc_ros.msg import SpindleStateWindow, WrenchWindow
 from roadcalc_ros.nodes.common import (
+    fast_log,
     start_kernels,
     WINDOW_QOS,
     JoinedInputs,
@@ -296,7 +297,7 @@ class VehicleNode(Node):
 
     def _problem(self, text: str) -> None:
         self.problems.append(text)
-        self.get_logger().warning(text)
+        fast_log(self).warning(text)
 
     def _fail(self, text: str) -> None:
         """A drive that cannot go on (``failure``: ``roadcalc run`` ends at once).
@@ -306,7 +307,7 @@ class VehicleNode(Node):
         to the failure); the failure is made known once the executor has served what is
         queued now (a zero-period one-shot timer comes after it), and until then this node
         integrates nothing more (what arrives is kept)."""
-        self.get_logger().error(text)
+        fast_log(self).error(text)
         self.problems.append(text)
         if self._failing is None:
             self._failing = text
@@ -494,7 +495,7 @@ class VehicleNode(Node):
                 self._publish(out, final=final)
             self.drives += int(final and out is not None)
             sim = self.stream.n_received * self.dt
-            self.get_logger().info(
+            fast_log(self).info(
                 f"step 1 {'finished' if final else 'interrupted'}: {self.stream.n_received} samples "
                 f"from sample {self.drive_first}, compute {self.compute_time:.3f} s "
                 f"({self.compute_time / sim if sim else 0:.3f} x real time)")
