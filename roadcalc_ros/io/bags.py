@@ -328,6 +328,56 @@ def typestore():
     return store
 
 
+_CONNECTION_DEFS: dict[tuple[int, str], tuple[str, str]] = {}
+
+
+def connection_defs(store, msgtype: str) -> tuple[str, str]:
+    """(message definition, RIHS01 hash) of ``msgtype`` as rosbags' ``add_connection`` makes
+    them from the typestore ``store``, memoised (issue 12: ~1-2 ms a connection, twelve in
+    the suite's recorder, at its first windows)."""
+    key = (id(store), msgtype)
+    defs = _CONNECTION_DEFS.get(key)
+    if defs is None:
+        defs = _CONNECTION_DEFS[key] = (store.generate_msgdef(msgtype, ros_version=2)[0],
+                                        store.hash_rihs01(msgtype))
+    return defs
+
+
+def warm_bag_types(msgtypes) -> None:
+    """Issue 12: what a :class:`BagWriter`'s first write of each of ``msgtypes`` builds once
+    per process - the connection definitions (:func:`connection_defs`) and rosbags'
+    serialiser of the type, generated at its first use - made beforehand (a recorder's
+    warm-up thread, while it waits for its first window)."""
+    import rosbags.rosbag2.storage_mcap as _mcap
+    _mcap.version("rosbags")                    # (memoised: _memoise_mcap_version)
+    _dump_plain([])                             # libyaml's emitter (rosbags' QoS lists)
+    store = typestore()
+    for msgtype in msgtypes:
+        connection_defs(store, msgtype)
+        try:
+            store.serialize_cdr(_example_message(store, msgtype), msgtype)
+        except Exception:       # (a type without a default: built at its first write)
+            pass
+
+
+def _example_message(store, msgtype: str):
+    """A message of ``msgtype`` with every field zero / empty (rosbags' dataclasses)."""
+    def value(kind, sub):
+        if kind == 1:                                  # base type
+            base = sub[0]
+            return "" if base == "string" else False if base == "bool" else \
+                0.0 if base.startswith("float") else 0
+        if kind == 2:                                  # nested message
+            return _example_message(store, sub)
+        (ekind, esub), size = sub                      # array (size) or sequence (0)
+        if ekind == 1 and esub[0] == "float64":
+            return np.zeros(size)
+        return [value(ekind, esub) for _ in range(size)] if kind == 3 else []
+
+    return store.types[msgtype](**{name: value(*fdef)
+                                   for name, fdef in store.fielddefs[msgtype][1]})
+
+
 # --------------------------------------------------------------------------------------------
 # rosbags' metadata.yaml parsing, memoised
 # --------------------------------------------------------------------------------------------
@@ -353,6 +403,8 @@ class _MemoYAML:
         if self._real is None:
             from ruamel.yaml import YAML
             self._real = YAML(*self._args, **self._kwargs)
+            for name, value in self.__dict__.pop("_pending", {}).items():
+                setattr(self._real, name, value)
         return self._real
 
     def load(self, stream):
@@ -381,7 +433,15 @@ class _MemoYAML:
             return self._yaml.dump(data, stream, **kw)
         if self._args == () and self._kwargs == {"typ": "safe"} and \
                 dict(self.__dict__.get("_settings", {})) == {"default_flow_style": "False"}:
-            text = _dump_plain(data)
+            # (a small text memoised: rosbags' writer dumps every topic's QoS list, the same)
+            key = ("plain", repr(data)) if type(data) is list and len(data) < 4 else None
+            text = self._memo.get(key) if key else None
+            if text is None:
+                text = _dump_plain(data)
+                if key and text is not None:
+                    if len(self._memo) >= self._MAX:
+                        self._memo.clear()
+                    self._memo[key] = text
             if text is not None:
                 stream.write(text)
                 return None
@@ -401,8 +461,11 @@ class _MemoYAML:
     def __setattr__(self, name, value):  # settings go to ruamel's object (and into the dump key)
         if name.startswith("_"):
             object.__setattr__(self, name, value)
-        else:
-            setattr(self._yaml, name, value)
+        else:                            # (applied when ruamel's object is made: issue 12,
+            if self._real is None:       # rosbags' writer sets one for every connection)
+                self.__dict__.setdefault("_pending", {})[name] = value
+            else:
+                setattr(self._real, name, value)
             self.__dict__.setdefault("_settings", {})[name] = repr(value)
 
     _settings: dict = {}
@@ -512,6 +575,17 @@ def _memoise_rosbags_yaml() -> None:
 
 
 _memoise_rosbags_yaml()
+
+
+def _memoise_mcap_version() -> None:
+    """rosbags' MCAP writer looks its own version up (``importlib.metadata``: ~3-5 ms, a
+    search of sys.path) for the header of every file it opens; the answer, memoised."""
+    import rosbags.rosbag2.storage_mcap as _mcap
+    if not getattr(_mcap.version, "cache_info", None):
+        _mcap.version = functools.lru_cache(maxsize=None)(_mcap.version)
+
+
+_memoise_mcap_version()
 
 
 def _memoise_mcap_index() -> None:
@@ -1590,7 +1664,8 @@ class BagWriter:
         if conn is None:
             if msgtype not in self._store.fielddefs:
                 raise BagError(f"{self.path}: topic {topic}: message type {msgtype!r} unknown to the typestore")
-            conn = self._writer.add_connection(topic, msgtype, typestore=self._store)
+            msgdef, rihs01 = connection_defs(self._store, msgtype)
+            conn = self._writer.add_connection(topic, msgtype, msgdef=msgdef, rihs01=rihs01)
             self._conns[topic] = conn
             self._types[topic] = msgtype
         elif self._types[topic] != msgtype:

@@ -128,17 +128,22 @@ class RecorderNode(Node):
         self._warm = self._start_warm_up()
         self.get_logger().info(f"recording {len(topics)} streams to {output}")
 
-    @staticmethod
-    def _start_warm_up():
+    def _start_warm_up(self):
         """Issue 12: the bag writer's typestore (the package's message definitions parsed,
-        ~40-60 ms) built in a background thread while the node waits for its first window,
-        which joins it (:meth:`_open`), instead of on the data path."""
+        ~40-60 ms), the connection definitions and serialisers of the bag types to write
+        (``warm_bag_types``: ~1-2 ms a topic at its first write) built in a background thread
+        while the node waits for its first window, which joins it (:meth:`_open`), instead of
+        on the data path."""
         import threading
+
+        from roadcalc_ros.io import bags
+        types = {"wrench": bags.WRENCH_TYPE, "state": bags.STATE_TYPE,
+                 "profile": bags.PROFILE_TYPE}
+        kinds = sorted({s["kind"] for s in self.streams.values()})
 
         def run():
             try:
-                from roadcalc_ros.io.bags import typestore
-                typestore()
+                bags.warm_bag_types([types[k] for k in kinds])
             except Exception:          # the first window builds it again and reports
                 pass
         t = threading.Thread(target=run, name="roadcalc-recorder-warm-up", daemon=True)
