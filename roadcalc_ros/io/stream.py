@@ -6,6 +6,7 @@ repeats samples. Nothing is ever bridged silently: the caller reports what the t
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,8 +34,10 @@ class Window:
     t0: float
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
 
-    @property
+    @functools.cached_property
     def n(self) -> int:
+        # (cached: read several times per window by the trackers and aligners, issue 12; the
+        # arrays of a window are not replaced)
         return next(iter(self.arrays.values())).shape[0] if self.arrays else 0
 
     @property

@@ -451,6 +451,7 @@ class ProgressReporter:
         self._last = None         # the latest progress (reported)
         self._sent = None         # the latest progress published
         self._sender = None       # timer that publishes it (report)
+        self._armed = False       # ... and it is running (issue 12: known without asking rcl)
         self._announcer = None
         self._inputs = list
 
@@ -496,26 +497,30 @@ class ProgressReporter:
             return
         # same thread as the announcer's timer (one executor): every announcement is published
         # before the first report, so the replay never sees this consumer's progress go back
-        self._stop_announcing()
+        if self._announcer is not None:
+            self._stop_announcing()
         self._last = end_sample
         if self._sent is not None and end_sample - self._sent >= COALESCE_SAMPLES:
             self._send()
             return
-        if self._sender is None:
-            self._sender = self._node.create_timer(0.0, timer_callback(self._send))
-        elif self._sender.is_canceled():
-            self._sender.reset()
+        if not self._armed:
+            if self._sender is None:
+                self._sender = self._node.create_timer(0.0, timer_callback(self._send))
+            else:
+                self._sender.reset()
+            self._armed = True
 
     def _send(self) -> None:
-        if self._sender is not None:
+        if self._armed:
             self._sender.cancel()
+            self._armed = False
         if self._last is not None and self._last != self._sent:
             self._sent = self._last
             self._pub.publish(self._KeyValue(key=self._key, value=str(int(self._last))))
 
     def flush(self) -> None:
         """Publish a pending report now (e.g. before the node is destroyed)."""
-        if self._sender is not None and not self._sender.is_canceled():
+        if self._armed:
             self._send()
 
 
