@@ -1766,29 +1766,29 @@ class BagWriter:
             np.frombuffer(bytes(ser(build(0), msgtype)), dtype=np.uint8)
         size, k = template.shape[0], floats.shape[1]
         start = size - 8 * k
-        rows = None
+        records = None
         little = template[1] == 1  # CDR_LE encapsulation (0x00 0x01)
         if _FAST_PATH and little and start >= 12 and sys.byteorder == "little":
-            buf = np.tile(template, (n, 1))
-            buf[:, 4:8] = (ns // _NS).astype("<i4").view(np.uint8).reshape(n, 4)
-            buf[:, 8:12] = (ns % _NS).astype("<u4").view(np.uint8).reshape(n, 4)
-            buf[:, start:] = np.ascontiguousarray(floats, dtype="<f8").view(np.uint8).reshape(n, 8 * k)
+            # the MCAP records of the messages built at once (issue 12: no row copies between)
+            from roadcalc_ros.io.mcapwrite import _RECORD_HEAD, fixed_records
+            buf = fixed_records(conn.id, ns, template, start, floats)
+            rows = buf[:, _RECORD_HEAD:]
             if known is not None:
                 # a topic of the append_* methods: its constant part (frame_id, wheel) depends
                 # on the topic alone, verified on the topic's first batch
-                rows = buf
-            elif buf[-1].tobytes() == bytes(ser(build(n - 1), msgtype)) and buf[0].tobytes() == template.tobytes():
-                rows = buf
+                records = buf
+            elif rows[-1].tobytes() == bytes(ser(build(n - 1), msgtype)) and rows[0].tobytes() == template.tobytes():
+                records = buf
                 if cache:
                     self._templates[conn.id] = template
-        if rows is None:  # layout not as assumed: the typestore for every message
+        if records is None:  # layout not as assumed: the typestore for every message
             for i, stamp in enumerate(ns.tolist()):
                 write(conn, stamp, ser(build(i), msgtype))
             return
         # MCAP records built with numpy straight into rosbags' chunk: the same bytes as
         # rosbags' write per message (io.msgbatch; test_fast_path_bytes_equal_typestore)
-        from roadcalc_ros.io.mcapwrite import write_rows
-        write_rows(self, conn, ns, rows)
+        from roadcalc_ros.io.mcapwrite import write_records
+        write_records(self, conn, ns, records)
 
     # -- wrenches -----------------------------------------------------------------------------
     def append_wrenches(self, wheel: str, t, wrench) -> None:

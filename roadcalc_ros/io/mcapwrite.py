@@ -14,7 +14,7 @@ import numpy as np
 
 from rosbags.rosbag2.storage_mcap import McapWriter, PendingChunk
 
-__all__ = ["fast_index", "write_rows"]
+__all__ = ["fast_index", "fixed_records", "write_records", "write_rows"]
 
 _NS = 1_000_000_000
 _CHUNK_BYTES = 2**20        # rosbags closes a chunk after the record that passes this
@@ -98,14 +98,27 @@ def _probe_values(v: float) -> float:
     raise AssertionError("unreachable")  # pragma: no cover
 
 
+def _fast_storage(bw) -> bool:
+    """Does :func:`write_records` write into ``bw``'s open chunk itself (else rosbags'
+    ``write`` per message)?"""
+    fast_index(bw)          # the chunk index below holds arrays: only our close_chunk reads them
+    return isinstance(bw._writer.storage, _NumpyIndexClose) and \
+        bw._writer.compression_mode.name != "MESSAGE"
+
+
+def _record_head(conn_id: int, size: int) -> bytes:
+    """opcode, record length, channel id and sequence (0) of a Message record of ``size``
+    bytes of data."""
+    return (b"\x05" + np.uint64(_RECORD_HEAD + size - 9).astype("<u8").tobytes()
+            + np.uint16(conn_id).astype("<u2").tobytes() + bytes(4))
+
+
 def write_rows(bw, conn, ns: np.ndarray, rows: np.ndarray) -> None:
     """Write n serialised messages (rows of ``rows``, stamps ``ns`` [ns]) on ``conn`` of the
     :class:`BagWriter` ``bw``: MCAP records into rosbags' pending chunk, as its ``write`` does."""
     writer = bw._writer
-    storage = writer.storage
     n, size = rows.shape
-    fast_index(bw)          # the chunk index below holds arrays: only our close_chunk reads them
-    if not isinstance(storage, _NumpyIndexClose) or writer.compression_mode.name == "MESSAGE":
+    if not _fast_storage(bw):
         for i, stamp in enumerate(ns.tolist()):
             writer.write(conn, stamp, rows[i].tobytes())
         return
@@ -119,6 +132,50 @@ def write_rows(bw, conn, ns: np.ndarray, rows: np.ndarray) -> None:
     records[:, 15:23] = stamps
     records[:, 23:31] = stamps
     records[:, 31:] = rows
+    write_records(bw, conn, ns, records)
+
+
+def fixed_records(conn_id: int, ns: np.ndarray, template: np.ndarray, start: int,
+                  floats: np.ndarray) -> np.ndarray:
+    """Issue 12: the (n, 31 + size) Message records of n messages that are ``template`` (size
+    bytes of CDR) with the stamp of ``ns`` [ns] in bytes 4-11 (int32 sec, uint32 nanosec,
+    after the encapsulation header) and the float64 ``floats`` (n, k) from byte ``start`` on
+    (= size - 8 k), built in one pass of a structured array: the bytes of
+    ``BagWriter._write_fixed``'s template rows wrapped by :func:`write_rows`, without the
+    copies between (the message rows are ``records[:, 31:]``)."""
+    n, k = floats.shape
+    size = template.shape[0]
+    mid = start - 12
+    names = ["head", "log", "pub", "enc", "sec", "nsec"] + (["mid"] if mid else []) + ["f"]
+    formats = ["V15", "<u8", "<u8", "V4", "<i4", "<u4"] + ([f"V{mid}"] if mid else []) \
+        + [("<f8", (k,))]
+    offsets = [0, 15, 23, 31, 35, 39] + ([43] if mid else []) + [31 + start]
+    dt = np.dtype({"names": names, "formats": formats, "offsets": offsets,
+                   "itemsize": _RECORD_HEAD + size})
+    out = np.empty(n, dtype=dt)
+    raw = template.tobytes()
+    out["head"] = np.void(_record_head(conn_id, size))
+    out["log"] = ns
+    out["pub"] = ns
+    out["enc"] = np.void(raw[:4])
+    out["sec"] = ns // _NS
+    out["nsec"] = ns % _NS
+    if mid:
+        out["mid"] = np.void(raw[12:start])
+    out["f"] = floats
+    return out.view(np.uint8).reshape(n, _RECORD_HEAD + size)
+
+
+def write_records(bw, conn, ns: np.ndarray, records: np.ndarray) -> None:
+    """Write the (n, 31 + size) Message records ``records`` (:func:`write_rows`,
+    :func:`fixed_records`; stamps ``ns``) on ``conn`` of the :class:`BagWriter` ``bw``."""
+    writer = bw._writer
+    storage = writer.storage
+    n, rec = records.shape
+    if not _fast_storage(bw):
+        for i, stamp in enumerate(ns.tolist()):
+            writer.write(conn, stamp, records[i, _RECORD_HEAD:].tobytes())
+        return
     flat = records.reshape(-1)
     i = 0
     cid = conn.id
