@@ -204,16 +204,19 @@ def parse_window(data: bytes, kind: str):
         return None
 
 
-#: issue 12: window messages parsed lately, per type, by their bytes: in one process a
-#: publication reaches several subscriptions (a wrench window: the vehicle node, its wheel's
-#: inversion node and the recorder; a state window: the inversion and the recorder), and each
-#: would parse and validate the same bytes (~20 us a window of 50 samples). The entries are
-#: shared read-only (nothing writes into a received window's arrays); a message above
-#: PARSED_MAX_BYTES is parsed anew (hashing it costs about what parsing does), and the oldest
-#: entries go once they hold more than PARSED_CACHE_BYTES.
-PARSED_CACHE_BYTES = 8 << 20
+#: issue 12: window messages parsed lately, by type and bytes: in one process a publication
+#: reaches several subscriptions (a wrench window: the vehicle node, its wheel's inversion node
+#: and the recorder; a state window: the inversion and the recorder), and each would parse and
+#: validate the same bytes (~20 us a window of 50 samples). The entries are shared read-only
+#: (nothing writes into a received window's arrays). A message above PARSED_MAX_BYTES is
+#: parsed anew (hashing it costs about what parsing does); the oldest entries go once the
+#: entries (their bytes twice: the key and the parsed copy) hold more than
+#: PARSED_CACHE_BYTES, about what is in flight in a burst (window 50: ~1500 samples), not
+#: more: the next drive, or a benchmark's next run of the same drive in the process, finds
+#: nothing of an earlier one.
+PARSED_CACHE_BYTES = 2 << 20
 PARSED_MAX_BYTES = 64 << 10
-_parsed: dict[str, dict[bytes, RawWindowMsg]] = {k: {} for k in FIELDS}
+_parsed: dict[tuple[str, bytes], RawWindowMsg] = {}
 _parsed_bytes = [0]
 
 
@@ -223,10 +226,10 @@ def window_msg(data, cls):
     if not isinstance(data, bytes):
         return data
     kind = cls.__name__
-    cache = _parsed.get(kind)
-    small = cache is not None and len(data) <= PARSED_MAX_BYTES
+    small = len(data) <= PARSED_MAX_BYTES and kind in FIELDS
     if small:
-        m = cache.get(data)
+        key = (kind, data)
+        m = _parsed.get(key)
         if m is not None:
             return m
     m = parse_window(data, kind)
@@ -234,13 +237,12 @@ def window_msg(data, cls):
         from rclpy.serialization import deserialize_message
         return deserialize_message(data, cls)
     if small:
-        cache[data] = m
+        _parsed[key] = m
         _parsed_bytes[0] += 2 * len(data)
-        while _parsed_bytes[0] > PARSED_CACHE_BYTES:
-            for c in _parsed.values():        # the oldest of each type
-                if c:
-                    _parsed_bytes[0] -= 2 * len(next(iter(c)))
-                    del c[next(iter(c))]
+        while _parsed_bytes[0] > PARSED_CACHE_BYTES and _parsed:
+            old = next(iter(_parsed))
+            del _parsed[old]
+            _parsed_bytes[0] -= 2 * len(old[1])
     return m
 
 
