@@ -373,12 +373,16 @@ def test_progress_far_ahead_is_published_at_once(ros_context):
     import rclpy
 
     from conftest import uniq
+    from diagnostic_msgs.msg import KeyValue
+
     from roadcalc_ros.nodes.common import COALESCE_SAMPLES, ProgressReporter
 
     node = rclpy.create_node("consumer", context=ros_context, namespace=uniq("progress_far"))
     rep = ProgressReporter(node)
     sent = []
-    rep._pub.publish = lambda m: sent.append(m.value)
+    # (the reporter publishes the CDR bytes of its KeyValue: read back as a subscriber does)
+    rep._pub.publish = lambda m: sent.append(
+        deserialize_message(m, KeyValue).value if isinstance(m, bytes) else m.value)
     rep.report(100)
     assert sent == []                          # the first: waits for the executor
     rep._send()                                # (what the timer does)

@@ -450,6 +450,7 @@ class ProgressReporter:
         self._node = node
         self._key = node.get_fully_qualified_name()
         self._pub = node.create_publisher(KeyValue, PROGRESS_TOPIC, PROGRESS_QOS) if enabled else None
+        self._cdr = None          # CDR bytes of the key (_message), once checked
         self._last = None         # the latest progress (reported)
         self._sent = None         # the latest progress published
         self._sender = None       # timer that publishes it (report)
@@ -518,7 +519,27 @@ class ProgressReporter:
             self._armed = False
         if self._last is not None and self._last != self._sent:
             self._sent = self._last
-            self._pub.publish(self._KeyValue(key=self._key, value=str(int(self._last))))
+            self._pub.publish(self._message(str(int(self._last))))
+
+    def _message(self, value: str):
+        """The KeyValue of this consumer's report ``value``: as its CDR bytes (issue 12: rclpy
+        publishes them as they are, ~8 us instead of ~35 us for the Python message), checked
+        once against rclpy's reading of them; else the Python message."""
+        if self._cdr is None:
+            from rclpy.serialization import deserialize_message
+            key = self._key.encode() + b"\x00"
+            head = _ENCAPSULATION + _U32.pack(len(key)) + key
+            head += bytes(-(len(head) - 4) % 4)
+            try:
+                back = deserialize_message(head + _U32.pack(2) + b"0\x00", self._KeyValue)
+                ok = (back.key, back.value) == (self._key, "0")
+            except Exception:
+                ok = False
+            self._cdr = head if ok else False
+        if self._cdr is False:
+            return self._KeyValue(key=self._key, value=value)
+        data = value.encode() + b"\x00"
+        return self._cdr + _U32.pack(len(data)) + data
 
     def flush(self) -> None:
         """Publish a pending report now (e.g. before the node is destroyed)."""
