@@ -208,15 +208,17 @@ def parse_window(data: bytes, kind: str):
 #: reaches several subscriptions (a wrench window: the vehicle node, its wheel's inversion node
 #: and the recorder; a state window: the inversion and the recorder), and each would parse and
 #: validate the same bytes (~20 us a window of 50 samples). The entries are shared read-only
-#: (nothing writes into a received window's arrays). A message above PARSED_MAX_BYTES is
-#: parsed anew (hashing it costs about what parsing does); the oldest entries go once the
-#: entries (their bytes twice: the key and the parsed copy) hold more than
-#: PARSED_CACHE_BYTES, about what is in flight in a burst (window 50: ~1500 samples), not
-#: more: the next drive, or a benchmark's next run of the same drive in the process, finds
-#: nothing of an earlier one.
+#: (nothing writes into a received window's arrays). Looked up by the first PARSED_KEY_BYTES
+#: (stamp, frame, wheel, first_sample: hashing whole state windows cost as much as parsing
+#: them), then compared whole. The oldest entries go once the entries (their bytes twice: the
+#: message and the parsed copy) hold more than PARSED_CACHE_BYTES, about what is in flight in
+#: a burst (window 50: ~1500 samples), not more: the next drive, or a benchmark's next run of
+#: the same drive in the process, finds nothing of an earlier one. A message above
+#: PARSED_MAX_BYTES is parsed anew.
 PARSED_CACHE_BYTES = 2 << 20
-PARSED_MAX_BYTES = 64 << 10
-_parsed: dict[tuple[str, bytes], RawWindowMsg] = {}
+PARSED_MAX_BYTES = 256 << 10
+PARSED_KEY_BYTES = 96
+_parsed: dict[tuple[str, bytes], tuple[bytes, RawWindowMsg]] = {}
 _parsed_bytes = [0]
 
 
@@ -228,21 +230,23 @@ def window_msg(data, cls):
     kind = cls.__name__
     small = len(data) <= PARSED_MAX_BYTES and kind in FIELDS
     if small:
-        key = (kind, data)
-        m = _parsed.get(key)
-        if m is not None:
-            return m
+        key = (kind, data[:PARSED_KEY_BYTES])
+        hit = _parsed.get(key)
+        if hit is not None and hit[0] == data:
+            return hit[1]
     m = parse_window(data, kind)
     if m is None:
         from rclpy.serialization import deserialize_message
         return deserialize_message(data, cls)
     if small:
-        _parsed[key] = m
+        old = _parsed.pop(key, None)       # (the same head, other data: the latest counts)
+        if old is not None:
+            _parsed_bytes[0] -= 2 * len(old[0])
+        _parsed[key] = (data, m)
         _parsed_bytes[0] += 2 * len(data)
         while _parsed_bytes[0] > PARSED_CACHE_BYTES and _parsed:
-            old = next(iter(_parsed))
-            del _parsed[old]
-            _parsed_bytes[0] -= 2 * len(old[1])
+            gone = _parsed.pop(next(iter(_parsed)))[0]
+            _parsed_bytes[0] -= 2 * len(gone)
     return m
 
 
