@@ -968,3 +968,29 @@ def test_metadata_parsed_by_libyaml_only_where_yaml_11_and_12_agree():
     for d in sorted((Path(__file__).resolve().parents[1] / "bags").glob("*/metadata.yaml")):
         text = d.read_text()
         assert _load_plain(text) == y.load(text), d
+
+
+def test_connections_carry_the_typestores_definitions(tmp_path):
+    """Issue 12: the connection definitions memoised per process (``connection_defs``, made
+    beforehand by ``warm_bag_types`` in a recorder's warm-up) are what rosbags' own
+    ``add_connection`` makes from the typestore: every topic's schema text, RIHS01 hash and
+    QoS text in the MCAP file read back equal to those of a bag written through rosbags'
+    writer directly."""
+    from rosbags.rosbag2 import Reader, Writer
+    from rosbags.rosbag2.enums import StoragePlugin
+
+    bags.warm_bag_types([WRENCH_TYPE, STATE_TYPE, PROFILE_TYPE])
+    _full_bag(tmp_path / "ours", n=8)
+    store = bags.typestore()
+    with Reader(tmp_path / "ours") as r:
+        ours = sorted((c.topic, c.msgtype, c.msgdef.data, c.digest,
+                       str(c.ext.offered_qos_profiles)) for c in r.connections)
+    ref = Writer(tmp_path / "ref", version=9, storage_plugin=StoragePlugin.MCAP)
+    ref.open()
+    for topic, msgtype, *_ in ours:
+        ref.add_connection(topic, msgtype, typestore=store)
+    ref.close()
+    with Reader(tmp_path / "ref") as r:
+        theirs = sorted((c.topic, c.msgtype, c.msgdef.data, c.digest,
+                         str(c.ext.offered_qos_profiles)) for c in r.connections)
+    assert len(ours) == 12 and ours == theirs

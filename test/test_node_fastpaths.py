@@ -10,7 +10,11 @@ paths give.
   same arrays, and a bad window raises ``from_flat``'s error, naming the place;
 - a window message reused for every publication serialises to what a fresh one does;
 - ``ProgressReporter`` coalesces the reports made while the executor is busy into one
-  publication of the latest value, and never withholds the last one.
+  publication of the latest value, and never withholds the last one;
+- ``WindowEncoder``'s bytes (what the nodes publish) read as the message ``fill_window_msg``
+  fills, and it fills that message where its layout is not rclpy's; equal window bytes taken
+  by several subscriptions are parsed once, a bad one rejected by each; ``FastLogger`` writes
+  rclpy's line.
 """
 from __future__ import annotations
 
@@ -567,3 +571,128 @@ def test_publish_many_sends_every_message_in_order(ros_context):
     inbox.add_raw_batch("joints", got)
     assert not reports and inbox.received == counts
     _assert_same_records(recs[0], inbox.take())
+
+
+# -- issue 12, one-process burst: window messages as CDR bytes, parsed once per process ------
+_FIELDS = {"WrenchWindow": ("wrench",), "RoadProfileWindow": ("displacement",),
+           "SpindleStateWindow": ("position", "velocity", "acceleration")}
+
+
+@pytest.mark.parametrize("cls", [WrenchWindow, SpindleStateWindow, RoadProfileWindow])
+def test_window_encoder_bytes_read_as_the_filled_message(cls):
+    """``WindowEncoder.encode`` (what the replay, vehicle and inversion nodes publish) gives
+    bytes that rclpy reads as the message ``fill_window_msg`` fills, field by field and byte
+    for byte in the arrays, of rclpy's serialised length: wheel names of every length mod 8
+    (alignment of the strings and arrays), 1..250 samples, both ``final`` values, the stamp
+    from float seconds and from exact ns at epoch times, first samples beyond 2**32; an empty
+    window or arrays of different lengths give the filled message instead."""
+    from roadcalc_ros.nodes.common import WindowEncoder, _same_window, parse_window
+
+    fields = _FIELDS[cls.__name__]
+    enc = WindowEncoder(cls)
+    for k, (wheel, n) in enumerate([("fl", 1), ("rr", 50), ("w" * 3, 7), ("w" * 4, 250),
+                                    ("w" * 5, 2), ("w" * 8, 13), ("w" * 9, 3)]):
+        arrays = {f: RNG.normal(size=(n, 6)) for f in fields}
+        kw = dict(wheel=wheel, first_sample=2**33 + k if k % 2 else k, sample_period=1e-3 * (k + 1),
+                  final=bool(k % 2), t0=1798093246.780120444 + k if k % 3 else 0.25 * k,
+                  stamp_ns=1798093246780120444 + k if k == 4 else None)
+        raw = enc.encode(**kw, **arrays)
+        assert isinstance(raw, bytes)
+        ref = fill_window_msg(cls(), **kw, **arrays)
+        back = deserialize_message(raw, cls)
+        assert _same_window(back, ref, fields)
+        assert len(raw) == len(serialize_message(ref))
+        got = parse_window(raw, cls.__name__)
+        for f in fields:
+            np.testing.assert_array_equal(np.asarray(getattr(got, f)).reshape(-1, 6), arrays[f])
+    empty = {f: np.empty((0, 6)) for f in fields}
+    kw = dict(wheel="fl", first_sample=5, sample_period=1e-3, final=True, t0=1.0)
+    out = enc.encode(**kw, **empty)
+    assert isinstance(out, cls) and _same_window(out, fill_window_msg(cls(), **kw, **empty),
+                                                 fields)
+    if len(fields) > 1:
+        odd = {f: RNG.normal(size=(3 + (f == fields[-1]), 6)) for f in fields}
+        out = enc.encode(**kw, **odd)
+        assert isinstance(out, cls) and _same_window(out, fill_window_msg(cls(), **kw, **odd),
+                                                     fields)
+
+
+def test_window_encoder_falls_back_when_its_layout_is_not_rclpys(monkeypatch):
+    """A layout that rclpy does not read back as the filled message (checked at a wheel's
+    first window) makes the encoder fill messages for that wheel from then on."""
+    from roadcalc_ros.nodes import common
+
+    enc = common.WindowEncoder(WrenchWindow)
+    real = enc._head
+    # (the wheel's name spelt otherwise: the padding bytes would not count)
+    monkeypatch.setattr(enc, "_head", lambda wheel: (real(wheel)[0].replace(b"fr\x00", b"fx\x00"),
+                                                     real(wheel)[1]))
+    a = RNG.normal(size=(4, 6))
+    kw = dict(wheel="fr", first_sample=3, sample_period=1e-3, final=False, t0=2.0)
+    for _ in range(2):
+        out = enc.encode(**kw, wrench=a)
+        assert isinstance(out, WrenchWindow)
+        np.testing.assert_array_equal(np.asarray(out.wrench).reshape(-1, 6), a)
+
+
+def test_window_bytes_are_parsed_once_per_process():
+    """Equal bytes taken by several subscriptions (``window_msg``): parsed once, the same
+    message and, once valid, the same Window for each; bytes with the same head (stamp,
+    wheel, first sample) and other data are their own window; a bad window is rejected by
+    every subscription with its own place named; the cache keeps to its budget."""
+    from roadcalc_ros.nodes import common
+
+    m, arrays = _window(WrenchWindow, 50)
+    b1 = serialize_message(m)
+    b2 = bytes(bytearray(b1))                 # another subscription's copy of the bytes
+    r1, r2 = common.window_msg(b1, WrenchWindow), common.window_msg(b2, WrenchWindow)
+    assert r1 is r2
+    w1 = window_from_msg(r1, where="a")
+    assert window_from_msg(r2, where="b") is w1
+    np.testing.assert_array_equal(w1.arrays["wrench"], arrays["wrench"])
+    other = np.array(m.wrench)
+    other[-1] += 1.0
+    m.wrench = array.array("d", other.tobytes())
+    r3 = common.window_msg(serialize_message(m), WrenchWindow)
+    assert r3 is not r1
+    np.testing.assert_array_equal(window_from_msg(r3, where="c").arrays["wrench"].ravel(), other)
+    m.wrench[7] = float("nan")
+    bad = serialize_message(m)
+    for where in ("topic one", "topic two"):
+        with pytest.raises(WindowError, match=f"^{where}: field 'wrench' is not finite at sample 18"):
+            window_from_msg(common.window_msg(bytes(bytearray(bad)), WrenchWindow), where=where)
+    for k in range(2000):
+        mk, _ = _window(WrenchWindow, 50, first_sample=10**6 + k)
+        common.window_msg(serialize_message(mk), WrenchWindow)
+    assert 0 < common._parsed_bytes[0] <= common.PARSED_CACHE_BYTES
+    assert common._parsed_bytes[0] == sum(2 * len(v[0]) for v in common._parsed.values())
+
+
+def test_fast_logger_writes_rclpys_line(tmp_path):
+    """``FastLogger`` (the nodes' drive-end logs) gives the line of rclpy's logger, with the
+    caller's function, file and line, at each severity."""
+    import os
+    import subprocess
+    import sys
+
+    script = tmp_path / "log.py"
+    script.write_text(
+        "import rclpy\n"
+        "from roadcalc_ros.nodes.common import FastLogger\n"
+        "ctx = rclpy.Context(); rclpy.init(context=ctx)\n"
+        "node = rclpy.create_node('n', context=ctx)\n"
+        "fast = FastLogger(node.get_logger())\n"
+        "def site():\n"
+        "    node.get_logger().info('x'); fast.info('x')\n"
+        "    node.get_logger().warning('x'); fast.warning('x')\n"
+        "    node.get_logger().error('x'); fast.error('x')\n"
+        "site()\n")
+    env = dict(os.environ, RCUTILS_CONSOLE_OUTPUT_FORMAT=
+               "[{severity}] [{name}] {function_name} {file_name}:{line_number}: {message}",
+               PYTHONPATH=os.pathsep.join(sys.path), ROS_LOG_DIR=str(tmp_path))
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         env=env, timeout=60)
+    lines = [ln for ln in out.stderr.splitlines() if ln.startswith("[")]
+    assert len(lines) == 6, out.stderr
+    for line, sev, pair in zip((7, 8, 9), ("INFO", "WARN", "ERROR"), zip(lines[::2], lines[1::2])):
+        assert pair[0] == pair[1] == f"[{sev}] [n] site {script}:{line}: x"
