@@ -160,7 +160,7 @@ class Aligner:
             self.on_reset()
 
     def _reset(self) -> None:
-        self._buf = {n: [] for n in self.names}     # list of (first, {field: (m, 6)})
+        self._buf = {n: [] for n in self.names}     # list of (first, {field: (m, 6)}, t0 | None)
         self._end = {n: None for n in self.names}   # one past the last buffered sample
         self._final = {n: False for n in self.names}
         self.start: int | None = None                # drive index of the next sample to pop
@@ -173,9 +173,22 @@ class Aligner:
             self.start = win.first_sample
             self.sample_period = win.sample_period
             self.t0 = win.t0
-        self._buf[name].append((win.first_sample, win.arrays))
+        self._buf[name].append((win.first_sample, win.arrays, win.t0))
         self._end[name] = win.end
         self._final[name] = self._final[name] or win.final
+
+    def pieces(self, name: str, after: int) -> list:
+        """The buffered pieces ``(first, arrays, t0)`` of stream ``name`` that reach past
+        sample ``after`` (t0 None for a piece cut by :meth:`pop`), for :meth:`carry`."""
+        return [p for p in self._buf[name] if p[0] + next(iter(p[1].values())).shape[0] > after]
+
+    def carry(self, name: str, pieces: list) -> None:
+        """After a reset: put ``pieces`` (:meth:`pieces`, contiguous) back as the start of
+        stream ``name`` (JoinedInputs: what a gap's flush could not join, for the next part of
+        the drive; the common start is still set by the next :meth:`add`)."""
+        if pieces:
+            self._buf[name] = list(pieces)
+            self._end[name] = pieces[-1][0] + next(iter(pieces[-1][1].values())).shape[0]
 
     @property
     def final(self) -> bool:
@@ -199,7 +212,13 @@ class Aligner:
         start = max([self.start] + firsts)
         if start > self.start:  # a stream started late: drop what the others had before
             self.dropped += start - self.start
-            if self.t0 is not None and self.sample_period:
+            # the time of the new start: that stream's own stamp (whatever the order in which
+            # the streams' windows were added), else counted on from the old start
+            t0 = next((b[0][2] for b in self._buf.values() if b[0][0] == start
+                       and b[0][2] is not None), None)
+            if t0 is not None:
+                self.t0 = t0
+            elif self.t0 is not None and self.sample_period:
                 self.t0 += (start - self.start) * self.sample_period
             self.start = start
         stop = start + m
@@ -207,15 +226,16 @@ class Aligner:
         for name in self.names:
             pieces: dict[str, list] = {}
             keep = []
-            for first, arrays in self._buf[name]:
+            for piece in self._buf[name]:
+                first, arrays = piece[0], piece[1]
                 end = first + next(iter(arrays.values())).shape[0]
                 lo, hi = max(first, start), min(end, stop)
                 if hi > lo:
                     for f, a in arrays.items():
                         pieces.setdefault(f, []).append(a[lo - first:hi - first])
                 if end > stop:
-                    keep.append((first, arrays) if first >= stop else
-                                (stop, {f: a[stop - first:] for f, a in arrays.items()}))
+                    keep.append(piece if first >= stop else
+                                (stop, {f: a[stop - first:] for f, a in arrays.items()}, None))
             self._buf[name] = keep
             out[name] = {f: np.concatenate(p) if len(p) > 1 else p[0] for f, p in pieces.items()}
         self.start = stop

@@ -352,6 +352,12 @@ def _key(win) -> tuple:
     return (win.t0, tuple((k, a.tobytes()) for k, a in sorted(win.arrays.items())))
 
 
+#: JoinedInputs: at most this many samples of a stream are held after a gap in it while the
+#: other streams have not yet delivered their samples up to the gap (10 s at 1 kHz); then the
+#: drive ends with what was joined (reported)
+HOLD_SAMPLES = 10_000
+
+
 class JoinedInputs:
     """Input side of a node that joins several window streams sample by sample (vehicle_node:
     the four wheels' wrenches; inversion_node: one wheel's wrench and state): validation,
@@ -364,9 +370,24 @@ class JoinedInputs:
     drive, e.g. a looping replay that runs ahead on one stream) are held back until the consumer
     ends the drive (``aligner.reset()``), and an exact repeat of a stream's final window (same
     samples, stamp and data) is a duplicate (dropped, reported). Found by the fuzz corpus (test/test_fuzz.py).
+
+    A gap (stream A's samples end at a, its next window starts at b > a) ends the drive only
+    once everything joinable before it is in: A's windows from b on wait (:attr:`waiting`)
+    until every other stream has delivered its samples up to a, or its final window, or shows
+    a gap of its own (an executor hands over one subscription's queued windows before the
+    next one's: A's window after the gap may come before the others' windows before it). Then
+    the gap that comes first (the lowest a) is reported, the drive is flushed (``on_gap``), and
+    the next part starts with the waiting windows; what the other streams delivered beyond a
+    (e.g. a window across b) is carried over to it (aligned there as after any restart: the
+    common start is the latest stream's first sample). Bound: once a waiting stream has
+    received more than ``hold_samples`` samples since its gap (this drive's and later
+    drives'), the streams that did not catch up are reported and the drive ends there (their
+    samples before the gap that come later are dropped by the alignment of the next part).
+    The result does not depend on how the streams' windows interleave (test/test_gap_join.py).
     """
 
-    def __init__(self, topics: dict, wheels: dict, *, report, on_gap, what: str):
+    def __init__(self, topics: dict, wheels: dict, *, report, on_gap, what: str,
+                 hold_samples: int = HOLD_SAMPLES):
         from roadcalc_ros.io.stream import Aligner, StreamTracker
 
         self.topics, self.wheels = dict(topics), dict(wheels)
@@ -377,6 +398,11 @@ class JoinedInputs:
         self.rx_start = {name: None for name in self.topics}  # first sample of that drive
         self.rx_final = {name: None for name in self.topics}  # (start, first, n, key) if final
         self.held = {name: [] for name in self.topics}        # (drive, window) of later drives
+        self.hold_samples = int(hold_samples)
+        self.waiting = {name: [] for name in self.topics}     # this drive's windows from a gap on
+        self._gap = {name: None for name in self.topics}      # the verdict of that gap
+        self._waited = {name: 0 for name in self.topics}      # samples received since it
+        self._n_waiting = 0                                   # streams waiting
         self.aligner = Aligner(self.topics)
         self.aligner.on_reset = self._release
 
@@ -417,6 +443,8 @@ class JoinedInputs:
         if gen > self.gen:
             self.held[name].append((gen, win))     # waits until the consumer ends its drive
             out = win
+            if self._n_waiting and self.waiting[name]:     # (counts towards the hold bound)
+                self._count_waiting(name, win.n)
         else:
             out = self._accept(name, win)
         if win.final:          # after accepting: a gap reset inside must not end this drive yet
@@ -426,12 +454,15 @@ class JoinedInputs:
     def _release(self) -> None:
         """After the consumer's reset: a drive that every stream finished is over (the next
         drive's held windows start); after a gap, streams that already delivered their final
-        window of this drive count as finished, so that the drive can still end."""
-        done = {n: self.rx_gen[n] > self.gen or (self.rx_gen[n] == self.gen
-                                                  and self.rx_final[n] is not None)
+        window of this drive count as finished, so that the drive can still end. A stream with
+        windows waiting after a gap has not finished (they belong to this drive)."""
+        done = {n: not self.waiting[n] and (self.rx_gen[n] > self.gen or (
+                    self.rx_gen[n] == self.gen and self.rx_final[n] is not None))
                 for n in self.topics}
         if all(done.values()):
             self.gen += 1
+            for t in self.trackers.values():     # nothing of the next drive accepted yet
+                t.expected, t.closed = None, False
             held, self.held = self.held, {n: [] for n in self.topics}
             for name, wins in held.items():
                 for gen, win in wins:
@@ -445,6 +476,10 @@ class JoinedInputs:
                     self.aligner._final[name] = True
 
     def _accept(self, name: str, win):
+        if self._n_waiting and self.waiting[name]:     # behind this stream's gap
+            self.waiting[name].append(win)
+            self._count_waiting(name, win.n)
+            return win
         topic = self.topics[name]
         tracker = self.trackers[name]
         verdict = tracker.check(win.first_sample, win.n)
@@ -452,13 +487,66 @@ class JoinedInputs:
             self.report(verdict.message(topic))
             return None
         if verdict.kind == "gap":
-            self.report(verdict.message(topic) + f"; {self.what} restarts after the gap")
-            self.on_gap()
-            for t in self.trackers.values():
-                t.expected = None
+            # waits for the other streams' samples before the gap (see the class docstring)
+            self.waiting[name] = [win]
+            self._gap[name] = verdict
+            self._waited[name] = 0
+            self._n_waiting += 1
+            self._count_waiting(name, win.n)
+            if self.waiting[name]:
+                self._end_at_gap()
+            return win
         tracker.accept(verdict, win.final)
         self.aligner.add(name, win)
+        if self._n_waiting:
+            self._end_at_gap()
         return win
+
+    def _count_waiting(self, name: str, n: int) -> None:
+        """``n`` more samples received on a waiting stream; past the bound the drive ends."""
+        self._waited[name] += n
+        if self._waited[name] > self.hold_samples:
+            self._end_at_gap(force=True)
+
+    def _end_at_gap(self, force: bool = False) -> bool:
+        """End the drive at the first gap of the waiting streams if every other stream has
+        delivered its samples up to it (or its final window), or ``force`` (the hold bound:
+        the others are reported); the waiting windows start the next part. True if it ended."""
+        names = [n for n in self.topics if self.waiting[n]]
+        if not names:
+            return False
+        tr = self.trackers
+        at = min(tr[n].expected for n in names)
+        behind = [n for n in self.topics if n not in names and not tr[n].closed
+                  and (tr[n].expected is None or tr[n].expected < at)]
+        if behind and not force:
+            return False
+        first = min(names, key=lambda n: tr[n].expected)         # (topic order on a tie)
+        if behind:
+            longest = max(names, key=lambda n: self._waited[n])
+            self.report(f"{', '.join(self.topics[n] for n in behind)}: no samples up to the gap "
+                        f"in {self.topics[first]} at sample {at} while "
+                        f"{self.topics[longest]} delivered {self._waited[longest]} samples after "
+                        f"it (hold limit {self.hold_samples}); {self.what} ends the drive at "
+                        f"what was joined, their later samples before the gap are dropped")
+        self.report(self._gap[first].message(self.topics[first])
+                    + f"; {self.what} restarts after the gap")
+        # what the other streams delivered beyond the gap goes on into the next part
+        carry = {n: self.aligner.pieces(n, at) for n in self.topics if n not in names}
+        self.on_gap()          # (waiting windows still count as this drive's: _release)
+        waiting = {n: self.waiting[n] for n in names}
+        for n in names:
+            self.waiting[n], self._gap[n], self._waited[n] = [], None, 0
+        self._n_waiting = 0
+        for n, t in tr.items():
+            if carry.get(n):
+                self.aligner.carry(n, carry[n])      # its tracker goes on where it was
+            else:
+                t.expected = None
+        for n, wins in waiting.items():
+            for win in wins:
+                self._accept(n, win)
+        return True
 
 
 def start_kernels(node, names) -> None:
