@@ -276,3 +276,125 @@ def test_gap_in_the_second_of_two_drives_queued_back_to_back():
             for name in names:
                 np.testing.assert_array_equal(d[name], src[name][lo:hi])
         assert len(c.problems) == 1 and "expected sample 100, window starts at 160" in c.problems[0]
+
+
+# -- node level (no DDS traffic: the receive paths called with the windows' bytes) ----------
+
+def _capture_profiles(node):
+    """inversion_node's profile windows as (first_sample, final, rows) (copied: the node
+    reuses its message)."""
+    out = []
+    real = node.pub.publish
+
+    def publish(m):
+        out.append((m.first_sample, m.final,
+                    np.frombuffer(m.displacement, dtype=np.float64).reshape(-1, 6).copy()))
+        real(m)
+    node.pub.publish = publish
+    return out
+
+
+@pytest.mark.dds
+def test_inversion_node_profiles_before_the_gap_equal_in_order_delivery(ros_context):
+    """The wrench stream loses 100..139 (windows of 20), the state stream (windows of 30, one
+    across 100 and one across 140) is whole: the wrench windows all first (after the gap
+    too), then the states, give the profiles of in-order delivery bit for bit: 0..99 then
+    140..359, each the inverter fed that part alone."""
+    from conftest import uniq
+    from test_inversion_drain import drive, offline_profile
+
+    from roadcalc_ros.io.inputs import load_two_step_config
+    from roadcalc_ros.nodes.inversion import InversionNode
+
+    cfg = load_two_step_config("ref")
+    n, a, b = 360, 100, 140
+    t, q, v, acc, wr = data = drive(n, seed=4)
+    wins = [("wrench", lo, min(n, lo + 20)) for lo in range(0, n, 20) if not a <= lo < b]
+    sts = [("state", lo, min(n, lo + 30)) for lo in range(0, n, 30)]
+
+    def raw(kind, lo, hi):
+        kw = dict(wheel="fl", first_sample=lo, sample_period=1.0 / 500, final=hi == n,
+                  t0=float(t[lo]))
+        if kind == "wrench":
+            return serialize_message(fill_window_msg(WrenchWindow(), wrench=wr[lo:hi], **kw))
+        return serialize_message(fill_window_msg(SpindleStateWindow(), position=q[lo:hi],
+                                                 velocity=v[lo:hi], acceleration=acc[lo:hi], **kw))
+
+    def run(name, plan):
+        node = InversionNode(context=ros_context, namespace=uniq(name), wheel="fl")
+        try:
+            got = _capture_profiles(node)
+            for kind, lo, hi in plan:
+                node._on_window(kind, raw(kind, lo, hi))
+            return got, list(node.problems)
+        finally:
+            node.destroy_node()
+
+    ref, p_ref = run("gapjoin_inv_ref", sorted(wins + sts, key=lambda w: (w[1], w[0] == "state")))
+    out, p_out = run("gapjoin_inv_out", wins + sts)
+    for got, probs in ((ref, p_ref), (out, p_out)):
+        assert len(probs) == 1 and "gap: expected sample 100, window starts at 140" in probs[0]
+        assert [f for f, fin, _ in got if fin] == [got[-1][0]]     # one final: the drive's end
+    def parts(got):
+        """The samples before and after the gap (contiguous from 0 and from b)."""
+        out = []
+        for lo, hi in ((0, a), (b, n)):
+            k = lo
+            for f, _, u in got:
+                if lo <= f < hi:
+                    assert f == k, (f, k)
+                    k += u.shape[0]
+            out.append(np.concatenate([u for f, _, u in got if lo <= f < hi]))
+        return out
+    (b_ref, a_ref), (b_out, a_out) = parts(ref), parts(out)
+    assert b_out.shape == b_ref.shape == (a, 6) and a_out.shape == a_ref.shape == (n - b, 6)
+    np.testing.assert_array_equal(b_out, b_ref)
+    np.testing.assert_array_equal(a_out, a_ref)
+    np.testing.assert_array_equal(b_out, offline_profile(cfg, tuple(x[:a] for x in data)))
+    np.testing.assert_array_equal(a_out, offline_profile(cfg, tuple(x[b:] for x in data)))
+    assert all(f < a or f >= b for f, _, _ in out + ref)
+
+
+@pytest.mark.dds
+def test_vehicle_node_motion_before_the_gap_equals_in_order_delivery(ros_context, ref_bag):
+    """fl's wrench windows (50 samples) lose 600..649, the other wheels' windows are of 70
+    (one across 600, one across 650): fl's windows all first, then the others', give the
+    spindle motion of in-order delivery bit for bit, samples 0..599 and 650..1499."""
+    from test_vehicle_drain import _capture, _vehicle
+
+    from roadcalc_ros.io.bags import read_drive
+
+    d = read_drive(ref_bag)
+    W = d.wrench_array()
+    n, a, b = 1500, 600, 650
+    plan = {w: [(w, lo, min(n, lo + (50 if w == "fl" else 70))) for lo in
+                range(0, n, 50 if w == "fl" else 70) if not (w == "fl" and a <= lo < b)]
+            for w in WHEELS}
+
+    def raw(w, lo, hi):
+        return serialize_message(fill_window_msg(
+            WrenchWindow(), wheel=w, first_sample=lo, sample_period=d.sample_period,
+            final=hi == n, t0=float(d.t[lo]), wrench=W[WHEELS.index(w), lo:hi]))
+
+    def run(name, order):
+        vehicle = _vehicle(ros_context, ref_bag, name)
+        try:
+            vehicle._drain_windows = lambda limit=0: False      # one window per callback
+            rows, _ = _capture(vehicle)
+            for w, lo, hi in order:
+                vehicle._on_window(w, raw(w, lo, hi))
+            return rows, list(vehicle.problems), vehicle.drives
+        finally:
+            vehicle.destroy_node()
+
+    merged = sorted((x for p in plan.values() for x in p), key=lambda x: (x[1], WHEELS.index(x[0])))
+    ref, p_ref, d_ref = run("gapjoin_veh_ref", merged)
+    out, p_out, d_out = run("gapjoin_veh_out", [x for w in WHEELS for x in plan[w]])
+    assert p_out == p_ref and len(p_ref) == 1, (p_ref, p_out)
+    assert "fl/wrench_window: gap: expected sample 600, window starts at 650" in p_ref[0]
+    assert d_out == d_ref == 1
+    for w in WHEELS:
+        assert set(ref[w]) == set(out[w]) == set(range(a)) | set(range(b, n)), w
+        for k, rows in ref[w].items():
+            assert len(out[w][k]) == len(rows) == 1, (w, k)
+            np.testing.assert_array_equal(out[w][k][0], rows[0], err_msg=f"{w} sample {k}")
