@@ -398,3 +398,51 @@ def test_vehicle_node_motion_before_the_gap_equals_in_order_delivery(ros_context
         for k, rows in ref[w].items():
             assert len(out[w][k]) == len(rows) == 1, (w, k)
             np.testing.assert_array_equal(out[w][k][0], rows[0], err_msg=f"{w} sample {k}")
+
+
+@pytest.mark.parametrize("k", [2, 4])
+def test_several_gaps_and_duplicates_whatever_the_interleaving(k):
+    """Gaps in several streams (1-3 whole windows lost, anywhere, up to two per stream) and
+    repeated windows: every interleaving of the streams gives the joined samples (drive by
+    drive, with their stamps) and the problems (as a set of lines) of in-order delivery; every
+    joined sample is the source's. (Of the 80 drives: 77 with gaps, up to 6; 69 with repeats.)"""
+    names = list(WHEELS[:k])
+    n = 500
+    checked = 0
+    for seed in range(40):
+        rng = np.random.default_rng(1000 + seed)
+        data = source(names, n, seed)
+        plans = []
+        for name in names:
+            pts = cuts(n, rng, 5, 60)
+            ws = windows(name, data[name], pts)
+            for _ in range(int(rng.integers(0, 3))):           # lose 1..3 windows in a row
+                i = int(rng.integers(1, len(ws) - 1))
+                del ws[i:i + int(rng.integers(1, 4))]
+                if not ws[-1][3]:
+                    break
+            if not ws[-1][3]:       # the final window kept (a lost final is another drive count)
+                ws.append((name, pts[-2], n, True))
+            for _ in range(int(rng.integers(0, 2))):           # a repeated window
+                i = int(rng.integers(0, len(ws) - 1))
+                ws.insert(i + 1, ws[i])
+            plans.append(ws)
+        ref = Consumer(names).feed(in_order(plans), data)
+        want = ref.joined()
+        for first, t0, d in want:
+            m = d[names[0]].shape[0]
+            for name in names:
+                np.testing.assert_array_equal(d[name], data[name][first:first + m])
+        for plan in [a_first(plans, i) for i in range(k)] + \
+                [interleaved(plans, rng) for _ in range(8)]:
+            c = Consumer(names).feed(plan, data)
+            got = c.joined()
+            assert [(f, t, d[names[0]].shape[0]) for f, t, d in got] == \
+                [(f, t, d[names[0]].shape[0]) for f, t, d in want], (seed, plan)
+            for (_, _, d1), (_, _, d2) in zip(got, want):
+                for name in names:
+                    np.testing.assert_array_equal(d1[name], d2[name])
+            assert sorted(c.problems) == sorted(ref.problems), (seed, c.problems, ref.problems)
+            assert not any(c.inputs.waiting.values())
+            checked += 1
+    assert checked == 40 * (k + 8)

@@ -182,6 +182,11 @@ class Aligner:
         sample ``after`` (t0 None for a piece cut by :meth:`pop`), for :meth:`carry`."""
         return [p for p in self._buf[name] if p[0] + next(iter(p[1].values())).shape[0] > after]
 
+    def drop(self, name: str) -> None:
+        """Forget what stream ``name`` has buffered (it starts again with its next window)."""
+        self._buf[name] = []
+        self._end[name] = None
+
     def carry(self, name: str, pieces: list) -> None:
         """After a reset: put ``pieces`` (:meth:`pieces`, contiguous) back as the start of
         stream ``name`` (JoinedInputs: what a gap's flush could not join, for the next part of
@@ -227,7 +232,7 @@ class Aligner:
             pieces: dict[str, list] = {}
             keep = []
             for piece in self._buf[name]:
-                first, arrays = piece[0], piece[1]
+                first, arrays, _t0 = piece
                 end = first + next(iter(arrays.values())).shape[0]
                 lo, hi = max(first, start), min(end, stop)
                 if hi > lo:

@@ -379,7 +379,9 @@ class JoinedInputs:
     the gap that comes first (the lowest a) is reported, the drive is flushed (``on_gap``), and
     the next part starts with the waiting windows; what the other streams delivered beyond a
     (e.g. a window across b) is carried over to it (aligned there as after any restart: the
-    common start is the latest stream's first sample). Bound: once a waiting stream has
+    common start is the latest stream's first sample), and their sequencing goes on (a
+    duplicate is still one); a gap of another stream that ends by b lies inside the samples
+    reported missing: that stream starts again after it, not reported. Bound: once a waiting stream has
     received more than ``hold_samples`` samples since its gap (this drive's and later
     drives'), the streams that did not catch up are reported and the drive ends there (their
     samples before the gap that come later are dropped by the alignment of the next part).
@@ -403,6 +405,7 @@ class JoinedInputs:
         self._gap = {name: None for name in self.topics}      # the verdict of that gap
         self._waited = {name: 0 for name in self.topics}      # samples received since it
         self._n_waiting = 0                                   # streams waiting
+        self._floor = None      # first sample of the part after the last gap (see _accept)
         self.aligner = Aligner(self.topics)
         self.aligner.on_reset = self._release
 
@@ -459,6 +462,7 @@ class JoinedInputs:
         done = {n: not self.waiting[n] and (self.rx_gen[n] > self.gen or (
                     self.rx_gen[n] == self.gen and self.rx_final[n] is not None))
                 for n in self.topics}
+        self._floor = None
         if all(done.values()):
             self.gen += 1
             for t in self.trackers.values():     # nothing of the next drive accepted yet
@@ -486,7 +490,13 @@ class JoinedInputs:
         if verdict.kind in ("duplicate", "overlap"):
             self.report(verdict.message(topic))
             return None
-        if verdict.kind == "gap":
+        if verdict.kind == "gap" and self._floor is not None and win.first_sample <= self._floor:
+            # a gap inside the samples already reported missing (the part after the last gap
+            # starts at the floor): this stream starts again with this window, not reported
+            self.aligner.drop(name)
+            tracker.expected = None
+            verdict = tracker.check(win.first_sample, win.n)
+        elif verdict.kind == "gap":
             # waits for the other streams' samples before the gap (see the class docstring)
             self.waiting[name] = [win]
             self._gap[name] = verdict
@@ -531,18 +541,23 @@ class JoinedInputs:
                         f"what was joined, their later samples before the gap are dropped")
         self.report(self._gap[first].message(self.topics[first])
                     + f"; {self.what} restarts after the gap")
+        # the next part starts at the floor (the first stream's window after its gap); the
+        # gaps of other streams whose windows after them start by then lie inside the samples
+        # reported missing (those streams start again there too, not reported); the others
+        # wait on into the next part
+        floor = self._gap[first].got
+        restart = [n for n in names if self._gap[n].got <= floor]
         # what the other streams delivered beyond the gap goes on into the next part
-        carry = {n: self.aligner.pieces(n, at) for n in self.topics if n not in names}
+        carry = {n: self.aligner.pieces(n, at) for n in self.topics if n not in restart}
         self.on_gap()          # (waiting windows still count as this drive's: _release)
-        waiting = {n: self.waiting[n] for n in names}
-        for n in names:
+        waiting = {n: self.waiting[n] for n in restart}
+        for n in restart:
             self.waiting[n], self._gap[n], self._waited[n] = [], None, 0
-        self._n_waiting = 0
-        for n, t in tr.items():
-            if carry.get(n):
-                self.aligner.carry(n, carry[n])      # its tracker goes on where it was
-            else:
-                t.expected = None
+            tr[n].expected = None
+        self._n_waiting -= len(restart)
+        for n, pieces in carry.items():
+            self.aligner.carry(n, pieces)      # its tracker goes on where it was
+        self._floor = floor
         for n, wins in waiting.items():
             for win in wins:
                 self._accept(n, win)
