@@ -355,49 +355,119 @@ def test_inversion_node_profiles_before_the_gap_equal_in_order_delivery(ros_cont
     assert all(f < a or f >= b for f, _, _ in out + ref)
 
 
-@pytest.mark.dds
-def test_vehicle_node_motion_before_the_gap_equals_in_order_delivery(ros_context, ref_bag):
-    """fl's wrench windows (50 samples) lose 600..649, the other wheels' windows are of 70
-    (one across 600, one across 650): fl's windows all first, then the others', give the
-    spindle motion of in-order delivery bit for bit, samples 0..599 and 650..1499."""
-    from test_vehicle_drain import _capture, _vehicle
+VN, VA, VB = 1500, 600, 650       # vehicle drive: samples, fl's gap a..b-1
 
+
+def _vehicle_windows(ref_bag):
+    """fl's wrench windows (50 samples) without 600..649, the other wheels' of 70 (one across
+    600, one across 650); and the messages' builder."""
     from roadcalc_ros.io.bags import read_drive
 
     d = read_drive(ref_bag)
     W = d.wrench_array()
-    n, a, b = 1500, 600, 650
+    n, a, b = VN, VA, VB
     plan = {w: [(w, lo, min(n, lo + (50 if w == "fl" else 70))) for lo in
                 range(0, n, 50 if w == "fl" else 70) if not (w == "fl" and a <= lo < b)]
             for w in WHEELS}
 
-    def raw(w, lo, hi):
-        return serialize_message(fill_window_msg(
+    def message(w, lo, hi):
+        return fill_window_msg(
             WrenchWindow(), wheel=w, first_sample=lo, sample_period=d.sample_period,
-            final=hi == n, t0=float(d.t[lo]), wrench=W[WHEELS.index(w), lo:hi]))
+            final=hi == n, t0=float(d.t[lo]), wrench=W[WHEELS.index(w), lo:hi])
+    return plan, message
 
-    def run(name, order):
-        vehicle = _vehicle(ros_context, ref_bag, name)
-        try:
-            vehicle._drain_windows = lambda limit=0: False      # one window per callback
-            rows, _ = _capture(vehicle)
-            for w, lo, hi in order:
-                vehicle._on_window(w, raw(w, lo, hi))
-            return rows, list(vehicle.problems), vehicle.drives
-        finally:
-            vehicle.destroy_node()
 
-    merged = sorted((x for p in plan.values() for x in p), key=lambda x: (x[1], WHEELS.index(x[0])))
-    ref, p_ref, d_ref = run("gapjoin_veh_ref", merged)
-    out, p_out, d_out = run("gapjoin_veh_out", [x for w in WHEELS for x in plan[w]])
-    assert p_out == p_ref and len(p_ref) == 1, (p_ref, p_out)
-    assert "fl/wrench_window: gap: expected sample 600, window starts at 650" in p_ref[0]
-    assert d_out == d_ref == 1
+def _vehicle_in_order(ros_context, ref_bag, name):
+    """vehicle_node fed the windows' bytes by first sample, one per callback."""
+    return _vehicle_run(ros_context, ref_bag, name, in_order(list(_vehicle_windows(ref_bag)[0]
+                                                                  .values())))
+
+
+def _vehicle_run(ros_context, ref_bag, name, order):
+    from test_vehicle_drain import _capture, _vehicle
+
+    _, message = _vehicle_windows(ref_bag)
+    vehicle = _vehicle(ros_context, ref_bag, name)
+    try:
+        vehicle._drain_windows = lambda limit=0: False      # one window per callback
+        rows, _ = _capture(vehicle)
+        for w, lo, hi in order:
+            vehicle._on_window(w, serialize_message(message(w, lo, hi)))
+        return rows, list(vehicle.problems), vehicle.drives
+    finally:
+        vehicle.destroy_node()
+
+
+def _same_motion(out, ref):
     for w in WHEELS:
-        assert set(ref[w]) == set(out[w]) == set(range(a)) | set(range(b, n)), w
+        assert set(ref[w]) == set(out[w]) == set(range(VA)) | set(range(VB, VN)), w
         for k, rows in ref[w].items():
             assert len(out[w][k]) == len(rows) == 1, (w, k)
             np.testing.assert_array_equal(out[w][k][0], rows[0], err_msg=f"{w} sample {k}")
+
+
+@pytest.mark.dds
+def test_vehicle_node_motion_before_the_gap_equals_in_order_delivery(ros_context, ref_bag):
+    """fl's windows all first (after its gap too), then the other wheels': the spindle motion
+    of in-order delivery bit for bit, samples 0..599 and 650..1499."""
+    plan, _ = _vehicle_windows(ref_bag)
+    ref, p_ref, d_ref = _vehicle_in_order(ros_context, ref_bag, "gapjoin_veh_ref")
+    out, p_out, d_out = _vehicle_run(ros_context, ref_bag, "gapjoin_veh_out",
+                                     [x for w in WHEELS for x in plan[w]])
+    assert p_out == p_ref and len(p_ref) == 1, (p_ref, p_out)
+    assert "fl/wrench_window: gap: expected sample 600, window starts at 650" in p_ref[0]
+    assert d_out == d_ref == 1
+    _same_motion(out, ref)
+
+
+@pytest.mark.dds
+def test_vehicle_node_through_dds_fl_queue_first(ros_context, ref_bag):
+    """Through DDS with the nodes' executor: fl's windows published and taken first (the
+    executor hands over a subscription's queue at a time), then the other wheels': the same
+    motion as in-order delivery, nothing before the gap lost (the bug: 0..599 lost)."""
+    import time
+
+    import rclpy
+    from test_vehicle_drain import _capture, _vehicle
+
+    from roadcalc_ros.nodes.common import WINDOW_QOS
+    from roadcalc_ros.nodes.entry import make_executor
+
+    plan, message = _vehicle_windows(ref_bag)
+    ref, p_ref, _ = _vehicle_in_order(ros_context, ref_bag, "gapjoin_veh_ref2")
+    vehicle = _vehicle(ros_context, ref_bag, "gapjoin_veh_dds")
+    rows, _ = _capture(vehicle)
+    io = rclpy.create_node("io", context=ros_context, namespace=vehicle.get_namespace())
+    pubs = {w: io.create_publisher(WrenchWindow, f"spindle/{w}/wrench_window", WINDOW_QOS)
+            for w in WHEELS}
+    ex = make_executor(ros_context)
+    ex.add_node(vehicle)
+    ex.add_node(io)
+    received = []
+    receive = vehicle.inputs.receive
+    vehicle.inputs.receive = lambda name, msg: (received.append(name), receive(name, msg))[1]
+
+    def spin(until, limit=60.0):
+        t_end = time.monotonic() + limit
+        while time.monotonic() < t_end and not until():
+            ex.spin_once(timeout_sec=0.02)
+        return until()
+    try:
+        assert spin(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 20)
+        for w, lo, hi in plan["fl"]:
+            pubs["fl"].publish(message(w, lo, hi))
+        assert spin(lambda: len(received) == len(plan["fl"]))     # all of fl's taken first
+        for w in WHEELS[1:]:
+            for x in plan[w]:
+                pubs[w].publish(message(*x))
+        assert spin(lambda: vehicle.drives >= 1)
+    finally:
+        ex.shutdown()
+        vehicle.destroy_node()
+        io.destroy_node()
+    assert set(received[:len(plan["fl"])]) == {"fl"}
+    _same_motion(rows, ref)
+    assert vehicle.problems == p_ref and len(p_ref) == 1, vehicle.problems
 
 
 @pytest.mark.parametrize("k", [2, 4])
