@@ -381,11 +381,13 @@ class JoinedInputs:
     (e.g. a window across b) is carried over to it (aligned there as after any restart: the
     common start is the latest stream's first sample), and their sequencing goes on (a
     duplicate is still one); a gap of another stream that ends by b lies inside the samples
-    reported missing: that stream starts again after it, not reported. Bound: once a waiting stream has
-    received more than ``hold_samples`` samples since its gap (this drive's and later
-    drives'), the streams that did not catch up are reported and the drive ends there (their
-    samples before the gap that come later are dropped by the alignment of the next part).
-    The result does not depend on how the streams' windows interleave (test/test_gap_join.py).
+    reported missing: that stream starts again after it, not reported. Bound: once a waiting
+    stream has received more than ``hold_samples`` samples since its gap (this drive's and
+    later drives'), the streams that did not catch up are reported and the drive ends there
+    (their samples before the gap that come later are dropped by the alignment of the next
+    part). If no window arrives any more at all, the waiting windows (at most the bound) stay
+    until one does (there is no clock here). The joined samples, their stamps and the set of problems
+    reported do not depend on how the streams' windows interleave (test/test_gap_join.py).
     """
 
     def __init__(self, topics: dict, wheels: dict, *, report, on_gap, what: str,
