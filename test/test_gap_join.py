@@ -22,7 +22,7 @@ from rclpy.serialization import serialize_message
 
 from roadcalc_ros import WHEELS
 from roadcalc_ros.msg import SpindleStateWindow, WrenchWindow
-from roadcalc_ros.nodes.common import HOLD_SAMPLES, JoinedInputs, fill_window_msg
+from roadcalc_ros.nodes.common import HOLD_SAMPLES, JoinedInputs, fill_window_msg, parse_window
 
 H = 1e-3
 T0 = 1_700_000_000.0 + 0.123      # epoch-like stamps: t0 arithmetic is not exact there
@@ -287,8 +287,10 @@ def _capture_profiles(node):
     real = node.pub.publish
 
     def publish(m):
-        out.append((m.first_sample, m.final,
-                    np.frombuffer(m.displacement, dtype=np.float64).reshape(-1, 6).copy()))
+        # (the node publishes CDR bytes: read back as the subscribers do)
+        v = parse_window(m, "RoadProfileWindow") if isinstance(m, bytes) else m
+        out.append((v.first_sample, v.final,
+                    np.frombuffer(v.displacement, dtype=np.float64).reshape(-1, 6).copy()))
         real(m)
     node.pub.publish = publish
     return out
