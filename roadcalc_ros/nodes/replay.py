@@ -53,6 +53,9 @@ from roadcalc_ros.nodes.common import (
 
 #: how often the replay looks for its subscribers before the start [s]
 START_POLL_S = 0.01
+#: burst mode: windows are published per timer tick until they hold this many samples (per
+#: wheel; at least one window): the vehicle node takes up to as many queued (DRAIN_SAMPLES)
+BURST_TICK_SAMPLES = 250
 
 
 class ReplayError(ValueError):
@@ -343,15 +346,25 @@ class ReplayNode(Node):
             return
         n = len(self.windows)
         if self.rate == 0:
-            if not self._credit():
-                self.timer.cancel()  # parked until progress arrives (_on_progress / watchdog)
-                return
-            self._publish(self.k)
-            self.k += 1
-            last_unpaced = self.k == n and self.pace <= 0
-            if (self.k % self.ack_every == 0 or last_unpaced) and not self._wait_acked():
-                self._finish("stalled subscriber", ok=False)
-                return
+            # issue 12: windows of up to BURST_TICK_SAMPLES samples per tick (window 50: five),
+            # each published only within the credit, as one per tick: in one process the
+            # consumers then take them together (one step-1 push and one state window for
+            # five), and the executor runs this timer a fifth as often
+            sent = 0
+            while True:
+                if not self._credit():
+                    self.timer.cancel()  # parked until progress arrives (_on_progress / watchdog)
+                    return
+                first, stop = self.windows[self.k]
+                self._publish(self.k)
+                self.k += 1
+                sent += stop - first
+                last_unpaced = self.k == n and self.pace <= 0
+                if (self.k % self.ack_every == 0 or last_unpaced) and not self._wait_acked():
+                    self._finish("stalled subscriber", ok=False)
+                    return
+                if self.k == n or sent >= BURST_TICK_SAMPLES:
+                    break
         else:
             now = time.monotonic()
             elapsed = (now - self.t_wall0) * self.rate
