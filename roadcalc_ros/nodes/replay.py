@@ -2,7 +2,10 @@
 
 With ``sensors`` (default) the drive's recorded sensors go out too, on ``chassis/odom``,
 ``chassis/imu`` and ``spindle/joint_states`` at their own stamps: before each wrench window
-every sensor message up to the window's last sample (the rest with the final window).
+every sensor message up to the window's last sample (the rest with the final window), and
+paced (``rate`` > 0) between windows the first message after the last window's last sample of
+each slower stream (INS, IMU) once it is due: the guidance of that window's last samples
+interpolates to it.
 With ``wait_for_subscribers`` it also waits until every sensor topic has a subscriber
 (``wait_for_sensor_subscribers``): the sensor and wrench subscriptions of a vehicle node match
 independently, and a VOLATILE message published before its reader matched is never delivered.
@@ -361,6 +364,14 @@ class ReplayNode(Node):
                 self.lags.append(now - self.t_wall0 - due)
                 self._publish(self.k)
                 self.k += 1
+            if self.sensors is not None and 0 < self.k < n:
+                # issue 12: a sensor stream slower than the wrench (the 100 Hz INS, the 200 Hz
+                # IMU) has its next message after the last window's last sample: the guidance
+                # of that window's last samples needs it (it interpolates), so it goes out when
+                # due (its stamp), not with the next window (which cost a window of latency);
+                # the others (1 kHz joint states) stay batched with the windows
+                self.sensors.publish_next_due(float(self.drive.t[self.windows[self.k - 1][1] - 1]),
+                                              float(t_first) + elapsed)
             if self.k == n and self.pace <= 0:
                 self._wait_acked()
         if self.k == n:

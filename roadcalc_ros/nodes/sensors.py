@@ -157,6 +157,27 @@ class SensorPublisher:
             n += max(0, i1 - i0)
         return n
 
+    def publish_next_due(self, t_last: float, t_now: float) -> int:
+        """Issue 12 (paced replay, between windows): of each stream that has sent nothing
+        stamped at or after ``t_last`` (the last window's last sample), its next message if
+        its stamp is <= ``t_now`` (due); returns the count."""
+        n = 0
+        for attr, pub in self.pubs.items():
+            r = getattr(self.records, attr)
+            i = self.sent[attr]
+            if i >= r.t.size or (i > 0 and r.t[i - 1] >= t_last - 1e-12) \
+                    or r.t[i] > t_now + 1e-12:
+                continue
+            raw = self._raw.get(attr)
+            if raw is not None:
+                self.publish_many(pub, raw[i:i + 1])
+            else:
+                rows, make, ns = self._rows[attr]
+                pub.publish(make(rows[i], int(ns[i])))
+            self.sent[attr] = i + 1
+            n += 1
+        return n
+
     @staticmethod
     def publish_many(pub, items: list) -> None:
         """Publish each of ``items`` (CDR bytes) in order, one message each, as

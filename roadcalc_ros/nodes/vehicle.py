@@ -106,6 +106,7 @@ class VehicleNode(Node):
         self._sensor_sub = {attr: sub for (_, (_, attr)), sub in zip(LIVE_TOPICS.items(),
                                                                      self.sensor_subs)}
         self._final_wait = None
+        self._release_timer = None     # step 1 over rows the sensors released (_on_sensor)
         self._started: set[str] = set()   # sensor streams whose first message was checked
         self.create_timer(0.02, timer_callback(self._flush_sensors))
         # raw (issue 12): the CDR bytes, read by window_msg without a Python message
@@ -201,10 +202,39 @@ class VehicleNode(Node):
         return "ins" if "odom" in have else "imu" if "imu" in have else "wheels"
 
     def _on_sensor(self, attr: str, msg) -> None:
-        # only collected here: the estimator and step 1 run per wrench window and on a timer with
+        # collected here: the estimator and step 1 run per wrench window and on a timer with
         # every message collected so far (one push per message costs about a millisecond each,
-        # which a 1 kHz joint-state stream cannot afford)
+        # which a 1 kHz joint-state stream cannot afford) - and as soon as the executor has
+        # served what is queued now when this message is the last one the next guidance row
+        # waited for (issue 12, live: a 100 Hz INS stamp after a window's last samples arrives
+        # after that window; waiting for the 20 ms timer or the next window cost up to a window
+        # of latency; in a burst the next wrench window, queued behind its sensor messages, is
+        # served first and its push covers those rows: no extra push or state window)
         self._drain_sensor(attr, [msg])
+        if self._released():
+            if self._release_timer is None:
+                self._release_timer = self.create_timer(0.0, timer_callback(self._push_released))
+            elif self._release_timer.is_canceled():
+                self._release_timer.reset()
+
+    def _released(self) -> bool:
+        """Do the sensor messages in hand release guidance rows that wrench samples wait for?"""
+        if self.setup is None or self.stream is None or self._final_wait is not None \
+                or self._failing is not None:
+            return False
+        t = self.stream.waiting_for()
+        return t is not None and all(self.inbox.last_t[a] >= t for a in self._uses())
+
+    def _push_released(self) -> None:
+        """(one-shot, see :meth:`_on_sensor`) step 1 over the rows the sensors released, with
+        what the sensor subscriptions have queued now (the IMU's next stamp with the INS')."""
+        if self._release_timer is not None:
+            self._release_timer.cancel()
+        if not self._released():
+            return
+        for a in self._uses():
+            self._drain_sensor(a, [])
+        self._flush_sensors()
 
     def _drain_sensor(self, attr: str, batch: list) -> None:
         """``batch`` and what else is queued on the attr's subscription now into the inbox: an

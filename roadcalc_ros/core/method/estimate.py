@@ -776,6 +776,18 @@ class SensorGuideStream:
         self._finished = True
         return self._advance(final=True)
 
+    def waiting_for(self) -> float | None:
+        """Issue 12 (live): the sensor time every stream in use must reach (a message stamped at
+        or after it) before the next row can be emitted, or None when no wrench sample waits
+        for a row; a caller that gets sensor messages one by one pushes when they reach it
+        (not on a timer). A lower bound: a push at it may still emit nothing (the start window)."""
+        if self._finished or self.n_received <= self.n_emitted:
+            return None
+        t = self.t0 + self.n_emitted * self.h
+        if not self._started:
+            t = max(t, self.t0 + self.start_window)
+        return t
+
     # ------------------------------------------------------------------ processing
     def _ready(self, final):
         n = self.n_received

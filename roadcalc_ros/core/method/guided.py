@@ -127,6 +127,11 @@ class SensorStep1Stream:
         self.n_received += w.shape[1]
         return self._feed(final=False)
 
+    def waiting_for(self) -> float | None:
+        """The sensor time that unblocks the next guidance row (None: no wrench sample waits
+        for one), :meth:`SensorGuideStream.waiting_for`."""
+        return self.gs.waiting_for()
+
     def finish(self):
         """The remaining spindle states (the guidance holds the sensors' last values)."""
         self._rows(self.gs.finish())
