@@ -5,7 +5,9 @@
   with rclpy's SingleThreadedExecutor (``default``) and EventsExecutor (``events``): ``own`` =
   a sample's wrench window arrives at the inversion node -> its profile sample is published;
   ``ready`` = from the arrival of sample j + look-ahead (step 1's 2 + the inverter's 3 samples:
-  the last input j's profile needs); ``steady`` = without the start-up; ``replay lag`` = how
+  the last input j's profile needs; sensor-guided also the arrival of the first INS / IMU
+  message stamped at or after that sample, which its guidance interpolates to: inversion
+  parameter ``latency_sensors``); ``steady`` = without the start-up; ``replay lag`` = how
   late the replay published its windows against the wall-clock schedule (issue 12: the
   SingleThreadedExecutor serves the replay's timer last and hides a backlog there);
 - burst (rate 0): the suite's data phase in x real time, one process (windows 50, 1000) and
@@ -115,7 +117,11 @@ def suite_processes(bag, out, window, offset, guide="auto", executor=None, rate=
     procs = [run("recorder_node", "-p", f"output:={out}", "-p", "overwrite:=true",
                  "-p", f"topics:=[{','.join(topics)}]"),
              run("vehicle_node", "-p", f"reference_bag:={bag}", "-p", f"guide:={guide}")]
-    procs += [run("inversion_node", "-r", f"__node:=inversion_{w}", "-p", f"wheel:={w}") for w in wheels]
+    from roadcalc_ros.nodes.entry import LATENCY_SENSORS
+    lat = ["-p", f"latency_sensors:={LATENCY_SENSORS[guide]}"] \
+        if rate > 0 and LATENCY_SENSORS.get(guide) else []
+    procs += [run("inversion_node", "-r", f"__node:=inversion_{w}", "-p", f"wheel:={w}", *lat)
+              for w in wheels]
     warm_up(procs, logs)
     rep = run("replay_node", "-p", f"bag:={bag}", "-p", f"window:={window}", "-p", f"rate:={rate}",
               "-p", f"start_offset:={offset}", "-p", "wait_for_subscribers:=3",
@@ -233,7 +239,8 @@ def main():
         if not args.skip_live:
             print("\nreal time (rate 1): per-sample latency p50/p99/max [ms], worst wheel; own = "
                   "its wrench window's arrival -> its profile's publication, ready = from the "
-                  "arrival of sample j + look-ahead (the last input it needs); steady = without "
+                  "arrival of sample j + look-ahead (the last input it needs, with sensor guidance also the "
+                  "first INS/IMU message at or after it); steady = without "
                   "the start-up (samples that arrived before the first profile); replay lag = how "
                   "late the replay published its windows against the wall-clock schedule (an "
                   "executor that serves the replay's timer late hides its backlog there, not in "

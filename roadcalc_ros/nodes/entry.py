@@ -406,6 +406,13 @@ def batcher_node(argv=None) -> int:
     return run_nodes(lambda context: [BatcherNode(context=context)], prog="batcher_node", argv=argv)
 
 
+#: per vehicle guide: the sensor topics slower than the wrench that its guidance interpolates
+#: (an inversion node's ``latency_sensors``; the 1 kHz joint states never arrive after the
+#: wrench window of their samples)
+LATENCY_SENSORS = {"auto": "chassis/odom,chassis/imu", "ins": "chassis/odom,chassis/imu",
+                   "imu": "chassis/imu", "wheels": "", "truth": ""}
+
+
 def build_suite(context, *, bag: str, output: str, namespace: str = "", window: int = 50,
                 rate: float = 0.0, vehicle: str = "ref", surrogate: str = "",
                 reference_bag: str | None = None, overwrite: bool = False,
@@ -456,7 +463,10 @@ def build_suite(context, *, bag: str, output: str, namespace: str = "", window: 
     nodes.append(VehicleNode(**kw, parameter_overrides=common + [
         P("reference_bag", value=str(bag if reference_bag is None else reference_bag)),
         P("guide", value=str(guide)), P("target_speed", value=float(target_speed))]))
-    nodes += [InversionNode(**kw, wheel=w, parameter_overrides=common) for w in ("fl", "fr", "rl", "rr")]
+    # live, sensor guidance: the 'ready' latency counts the slower guidance sensors too
+    lat = [P("latency_sensors", value=LATENCY_SENSORS.get(str(guide), ""))] if rate > 0 else []
+    nodes += [InversionNode(**kw, wheel=w, parameter_overrides=common + lat)
+              for w in ("fl", "fr", "rl", "rr")]
     nodes.append(ReplayNode(**kw, parameter_overrides=[
         P("bag", value=str(bag)), P("window", value=int(window)), P("rate", value=float(rate)),
         P("start_offset", value=float(start_offset)), P("duration", value=float(duration)),

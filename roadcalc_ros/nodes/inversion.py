@@ -20,7 +20,11 @@ of the wrench window holding j; ``ready`` = the same from the arrival of the win
 j + look-ahead (step 1's 2 samples + the inverter's ``lag``), the last input j's profile needs,
 i.e. what the nodes add beyond the buffering that the look-ahead implies (with windows of W
 samples, the last look-ahead samples of each window wait for the next window: ``own`` >= W
-sample periods for them); ``steady_*`` = without the start-up (samples that arrived before the
+sample periods for them); with ``latency_sensors`` (sensor guidance, live) ``ready`` counts
+also the guidance's slower sensor messages, each from the arrival of the first one stamped at
+or after sample j + look-ahead (the guidance interpolates between stamps: with a 100 Hz INS
+and 1 kHz loads a sample's guidance needs the INS sample after it, up to 9 sample periods
+later); ``steady_*`` = without the start-up (samples that arrived before the
 drive's first profile publication: e.g. the 0.5 s start-state fit of sensor guidance). Each
 node publishes every sample as soon as its inputs allow it (step 1: each wrench window;
 the inverter: each joined wrench + state window).
@@ -29,6 +33,7 @@ from __future__ import annotations
 
 import bisect
 import heapq
+import struct
 import time
 from collections import deque
 
@@ -89,7 +94,14 @@ class InversionNode(Node):
         p("surrogate", "", describe("tire-surrogate YAML (DESIGN.md surrogate:); empty = the "
                                     "shipped config/surrogate.yaml"))
         p("report_progress", True, describe("publish progress on replay/progress (credit pacing)"))
-        self.add_on_set_parameters_callback(reject_changes(["wheel", "vehicle", "surrogate"]))
+        p("latency_sensors", "", describe(
+            "live latency statistics only: comma-separated sensor topics that guide step 1 and "
+            "are slower than the wrench (e.g. chassis/odom,chassis/imu); the 'ready' latency of "
+            "a profile sample then counts from the later of its wrench window and, on each, the "
+            "first message stamped at or after its look-ahead sample (the guidance interpolates "
+            "to it); empty = the wrench windows only"))
+        self.add_on_set_parameters_callback(reject_changes(["wheel", "vehicle", "surrogate",
+                                                            "latency_sensors"]))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.wheel = g("wheel")
         if self.wheel not in WHEELS:
@@ -107,6 +119,18 @@ class InversionNode(Node):
                 self.create_subscription(SpindleStateWindow, self.topics["state"],
                                          lambda m: self._on_window("state", m), WINDOW_QOS,
                                          raw=True)]
+        # issue 12: arrival of the guidance's slower sensor messages, for 'ready' (see
+        # latency_sensors): topic -> ([stamp], [arrival]) of those a later sample may need
+        self._sensor_arrivals: dict[str, tuple[list, list]] = {}
+        for topic in [t.strip() for t in str(g("latency_sensors")).split(",") if t.strip()]:
+            from roadcalc_ros.nodes.sensors import LIVE_TOPICS, SENSOR_QOS
+            if topic not in LIVE_TOPICS:
+                raise ValueError(f"inversion_node: parameter 'latency_sensors': {topic!r} is not "
+                                 f"one of {', '.join(LIVE_TOPICS)}")
+            self._sensor_arrivals[topic] = ([], [])
+            self.create_subscription(LIVE_TOPICS[topic][0], topic,
+                                     lambda m, a=self._sensor_arrivals[topic]: self._on_sensor(a, m),
+                                     SENSOR_QOS, raw=True)
         self.pub = self.create_publisher(RoadProfileWindow, f"road/{w}/profile_window", WINDOW_QOS)
         self._out_msg = RoadProfileWindow()   # reused: filled and serialised by each publish
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -185,6 +209,23 @@ class InversionNode(Node):
             got = (self._receive(name, m, t) is not None) or got
         if got:
             self._process()
+
+    @staticmethod
+    def _on_sensor(arrivals: tuple, msg) -> None:
+        """A guidance sensor message (CDR bytes): its header stamp (as SensorInbox reads it)
+        and its arrival, for the 'ready' latency (latency_sensors)."""
+        now = time.monotonic()
+        try:
+            sec, nsec = struct.unpack_from("<iI", msg, 4)
+        except (struct.error, TypeError):
+            return
+        t = sec + nsec * 1e-9
+        st, ar = arrivals
+        if st and t < st[-1] - 1.0:      # stamps went back: the next drive's
+            del st[:], ar[:]
+        if not st or t > st[-1]:
+            st.append(t)
+            ar.append(now)
 
     def _receive(self, kind: str, msg, now: float):
         """Receive one window message (arrived at ``now``, monotonic); the accepted window."""
@@ -291,8 +332,10 @@ class InversionNode(Node):
             t = self._wa_t
             own = _runs(self._wa_end, first, end)
             self.lat_own += [(now - t[i], c) for i, c in own]
-            self.lat_ready += [(now - t[i], c) for i, c in _runs(self._wa_end, first + look,
-                                                                  end + look)]
+            ready = [(now - t[i], c) for i, c in _runs(self._wa_end, first + look, end + look)]
+            if self._sensor_arrivals:
+                ready = [self._ready_with_sensors(ready, first + look, end + look, now)]
+            self.lat_ready += ready
             self.lat_startup += [(t[i] <= self.t_first_pub, c) for i, c in own]
             drop = own[0][0]               # earlier windows are needed by no later sample
             if drop:
@@ -300,6 +343,29 @@ class InversionNode(Node):
         self.samples_out += n
         self.windows_out += 1
         self.progress.report(end)
+
+    def _ready_with_sensors(self, runs: list, lo: int, hi: int, now: float) -> np.ndarray:
+        """The 'ready' latencies of the look-ahead samples lo..hi-1 (``runs`` of the wrench
+        windows' part) counting also, on each latency_sensors topic, the arrival of the first
+        message stamped at or after the sample's time (1 ns slack: the guidance's own test is
+        exact); a sample with none yet (the drive's end: step 1 holds the last values) counts
+        its wrench only. One numpy pass per publication."""
+        v, c = zip(*runs)
+        last = now - np.repeat(np.asarray(v), np.asarray(c, dtype=np.int64))
+        tm = self.t_first + (np.arange(lo, hi) - self.drive_first) * self.dt
+        for st, ar in self._sensor_arrivals.values():
+            if not st:
+                continue
+            i = np.searchsorted(np.asarray(st), tm - 1e-9, side="left")
+            ok = i < len(st)
+            if ok.any():
+                last[ok] = np.maximum(last[ok], np.asarray(ar)[i[ok]])
+            # messages stamped before this publication's last sample time are needed by no
+            # later sample (keep the one at or after it)
+            drop = int(np.searchsorted(np.asarray(st), tm[-1] - 1e-9, side="left"))
+            if drop:
+                del st[:drop], ar[:drop]
+        return now - last
 
     def _end_drive(self, final: bool) -> None:
         if self.inverter is not None:
@@ -319,6 +385,9 @@ class InversionNode(Node):
         def cat(runs):
             if not runs:
                 return np.empty(0)
+            if any(isinstance(r, np.ndarray) for r in runs):   # latency_sensors: per sample
+                return np.concatenate([r if isinstance(r, np.ndarray) else
+                                       np.full(r[1], float(r[0])) for r in runs])
             v, c = zip(*runs)
             return np.repeat(np.asarray(v), np.asarray(c, dtype=np.int64))
         own, ready = cat(self.lat_own) * 1e3, cat(self.lat_ready) * 1e3
