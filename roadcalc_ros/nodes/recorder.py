@@ -107,16 +107,20 @@ class RecorderNode(Node):
         self.streams: dict[str, dict] = {}
         self._offsets: dict[tuple, np.ndarray] = {}   # (n, period) -> per-sample stamp offsets [ns]
         self.subs = []
-        for topic in topics:
+        for i, topic in enumerate(topics):
             cls, kind = stream_kind(topic)
             self.streams[topic] = dict(kind=kind, tracker=StreamTracker(), final=False,
                                        samples=0, windows=0, first=None, buf=[], buffered=0,
-                                       cls=cls)
+                                       cls=cls, stagger=i / len(topics), flushed=False)
             # raw (issue 12): the CDR bytes, read by window_msg without a Python message
             self.subs.append(self.create_subscription(
                 cls, topic, lambda msg, topic=topic: self._on_window(topic, msg), WINDOW_QOS,
                 raw=True))
         self._sub_of = dict(zip(self.streams, self.subs))
+        # issue 12 (live): with profile streams, the other streams' batches are written in a
+        # profile window's callback (see _window); the topics with a batch due
+        self._defer = any(v["kind"] == "profile" for v in self.streams.values())
+        self._due: set[str] = set()
         self.progress = ProgressReporter(self, bool(self.get_parameter("report_progress").value))
         self.progress.announce_when_ready(self.subs)
         self.done = Future()
@@ -235,8 +239,26 @@ class RecorderNode(Node):
             self._flush(s)
         s["buf"].append((win.wheel, t, win.arrays))
         s["buffered"] += win.n
-        if s["buffered"] >= self.flush_samples or win.final:
+        # issue 12 (live): the streams' first batches staggered over one more batch, so that
+        # the twelve streams of the suite, which fill at the same pace, are written one or two
+        # per window, not all in the same window (~12 x 0.5-4 ms once a second: the suite's
+        # p99 latency at window 50 in one process)
+        # and a wrench or state stream's batch (and its rest at its final window) is written in
+        # the next profile window's callback (a profile window comes out at the end of the
+        # suite's chain; the wrench and state windows' callbacks come before the inversions
+        # that wait for them), at the latest at twice the batch
+        due = self.flush_samples if s["flushed"] else \
+            self.flush_samples + int(s["stagger"] * self.flush_samples)
+        now = not self._defer or s["kind"] == "profile" or s["buffered"] >= 2 * due
+        if (win.final or s["buffered"] >= due) and now:
             self._flush(s)
+            self._due.discard(topic)
+        elif win.final or s["buffered"] >= due:
+            self._due.add(topic)       # (written by close at the latest)
+        if s["kind"] == "profile" and self._due:
+            for other in sorted(self._due):
+                self._flush(self.streams[other])
+            self._due.clear()
         s["samples"] += win.n
         s["windows"] += 1
         if win.final:
@@ -253,7 +275,7 @@ class RecorderNode(Node):
         buf = s["buf"]
         if not buf or self.writer is None:
             return
-        s["buf"], s["buffered"] = [], 0
+        s["buf"], s["buffered"], s["flushed"] = [], 0, True
         wheel = buf[0][0]
         t = np.concatenate([b[1] for b in buf]) if len(buf) > 1 else buf[0][1]
         names = FIELDS_OF[s["kind"]]
