@@ -397,7 +397,15 @@ def vehicle_node(argv=None) -> int:
 @_main
 def inversion_node(argv=None) -> int:
     from roadcalc_ros.nodes.inversion import InversionNode
-    return run_nodes(lambda context: [InversionNode(context=context)], prog="inversion_node", argv=argv)
+
+    def build(context):
+        nd = InversionNode(context=context)
+        # issue 12: the inverter for DESIGN.md's default 1000 Hz prepared while the node waits
+        # (build_suite knows the drive's period; a process of its own does not): the first
+        # window of a live drive no longer builds it (10-30 ms; another period builds its own)
+        nd.prepare(1e-3)
+        return [nd]
+    return run_nodes(build, prog="inversion_node", argv=argv)
 
 
 @_main
