@@ -18,7 +18,7 @@ from conftest import uniq
 from roadcalc_ros import WHEELS
 from roadcalc_ros.io.bags import read_drive
 from roadcalc_ros.msg import WrenchWindow
-from roadcalc_ros.nodes.common import fill_window_msg
+from roadcalc_ros.nodes.common import fill_window_msg, parse_window
 
 N, M = 1000, 50          # samples (the start-state fit takes the first 0.5 s), window
 SLOW = ("odom", "imu")   # slower than the wrench
@@ -30,10 +30,12 @@ def _capture(vehicle):
         real = pub.publish
 
         def publish(m, w=w, real=real):
-            a = [np.frombuffer(getattr(m, f), dtype=np.float64).reshape(-1, 6)
+            # (the node publishes CDR bytes: read back as the subscribers do)
+            v = parse_window(m, "SpindleStateWindow") if isinstance(m, bytes) else m
+            a = [np.frombuffer(getattr(v, f), dtype=np.float64).reshape(-1, 6)
                  for f in ("position", "velocity", "acceleration")]
             for i in range(a[0].shape[0]):
-                rows[w][m.first_sample + i] = np.hstack([x[i] for x in a])
+                rows[w][v.first_sample + i] = np.hstack([x[i] for x in a])
             real(m)
         pub.publish = publish
     return rows
