@@ -84,6 +84,28 @@ def _runs(ends: list, lo: int, hi: int) -> list:
     return out
 
 
+def _p50_p99_max(a: np.ndarray) -> tuple[float, float, float]:
+    """(np.median(a), np.percentile(a, 99), np.max(a)) bit for bit from one sort (issue 12:
+    the three numpy calls per series, 16 per drive end, cost ~1 ms per wheel); NaN if empty."""
+    n = a.size
+    if not n:
+        return (float("nan"),) * 3
+    s = np.sort(a, kind="quicksort")
+    m = n // 2
+    med = s[m] if n % 2 else np.mean(s[m - 1:m + 1])    # as np.median (the mean of the two)
+    if np.isnan(s[-1]):                  # numpy: NaN propagates (sorted last)
+        return (float("nan"),) * 3
+    # np.percentile's 'linear' method: virtual index (n - 1) q, numpy's lerp
+    x = (n - 1) * 0.99
+    lo = int(np.floor(x))
+    hi = min(lo + 1, n - 1)
+    t = x - lo
+    a0, b0 = s[lo], s[hi]
+    d = b0 - a0
+    p99 = b0 - d * (1 - t) if t >= 0.5 else a0 + d * t
+    return float(med), float(p99), float(s[-1])
+
+
 class InversionNode(Node):
     """Step 2 of one wheel as a node (see module docstring)."""
 
@@ -145,6 +167,13 @@ class InversionNode(Node):
         self.done = None
         self._warm = None             # background preparation (prepare)
         self.solve_time_total = 0.0   # inverter time of all drives [s] (benchmarks)
+        # issue 12: (drive, end sample, arrival) of wrench windows that JoinedInputs holds for a
+        # later part (after a gap) or drive: their latency counts in that part (_new_drive)
+        self._held_arrivals: list[tuple[int, int, float]] = []
+        self._wa_end: list[int] = []
+        self._wa_t: list[float] = []
+        self.arrivals: deque[tuple[int, float]] = deque()
+        self._pub_end = None
         self._new_drive()
         start_kernels(self, ("sample_map",))  # issue 12: compiled inversion, loaded in the background
 
@@ -167,16 +196,26 @@ class InversionNode(Node):
         self._warm.start()
         return self._warm
 
-    def _new_drive(self) -> None:
+    def _new_drive(self, gap: bool = False) -> None:
+        """A fresh drive (or, ``gap``, the part after a gap: the wrench windows received for
+        it before the drive so far ended keep their arrivals, issue 12)."""
+        # (end sample, arrival) of the wrench windows the next part may need: after a gap those
+        # with samples the ended part did not publish (e.g. a window across the gap: carried
+        # over); the earlier ones are dropped at the part's first push (_process)
+        keep = [(e, t) for e, t in zip(self._wa_end, self._wa_t)
+                if self._pub_end is None or e > self._pub_end] if gap else []
+        keep_arr = [(e, t) for e, t in self.arrivals
+                    if self._pub_end is None or e > self._pub_end] if gap else []
         self.inverter = None
         self.drive_first = None
         self.dt = None
         self.t_first = None
-        self.arrivals: deque[tuple[int, float]] = deque()   # (end sample, wall time) of wrench windows
+        self._pub_end = None              # end of the last profile sample published
+        self.arrivals: deque[tuple[int, float]] = deque(keep_arr)   # (end sample, wall time) of wrench windows
         self.latencies: list[float] = []
         # issue 12: per-sample latencies (see _publish and statistics)
-        self._wa_end: list[int] = []      # ends of the wrench windows that may still be needed
-        self._wa_t: list[float] = []      # their arrival times
+        self._wa_end: list[int] = [e for e, _ in keep]   # ends of the wrench windows that may still be needed
+        self._wa_t: list[float] = [t for _, t in keep]   # their arrival times
         self.t_first_pub = None           # the drive's first profile publication
         self.lat_own: list[tuple[float, int]] = []      # (latency [s], samples) runs
         self.lat_ready: list[tuple[float, int]] = []
@@ -185,7 +224,13 @@ class InversionNode(Node):
         self.samples_out = 0
         self.windows_out = 0
         self.unmatched = 0          # samples the surrogate cannot reproduce (lift-off)
-        self.aligner.reset()
+        self.aligner.reset()        # (JoinedInputs releases held windows: its drive number)
+        if self._held_arrivals:     # the held windows of this part or drive count in it
+            gen = self.inputs.gen
+            now = [(e, t) for g, e, t in self._held_arrivals if g <= gen]
+            self._held_arrivals = [x for x in self._held_arrivals if x[0] > gen]
+            for e, t in now:
+                self._record_arrival(e, t)
 
     def _problem(self, text: str) -> None:
         self.problems.append(text)
@@ -230,12 +275,24 @@ class InversionNode(Node):
 
     def _receive(self, kind: str, msg, now: float):
         """Receive one window message (arrived at ``now``, monotonic); the accepted window."""
-        win = self.inputs.receive(kind, msg)
+        inp = self.inputs
+        win = inp.receive(kind, msg)
         if win is not None and kind == "wrench":
-            self.arrivals.append((win.end, now))
-            self._wa_end.append(win.end)
-            self._wa_t.append(now)
+            gen = inp.rx_gen[kind]
+            wait = inp.waiting[kind]
+            if gen > inp.gen or (wait and wait[-1] is win):
+                # held by JoinedInputs for the next drive, or after a gap until the other stream
+                # caught up: its samples belong to the next part (issue 12: their arrivals were
+                # recorded under the part that ends and cleared with it)
+                self._held_arrivals.append((gen, win.end, now))
+            else:
+                self._record_arrival(win.end, now)
         return win
+
+    def _record_arrival(self, end: int, now: float) -> None:
+        self.arrivals.append((end, now))
+        self._wa_end.append(end)
+        self._wa_t.append(now)
 
     def _take_queued(self, limit: int = DRAIN_WINDOWS, stop=None) -> dict:
         """The window messages queued now on the wrench and state subscriptions, each with the
@@ -271,7 +328,7 @@ class InversionNode(Node):
         :meth:`_on_window`) are inverted first, then the drive so far is flushed (not final) —
         what window-by-window processing does."""
         self._process()
-        self._end_drive(final=False)
+        self._end_drive(final=False, gap=True)
 
     def _process(self) -> None:
         while (item := self.aligner.pop()) is not None:
@@ -287,6 +344,12 @@ class InversionNode(Node):
                 self.dt = self.aligner.sample_period
                 self.t_first = self.aligner.t0 - wr["wrench"].shape[0] * self.dt
                 self.drive_first = first
+                # windows kept across a gap that hold no sample of this part (issue 12)
+                drop = bisect.bisect_right(self._wa_end, first)
+                if drop:
+                    del self._wa_end[:drop], self._wa_t[:drop]
+                while self.arrivals and self.arrivals[0][0] <= first:
+                    self.arrivals.popleft()
                 self.inverter = make_inverter(self.cfg, self.wheel, self.dt)
             try:
                 out = self.inverter.push(st["position"], st["velocity"], st["acceleration"], wr["wrench"])
@@ -311,6 +374,7 @@ class InversionNode(Node):
         if n == 0 and not final:
             return
         first = self.drive_first + k
+        self._pub_end = first + n
         self.pub.publish(self._enc.encode(wheel=self.wheel, first_sample=first,
                                           sample_period=self.dt, final=final,
                                           t0=self.t_first + k * self.dt, displacement=u))
@@ -368,7 +432,7 @@ class InversionNode(Node):
                 del st[:drop], ar[:drop]
         return now - last
 
-    def _end_drive(self, final: bool) -> None:
+    def _end_drive(self, final: bool, gap: bool = False) -> None:
         if self.inverter is not None:
             try:
                 out = self.inverter.finish()
@@ -378,7 +442,7 @@ class InversionNode(Node):
             self._publish(out, final=final)
             self.unmatched = int(np.count_nonzero(self.inverter.unmatched()))
             self._report(final)
-        self._new_drive()
+        self._new_drive(gap=gap)
 
     def statistics(self) -> dict[str, float]:
         lat = np.asarray(self.latencies) * 1e3
@@ -393,10 +457,8 @@ class InversionNode(Node):
             return np.repeat(np.asarray(v), np.asarray(c, dtype=np.int64))
         own, ready = cat(self.lat_own) * 1e3, cat(self.lat_ready) * 1e3
         steady = ~cat(self.lat_startup).astype(bool)
-        pct = (("p50", np.median), ("p99", lambda a: np.percentile(a, 99)), ("max", np.max))
-
         def stats(prefix, a):
-            return {f"{prefix}_{k}_ms": float(f(a)) if a.size else float("nan") for k, f in pct}
+            return dict(zip((f"{prefix}_{k}_ms" for k in ("p50", "p99", "max")), _p50_p99_max(a)))
         return {
             "samples": float(self.samples_out), "windows": float(self.windows_out),
             "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else float("nan"),
