@@ -18,27 +18,16 @@ from conftest import uniq
 from roadcalc_ros import WHEELS
 from roadcalc_ros.io.bags import read_drive
 from roadcalc_ros.msg import WrenchWindow
-from roadcalc_ros.nodes.common import fill_window_msg, parse_window
+from roadcalc_ros.nodes.common import fill_window_msg
 
 N, M = 1000, 50          # samples (the start-state fit takes the first 0.5 s), window
 SLOW = ("odom", "imu")   # slower than the wrench
 
 
 def _capture(vehicle):
-    rows = {w: {} for w in WHEELS}
-    for w, pub in vehicle.pubs.items():
-        real = pub.publish
-
-        def publish(m, w=w, real=real):
-            # (the node publishes CDR bytes: read back as the subscribers do)
-            v = parse_window(m, "SpindleStateWindow") if isinstance(m, bytes) else m
-            a = [np.frombuffer(getattr(v, f), dtype=np.float64).reshape(-1, 6)
-                 for f in ("position", "velocity", "acceleration")]
-            for i in range(a[0].shape[0]):
-                rows[w][v.first_sample + i] = np.hstack([x[i] for x in a])
-            real(m)
-        pub.publish = publish
-    return rows
+    """{wheel: {sample: [rows (18,) as published]}} (test_vehicle_drain's capture)."""
+    from test_vehicle_drain import _capture as capture
+    return capture(vehicle)[0]
 
 
 def _feed(ros_context, ref_bag, live: bool):
