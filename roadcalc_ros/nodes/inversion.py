@@ -447,22 +447,25 @@ class InversionNode(Node):
     def statistics(self) -> dict[str, float]:
         lat = np.asarray(self.latencies) * 1e3
         st = np.asarray(self.solve_times) * 1e3
-        def cat(runs):
+        def cat(runs, per_sample=False):
             if not runs:
                 return np.empty(0)
-            if any(isinstance(r, np.ndarray) for r in runs):   # latency_sensors: per sample
+            if per_sample:              # latency_sensors: arrays per sample among the runs
                 return np.concatenate([r if isinstance(r, np.ndarray) else
                                        np.full(r[1], float(r[0])) for r in runs])
             v, c = zip(*runs)
             return np.repeat(np.asarray(v), np.asarray(c, dtype=np.int64))
-        own, ready = cat(self.lat_own) * 1e3, cat(self.lat_ready) * 1e3
+        own = cat(self.lat_own) * 1e3
+        ready = cat(self.lat_ready, per_sample=bool(self._sensor_arrivals)) * 1e3
         steady = ~cat(self.lat_startup).astype(bool)
+        # (one call: the same numbers as one per percentile)
+        lp = np.percentile(lat, [50, 99]) if lat.size else (float("nan"),) * 2
+
         def stats(prefix, a):
             return dict(zip((f"{prefix}_{k}_ms" for k in ("p50", "p99", "max")), _p50_p99_max(a)))
         return {
             "samples": float(self.samples_out), "windows": float(self.windows_out),
-            "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else float("nan"),
-            "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else float("nan"),
+            "latency_p50_ms": float(lp[0]), "latency_p99_ms": float(lp[1]),
             "solve_ms_per_window": float(st.mean()) if st.size else float("nan"),
             **stats("sample_latency", own), **stats("ready_latency", ready),
             **stats("steady_sample_latency", own[steady]),
