@@ -30,7 +30,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/msg", glob("msg/*.msg")),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.xml")),
         (f"share/{PACKAGE}/config/vehicles", glob("config/vehicles/*.yaml")),
         # the shipped drives (roadcalc_ros/io/resources.py: default bags from an installed package)
         (f"share/{PACKAGE}/bags", glob("bags/*.md")),

@@ -50,6 +50,8 @@ def run(args) -> int:
         nodes["recorder"] = RecorderNode(context=context, namespace=ns, parameter_overrides=rec_params)
         return [nodes["recorder"], nodes["replay"]]
 
+    from roadcalc_ros.nodes.dds import use_suite_profile
+    use_suite_profile()      # config/fastdds.xml unless the user chose a profile
     context = rclpy.Context()
     # the nodes' INFO lines only with --verbose: the command prints its own summary
     rclpy.init(args=[PROG, "--ros-args", "--log-level", "info" if args.verbose else "warn"],

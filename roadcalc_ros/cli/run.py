@@ -117,6 +117,8 @@ def _run(args) -> int:
                                              else 0.0))
         return nodes
 
+    from roadcalc_ros.nodes.dds import use_suite_profile
+    use_suite_profile()      # config/fastdds.xml unless the user chose a profile
     context = rclpy.Context()
     # the nodes' INFO lines only with --verbose: the command prints its own summary
     rclpy.init(args=[PROG, "--ros-args", "--log-level", "info" if args.verbose else "warn"],

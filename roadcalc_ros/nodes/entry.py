@@ -94,6 +94,8 @@ def run_nodes(build: Callable[..., Sequence], *, prog: str, argv: Sequence[str] 
     started_ns = time.time_ns()         # this process's claim on its node names (_name_clash)
     own_context = context is None
     if own_context:
+        from roadcalc_ros.nodes.dds import use_suite_profile
+        use_suite_profile()     # config/fastdds.xml unless the user chose a profile
         context = rclpy.Context()
         rclpy.init(args=argv, context=context)
         extra = remove_ros_args(argv)[1:]
