@@ -60,7 +60,11 @@ def test_run_ends_with_exit_1_and_a_partial_bag_when_a_node_fails(short_drive, t
     assert "roadcalc_ros.partial" in meta and "step 1 diverged" in meta
     from roadcalc_ros.io.bags import read_topic_arrays
     t, _ = read_topic_arrays(out, "/spindle/rl/wrench")
-    assert 1000 <= len(t) < 2000                            # everything up to the failure
+    # the loads up to the failure at least (in a burst the replay may have sent all 2000: its
+    # credit, max_ahead 2000, is the whole drive, and the recorder keeps what it received)
+    assert 1000 <= len(t) <= 2000
+    ts, _ = read_topic_arrays(out, "/spindle/rl/state")
+    assert 0 < len(ts) <= 1000                              # step 1's motion ends at the failure
 
 
 @pytest.mark.dds

@@ -133,6 +133,10 @@ def main(argv=None) -> int:
         # interrupt, and a SIGINT still on its way when the teardown has reset the handlers
         # would end the process with -2 instead of 130 (seen in CI): the outputs are final
         # (temporaries removed above), so leave without the teardown
+        if status in (130, 143):
+            # an interrupt between an output's creation and its ``with`` left its temporary
+            from roadcalc_ros.io.outputs import discard_uncommitted
+            discard_uncommitted()
         exit_hard(status)
     return status
 

@@ -22,6 +22,7 @@ import os
 import shutil
 import sys
 import tempfile
+import weakref
 from pathlib import Path
 from typing import Iterable
 
@@ -155,6 +156,38 @@ def clean_stale(target, *, say=None) -> list[str]:
     return lines
 
 
+#: the AtomicOutputs of this process whose temporaries may exist (see discard_uncommitted)
+_LIVE: "weakref.WeakSet[AtomicOutput]" = weakref.WeakSet()
+
+
+class _signals_held:
+    """SIGINT and SIGTERM held back (pthread_sigmask) in the main thread while the block runs;
+    delivered after it."""
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self.old = None
+        if threading.current_thread() is threading.main_thread():
+            self.old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        if self.old is not None:
+            import signal
+            signal.pthread_sigmask(signal.SIG_SETMASK, self.old)
+        return False
+
+
+def discard_uncommitted() -> None:
+    """Remove the temporaries of this process's outputs that were not committed (recordings,
+    kept for repair, excepted): an interrupted command calls it before it leaves by os._exit."""
+    for o in list(_LIVE):
+        if not o.committed and not o.recording:
+            o.discard()
+
+
 class AtomicOutput:
     """Write an output under a locked hidden temporary beside ``target``; :meth:`commit` renames
     it into place (replacing an existing ``target`` only with ``overwrite``, see
@@ -170,8 +203,15 @@ class AtomicOutput:
         parent = self.target.parent if str(self.target.parent) else Path(".")
         parent.mkdir(parents=True, exist_ok=True)
         clean_stale(self.target, say=say)
-        self.tmp = Path(tempfile.mkdtemp(prefix=f"{_temp_prefix(self.target.name)}{os.getpid()}.",
-                                         suffix=".tmp", dir=parent))
+        self.committed = False
+        self.recording = recording
+        # the temporary is known (_LIVE) as soon as it exists: SIGINT/SIGTERM held meanwhile, so
+        # an interrupt between its creation and the caller's ``with`` cannot leave it behind
+        # (:func:`discard_uncommitted`, called by an interrupted command before it leaves)
+        with _signals_held():
+            self.tmp = Path(tempfile.mkdtemp(prefix=f"{_temp_prefix(self.target.name)}{os.getpid()}.",
+                                             suffix=".tmp", dir=parent))
+            _LIVE.add(self)
         try:
             self._fd = os.open(self.tmp / _LOCK, os.O_RDWR | os.O_CREAT, 0o644)
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -181,7 +221,6 @@ class AtomicOutput:
             shutil.rmtree(self.tmp, ignore_errors=True)
             raise
         self.path = self.tmp / self.target.name
-        self.committed = False
 
     def __enter__(self) -> "AtomicOutput":
         return self
