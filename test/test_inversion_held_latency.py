@@ -26,16 +26,7 @@ M = 50
 T = 1000.0
 
 
-class Clock:
-    """Stands in for the inversion module's ``time`` (monotonic set by the test)."""
-
-    def __init__(self):
-        import time
-        self.now = 0.0
-        self.perf_counter = time.perf_counter
-
-    def monotonic(self):
-        return self.now
+from test_inversion_ready_sensors import Clock  # noqa: E402  (the fake clock)
 
 
 def _send(node, clock, d, kind, first, at, final=False, n=M):
