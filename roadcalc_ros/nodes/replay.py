@@ -188,8 +188,10 @@ class ReplayNode(Node):
             self.clock_pub = self.create_publisher(
                 Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
 
+        self._progress_sub = None
         if self.pace > 0 or self.wait_for_consumers > 0:
-            self.create_subscription(KeyValue, PROGRESS_TOPIC, self._on_progress, PROGRESS_QOS)
+            self._progress_sub = self.create_subscription(KeyValue, PROGRESS_TOPIC,
+                                                          self._on_progress, PROGRESS_QOS)
         if self.pace > 0:
             # stall detection (ack_timeout) and a safety net for a missed wake-up
             self.create_timer(0.2, timer_callback(self._resume_if_credit))
@@ -202,12 +204,20 @@ class ReplayNode(Node):
         self.samples_sent = 0
         self.windows_sent = 0
         self.lags: list[float] = []    # paced: publication - due time of each window [s]
+        # paced: publication - due time of each sensor message sent between windows
+        # (publish_next_due; the earliest stamp of a tick) [s]
+        self.sensor_lags: list[float] = []
+        self.ticks = 0             # paced: data timer callbacks (issue 12: one per due time)
         self.summary = ""
         self.timer = self.create_timer(0.001 if self.rate > 0 else 0.0, timer_callback(self._tick))
         # issue 12: until the subscribers are there (and start_delay is over) a 10 ms timer
         # looks for them; the data timer (burst: period 0, i.e. run again at once) starts then.
         # The data timer polling instead kept a burst replay busy at 100 % of a core while the
         # other processes of the suite were still starting on the same cores.
+        # Paced (rate > 0), the data timer is a one-shot re-armed for the next publication due
+        # (the next window's last sample, or a sensor message sent between windows, see
+        # _arm_next): it was a 1 kHz timer, 1000 wake-ups per second of which at window 50
+        # about 20-60 published something.
         self.timer.cancel()
         self.start_timer = self.create_timer(START_POLL_S, timer_callback(self._wait_start))
         self.get_logger().info(
@@ -340,9 +350,16 @@ class ReplayNode(Node):
         if not self._ready():
             return
         self.start_timer.cancel()
+        if self.pace <= 0 and self._progress_sub is not None:
+            # issue 12: without pacing, replay/progress only served wait_for_consumers: the
+            # consumers' reports (one per window and consumer) would wake this process for
+            # nothing during the drive
+            self.destroy_subscription(self._progress_sub)
+            self._progress_sub = None
         self.t_wall0 = time.monotonic()
-        self.timer.reset()
-        self._tick()
+        if self.rate == 0:
+            self.timer.reset()
+        self._tick()   # paced: publishes what is due at once and arms the timer for the rest
 
     def _tick(self) -> None:
         if self.done.done() or self.t_wall0 is None:
@@ -370,6 +387,7 @@ class ReplayNode(Node):
                     break
         else:
             now = time.monotonic()
+            self.ticks += 1
             elapsed = (now - self.t_wall0) * self.rate
             t_first = self.drive.t[self.i0]
             while self.k < n and self.drive.t[self.windows[self.k][1] - 1] - t_first <= elapsed:
@@ -384,10 +402,15 @@ class ReplayNode(Node):
                 # of that window's last samples needs it (it interpolates), so it goes out when
                 # due (its stamp), not with the next window (which cost a window of latency);
                 # the others (1 kHz joint states) stay batched with the windows
-                self.sensors.publish_next_due(float(self.drive.t[self.windows[self.k - 1][1] - 1]),
-                                              float(t_first) + elapsed)
+                t_last = float(self.drive.t[self.windows[self.k - 1][1] - 1])
+                ts = self.sensors.next_due(t_last)
+                if ts is not None and ts <= float(t_first) + elapsed + 1e-12:
+                    self.sensor_lags.append(now - self.t_wall0 - (ts - float(t_first)) / self.rate)
+                    self.sensors.publish_next_due(t_last, float(t_first) + elapsed)
             if self.k == n and self.pace <= 0:
                 self._wait_acked()
+            if self.k < n:
+                self._arm_next()
         if self.k == n:
             self.t_published = time.monotonic()
             if self.pace > 0:
@@ -398,6 +421,29 @@ class ReplayNode(Node):
                 self._check_drained()
             else:
                 self._end_of_pass()
+
+    def _next_due(self) -> float:
+        """Paced: the wall time [s, monotonic] at which the next publication is due: window
+        ``self.k`` (its last sample) or, between windows, the first INS/IMU message after the
+        last window (:meth:`SensorPublisher.next_due`), whichever comes first."""
+        t = self.drive.t
+        t_first = float(t[self.i0])
+        due = float(t[self.windows[self.k][1] - 1]) - t_first
+        if self.sensors is not None and self.k > 0:
+            ts = self.sensors.next_due(float(t[self.windows[self.k - 1][1] - 1]))
+            if ts is not None and ts - t_first < due:
+                due = ts - t_first
+        return self.t_wall0 + due / self.rate
+
+    def _arm_next(self) -> None:
+        """Paced: the data timer fires once, when the next publication is due (issue 12).
+        Never early: the tick compares the clock with the schedule, publishes only what is due
+        and arms again (a timer that fires before the due time - rounding, a stale wake-up of
+        the executor - costs one more tick, not an early sample)."""
+        delay = self._next_due() - time.monotonic()
+        # + 1 us: the tick's comparison in drive time must see the publication as due
+        self.timer.timer_period_ns = max(1000, int(math.ceil(delay * 1e9)) + 1000)
+        self.timer.reset()
 
     def _check_drained(self) -> None:
         if not self.draining or self.done.done():
@@ -424,6 +470,9 @@ class ReplayNode(Node):
             lag = self.lag_statistics()
             paced += (f", lag behind the schedule p50/p99/max {lag['lag_p50_ms']:.1f}/"
                       f"{lag['lag_p99_ms']:.1f}/{lag['lag_max_ms']:.1f} ms")
+            if self.sensor_lags:
+                paced += (f" (sensor messages between windows {lag['sensor_lag_p50_ms']:.1f}/"
+                          f"{lag['sensor_lag_p99_ms']:.1f}/{lag['sensor_lag_max_ms']:.1f} ms)")
         self.summary = (f"replayed {self.i1 - self.i0} samples x {len(WHEELS)} wheels in "
                         f"{len(self.windows)} windows of {self.window}: wall {wall:.3f} s, "
                         f"{sim / wall if wall > 0 else float('inf'):.1f} x real time{paced}")
@@ -432,9 +481,13 @@ class ReplayNode(Node):
         if self.loop:
             self.k = 0
             self.lags = []
+            self.sensor_lags = []
             self.progress.clear()
             self.t_wall0 = time.monotonic()
-            self.timer.reset()
+            if self.rate == 0:
+                self.timer.reset()
+            else:
+                self._arm_next()
         else:
             self._finish(self.summary, ok=True)
 
@@ -443,10 +496,13 @@ class ReplayNode(Node):
         against the wall-clock schedule (a window is due when its last sample is), p50/p99/max
         [ms]. A consumer's latency counts from a window's arrival: an executor that serves the
         replay's timer late hides its backlog there, which this shows."""
-        a = np.asarray(self.lags) * 1e3
-        return {f"lag_{k}_ms": float(f(a)) if a.size else float("nan")
-                for k, f in (("p50", np.median), ("p99", lambda x: np.percentile(x, 99)),
-                             ("max", np.max))}
+        out = {}
+        for name, lags in (("lag", self.lags), ("sensor_lag", self.sensor_lags)):
+            a = np.asarray(lags) * 1e3
+            out.update({f"{name}_{k}_ms": float(f(a)) if a.size else float("nan")
+                        for k, f in (("p50", np.median), ("p99", lambda x: np.percentile(x, 99)),
+                                     ("max", np.max))})
+        return out
 
     def _finish(self, text: str, ok: bool) -> None:
         if not ok:

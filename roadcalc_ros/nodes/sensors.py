@@ -126,6 +126,7 @@ class SensorPublisher:
             ns = _stamps_ns(r.t)
             self._rows[attr] = (rows, make, ns)
             self._raw[attr] = serialized_batch(make, rows, ns) if len(rows) else None
+        self.records_t = {attr: getattr(records, attr).t for attr in self.pubs}
 
     def reset(self) -> None:
         for k in self.sent:
@@ -156,6 +157,21 @@ class SensorPublisher:
             self.sent[attr] = max(i0, i1)
             n += max(0, i1 - i0)
         return n
+
+    def next_due(self, t_last: float) -> float | None:
+        """The stamp of the next message :meth:`publish_next_due` with this ``t_last`` would
+        send once it is due (the earliest over the streams; None: none), so that a paced
+        replay wakes when it is due instead of polling (issue 12)."""
+        due = None
+        for attr in self.pubs:
+            t = self.records_t[attr]
+            i = self.sent[attr]
+            if i >= t.size or (i > 0 and t[i - 1] >= t_last - 1e-12):
+                continue
+            ti = float(t[i])
+            if due is None or ti < due:
+                due = ti
+        return due
 
     def publish_next_due(self, t_last: float, t_now: float) -> int:
         """Issue 12 (paced replay, between windows): of each stream that has sent nothing
