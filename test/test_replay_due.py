@@ -165,9 +165,9 @@ def test_windows_never_early_and_one_wake_per_window(ros_context, monkeypatch, s
     assert all(len(got[f"spindle/{w}/wrench_window"]) == n_win for w in WHEELS)
     assert _due_check(node, got, drive, 1.0) == 4 * n_win
     assert len(node.lags) == n_win and min(node.lags) >= -1e-9
-    # one wake-up per due window (plus a few: a stale executor wake re-arms); the 1 kHz poll
-    # made ~duration * 1000 = 300 here
-    assert node.ticks <= n_win + 5, node.ticks
+    # two wake-ups per due window (PACED_EARLY_S before it, at it), plus a few (a stale
+    # executor wake re-arms); the 1 kHz poll made ~duration * 1000 = 300 here
+    assert node.ticks <= 2 * n_win + 5, node.ticks
     assert max(node.lags) <= LATE_BOUND_S
 
 
@@ -198,9 +198,9 @@ def test_sensor_messages_between_windows_at_their_stamps_and_as_in_a_burst(
     n = _due_check(node, got, drive, 1.0)
     assert n == sum(len(v) for v in got.values())
     # between windows the paced replay sends the first INS and the first IMU message after the
-    # last window when due: at most 3 due times per window
+    # last window when due: at most 3 due times per window, 2 wake-ups each (PACED_EARLY_S)
     assert len(node.sensor_lags) >= 1 and min(node.sensor_lags) >= -1e-9
-    assert node.ticks <= 3 * n_win + 5, node.ticks
+    assert node.ticks <= 6 * n_win + 5, node.ticks
     lag = node.lag_statistics()
     assert lag["sensor_lag_max_ms"] == pytest.approx(max(node.sensor_lags) * 1e3)
     assert "sensor messages between windows" in node.summary

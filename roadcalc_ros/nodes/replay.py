@@ -59,6 +59,11 @@ START_POLL_S = 0.01
 #: burst mode: windows are published per timer tick until they hold this many samples (per
 #: wheel; at least one window): the vehicle node takes up to as many queued (DRAIN_SAMPLES)
 BURST_TICK_SAMPLES = 250
+#: paced: the one-shot data timer wakes this long before a due time further ahead than twice
+#: this, then once more at it [s] (issue 12: on this machine, a VM, a wake-up after a sleep of a
+#: window came ~0.2 ms later than one after a 1 ms sleep, the 1 kHz timer's: 0.37-0.48 against
+#: 0.19-0.22 ms median; a last sleep of 1-2 ms: 0.24-0.28 ms)
+PACED_EARLY_S = 0.001
 
 
 class ReplayError(ValueError):
@@ -441,6 +446,8 @@ class ReplayNode(Node):
         and arms again (a timer that fires before the due time - rounding, a stale wake-up of
         the executor - costs one more tick, not an early sample)."""
         delay = self._next_due() - time.monotonic()
+        if delay > 2 * PACED_EARLY_S:
+            delay -= PACED_EARLY_S     # a short last sleep: woken on time (see PACED_EARLY_S)
         # + 1 us: the tick's comparison in drive time must see the publication as due
         self.timer.timer_period_ns = max(1000, int(math.ceil(delay * 1e9)) + 1000)
         self.timer.reset()
