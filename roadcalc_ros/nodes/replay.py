@@ -13,7 +13,8 @@ independently, and a VOLATILE message published before its reader matched is nev
 One ``WrenchWindow`` per wheel and window on ``spindle/<wheel>/wrench_window``, every sample of
 the chosen span exactly once and in order, ``first_sample`` = index in the drive, ``final`` on
 the last window. ``rate`` > 0 paces windows against the wall clock (a window is published once
-its last sample is due); ``rate`` = 0 is burst mode. The publishers are RELIABLE + KEEP_ALL,
+its last sample is due; the timer wakes when the next publication is due, not at a fixed rate);
+``rate`` = 0 is burst mode. The publishers are RELIABLE + KEEP_ALL,
 so a RELIABLE + KEEP_ALL subscriber, however slow, queues everything and loses nothing. Two
 kinds of back-pressure bound what is in flight:
 
