@@ -13,6 +13,7 @@ Bounds on lateness are generous correctness bounds (a shared machine), not timin
 from __future__ import annotations
 
 import struct
+import threading
 import time
 
 import numpy as np
@@ -53,10 +54,12 @@ def _first_sample(b: bytes) -> int:
 
 
 def _run(ctx, monkeypatch, bag, executor, ns, *, sensors, announce=False, timeout=60.0,
-         **params):
-    """Replay ``bag`` to a probe node in one executor; the probe records every window and
-    sensor message as raw bytes with its arrival time (time.monotonic). Returns (replay node,
-    {topic: [(arrival, bytes)]}, probe node)."""
+         shared=False, **params):
+    """Replay ``bag`` to a probe node; the probe records every window and sensor message as
+    raw bytes with its arrival time (time.monotonic). The replay has an executor of its own
+    (as in its own process: the one-shot timer), the probe one spun in a thread; ``shared``:
+    both in one executor (the 1 kHz timer). Returns (replay node, {topic: [(arrival,
+    bytes)]}, probe node)."""
     from rclpy.node import Node
     from roadcalc_ros.nodes.entry import make_executor
     from roadcalc_ros.nodes.sensors import SENSOR_QOS
@@ -91,7 +94,15 @@ def _run(ctx, monkeypatch, bag, executor, ns, *, sensors, announce=False, timeou
     node = ReplayNode(context=ctx, namespace=ns, parameter_overrides=overrides)
     ex = make_executor(ctx, burst=params.get("rate", 1.0) == 0)
     ex.add_node(node)
-    ex.add_node(probe)
+    stop = threading.Event()
+    if shared:
+        ex.add_node(probe)
+    else:
+        ex2 = make_executor(ctx)
+        ex2.add_node(probe)
+        th = threading.Thread(target=lambda: [ex2.spin_once(timeout_sec=0.05)
+                                              for _ in iter(stop.is_set, True)])
+        th.start()
     finals = set()
     t_end = time.monotonic() + timeout
     try:
@@ -104,8 +115,14 @@ def _run(ctx, monkeypatch, bag, executor, ns, *, sensors, announce=False, timeou
         while time.monotonic() < t_end and any(len(got[t]) < c for t, c in want.items()):
             ex.spin_once(timeout_sec=0.05)
     finally:
+        stop.set()
+        if not shared:
+            th.join()
+            ex2.remove_node(probe)
+            ex2.shutdown()
         ex.remove_node(node)
-        ex.remove_node(probe)
+        if shared:
+            ex.remove_node(probe)
         ex.shutdown()
     assert node.done.done() and node.done.result()[0], node.done.result() if node.done.done() else "not done"
     assert len(finals) == 4, f"final windows seen: {finals}"
@@ -154,21 +171,28 @@ def _due_check(node, got, drive, rate):
     return n
 
 
-@pytest.mark.parametrize("executor", ["events", "default"])
+@pytest.mark.parametrize("executor,shared", [("events", False), ("default", False),
+                                             ("events", True)])
 def test_windows_never_early_and_one_wake_per_window(ros_context, monkeypatch, synthetic_bag,
-                                                     executor):
+                                                     executor, shared):
+    """Alone in its executor the replay wakes about once per window; sharing it (one
+    process) it keeps the 1 kHz timer; either way no window goes out before it is due."""
     drive = read_drive(synthetic_bag)
     window, duration = 10, 0.3
-    node, got, _ = _run(ros_context, monkeypatch, synthetic_bag, executor, uniq(f"due_w{executor}"),
-                        sensors=False, window=window, rate=1.0, duration=duration, pace=0)
+    node, got, _ = _run(ros_context, monkeypatch, synthetic_bag, executor,
+                        uniq(f"due_w{executor}{int(shared)}"), sensors=False, shared=shared,
+                        window=window, rate=1.0, duration=duration, pace=0)
     n_win = round(duration / drive.sample_period) // window
     assert all(len(got[f"spindle/{w}/wrench_window"]) == n_win for w in WHEELS)
     assert _due_check(node, got, drive, 1.0) == 4 * n_win
     assert len(node.lags) == n_win and min(node.lags) >= -1e-9
+    assert max(node.lags) <= LATE_BOUND_S
+    assert node.oneshot is not shared
+    if shared:
+        return
     # two wake-ups per due window (PACED_EARLY_S before it, at it), plus a few (a stale
     # executor wake re-arms); the 1 kHz poll made ~duration * 1000 = 300 here
     assert node.ticks <= 2 * n_win + 5, node.ticks
-    assert max(node.lags) <= LATE_BOUND_S
 
 
 @pytest.mark.parametrize("executor", ["events", "default"])

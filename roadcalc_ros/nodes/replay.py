@@ -214,16 +214,17 @@ class ReplayNode(Node):
         # (publish_next_due; the earliest stamp of a tick) [s]
         self.sensor_lags: list[float] = []
         self.ticks = 0             # paced: data timer callbacks (issue 12: one per due time)
+        self.oneshot = False       # paced: the data timer is a one-shot (_alone, _arm_next)
         self.summary = ""
         self.timer = self.create_timer(0.001 if self.rate > 0 else 0.0, timer_callback(self._tick))
         # issue 12: until the subscribers are there (and start_delay is over) a 10 ms timer
         # looks for them; the data timer (burst: period 0, i.e. run again at once) starts then.
         # The data timer polling instead kept a burst replay busy at 100 % of a core while the
         # other processes of the suite were still starting on the same cores.
-        # Paced (rate > 0), the data timer is a one-shot re-armed for the next publication due
-        # (the next window's last sample, or a sensor message sent between windows, see
-        # _arm_next): it was a 1 kHz timer, 1000 wake-ups per second of which at window 50
-        # about 20-60 published something.
+        # Paced (rate > 0) and alone in its executor (_alone), the data timer is a one-shot
+        # re-armed for the next publication due (the next window's last sample, or a sensor
+        # message sent between windows, see _arm_next): the 1 kHz timer (still used with other
+        # nodes in the executor) woke 1000 times per second, at window 50 for 20-60 publications.
         self.timer.cancel()
         self.start_timer = self.create_timer(START_POLL_S, timer_callback(self._wait_start))
         self.get_logger().info(
@@ -363,9 +364,11 @@ class ReplayNode(Node):
             self.destroy_subscription(self._progress_sub)
             self._progress_sub = None
         self.t_wall0 = time.monotonic()
-        if self.rate == 0:
+        if self.rate > 0:
+            self.oneshot = self._alone()
+        if self.rate == 0 or not self.oneshot:
             self.timer.reset()
-        self._tick()   # paced: publishes what is due at once and arms the timer for the rest
+        self._tick()   # paced: publishes what is due at once (one-shot: arms the timer)
 
     def _tick(self) -> None:
         if self.done.done() or self.t_wall0 is None:
@@ -415,7 +418,7 @@ class ReplayNode(Node):
                     self.sensors.publish_next_due(t_last, float(t_first) + elapsed)
             if self.k == n and self.pace <= 0:
                 self._wait_acked()
-            if self.k < n:
+            if self.k < n and self.oneshot:
                 self._arm_next()
         if self.k == n:
             self.t_published = time.monotonic()
@@ -427,6 +430,19 @@ class ReplayNode(Node):
                 self._check_drained()
             else:
                 self._end_of_pass()
+
+    def _alone(self) -> bool:
+        """Paced: is this node alone in its executor (its own process, as in the suite's
+        seven processes)? Then the data timer is a one-shot armed for each due time. With
+        other nodes in the executor it stays the 1 kHz timer (issue 12): rclpy's
+        EventsExecutor queues a timer's re-arm and its firing behind the callbacks already
+        queued, so a one-shot waited for the other nodes' backlog twice per due time (one
+        process, ins, window 10: lag behind the schedule p99/max 95/187 ms against 12/21 ms)."""
+        ex = self.executor
+        try:
+            return ex is not None and len(ex.get_nodes()) == 1
+        except Exception:         # an executor without get_nodes: the 1 kHz timer
+            return False
 
     def _next_due(self) -> float:
         """Paced: the wall time [s, monotonic] at which the next publication is due: window
@@ -492,10 +508,10 @@ class ReplayNode(Node):
             self.sensor_lags = []
             self.progress.clear()
             self.t_wall0 = time.monotonic()
-            if self.rate == 0:
-                self.timer.reset()
-            else:
+            if self.rate > 0 and self.oneshot:
                 self._arm_next()
+            else:
+                self.timer.reset()
         else:
             self._finish(self.summary, ok=True)
 
