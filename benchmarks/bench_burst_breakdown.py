@@ -216,6 +216,7 @@ def floor_per_message(kinds, window, count, raw=True):
     from rclpy.serialization import serialize_message
 
     from roadcalc_ros.nodes.common import WINDOW_QOS
+    from roadcalc_ros.nodes.sensors import SENSOR_QOS, SensorPublisher
 
     out = {}
     for typ in kinds:
@@ -231,10 +232,14 @@ def floor_per_message(kinds, window, count, raw=True):
 
             def cb(m):
                 got[0] += 1
-            b.create_subscription(type(msg), "floor", cb, WINDOW_QOS,
-                                  raw=raw and typ != "KeyValue")
-            pub = a.create_publisher(type(msg), "floor", WINDOW_QOS)
-            if raw and typ in ("JointState", "Imu", "Odometry"):
+            # the suite's QoS of the type: sensors SENSOR_QOS (KEEP_ALL, depth 20000), the rest
+            # WINDOW_QOS (depth 1000: ``count`` sensor messages back to back overran it and the
+            # reliable writer blocked, ~30 us per publish instead of the suite's ~8)
+            sensor = typ in ("JointState", "Imu", "Odometry")
+            qos = SENSOR_QOS if sensor else WINDOW_QOS
+            b.create_subscription(type(msg), "floor", cb, qos, raw=raw and typ != "KeyValue")
+            pub = a.create_publisher(type(msg), "floor", qos)
+            if raw and sensor:        # CDR bytes, published as the replay does (publish_many)
                 msg = serialize_message(msg)
             ex = make_executor(ctx)
             ex.add_node(a)
@@ -246,8 +251,11 @@ def floor_per_message(kinds, window, count, raw=True):
             for _ in range(2):
                 got[0] = 0
                 w0 = time.perf_counter()
-                for _ in range(count):
-                    pub.publish(msg)
+                if raw and sensor:
+                    SensorPublisher.publish_many(pub, [msg] * count)
+                else:
+                    for _ in range(count):
+                        pub.publish(msg)
                 w1 = time.perf_counter()
                 t_end = time.monotonic() + 60
                 while got[0] < count and time.monotonic() < t_end:
@@ -261,7 +269,10 @@ def floor_per_message(kinds, window, count, raw=True):
             got[0] = 0
             w0 = time.perf_counter()
             for i in range(count // 2):
-                pub.publish(msg)
+                if raw and sensor:
+                    SensorPublisher.publish_many(pub, [msg])
+                else:
+                    pub.publish(msg)
                 while got[0] <= i:
                     ex.spin_once(timeout_sec=0.1)
             one = (time.perf_counter() - w0) / (count // 2)

@@ -79,6 +79,36 @@ def test_vehicle_rhs_kernel_equals_reference(drive, kernels_as):
             np.testing.assert_array_equal(got, want)
 
 
+def test_spindle_states_kernel_equals_reference(drive, kernels_as):
+    """The compiled spindle states (issue 12: step 1's output per push) equal
+    VehicleModel.spindle_state bit for bit: on the drive's step-1 states and derivatives
+    (augmented, 73 columns, as Step1Stream passes them, and plain 69), and on states with
+    large carrier attitudes (every branch of the Cardan rates' sines, cosines, tangents)."""
+    from roadcalc_ros.core.method.twostep import make_model
+    sa = kernels.get("system_a")
+    model = make_model(drive["cfg"], drive["ref"])
+    res = drive["res"]
+    with kernels.using("numpy"):
+        s = make_step1_stream(drive["cfg"], float(res.t[0]), 1e-3, res.wrench[:, 0], drive["ref"])
+        s.record = []
+        s.push(res.wrench)
+    X = np.concatenate(s.record)                       # (n, 69) states of the drive
+    XD = np.gradient(X, 1e-3, axis=0)                  # derivative-like rows
+    rng = np.random.default_rng(3)
+    wild = rng.uniform(-1.5, 1.5, (64, 73)) * rng.choice([1e-6, 1.0, 3.0], (64, 73))
+    cases = [(X, XD), (np.hstack((X, X[:, :4])), np.hstack((XD, XD[:, :4]))),
+             (wild, rng.standard_normal((64, 73)) * 50.0)]
+    assert np.abs(X[:, 18:30]).max() > 1e-3             # the carriers do rotate on the drive
+    for A, AD in cases:
+        A, AD = np.ascontiguousarray(A), np.ascontiguousarray(AD)
+        n = A.shape[0]
+        got = [np.empty((4, n, 6)) for _ in range(3)]
+        sa.spindle_states(A, AD, *got)
+        want = model.spindle_state(A[:, :69], AD[:, :69])
+        for g, w in zip(got, want):
+            np.testing.assert_array_equal(g, w)
+
+
 @pytest.mark.parametrize("spin", [True, False])
 def test_step1_compiled_equals_reference_streamed(drive, spin, kernels_as):
     """Step 1 (RK4 + Guide with chassis and spin references) on the drive: compiled == numpy

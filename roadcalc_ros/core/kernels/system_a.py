@@ -270,7 +270,56 @@ def step1_advance(W, x0, k_start, k_stop, n, off, h, sc, r0, wp, guide_on, K, C,
     return x
 
 
-ENTRIES = (step1_advance,)          # the kernels called from Python (warm() compiles them)
+@kernel
+def spindle_states(X, XD, pos, vel, acc):
+    """``VehicleModel.spindle_state(X[:, :69], XD[:, :69])`` into pos, vel, acc (4, n, 6): the
+    same expressions as ``euler_rates`` / ``euler_accelerations`` there, element by element in
+    numpy's order (issue 12: the numpy version's ~40 small array operations cost ~0.2-0.5 ms
+    per step-1 push).  X, XD (n, >= 69): states and derivatives (step 1's augmented ones too)."""
+    n = X.shape[0]
+    for i in range(n):
+        for j in range(4):
+            ip = 3 + 3 * j
+            ie = 18 + 3 * j
+            iv = 33 + 3 * j
+            iw = 48 + 3 * j
+            e0 = X[i, ie]
+            e1 = X[i, ie + 1]
+            w0 = X[i, iw]
+            w1 = X[i, iw + 1]
+            w2 = X[i, iw + 2]
+            pos[j, i, 0] = X[i, ip]
+            pos[j, i, 1] = X[i, ip + 1]
+            pos[j, i, 2] = X[i, ip + 2]
+            pos[j, i, 3] = e0
+            pos[j, i, 4] = e1 + X[i, 60 + j]
+            pos[j, i, 5] = X[i, ie + 2]
+            sf = math.sin(e0)
+            cf = math.cos(e0)
+            ct = math.cos(e1)
+            tt = math.tan(e1)
+            s = w1 * sf + w2 * cf
+            phid = w0 + s * tt
+            thd = w1 * cf - w2 * sf
+            vel[j, i, 0] = X[i, iv]
+            vel[j, i, 1] = X[i, iv + 1]
+            vel[j, i, 2] = X[i, iv + 2]
+            vel[j, i, 3] = phid
+            vel[j, i, 4] = thd + X[i, 64 + j]
+            vel[j, i, 5] = s / ct
+            wd0 = XD[i, iw]
+            wd1 = XD[i, iw + 1]
+            wd2 = XD[i, iw + 2]
+            sd = wd1 * sf + wd2 * cf + phid * thd
+            acc[j, i, 0] = XD[i, iv]
+            acc[j, i, 1] = XD[i, iv + 1]
+            acc[j, i, 2] = XD[i, iv + 2]
+            acc[j, i, 3] = wd0 + sd * tt + s * thd / (ct * ct)
+            acc[j, i, 4] = (wd1 * cf - wd2 * sf - phid * s) + XD[i, 64 + j]
+            acc[j, i, 5] = sd / ct + s * tt * thd / ct
+
+
+ENTRIES = (step1_advance, spindle_states)   # the kernels called from Python (warm() compiles them)
 
 
 # ------------------------------------------------------------------ Python side
@@ -340,6 +389,7 @@ def warm():
         X, XD = np.empty((6, ns)), np.empty((6, ns))
         step1_advance(W, np.zeros(ns), 0, 6, 8, 0, 1e-3, sc, r0, wp, True, v6, v6,
                       np.zeros((17, 12)), False, spin, v4, v4, v4, np.zeros((17, 8)), X, XD)
+        spindle_states(X, XD, np.empty((4, 6, 6)), np.empty((4, 6, 6)), np.empty((4, 6, 6)))
 
 
 #: the AOT build's variants of each kernel (_aot.py codes): warm()'s specialisations
@@ -350,6 +400,9 @@ AOT = {
     ],
     "rhs": [
         "f8[1C],f8[2C],f8[1C],b1,f8[1C],b1,f8[1C],f8[2C],f8[2C],f8[1C]",
+    ],
+    "spindle_states": [
+        "f8[2C],f8[2C],f8[3C],f8[3C],f8[3C]",
     ],
 }
 bind(globals())

@@ -391,8 +391,7 @@ class Step1Stream:
         if self.record is not None:
             self.record.append(X[:, :ns])
             return self._empty()
-        pos, vel, acc = model.spindle_state(X[:, :ns], XD[:, :ns])
-        return k_start, pos, vel, acc
+        return (k_start,) + _spindle_states(model, X, XD)
 
     def _empty(self):
         z = np.empty((4, 0, 6))
@@ -451,6 +450,22 @@ class Step1Stream:
     def state(self) -> np.ndarray:
         """State of system A at sample ``n_emitted`` (copy)."""
         return self._x[:self.model.n_state].copy()
+
+
+def _spindle_states(model: VehicleModel, X, XD):
+    """``model.spindle_state(X[:, :n_state], XD[:, :n_state])`` (X, XD (n, >= n_state): the
+    augmented states of the stream); compiled (``core.kernels.system_a.spindle_states``: the
+    same expressions, bit-identical) unless ``ROADCALC_KERNELS=numpy``."""
+    from roadcalc_ros.core import kernels
+    m = kernels.ready("system_a")
+    ns = model.n_state
+    if m is None or X.dtype != np.float64 or XD.dtype != np.float64 or X.shape != XD.shape \
+            or not (X.flags.c_contiguous and XD.flags.c_contiguous):
+        return model.spindle_state(X[:, :ns], XD[:, :ns])
+    n = X.shape[0]
+    pos, vel, acc = np.empty((4, n, 6)), np.empty((4, n, 6)), np.empty((4, n, 6))
+    m.spindle_states(X, XD, pos, vel, acc)
+    return pos, vel, acc
 
 
 def _compiled_step1(stream, k_start, k_stop, X, XD):
