@@ -126,6 +126,7 @@ import math
 
 import numpy as np
 
+from roadcalc_ros.core import kernels as _kernels_pkg   # (no numba import: kernels load lazily)
 from roadcalc_ros.core.models.sensors import (ImuRecord, JointRecord, OdomRecord, SensorMount,
                                               SensorRecords)
 from roadcalc_ros.core.method.step1 import Guide
@@ -206,27 +207,31 @@ def _filter(b0, b1, a1, x, z):
     (``core.kernels.estimate.lag``, the same operations in the same order: bit-identical) or,
     with ``ROADCALC_KERNELS=numpy``, lfilter itself (imported here: scipy.signal costs start-up
     time the compiled path does not pay)."""
-    from roadcalc_ros.core import kernels
-    k = kernels.ready("estimate")
+    k = _kernels_pkg.ready("estimate")
     x = np.asarray(x, dtype=float)
     if k is None:
         from scipy.signal import lfilter
         y, zf = lfilter(np.array([b0, b1]), np.array([1.0, a1]), x, axis=0, zi=z[None])
         return y, zf[0]
     # (a column slice is read in place, not copied)
-    x2 = x.reshape(x.shape[0], int(np.prod(x.shape[1:], dtype=int)))
-    zc = np.array(z, dtype=float).reshape(-1)
+    if x.ndim == 2:
+        x2 = x
+    else:
+        x2 = x.reshape(x.shape[0], int(np.prod(x.shape[1:], dtype=int)))
+    zc = np.array(z, dtype=float)
+    zs = zc.shape
+    if zc.ndim != 1:
+        zc = zc.reshape(-1)
     y = np.empty(x2.shape)
     k.lag(x2, float(b0), float(b1), float(a1), zc, y)
-    return y.reshape(x.shape), zc.reshape(np.shape(z))
+    return (y if x.ndim == 2 else y.reshape(x.shape)), (zc if zc.shape == zs else zc.reshape(zs))
 
 
 def _chain(lags, x):
     """Outputs of ``lags`` applied one after the other to x (each fed the previous output),
     as a list; one compiled call (``core.kernels.estimate.chain``: the same operations) when the
     lags are equal and started, else lag by lag."""
-    from roadcalc_ros.core import kernels
-    k = kernels.ready("estimate")
+    k = _kernels_pkg.ready("estimate")
     l0 = lags[0]
     if k is None or len(lags) > 3 or any(g.z is None or g.b0 != l0.b0 or g.a1 != l0.a1
                                          for g in lags):
@@ -252,13 +257,18 @@ def _comp(kind, lp, la, tau, p, a, p_const=None, out=None):
     path (numpy mode, lags not started, inputs of other shapes).  The inputs may be strided
     views (column slices: read in place, not copied); ``out``: the array (view) to write
     the output into (m, c), else a new one."""
-    k = _kernels()
-    lags = list(la) if lp is None else list(lp) + list(la)
-    l0 = lags[0]
-    a = np.asarray(a, dtype=float)
-    if k is None or a.ndim != 2 or any(g.z is None or g.b0 != l0.b0 or g.a1 != l0.a1
-                                       for g in lags):
+    k = _kernels_pkg.ready("estimate")
+    if k is None:
         return None
+    l0 = la[0] if lp is None else lp[0]
+    b0, a1 = l0.b0, l0.a1
+    a = np.asarray(a, dtype=float)
+    if a.ndim != 2:
+        return None
+    for lags in ((la,) if lp is None else (lp, la)):
+        for g in lags:
+            if g.z is None or g.b0 != b0 or g.a1 != a1:
+                return None
     if lp is not None:
         p = np.asarray(p, dtype=float)
         if p.shape != a.shape:
@@ -277,8 +287,7 @@ def _comp(kind, lp, la, tau, p, a, p_const=None, out=None):
         out = np.empty(a.shape)
     elif out.shape != a.shape:
         return None
-    k.comp(kind, xp, a, len(la), float(l0.b0), float(l0.b0), float(-l0.a1), zp, za, float(tau),
-           pc, out)
+    k.comp(kind, xp, a, len(la), float(b0), float(b0), float(-a1), zp, za, float(tau), pc, out)
     _zviews(la, za)
     if lp is not None:
         _zviews(lp, zp)
@@ -290,9 +299,12 @@ def _zstack(lags):
     Issue 12: after :func:`_zviews` the lags' ``z`` are views of that array's rows: it is
     reused as it is while they still are (no copy per window); else a new stack."""
     zs = getattr(lags[0], "_zs", None)
-    if zs is not None and len(zs[1]) == len(lags) and \
-            all(g.z is v for g, v in zip(lags, zs[1])):
-        return zs[0]
+    if zs is not None and len(zs[1]) == len(lags):
+        for g, v in zip(lags, zs[1]):
+            if g.z is not v:
+                break
+        else:
+            return zs[0]
     return np.stack([np.asarray(g.z, dtype=float).reshape(-1) for g in lags])
 
 
@@ -560,6 +572,15 @@ class _Buffer:
             self.v = self.v[j:]
 
 
+def _hstack2(a, b):
+    """``np.hstack((a, b))`` of two (n, ka), (n, kb) arrays (the same copy, fewer calls)."""
+    ka = a.shape[1]
+    v = np.empty((a.shape[0], ka + b.shape[1]))
+    v[:, :ka] = a
+    v[:, ka:] = b
+    return v
+
+
 def _rows(a, m):
     return np.ascontiguousarray(np.broadcast_to(a, (m,) + np.shape(a)))
 
@@ -567,8 +588,7 @@ def _rows(a, m):
 # Row-wise products written out elementwise: BLAS / einsum kernels may sum in a different order
 # for different numbers of rows, which would break streaming == batch bit for bit.
 def _kernels():
-    from roadcalc_ros.core import kernels
-    return kernels.ready("estimate")
+    return _kernels_pkg.ready("estimate")
 
 
 def _rot(eta):
@@ -739,9 +759,15 @@ class SensorGuideStream:
         else:
             d = _wrap(np.diff(np.concatenate(([self._yaw_last], yaw))))
         self._yaw_last = float(yaw[-1])
-        yu = self._yaw_unwrap(d[:, None])[:, 0]
-        rpy = np.column_stack((rec.rpy[:, :2], yu))
-        self._buf["odom"].add(rec.t, np.hstack((rec.position, rpy, rec.linear, rec.angular)))
+        yu = self._yaw_unwrap(d[:, None])
+        # [position, roll, pitch, unwrapped yaw, linear, angular] (n, 12): the columns copied
+        v = np.empty((yaw.size, 12))
+        v[:, 0:3] = rec.position
+        v[:, 3:5] = rec.rpy[:, :2]
+        v[:, 5:6] = yu
+        v[:, 6:9] = rec.linear
+        v[:, 9:12] = rec.angular
+        self._buf["odom"].add(rec.t, v)
 
     def push(self, wrench_window, odom: OdomRecord | None = None, imu: ImuRecord | None = None,
              joints: JointRecord | None = None):
@@ -761,9 +787,9 @@ class SensorGuideStream:
         if odom is not None and odom.t.size:
             self._add_odom(odom)
         if imu is not None and imu.t.size and self.with_imu:
-            self._buf["imu"].add(imu.t, np.hstack((imu.gyro, imu.accel)))
+            self._buf["imu"].add(imu.t, _hstack2(imu.gyro, imu.accel))
         if joints is not None and joints.t.size:
-            self._buf["joints"].add(joints.t, np.hstack((joints.angle, joints.rate)))
+            self._buf["joints"].add(joints.t, _hstack2(joints.angle, joints.rate))
         out = self._advance(final=False)
         if self._wr.shape[0] and self._wr.base is not None:
             self._wr = self._wr.copy()         # (pending samples owned, see above)
