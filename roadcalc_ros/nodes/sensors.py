@@ -493,11 +493,11 @@ class SensorInbox:
         if lay is None or n < 2:
             return False
         size, fixed, want, at, perm = lay
-        for k in range(i, len(batch)):
-            d = batch[k]
-            if type(d) is not bytes or len(d) != size:
-                return False
-        a = np.frombuffer(b"".join(batch[i:] if i else batch), dtype=np.uint8).reshape(n, size)
+        part = batch[i:] if i else batch
+        # every one bytes of the layout's length (checked in C: map/set, no Python per message)
+        if set(map(type, part)) != {bytes} or set(map(len, part)) != {size}:
+            return False
+        a = np.frombuffer(b"".join(part), dtype=np.uint8).reshape(n, size)
         if not (a[:, fixed] == want).all():
             return False
         sec = a[:, 4:8].view("<i4")[:, 0]

@@ -256,7 +256,7 @@ class VehicleNode(Node):
             pass
         if not batch:
             return
-        if raw and all(type(m) is bytes for m in batch):
+        if raw and set(map(type, batch)) == {bytes}:      # (in C: no Python per message)
             self.inbox.add_raw_batch(attr, batch,
                                      lambda a, m: self.inbox.add(a, deserialize_message(m, typ)))
         else:
@@ -309,6 +309,8 @@ class VehicleNode(Node):
         offline limit (``SensorLimits.max_gap``): its first messages were lost (published before
         this node's subscription matched) or the sensor started late - reported once per drive
         (the guidance holds its first value before it; ``invert`` refuses such a drive)."""
+        if self._started.issuperset(self._uses()):
+            return                         # (every stream checked: the drive's usual case)
         from roadcalc_ros.io.sensors import SensorLimits
         from roadcalc_ros.nodes.sensors import LIVE_TOPICS
         topic = {a: t for t, (_, a) in LIVE_TOPICS.items()}

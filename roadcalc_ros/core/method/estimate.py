@@ -939,7 +939,7 @@ class SensorGuideStream:
                     z = self._z(pcg[:, 2:3], v_road[:, 2:3])[:, 0]
                 speed = v_road[:, 0] * cpsi + v_road[:, 1] * spsi
                 ref = np.column_stack((xy, z, att))
-            rate0 = np.concatenate((v_road[0], rates[0]))
+            rate0 = np.concatenate((v_road[0], rates[0])) if first else None   # (start only)
         elif setup == "imu":
             c = cfg["imu"]
             vw = Re * (0.5 * (rate[:, 0] + rate[:, 1]) + om[:, 1])

@@ -108,7 +108,10 @@ class SensorStep1Stream:
         if not parts:
             return self._empty()
         first = parts[0][0]
-        pos, vel, acc = (np.concatenate([p[i] for p in parts], axis=1) for i in (1, 2, 3))
+        if len(parts) == 1:                # (a push: its arrays as they are)
+            pos, vel, acc = parts[0][1:]
+        else:
+            pos, vel, acc = (np.concatenate([p[i] for p in parts], axis=1) for i in (1, 2, 3))
         self.n_emitted = first + pos.shape[1]
         self.table.release(self.s1.n_emitted)
         return first, pos, vel, acc
