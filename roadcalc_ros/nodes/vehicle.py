@@ -247,11 +247,12 @@ class VehicleNode(Node):
             handle = sub.handle
             with handle:
                 take = handle.take_message
+                append = batch.append
                 for _ in range(5000):
                     got = take(typ, raw)
                     if got is None:
                         break
-                    batch.append(got[0])
+                    append(got[0])
         except Exception:        # rclpy internals not as expected: one per callback then
             pass
         if not batch:
