@@ -16,9 +16,11 @@ nodes make (``time.perf_counter``, ~1 us per call added):
   nodes take windows and sensor messages as CDR bytes, progress reports as Python
   messages -, the call, this script's spin loop).
 
-and then the floor: a bare publisher -> subscriber pair in one process (the same QoS and
-executor) moving the same number of messages of each type as the suite moves them (raw where
-it is raw; and, for comparison, all as Python messages), i.e. what rclpy + Fast DDS alone cost
+and then the floor: a bare publisher -> subscriber pair in one process (the suite's QoS of
+each type, its executor, messages published in batches of a replay tick and taken after each,
+sensor messages drained in the callback as vehicle_node does) moving the same number of
+messages of each type as the suite moves them (raw where it is raw; and, for comparison, all
+as Python messages), i.e. what rclpy + Fast DDS alone cost
 for the run's messages, and the bound that leaves: floor + numerics + bag close, the wall with
 none of our Python. All figures per window (of all four wheels) and in total.
 
@@ -205,10 +207,16 @@ def sample_message(typ: str, n: int):
     return None
 
 
+#: messages published back to back in the floor pair before they are taken (about what one
+#: replay tick of a window-50 burst publishes of the 1 kHz joint states)
+BATCH = 250
+
+
 def floor_per_message(kinds, window, count, raw=True):
     """{type: (publish s, take s)} per message of a bare publisher -> subscriber pair in one
-    process: WINDOW_QOS, the run's executor, ``count`` messages published back to back, then
-    taken (executor wait + take + an empty callback), each as the suite moves it: ``raw``
+    process: the suite's QoS of the type, the run's executor, ``count`` messages published
+    back to back in batches of :data:`BATCH`, each batch taken (executor wait + take + an empty
+    callback) before the next, each as the suite moves it: ``raw``
     (the default): sensor messages published as CDR bytes (the replay's serialized batch),
     windows and sensors taken as bytes (the nodes' raw subscriptions), progress reports as
     Python messages; ``raw=False``: everything as Python messages (the suite before issue 12's
@@ -229,15 +237,22 @@ def floor_per_message(kinds, window, count, raw=True):
             a = rclpy.create_node("floor_pub", context=ctx, namespace=f"/floor_{os.getpid()}")
             b = rclpy.create_node("floor_sub", context=ctx, namespace=f"/floor_{os.getpid()}")
             got = [0]
+            subs = []
+            sensor = typ in ("JointState", "Imu", "Odometry")
 
             def cb(m):
                 got[0] += 1
+                if sensor and raw:   # as vehicle_node._drain_sensor: the queued ones taken too
+                    sub = subs[0]
+                    with sub.handle:
+                        take = sub.handle.take_message
+                        while take(sub.msg_type, True) is not None:
+                            got[0] += 1
             # the suite's QoS of the type: sensors SENSOR_QOS (KEEP_ALL, depth 20000), the rest
-            # WINDOW_QOS (depth 1000: ``count`` sensor messages back to back overran it and the
-            # reliable writer blocked, ~30 us per publish instead of the suite's ~8)
-            sensor = typ in ("JointState", "Imu", "Odometry")
+            # WINDOW_QOS (depth 1000)
             qos = SENSOR_QOS if sensor else WINDOW_QOS
-            b.create_subscription(type(msg), "floor", cb, qos, raw=raw and typ != "KeyValue")
+            subs.append(b.create_subscription(type(msg), "floor", cb, qos,
+                                              raw=raw and typ != "KeyValue"))
             pub = a.create_publisher(type(msg), "floor", qos)
             if raw and sensor:        # CDR bytes, published as the replay does (publish_many)
                 msg = serialize_message(msg)
@@ -248,20 +263,30 @@ def floor_per_message(kinds, window, count, raw=True):
             while pub.get_subscription_count() < 1 and time.monotonic() < t_end:
                 ex.spin_once(timeout_sec=0.05)
             best = None
+            # in batches of at most BATCH messages, each taken before the next is published, as
+            # the suite's replay publishes a tick's messages and the consumers take them: all
+            # ``count`` back to back kept them all in the writer's and the reader's histories,
+            # which costs Fast DDS more per message the longer they are (2000 joint states:
+            # ~20-30 us per publish against ~5-9 us for 250, and the suite's publish_raw ~6-8 us)
             for _ in range(2):
                 got[0] = 0
-                w0 = time.perf_counter()
-                if raw and sensor:
-                    SensorPublisher.publish_many(pub, [msg] * count)
-                else:
-                    for _ in range(count):
-                        pub.publish(msg)
-                w1 = time.perf_counter()
-                t_end = time.monotonic() + 60
-                while got[0] < count and time.monotonic() < t_end:
-                    ex.spin_once(timeout_sec=0.1)
-                w2 = time.perf_counter()
-                r = ((w1 - w0) / count, (w2 - w1) / count)
+                t_pub = t_take = 0.0
+                for lo in range(0, count, BATCH):
+                    k = min(BATCH, count - lo)
+                    w0 = time.perf_counter()
+                    if raw and sensor:
+                        SensorPublisher.publish_many(pub, [msg] * k)
+                    else:
+                        for _ in range(k):
+                            pub.publish(msg)
+                    w1 = time.perf_counter()
+                    t_end = time.monotonic() + 60
+                    while got[0] < lo + k and time.monotonic() < t_end:
+                        ex.spin_once(timeout_sec=0.1)
+                    w2 = time.perf_counter()
+                    t_pub += w1 - w0
+                    t_take += w2 - w1
+                r = (t_pub / count, t_take / count)
                 best = r if best is None or sum(r) < sum(best) else best
             # one at a time, as in the suite (publish, then the executor takes it): the
             # per-message wake-up of the executor (Fast DDS's listener thread -> the
@@ -351,11 +376,13 @@ def main():
             print(f"  floor (bare pair, same messages): {fl:.3f} s = {fl / W * 1e3:.3f} ms per "
                   f"window, {fl / r['wall']:.0%} of the wall"
                   + (f" (not measured: {', '.join(unknown)})" if unknown else ""))
-            print(f"  floor one message at a time (publish, then take, as the suite does): "
+            print(f"  floor one message at a time (publish, then take: a paced run's case): "
                   f"{fl_one:.3f} s = {fl_one / W * 1e3:.3f} ms per window")
             print(f"  floor with every message a Python message (no raw publish or take): "
                   f"{fl_py:.3f} s = {fl_py / W * 1e3:.3f} ms per window")
-            bound = max(fl, fl_one) + numer + close
+            # (the batched floor: a burst's replay publishes a tick's messages, the consumers
+            # take them after it - the one-at-a-time round trip is the paced run's, not this)
+            bound = fl + numer + close
             print(f"  bound with none of our Python: floor + numerics + bag close = {bound:.3f} s "
                   f"-> at most {sim / bound:.1f} x real time (now {sim / r['wall']:.1f})")
             print("    per message [us] publish/take: " + ", ".join(
