@@ -484,6 +484,25 @@ def test_raw_batches_give_the_records_of_the_messages_one_by_one(attr, sizes):
         assert bulk >= (150 if sizes[0] >= 7 else 50), bulk   # the clean stretches in bulk
 
 
+def test_take_without_imu_attitude_leaves_the_rest_as_it_is():
+    """take(imu_rpy=False) (vehicle_node: the guidance reads no IMU attitude): the same records
+    but the IMU's orientation None; with it the quaternions' Cardan angles as before."""
+    from roadcalc_ros.io.sensors import quat_to_euler
+    msgs = _stream("imu", 40)
+    data = [serialize_message(m) for m in msgs]
+    a, b = SensorInbox(lambda s: None), SensorInbox(lambda s: None)
+    a.add_raw_batch("imu", data)
+    b.add_raw_batch("imu", data)
+    full, lean = a.take()[1], b.take(imu_rpy=False)[1]
+    assert lean.rpy is None and full.rpy is not None
+    q = np.array([[m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w]
+                  for m in msgs])
+    np.testing.assert_array_equal(full.rpy, quat_to_euler(q))
+    for k in ("t", "gyro", "accel"):
+        np.testing.assert_array_equal(getattr(lean, k), getattr(full, k), err_msg=k)
+    assert np.abs(full.gyro).max() > 0 or np.abs(full.accel).max() > 0
+
+
 def test_raw_layout_reads_where_parse_raw_reads():
     """For frame ids of 0..9 characters (every CDR alignment): the doubles at raw_layout's
     offsets are the ones parse_raw returns; a string's bytes are among its fixed bytes."""

@@ -571,8 +571,10 @@ class SensorInbox:
                 self.rows["joints"].append(np.concatenate(([t], pos[k], vel[k])))
         self.last_t[attr] = t
 
-    def take(self):
-        """(odom, imu, joints) records of the messages added since the last call (or None)."""
+    def take(self, imu_rpy: bool = True):
+        """(odom, imu, joints) records of the messages added since the last call (or None);
+        ``imu_rpy=False``: the IMU record without its orientation (``rpy`` None: the guidance
+        reads the gyro and accelerometer only; issue 12, one conversion less per push)."""
         out = []
         for attr in ("odom", "imu", "joints"):
             rows = self.rows[attr]
@@ -587,7 +589,7 @@ class SensorInbox:
                                       pose_cov=pc, twist_cov=tc))
             elif attr == "imu":
                 (a,) = self._stacked(attr, rows)
-                rpy = quat_to_euler(a[:, 7:11]) if a[:, 11].all() else None
+                rpy = quat_to_euler(a[:, 7:11]) if imu_rpy and a[:, 11].all() else None
                 out.append(ImuRecord(t=a[:, 0], gyro=a[:, 1:4], accel=a[:, 4:7], rpy=rpy))
             else:
                 (a,) = self._stacked(attr, rows)

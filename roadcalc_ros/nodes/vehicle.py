@@ -300,7 +300,7 @@ class VehicleNode(Node):
                 "imu": ("imu", "joints"), "wheels": ("joints",)}[self.setup]
 
     def _sensor_batch(self):
-        od, im, js = self.inbox.take()
+        od, im, js = self.inbox.take(imu_rpy=False)   # (the estimator reads no IMU attitude)
         self._check_start({"odom": od, "imu": im, "joints": js})
         return dict(odom=od if self.setup == "ins" else None,
                     imu=im if self.setup in ("ins", "imu") else None, joints=js)
