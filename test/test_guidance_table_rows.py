@@ -35,9 +35,17 @@ def _answerable(fn, lo, hi):
         return False
 
 
+@pytest.mark.parametrize("mode", ["compiled", "numpy"])
 @pytest.mark.parametrize("closed", [False, True])
 @pytest.mark.parametrize("release", [0, 7])
-def test_rows_equal_per_call_values(closed, release):
+def test_rows_equal_per_call_values(closed, release, mode):
+    """(``compiled``: the rows from core.kernels.estimate.table_rows; ``numpy``: the reference)"""
+    from roadcalc_ros.core import kernels
+    with kernels.using(mode):
+        _rows_equal_per_call_values(closed, release)
+
+
+def _rows_equal_per_call_values(closed, release):
     n = 20
     tab = _table(n)
     if release:

@@ -552,7 +552,41 @@ def times_const(x, M, out):
             out[k, r] = x[k, 0] * M[r, 0] + x[k, 1] * M[r, 1] + x[k, 2] * M[r, 2]
 
 
-ENTRIES = (lag, chain, comp, interp, qs_resid, qs_jac, rotation, euler_rates, rotation_rates,
+@kernel
+def table_rows(a, off, n, closed, lo, hi, hh, out):
+    """``GuidanceTable._rows`` (``core.method.estimate``) of the table's rows a (held from row
+    ``off`` on, n rows in all) at the half steps k2 = lo..hi into out (hi - lo + 1, 2 w): odd
+    k2 = 2k + 1 the mean of rows k, k + 1 and their difference over hh, even k2 = 2k row k and
+    its central difference (one-sided at the first row and, ``closed``, the last); the same
+    expressions in the same order, row by row (the caller has checked every row is held)."""
+    w = a.shape[1]
+    h2 = 2.0 * hh
+    for k2 in range(lo, hi + 1):
+        r = k2 - lo
+        k = k2 // 2
+        j = k - off
+        if k2 % 2 == 1:
+            for c in range(w):
+                x0 = a[j, c]
+                x1 = a[j + 1, c]
+                out[r, c] = 0.5 * (x0 + x1)
+                out[r, w + c] = (x1 - x0) / hh
+        else:
+            for c in range(w):
+                out[r, c] = a[j, c]
+            if k == 0:
+                for c in range(w):
+                    out[r, w + c] = (a[j + 1, c] - a[j, c]) / hh
+            elif closed and k == n - 1:
+                for c in range(w):
+                    out[r, w + c] = (a[j, c] - a[j - 1, c]) / hh
+            else:
+                for c in range(w):
+                    out[r, w + c] = (a[j + 1, c] - a[j - 1, c]) / h2
+
+
+ENTRIES = (table_rows, lag, chain, comp, interp, qs_resid, qs_jac, rotation, euler_rates,
+           rotation_rates,
            gravity_tilt, attitude_project, interp_imu, ins_pose, ins_attitude, attitude_yaw,
            spin_inputs, drive_torque, odometry, target_speed_terms,
            mat_vec, times_const)
@@ -569,6 +603,7 @@ def qs_setup(model):
 
 def warm():
     """Compile (or load) every kernel with the argument types of real calls."""
+    table_rows(np.zeros((4, 6)), 0, 4, True, 0, 6, 1e-3, np.empty((7, 12)))
     x, z, y = np.zeros((3, 2)), np.zeros(2), np.empty((3, 2))
     lag(x, 0.5, 0.5, -0.5, z, y)
     chain(x, 0.5, 0.5, -0.5, np.zeros((2, 2)), np.empty((2, 3, 2)))
@@ -686,6 +721,9 @@ AOT = {
     ],
     "mat_vec": [
         "f8[3C],f8[2C],f8[2C]",
+    ],
+    "table_rows": [
+        "f8[2C],i8,i8,b1,i8,i8,f8,f8[2C]",
     ],
     "times_const": [
         "f8[2C],f8[2C],f8[2C]",

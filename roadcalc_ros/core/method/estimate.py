@@ -1942,6 +1942,13 @@ class GuidanceTable:
         # odd half steps 2k + 1: k = ko0..ko1
         e0 = lo if lo % 2 == 0 else lo + 1                  # first even half step
         o0 = lo if lo % 2 == 1 else lo + 1                  # first odd half step
+        if e0 <= hi and e0 // 2 > 0 and e0 // 2 == off:     # (see below)
+            return None
+        k = _kernels_pkg.ready("estimate")
+        if k is not None and n >= 2 and a.dtype == np.float64 and a.flags.c_contiguous:
+            # compiled (issue 12): the same expressions, row by row in one pass
+            k.table_rows(a, int(off), int(n), bool(self.closed), int(lo), int(hi), float(hh), out)
+            return out
         if o0 <= hi:
             ko0, ko1 = o0 // 2, (hi - 1) // 2 if hi % 2 == 0 else hi // 2
             A = a[ko0 - off:ko1 - off + 1]
