@@ -211,8 +211,41 @@ class Aligner:
         start = max([self.start] + firsts) if len(firsts) == len(self.names) else self.start
         return max(0, min(ends) - start)
 
+    def _pop_whole(self):
+        """Issue 12: :meth:`pop` when every stream holds one window that starts at the next
+        sample, all of one length (windows cut alike, the common case): those windows' arrays
+        as they are (what the general path's slices give), without its searches; else None."""
+        start = self.start
+        if start is None:
+            return None
+        n = None
+        for b in self._buf.values():
+            if len(b) != 1:
+                return None
+            first, arrays, _t0 = b[0]
+            if first != start or not arrays:
+                return None
+            k = next(iter(arrays.values())).shape[0]
+            if n is None:
+                n = k
+            elif k != n:
+                return None
+        if not n:
+            return None
+        out = {}
+        for name in self.names:
+            out[name] = dict(self._buf[name][0][1])
+            self._buf[name] = []
+        self.start = start + n
+        if self.t0 is not None and self.sample_period:
+            self.t0 += n * self.sample_period
+        return start, out
+
     def pop(self):
         """(first, {name: {field: (m, 6)}}) of the common samples, or None when there are none."""
+        out = self._pop_whole()
+        if out is not None:
+            return out
         m = self.available()
         if m == 0:
             return None

@@ -167,11 +167,21 @@ def _cdr_string(b, o: int):
     return b[o + 4:o + 3 + n].decode(), o + 4 + n
 
 
+_F8 = np.dtype("<f8")
+_isfinite = math.isfinite
+_finite, _all = np.isfinite, np.logical_and.reduce
+
+
 def parse_window(data: bytes, kind: str):
     """Issue 12: a window message (``kind``: WrenchWindow, SpindleStateWindow,
     RoadProfileWindow) from its serialised bytes (CDR, little endian) without rclpy's
     conversion into a Python message; None when the bytes are not in that layout. Offsets
-    count from after the 4-byte encapsulation header (CDR alignment)."""
+    count from after the 4-byte encapsulation header (CDR alignment).
+
+    A valid window (its arrays of one length, a multiple of 6, every value finite: one
+    check over a strided view of all arrays; a known wheel; a finite period > 0) gets its
+    :class:`Window` at once (``window``: what :func:`window_from_msg` returns for it); any
+    other goes through :func:`window_from_msg`'s checks, which name the problem."""
     if len(data) < 16 or data[:2] != b"\x00\x01":
         return None
     # a writable, aligned copy: the arrays are numpy views of it, as of a message's buffers
@@ -180,25 +190,47 @@ def parse_window(data: bytes, kind: str):
     try:
         m = RawWindowMsg()
         m.kind = kind
-        m.window = None        # the valid Window of it, once window_from_msg has made it
+        m.window = None        # the valid Window of it (below, or once window_from_msg made it)
         h = m.header = _Header()
         st = h.stamp = _Stamp()
-        st.sec, st.nanosec = _STAMP.unpack_from(b, 0)
+        sec, nsec = st.sec, st.nanosec = _STAMP.unpack_from(b, 0)
         h.frame_id, o = _cdr_string(b, 8)
-        m.wheel, o = _cdr_string(b, o)
+        wheel, o = _cdr_string(b, o)
+        m.wheel = wheel
         o += -o % 8
-        m.first_sample, m.sample_period, m.final = _TAIL.unpack_from(b, o)
+        first, period, final = m.first_sample, m.sample_period, m.final = _TAIL.unpack_from(b, o)
         o += 17
+        size = len(b)
+        views = []
+        lo = None
+        same = None
         for name in FIELDS[kind]:
             o += -o % 4
             (n,) = _U32.unpack_from(b, o)
             o += 4 + -(o + 4) % 8
-            if n == 0 or o + 8 * n > len(b):    # (an empty array: rclpy's reading, rare)
+            if n == 0 or o + 8 * n > size:    # (an empty array: rclpy's reading, rare)
                 return None
-            setattr(m, name, np.frombuffer(b, dtype="<f8", count=n, offset=o))
+            if lo is None:
+                lo, same = o, n
+            elif n != same:
+                same = -1
+            a = np.frombuffer(b, _F8, n, o)
+            setattr(m, name, a)
+            views.append((name, a))
             o += 8 * n
-        if len(b) - o >= 8:                      # more than padding left: not this layout
+        if size - o >= 8:                      # more than padding left: not this layout
             return None
+        if same > 0 and not same % 6 and wheel in _WHEELS and _isfinite(period) and period > 0:
+            # the arrays as rows of one strided view (each is 8 bytes, its successor's length
+            # and padding, before the next): one finite check for all of them
+            chk = views[0][1] if len(views) == 1 else \
+                np.ndarray((len(views), same), _F8, b, lo, (8 * same + 8, 8))
+            if _all(_finite(chk), axis=None):
+                rows = same // 6
+                win = Window(wheel, first, period, final, float(sec + nsec * 1e-9),
+                             {name: a.reshape(rows, 6) for name, a in views})
+                win.__dict__["n"] = rows       # (Window.n, cached)
+                m.window = win
         return m
     except (ValueError, UnicodeDecodeError, struct.error):
         return None

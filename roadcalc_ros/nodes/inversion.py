@@ -245,6 +245,10 @@ class InversionNode(Node):
         # are cut; windows are matched by first_sample); live (rate 1) nothing is queued and
         # this changes nothing
         taken = self._take_queued(stop=kind if msg.final else None)
+        if taken is None:           # nothing queued (live): this window alone
+            if self._receive(kind, msg, now) is not None:
+                self._process()
+            return
         taken[kind].insert(0, (msg, now))
         got = False
         # both streams in the order of their samples (each stream's own order kept), as window
@@ -294,30 +298,49 @@ class InversionNode(Node):
         self._wa_end.append(end)
         self._wa_t.append(now)
 
-    def _take_queued(self, limit: int = DRAIN_WINDOWS, stop=None) -> dict:
+    def _takers(self) -> list:
+        """(kind, message class, take) of the two subscriptions, ``take()`` the next queued
+        message or None (made once, issue 12); [] when rclpy's internals are not as expected
+        (one window per callback then)."""
+        out = []
+        for kind, sub in zip(("wrench", "state"), self.subs):
+            try:
+                handle = sub.handle
+                typ, raw, take_message = sub.msg_type, sub.raw, handle.take_message
+            except Exception:
+                return []
+
+            def take(handle=handle, typ=typ, raw=raw, take_message=take_message):
+                try:
+                    with handle:
+                        return take_message(typ, raw)
+                except Exception:
+                    return None
+            out.append((kind, WrenchWindow if kind == "wrench" else SpindleStateWindow, take))
+        return out
+
+    _taker_list = None
+
+    def _take_queued(self, limit: int = DRAIN_WINDOWS, stop=None) -> dict | None:
         """The window messages queued now on the wrench and state subscriptions, each with the
         time it was taken (monotonic; its arrival for the latency statistics), at most ``limit``
         per stream; a stream's final window ends its part (the next drive's windows wait for
-        the next callback; ``stop`` names a stream whose final window the callback got)."""
-        out = {n: [] for n in self.topics}
-        for kind, sub in zip(("wrench", "state"), self.subs):
+        the next callback; ``stop`` names a stream whose final window the callback got). None
+        when nothing was queued."""
+        takers = self._taker_list
+        if takers is None:
+            takers = self._taker_list = self._takers()
+        out = None
+        for kind, cls, take in takers:
             if kind == stop:
                 continue
-            cls = WrenchWindow if kind == "wrench" else SpindleStateWindow
-            try:
-                handle = sub.handle
-                typ, raw, take = sub.msg_type, sub.raw, handle.take_message
-            except Exception:     # rclpy internals not as expected: one window per callback then
-                return out
             for _ in range(limit):
-                try:
-                    with handle:
-                        m = take(typ, raw)
-                except Exception:
-                    m = None
+                m = take()
                 if m is None:
                     break
                 msg = window_msg(m[0], cls)      # bad bytes raise here as in the callback
+                if out is None:
+                    out = {n: [] for n in self.topics}
                 out[kind].append((msg, time.monotonic()))
                 if msg.final:
                     break

@@ -30,6 +30,7 @@ from roadcalc_ros.nodes.common import (
     fast_log,
     WINDOW_QOS,
     ProgressReporter,
+    RawWindowMsg,
     describe,
     reject_changes,
     timer_callback,
@@ -118,6 +119,8 @@ class RecorderNode(Node):
                 cls, topic, lambda msg, topic=topic: self._on_window(topic, msg), WINDOW_QOS,
                 raw=True))
         self._sub_of = dict(zip(self.streams, self.subs))
+        self._trackers = [v["tracker"] for v in self.streams.values()]
+        self._takers: dict[str, object] = {}     # topic -> take() of its queued messages
         # issue 12 (live): with profile streams, the other streams' batches are written in a
         # profile window's callback (see _window); the topics with a batch due
         self._defer = any(v["kind"] == "profile" for v in self.streams.values())
@@ -191,25 +194,37 @@ class RecorderNode(Node):
         # their callbacks would (the same checks, buffer and bag writes), without a trip through
         # the executor each; live (rate 1) nothing is queued and this changes nothing
         if more and not self.closed:
-            sub = self._sub_of[topic]
-            try:
-                handle = sub.handle
-                typ, raw, take = sub.msg_type, sub.raw, handle.take_message
-            except Exception:     # rclpy internals not as expected: one window per callback then
-                handle = None
-            for _ in range(DRAIN_WINDOWS if handle is not None else 0):
-                try:
-                    with handle:
-                        m = take(typ, raw)
-                except Exception:
-                    m = None
+            take = self._takers.get(topic)
+            if take is None:
+                take = self._takers[topic] = self._taker(self._sub_of[topic])
+            for _ in range(DRAIN_WINDOWS if take is not False else 0):
+                m = take()
                 if m is None or not self._window(topic, s, m[0]) or self.closed:
                     break
         if not self.closed:
             self._report_progress()
 
+    @staticmethod
+    def _taker(sub):
+        """``take()``: the next message queued on ``sub`` or None (made once per topic,
+        issue 12); False when rclpy's internals are not as expected (one window per callback
+        then)."""
+        try:
+            handle = sub.handle
+            typ, raw, take_message = sub.msg_type, sub.raw, handle.take_message
+        except Exception:
+            return False
+
+        def take():
+            try:
+                with handle:
+                    return take_message(typ, raw)
+            except Exception:
+                return None
+        return take
+
     def _report_progress(self) -> None:
-        ends = [v["tracker"].expected for v in self.streams.values()]
+        ends = [t.expected for t in self._trackers]
         if None not in ends:
             self.progress.report(min(ends))
 
@@ -217,34 +232,39 @@ class RecorderNode(Node):
         """One window message of ``topic`` checked and buffered (written when due); False after
         the stream's final window (what is queued behind it waits for the next callback)."""
         msg = window_msg(msg, s["cls"])
-        try:
-            win = window_from_msg(msg, where=lambda: f"{topic} (first_sample {msg.first_sample})")
-        except WindowError as exc:
-            self._problem(f"rejected window: {exc}")
-            return True
-        verdict = s["tracker"].check(win.first_sample, win.n)
-        if verdict.kind in ("duplicate", "overlap", "gap"):
-            self._problem(verdict.message(topic))
-            if verdict.kind != "gap":
+        # (a window read from bytes that passed the quick check has its Window already)
+        win = msg.window if type(msg) is RawWindowMsg else None
+        if win is None:
+            try:
+                win = window_from_msg(msg, where=lambda: f"{topic} (first_sample {msg.first_sample})")
+            except WindowError as exc:
+                self._problem(f"rejected window: {exc}")
                 return True
-        s["tracker"].accept(verdict, win.final)
+        tracker = s["tracker"]
+        first, n = win.first_sample, win.n
+        if tracker.expected == first and not tracker.closed:
+            # continues its stream (the common case): StreamTracker's 'ok' verdict, accepted
+            tracker.expected = first + n
+            tracker.closed = bool(win.final)
+        else:
+            verdict = tracker.check(first, n)
+            if verdict.kind in ("duplicate", "overlap", "gap"):
+                self._problem(verdict.message(topic))
+                if verdict.kind != "gap":
+                    return True
+            tracker.accept(verdict, win.final)
         self.last_window = time.monotonic()
         if self.writer is None:
             self._open()
         if s["first"] is None:
-            s["first"] = win.first_sample
-        # per-sample stamps [ns]: the window's exact stamp + i * period
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        key = (win.n, win.sample_period)
-        offsets = self._offsets.get(key)
-        if offsets is None:        # issue 12: the same offsets for every window of a stream
-            offsets = self._offsets[key] = np.round(
-                np.arange(win.n) * (win.sample_period * 1e9)).astype(np.int64)
-        t = stamp + offsets
+            s["first"] = first
+        # per-sample stamps [ns]: the window's exact stamp + i * period (made at the flush)
+        st = msg.header.stamp
+        stamp = st.sec * 1_000_000_000 + st.nanosec
         if s["buf"] and s["buf"][-1][0] != win.wheel:   # (the wheel names the bag topic)
             self._flush(s)
-        s["buf"].append((win.wheel, t, win.arrays))
-        s["buffered"] += win.n
+        s["buf"].append((win.wheel, stamp, n, win.sample_period, win.arrays))
+        s["buffered"] += n
         # issue 12 (live): the streams' first batches staggered over one more batch, so that
         # the twelve streams of the suite, which fill at the same pace, are written one or two
         # per window, not all in the same window (~12 x 0.5-4 ms once a second: the suite's
@@ -265,7 +285,7 @@ class RecorderNode(Node):
             for other in sorted(self._due):
                 self._flush(self.streams[other])
             self._due.clear()
-        s["samples"] += win.n
+        s["samples"] += n
         s["windows"] += 1
         if win.final:
             s["final"] = True
@@ -283,9 +303,9 @@ class RecorderNode(Node):
             return
         s["buf"], s["buffered"], s["flushed"] = [], 0, True
         wheel = buf[0][0]
-        t = np.concatenate([b[1] for b in buf]) if len(buf) > 1 else buf[0][1]
+        t = self._stamps(buf)
         names = FIELDS_OF[s["kind"]]
-        a = {k: (np.concatenate([b[2][k] for b in buf]) if len(buf) > 1 else buf[0][2][k])
+        a = {k: (np.concatenate([b[4][k] for b in buf]) if len(buf) > 1 else buf[0][4][k])
              for k in names}
         kind = s["kind"]
         if kind == "wrench":
@@ -294,6 +314,28 @@ class RecorderNode(Node):
             self.writer.append_states(wheel, t, a["position"], a["velocity"], a["acceleration"])
         else:
             self.writer.append_profiles(wheel, t, a["displacement"])
+
+    def _offsets_of(self, n: int, period: float) -> np.ndarray:
+        """Per-sample stamp offsets [ns] of a window of ``n`` samples: round(i * period)."""
+        key = (n, period)
+        offsets = self._offsets.get(key)
+        if offsets is None:        # issue 12: the same offsets for every window of a stream
+            offsets = self._offsets[key] = np.round(
+                np.arange(n) * (period * 1e9)).astype(np.int64)
+        return offsets
+
+    def _stamps(self, buf: list) -> np.ndarray:
+        """The per-sample stamps [ns] of the buffered windows ``buf`` (wheel, stamp [ns], n,
+        period, arrays): each window's stamp + its offsets; issue 12: made here, at the flush,
+        in one numpy operation when the windows have one length and period (the bytes of
+        ``stamp + offsets`` per window, concatenated)."""
+        _, stamp, n, period, _ = buf[0]
+        if len(buf) == 1:
+            return stamp + self._offsets_of(n, period)
+        if all(b[2] == n and b[3] == period for b in buf):
+            return (np.array([b[1] for b in buf], dtype=np.int64)[:, None]
+                    + self._offsets_of(n, period)).reshape(-1)
+        return np.concatenate([b[1] + self._offsets_of(b[2], b[3]) for b in buf])
 
     def _problem(self, text: str) -> None:
         self.problems.append(text)
