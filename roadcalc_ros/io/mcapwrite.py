@@ -135,35 +135,43 @@ def write_rows(bw, conn, ns: np.ndarray, rows: np.ndarray) -> None:
     write_records(bw, conn, ns, records)
 
 
+_FIXED_DTYPES: dict[tuple, np.dtype] = {}
+
+
 def fixed_records(conn_id: int, ns: np.ndarray, template: np.ndarray, start: int,
                   floats: np.ndarray) -> np.ndarray:
     """Issue 12: the (n, 31 + size) Message records of n messages that are ``template`` (size
     bytes of CDR) with the stamp of ``ns`` [ns] in bytes 4-11 (int32 sec, uint32 nanosec,
     after the encapsulation header) and the float64 ``floats`` (n, k) from byte ``start`` on
-    (= size - 8 k), built in one pass of a structured array: the bytes of
-    ``BagWriter._write_fixed``'s template rows wrapped by :func:`write_rows`, without the
-    copies between (the message rows are ``records[:, 31:]``)."""
+    (= size - 8 k): the bytes of ``BagWriter._write_fixed``'s template rows wrapped by
+    :func:`write_rows`, without the copies between (the message rows are
+    ``records[:, 31:]``). Every row starts as the constant record (head, template) in one
+    broadcast copy; then the times, the stamp and the floats are written through one
+    structured view (its dtype made once per layout)."""
     n, k = floats.shape
     size = template.shape[0]
-    mid = start - 12
-    names = ["head", "log", "pub", "enc", "sec", "nsec"] + (["mid"] if mid else []) + ["f"]
-    formats = ["V15", "<u8", "<u8", "V4", "<i4", "<u4"] + ([f"V{mid}"] if mid else []) \
-        + [("<f8", (k,))]
-    offsets = [0, 15, 23, 31, 35, 39] + ([43] if mid else []) + [31 + start]
-    dt = np.dtype({"names": names, "formats": formats, "offsets": offsets,
-                   "itemsize": _RECORD_HEAD + size})
-    out = np.empty(n, dtype=dt)
-    raw = template.tobytes()
-    out["head"] = np.void(_record_head(conn_id, size))
-    out["log"] = ns
-    out["pub"] = ns
-    out["enc"] = np.void(raw[:4])
-    out["sec"] = ns // _NS
-    out["nsec"] = ns % _NS
-    if mid:
-        out["mid"] = np.void(raw[12:start])
-    out["f"] = floats
-    return out.view(np.uint8).reshape(n, _RECORD_HEAD + size)
+    rec = _RECORD_HEAD + size
+    key = (rec, start, k)
+    dt = _FIXED_DTYPES.get(key)
+    if dt is None:
+        dt = _FIXED_DTYPES[key] = np.dtype({
+            "names": ["log", "pub", "sec", "nsec", "f"],
+            "formats": ["<u8", "<u8", "<i4", "<u4", ("<f8", (k,))],
+            "offsets": [15, 23, 35, 39, 31 + start], "itemsize": rec})
+    row = np.empty(rec, dtype=np.uint8)
+    row[:15] = np.frombuffer(_record_head(conn_id, size), np.uint8)
+    row[15:_RECORD_HEAD] = 0
+    row[_RECORD_HEAD:] = template
+    out = np.empty((n, rec), dtype=np.uint8)
+    out[:] = row
+    v = out.view(dt)[:, 0]
+    v["log"] = ns
+    v["pub"] = ns
+    sec, nsec = np.divmod(ns, _NS)
+    v["sec"] = sec
+    v["nsec"] = nsec
+    v["f"] = floats
+    return out
 
 
 def write_records(bw, conn, ns: np.ndarray, records: np.ndarray) -> None:
