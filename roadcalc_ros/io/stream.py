@@ -272,8 +272,9 @@ class Aligner:
                 end = first + next(iter(arrays.values())).shape[0]
                 lo, hi = max(first, start), min(end, stop)
                 if hi > lo:
+                    whole = lo == first and hi == end     # (no slice: the arrays as they are)
                     for f, a in arrays.items():
-                        pieces.setdefault(f, []).append(a[lo - first:hi - first])
+                        pieces.setdefault(f, []).append(a if whole else a[lo - first:hi - first])
                 if end > stop:
                     keep.append(piece if first >= stop else
                                 (stop, {f: a[stop - first:] for f, a in arrays.items()}, None))

@@ -661,7 +661,9 @@ class JoinedInputs:
 
         topic = self.topics[name]
         try:
-            win = window_from_msg(msg, where=lambda: f"{topic} (first_sample {msg.first_sample})")
+            win = msg.window if type(msg) is RawWindowMsg else None    # (valid, read at parse)
+            if win is None:
+                win = window_from_msg(msg, where=lambda: f"{topic} (first_sample {msg.first_sample})")
             if win.wheel != self.wheels[name]:
                 raise WindowError(f"{topic}: window names wheel {win.wheel!r}, expected "
                                   f"{self.wheels[name]!r}")
