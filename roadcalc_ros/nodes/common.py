@@ -732,8 +732,16 @@ class JoinedInputs:
             self.waiting[name].append(win)
             self._count_waiting(name, win.n)
             return win
-        topic = self.topics[name]
         tracker = self.trackers[name]
+        first = win.first_sample
+        if not self._n_waiting and tracker.expected == first and not tracker.closed:
+            # the stream goes on (the common case): StreamTracker's 'ok' verdict, accepted
+            # (issue 12: without the Verdict)
+            tracker.expected = first + win.n
+            tracker.closed = bool(win.final)
+            self.aligner.add(name, win)
+            return win
+        topic = self.topics[name]
         verdict = tracker.check(win.first_sample, win.n)
         if verdict.kind in ("duplicate", "overlap"):
             self.report(verdict.message(topic))
