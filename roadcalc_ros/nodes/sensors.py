@@ -509,11 +509,11 @@ class SensorInbox:
         if lay is None or n < 2:
             return False
         size, fixed, want, at, perm = lay
-        for k in range(i, len(batch)):
-            d = batch[k]
-            if type(d) is not bytes or len(d) != size:
-                return False
-        a = np.frombuffer(b"".join(batch[i:] if i else batch), dtype=np.uint8).reshape(n, size)
+        part = batch[i:] if i else batch
+        # every one bytes of the layout's length (checked in C: map/set, no Python per message)
+        if set(map(type, part)) != {bytes} or set(map(len, part)) != {size}:
+            return False
+        a = np.frombuffer(b"".join(part), dtype=np.uint8).reshape(n, size)
         if not (a[:, fixed] == want).all():
             return False
         sec = a[:, 4:8].view("<i4")[:, 0]
@@ -587,8 +587,10 @@ class SensorInbox:
                 self.rows["joints"].append(np.concatenate(([t], pos[k], vel[k])))
         self.last_t[attr] = t
 
-    def take(self):
-        """(odom, imu, joints) records of the messages added since the last call (or None)."""
+    def take(self, imu_rpy: bool = True):
+        """(odom, imu, joints) records of the messages added since the last call (or None);
+        ``imu_rpy=False``: the IMU record without its orientation (``rpy`` None: the guidance
+        reads the gyro and accelerometer only; issue 12, one conversion less per push)."""
         out = []
         for attr in ("odom", "imu", "joints"):
             rows = self.rows[attr]
@@ -603,7 +605,7 @@ class SensorInbox:
                                       pose_cov=pc, twist_cov=tc))
             elif attr == "imu":
                 (a,) = self._stacked(attr, rows)
-                rpy = quat_to_euler(a[:, 7:11]) if a[:, 11].all() else None
+                rpy = quat_to_euler(a[:, 7:11]) if imu_rpy and a[:, 11].all() else None
                 out.append(ImuRecord(t=a[:, 0], gyro=a[:, 1:4], accel=a[:, 4:7], rpy=rpy))
             else:
                 (a,) = self._stacked(attr, rows)

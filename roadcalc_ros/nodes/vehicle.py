@@ -247,16 +247,17 @@ class VehicleNode(Node):
             handle = sub.handle
             with handle:
                 take = handle.take_message
+                append = batch.append
                 for _ in range(5000):
                     got = take(typ, raw)
                     if got is None:
                         break
-                    batch.append(got[0])
+                    append(got[0])
         except Exception:        # rclpy internals not as expected: one per callback then
             pass
         if not batch:
             return
-        if raw and all(type(m) is bytes for m in batch):
+        if raw and set(map(type, batch)) == {bytes}:      # (in C: no Python per message)
             self.inbox.add_raw_batch(attr, batch,
                                      lambda a, m: self.inbox.add(a, deserialize_message(m, typ)))
         else:
@@ -299,7 +300,7 @@ class VehicleNode(Node):
                 "imu": ("imu", "joints"), "wheels": ("joints",)}[self.setup]
 
     def _sensor_batch(self):
-        od, im, js = self.inbox.take()
+        od, im, js = self.inbox.take(imu_rpy=False)   # (the estimator reads no IMU attitude)
         self._check_start({"odom": od, "imu": im, "joints": js})
         return dict(odom=od if self.setup == "ins" else None,
                     imu=im if self.setup in ("ins", "imu") else None, joints=js)
@@ -309,6 +310,8 @@ class VehicleNode(Node):
         offline limit (``SensorLimits.max_gap``): its first messages were lost (published before
         this node's subscription matched) or the sensor started late - reported once per drive
         (the guidance holds its first value before it; ``invert`` refuses such a drive)."""
+        if self._started.issuperset(self._uses()):
+            return                         # (every stream checked: the drive's usual case)
         from roadcalc_ros.io.sensors import SensorLimits
         from roadcalc_ros.nodes.sensors import LIVE_TOPICS
         topic = {a: t for t, (_, a) in LIVE_TOPICS.items()}
