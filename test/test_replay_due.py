@@ -109,8 +109,8 @@ def _run(ctx, monkeypatch, bag, executor, ns, *, sensors, announce=False, timeou
         while time.monotonic() < t_end and not (node.done.done() and len(finals) == 4):
             ex.spin_once(timeout_sec=0.05)
             finals = {t for t in topics if got[t] and _is_final(got[t][-1][1])}
-        # sensor messages still in flight (the final window sends the rest of the drive's, a
-        # reliable writer repairs a lost one on its heartbeat: up to 3 s by default)
+        # sensor messages still in flight (a reliable writer repairs a lost one on its
+        # heartbeat: up to 3 s with Fast DDS's default)
         want = _sent(node)
         while time.monotonic() < t_end and any(len(got[t]) < c for t, c in want.items()):
             ex.spin_once(timeout_sec=0.05)
@@ -202,9 +202,8 @@ def test_sensor_messages_between_windows_at_their_stamps_and_as_in_a_burst(
     same bytes in the same order per topic as a burst replay of the span, and the replay woke
     about once per due time (a window, the first INS and IMU message after it)."""
     drive = read_drive(ref_bag)
-    # the drive's last 0.4 s (a span that ends before the drive's end sends the rest of the
-    # drive's sensor messages with its final window, thousands at once); windows end a sample
-    # before an INS stamp (a window ending on one needs no later message)
+    # the drive's last 0.4 s; windows end a sample before an INS stamp (a window ending on one
+    # needs no later message)
     window, duration = 50, 0.4
     offset = float(drive.t[-1] - drive.t[0]) - duration
     span = dict(window=window, start_offset=offset, duration=0.0, pace=0)
@@ -250,3 +249,30 @@ def test_progress_subscription_dropped_at_the_start_without_pacing(ros_context, 
     np.testing.assert_array_equal(
         [_first_sample(b) for _, b in got["spindle/fl/wrench_window"]],
         list(range(0, round(0.2 / read_drive(synthetic_bag).sample_period), 50)))
+
+
+@pytest.mark.parametrize("rate", [0.0, 1.0])
+def test_a_span_inside_the_drive_sends_the_sensor_messages_around_it_only(ros_context, monkeypatch,
+                                                                          ref_bag, rate):
+    """A replay of 0.3 s from 2 s into the 10 s drive sends, per sensor stream, the last message
+    stamped at or before the span's first sample (skip_before), every one inside the span and
+    the first one after its last sample - nothing of the 7.7 s after it (the final window sent
+    the rest of the drive's ~7700 joint states, INS and IMU messages before)."""
+    from roadcalc_ros.io.sensors import read_sensors
+    drive = read_drive(ref_bag)
+    records, _ = read_sensors(ref_bag)
+    window, offset, duration = 50, 2.0, 0.3
+    node, got, _ = _run(ros_context, monkeypatch, ref_bag, "events",
+                        uniq(f"due_span{int(rate)}"), sensors=True, rate=rate, window=window,
+                        start_offset=offset, duration=duration, pace=0)
+    t0, t1 = float(drive.t[node.i0]), float(drive.t[node.i1 - 1])
+    assert node.i1 - node.i0 == round(duration / drive.sample_period)
+    for topic, (_, attr) in LIVE_TOPICS.items():
+        t = getattr(records, attr).t
+        i_first = int(np.searchsorted(t, t0 - 1e-12, side="left")) - 1   # last one before t0
+        i_after = int(np.searchsorted(t, t1 - 1e-12, side="left"))       # first one at/after t1
+        want = t[max(i_first, 0):i_after + 1]
+        stamps = np.array([_stamp_s(b) for _, b in got[topic]])
+        assert stamps.size == want.size, (topic, stamps.size, want.size)
+        np.testing.assert_allclose(stamps, want, rtol=0, atol=1e-9, err_msg=topic)
+        assert stamps[-1] >= t1 - 1e-9 and (stamps.size < 2 or stamps[-2] < t1 - 1e-9), topic

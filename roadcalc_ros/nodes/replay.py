@@ -241,7 +241,13 @@ class ReplayNode(Node):
             if k == 0:
                 self.sensors.reset()
                 self.sensors.skip_before(float(self.drive.t[first]))
-            self.sensors.publish_until(None if final else float(self.drive.t[stop - 1]))
+            t_last = float(self.drive.t[stop - 1])
+            self.sensors.publish_until(t_last)
+            if final:
+                # and each stream's first message after the span's last sample (what an
+                # estimator interpolating at it needs; as skip_before at the start): a span
+                # that ends before the drive sent the rest of the drive's messages here
+                self.sensors.publish_next_due(t_last, math.inf)
         for w in WHEELS:
             msg = self._enc.encode(wheel=w, first_sample=first, sample_period=self.dt,
                                    final=final, t0=t0, stamp_ns=ns, wrench=self.wrench[w][first:stop])
