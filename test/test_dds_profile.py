@@ -1,6 +1,8 @@
 """The suite's Fast DDS profile (config/fastdds.xml, roadcalc_ros.nodes.dds): chosen only when
 the user named none, parsed by Fast DDS without an error, heartbeat period 50 ms (3 s default:
-a sample a reader missed in a burst waited 3 s for its repair, issue 12)."""
+a sample a reader missed in a burst waited 3 s for its repair, issue 12), and KEEP_ALL
+histories without Fast DDS's 5000-sample limit (beyond it a RELIABLE, KEEP_ALL, VOLATILE writer
+discards its oldest unacknowledged samples: DESIGN.md's "loses nothing" broken)."""
 from __future__ import annotations
 
 import os
@@ -24,6 +26,16 @@ def test_the_shipped_profile_sets_a_50_ms_default_writer_heartbeat():
     hb = writers[0].find("d:times/d:heartbeat_period", NS)
     period = int(hb.find("d:sec", NS).text) + int(hb.find("d:nanosec", NS).text) * 1e-9
     assert period == pytest.approx(0.05, abs=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["data_writer", "data_reader"])
+def test_the_shipped_profile_keeps_all_samples_of_a_keep_all_history(kind):
+    root = ET.parse(profile_path()).getroot()
+    ents = root.findall(f"d:profiles/d:{kind}", NS)
+    assert len(ents) == 1 and ents[0].get("is_default_profile") == "true"
+    lim = ents[0].find("d:topic/d:resourceLimitsQos", NS)
+    assert int(lim.find("d:max_samples", NS).text) == -1            # LENGTH_UNLIMITED
+    assert int(lim.find("d:max_samples_per_instance", NS).text) == -1
 
 
 @pytest.mark.parametrize("env, files, chosen", [
@@ -71,3 +83,63 @@ def test_fast_dds_reads_the_shipped_profile_without_an_error(tmp_path):
     bad.write_text(profile_path().read_text().replace("<sec>0</sec>", "<sec>zero</sec>"))
     rc, out = _probe(bad, tmp_path)
     assert "XMLPARSER" in out and "heartbeat_period" in out, out
+
+
+#: a burst of N raw JointState messages on the suite's sensor QoS (RELIABLE, KEEP_ALL,
+#: VOLATILE) to a reader in the same process whose callback is slower than the publisher
+LOSS_PROBE = """
+import sys, threading, time
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from roadcalc_ros.nodes.sensors import SENSOR_QOS
+N = int(sys.argv[1])
+rclpy.init()
+a, b = rclpy.create_node('loss_pub'), rclpy.create_node('loss_sub')
+got = []
+b.create_subscription(JointState, 'js', lambda m: (got.append(1), time.sleep(2e-4)),
+                      SENSOR_QOS, raw=True)
+pub = a.create_publisher(JointState, 'js', SENSOR_QOS)
+ex = SingleThreadedExecutor()
+ex.add_node(b)
+stop = threading.Event()
+th = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)])
+th.start()
+t = time.monotonic() + 10
+while pub.get_subscription_count() < 1 and time.monotonic() < t:
+    time.sleep(0.01)
+m = JointState(name=['fl', 'fr', 'rl', 'rr'], position=[0.0] * 4, velocity=[0.0] * 4)
+raw = serialize_message(m)
+for i in range(N):
+    pub.publish(raw)
+t, seen = time.monotonic(), 0    # until all arrived or none for 2 s (a repair takes <= 3 s)
+while len(got) < N and time.monotonic() - t < (2.0 if seen else 30.0):
+    if len(got) > seen:
+        t, seen = time.monotonic(), len(got)
+    time.sleep(0.05)
+stop.set(); th.join()
+print('received', len(got))
+"""
+
+
+def _loss_probe(tmp_path, n, profile):
+    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / "log"),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_DOMAIN_ID=str(170 + os.getpid() % 50))
+    env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)
+    if profile is not None:
+        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
+    p = subprocess.run([sys.executable, "-c", LOSS_PROBE, str(n)], capture_output=True,
+                       text=True, env=env, timeout=120, cwd=tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+    return int(p.stdout.split("received")[-1])
+
+
+def test_a_reader_that_falls_8000_samples_behind_gets_every_one_with_the_profile(tmp_path):
+    """With the shipped profile the slow reader receives all 8000; with Fast DDS's defaults
+    (no profile) the writer discards what is beyond its 5000 unacknowledged samples - the
+    failure the profile's resource limits remove (the check can fail)."""
+    n = 8000
+    assert _loss_probe(tmp_path, n, profile_path()) == n
+    assert _loss_probe(tmp_path, n, None) < n
