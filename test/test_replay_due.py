@@ -41,18 +41,6 @@ def _stamp_s(b: bytes) -> float:
     return sec + nsec * 1e-9
 
 
-def _first_sample(b: bytes) -> int:
-    """first_sample of a WrenchWindow's CDR bytes (header, frame_id, wheel, uint64)."""
-    off = 4 + 8
-    (n,) = struct.unpack_from("<I", b, off)
-    off += 4 + n
-    off += (-(off - 4)) % 4
-    (n,) = struct.unpack_from("<I", b, off)
-    off += 4 + n
-    off += (-(off - 4)) % 8
-    return struct.unpack_from("<Q", b, off)[0]
-
-
 def _run(ctx, monkeypatch, bag, executor, ns, *, sensors, announce=False, timeout=60.0,
          shared=False, **params):
     """Replay ``bag`` to a probe node; the probe records every window and sensor message as
@@ -247,7 +235,7 @@ def test_progress_subscription_dropped_at_the_start_without_pacing(ros_context, 
     else:
         assert any(t.endswith(PROGRESS_TOPIC) for t in topics), topics
     np.testing.assert_array_equal(
-        [_first_sample(b) for _, b in got["spindle/fl/wrench_window"]],
+        [_deser(b).first_sample for _, b in got["spindle/fl/wrench_window"]],
         list(range(0, round(0.2 / read_drive(synthetic_bag).sample_period), 50)))
 
 

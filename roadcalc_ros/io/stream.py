@@ -122,6 +122,16 @@ class StreamTracker:
             return Verdict("duplicate", self.expected, first_sample, n)
         return Verdict("overlap", self.expected, first_sample, n)
 
+    def advance(self, first_sample: int, n: int, final: bool) -> bool:
+        """Accept a window that continues the stream (``check``'s 'ok' verdict, then
+        ``accept``) without building the Verdict - the common case (issue 12); False, and
+        nothing changed, for any other window (the caller asks ``check``)."""
+        if self.closed or self.expected != first_sample:
+            return False
+        self.expected = first_sample + n
+        self.closed = bool(final)
+        return True
+
     def accept(self, verdict: Verdict, final: bool) -> None:
         """Advance after the caller has used the window (never for duplicate/overlap)."""
         if verdict.kind in ("duplicate", "overlap"):

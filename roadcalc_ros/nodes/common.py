@@ -254,6 +254,27 @@ _parsed: dict[tuple[str, bytes], tuple[bytes, RawWindowMsg]] = {}
 _parsed_bytes = [0]
 
 
+def queued_taker(sub):
+    """``take()``: the next message queued on the subscription ``sub`` as rclpy's
+    ``take_message`` gives it (``(message or CDR bytes, info)``), or None when nothing is
+    queued; a callback takes what is queued behind its message without a trip through the
+    executor each (issue 12). None when rclpy's internals are not as expected (one message
+    per callback then)."""
+    try:
+        handle = sub.handle
+        typ, raw, take_message = sub.msg_type, sub.raw, handle.take_message
+    except Exception:
+        return None
+
+    def take():
+        try:
+            with handle:
+                return take_message(typ, raw)
+        except Exception:
+            return None
+    return take
+
+
 def window_msg(data, cls):
     """The window message of a raw subscription's bytes (:func:`parse_window`, or rclpy's
     deserialisation for another layout); a message object is returned as it is."""
@@ -733,13 +754,8 @@ class JoinedInputs:
             self._count_waiting(name, win.n)
             return win
         tracker = self.trackers[name]
-        first = win.first_sample
-        if not self._n_waiting and tracker.expected == first and not tracker.closed:
-            # the stream goes on (the common case): StreamTracker's 'ok' verdict, accepted
-            # (issue 12: without the Verdict)
-            tracker.expected = first + win.n
-            tracker.closed = bool(win.final)
-            self.aligner.add(name, win)
+        if not self._n_waiting and tracker.advance(win.first_sample, win.n, win.final):
+            self.aligner.add(name, win)          # the stream goes on (the common case)
             return win
         topic = self.topics[name]
         verdict = tracker.check(win.first_sample, win.n)

@@ -3,7 +3,9 @@
 Fast DDS reads its default XML profile when the first participant is created: the file named
 by ``FASTDDS_DEFAULT_PROFILES_FILE``, else ``DEFAULT_FASTDDS_PROFILES.xml`` in the working
 directory. The shipped profile shortens a RELIABLE writer's heartbeat period from 3 s to 50 ms
-(a sample a reader missed is repaired at the next heartbeat; see the file). A user's own
+(a sample a reader missed is repaired at the next heartbeat) and lifts Fast DDS's 5000-sample
+limit of KEEP_ALL histories (beyond it a VOLATILE writer discards unacknowledged samples; see
+the file). A user's own
 profile always wins; ``ROADCALC_DDS_PROFILE=0`` or another RMW than Fast DDS leaves everything
 as it is. rclpy-free.
 """

@@ -52,6 +52,7 @@ from roadcalc_ros.nodes.common import (
     ProgressReporter,
     WindowEncoder,
     describe,
+    queued_taker,
     reject_changes,
     window_msg,
 )
@@ -299,23 +300,14 @@ class InversionNode(Node):
         self._wa_t.append(now)
 
     def _takers(self) -> list:
-        """(kind, message class, take) of the two subscriptions, ``take()`` the next queued
-        message or None (made once, issue 12); [] when rclpy's internals are not as expected
-        (one window per callback then)."""
+        """(kind, message class, take) of the two subscriptions (:func:`queued_taker`, made
+        once, issue 12); [] when rclpy's internals are not as expected (one window per
+        callback then)."""
         out = []
         for kind, sub in zip(("wrench", "state"), self.subs):
-            try:
-                handle = sub.handle
-                typ, raw, take_message = sub.msg_type, sub.raw, handle.take_message
-            except Exception:
+            take = queued_taker(sub)
+            if take is None:
                 return []
-
-            def take(handle=handle, typ=typ, raw=raw, take_message=take_message):
-                try:
-                    with handle:
-                        return take_message(typ, raw)
-                except Exception:
-                    return None
             out.append((kind, WrenchWindow if kind == "wrench" else SpindleStateWindow, take))
         return out
 

@@ -31,6 +31,7 @@ from roadcalc_ros.nodes.common import (
     WINDOW_QOS,
     ProgressReporter,
     RawWindowMsg,
+    queued_taker,
     describe,
     reject_changes,
     timer_callback,
@@ -194,34 +195,15 @@ class RecorderNode(Node):
         # their callbacks would (the same checks, buffer and bag writes), without a trip through
         # the executor each; live (rate 1) nothing is queued and this changes nothing
         if more and not self.closed:
-            take = self._takers.get(topic)
-            if take is None:
-                take = self._takers[topic] = self._taker(self._sub_of[topic])
-            for _ in range(DRAIN_WINDOWS if take is not False else 0):
+            if topic not in self._takers:       # (made once per topic)
+                self._takers[topic] = queued_taker(self._sub_of[topic])
+            take = self._takers[topic]
+            for _ in range(DRAIN_WINDOWS if take is not None else 0):
                 m = take()
                 if m is None or not self._window(topic, s, m[0]) or self.closed:
                     break
         if not self.closed:
             self._report_progress()
-
-    @staticmethod
-    def _taker(sub):
-        """``take()``: the next message queued on ``sub`` or None (made once per topic,
-        issue 12); False when rclpy's internals are not as expected (one window per callback
-        then)."""
-        try:
-            handle = sub.handle
-            typ, raw, take_message = sub.msg_type, sub.raw, handle.take_message
-        except Exception:
-            return False
-
-        def take():
-            try:
-                with handle:
-                    return take_message(typ, raw)
-            except Exception:
-                return None
-        return take
 
     def _report_progress(self) -> None:
         ends = [t.expected for t in self._trackers]
@@ -242,11 +224,7 @@ class RecorderNode(Node):
                 return True
         tracker = s["tracker"]
         first, n = win.first_sample, win.n
-        if tracker.expected == first and not tracker.closed:
-            # continues its stream (the common case): StreamTracker's 'ok' verdict, accepted
-            tracker.expected = first + n
-            tracker.closed = bool(win.final)
-        else:
+        if not tracker.advance(first, n, win.final):     # (else: continues its stream)
             verdict = tracker.check(first, n)
             if verdict.kind in ("duplicate", "overlap", "gap"):
                 self._problem(verdict.message(topic))

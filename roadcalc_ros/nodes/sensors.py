@@ -158,19 +158,26 @@ class SensorPublisher:
             n += max(0, i1 - i0)
         return n
 
+    def _next_after(self, attr: str, t_last: float) -> int | None:
+        """Index of the stream's next message if it has sent nothing stamped at or after
+        ``t_last`` (the last window's last sample) and has one left, else None."""
+        t = self.records_t[attr]
+        i = self.sent[attr]
+        if i >= t.size or (i > 0 and t[i - 1] >= t_last - 1e-12):
+            return None
+        return i
+
     def next_due(self, t_last: float) -> float | None:
         """The stamp of the next message :meth:`publish_next_due` with this ``t_last`` would
         send once it is due (the earliest over the streams; None: none), so that a paced
         replay wakes when it is due instead of polling (issue 12)."""
         due = None
         for attr in self.pubs:
-            t = self.records_t[attr]
-            i = self.sent[attr]
-            if i >= t.size or (i > 0 and t[i - 1] >= t_last - 1e-12):
-                continue
-            ti = float(t[i])
-            if due is None or ti < due:
-                due = ti
+            i = self._next_after(attr, t_last)
+            if i is not None:
+                ti = float(self.records_t[attr][i])
+                if due is None or ti < due:
+                    due = ti
         return due
 
     def publish_next_due(self, t_last: float, t_now: float) -> int:
@@ -179,10 +186,8 @@ class SensorPublisher:
         its stamp is <= ``t_now`` (due); returns the count."""
         n = 0
         for attr, pub in self.pubs.items():
-            r = getattr(self.records, attr)
-            i = self.sent[attr]
-            if i >= r.t.size or (i > 0 and r.t[i - 1] >= t_last - 1e-12) \
-                    or r.t[i] > t_now + 1e-12:
+            i = self._next_after(attr, t_last)
+            if i is None or self.records_t[attr][i] > t_now + 1e-12:
                 continue
             raw = self._raw.get(attr)
             if raw is not None:

@@ -1942,8 +1942,8 @@ class GuidanceTable:
         # odd half steps 2k + 1: k = ko0..ko1
         e0 = lo if lo % 2 == 0 else lo + 1                  # first even half step
         o0 = lo if lo % 2 == 1 else lo + 1                  # first odd half step
-        if e0 <= hi and e0 // 2 > 0 and e0 // 2 == off:     # (see below)
-            return None
+        if e0 <= hi and e0 // 2 > 0 and e0 // 2 == off:
+            return None                 # (an even step's central difference before the rows held)
         k = _kernels_pkg.ready("estimate")
         if k is not None and n >= 2 and a.dtype == np.float64 and a.flags.c_contiguous:
             # compiled (issue 12): the same expressions, row by row in one pass
@@ -1958,8 +1958,6 @@ class GuidanceTable:
             dst[:, w:] = (B - A) / hh
         if e0 <= hi:
             ke0, ke1 = e0 // 2, (hi if hi % 2 == 0 else hi - 1) // 2
-            if ke0 > 0 and ke0 == off:      # (a central difference before the rows held)
-                return None
             dst = out[e0 - lo::2]
             dst[:, :w] = a[ke0 - off:ke1 - off + 1]
             # central differences for 0 < k (< n - 1 when closed), one-sided at the ends
