@@ -20,6 +20,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy.exceptions import InvalidHandle
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from roadcalc_ros import WHEELS as _WHEELS_T
@@ -273,6 +274,99 @@ def queued_taker(sub):
         except Exception:
             return None
     return take
+
+
+class PolledSubscriptions:
+    """Mixin for a node class (``class X(PolledSubscriptions, Node)``): subscriptions made with
+    :meth:`create_polled_subscription` stay the node's (DDS readers, seen in the graph under the
+    node, destroyed with it) but are not handed to executors, so a message arriving on them
+    wakes nobody; the node takes what is queued when it chooses (:meth:`PolledSubscription.take_all`)
+    - from a timer, or from the callback of the message that needs them (issue 12: in a live run
+    each wake-up of a process costs ~40-50 us of CPU beyond the message itself, and the
+    processes that wake at a window's arrival compete for 2 cores).
+
+    rclpy's executors (Events, SingleThreaded, MultiThreaded) learn a node's subscriptions
+    from ``Node.subscriptions``; this property leaves the polled ones out. Where rclpy's
+    internals are not as expected the polled subscriptions are ordinary ones whose callback
+    keeps the message for the next ``take_all`` (nothing is lost, only the wake-ups stay)."""
+
+    @property
+    def subscriptions(self):
+        subs = getattr(self, "_subscriptions", None)
+        polled = getattr(self, "_polled_subscription_ids", None)
+        if not isinstance(subs, list) or not polled:
+            yield from super().subscriptions
+            return
+        for s in subs:
+            if s not in polled:
+                yield s
+
+    def create_polled_subscription(self, msg_type, topic: str, qos, *, raw: bool = False,
+                                   **kwargs) -> "PolledSubscription":
+        """A subscription that no executor serves (see the class); its messages (CDR bytes
+        with ``raw``) are taken by :meth:`PolledSubscription.take_all`."""
+        pending: list = []
+
+        def keep(msg):      # called only if an executor serves it anyway
+            pending.append(msg)
+        sub = self.create_subscription(msg_type, topic, keep, qos, raw=raw, **kwargs)
+        polled = PolledSubscription(sub, pending)
+        if polled.can_take:     # else the executor serves it: keep() collects for take_all
+            if not hasattr(self, "_polled_subscription_ids"):
+                self._polled_subscription_ids = set()
+            self._polled_subscription_ids.add(sub)
+        return polled
+
+
+class PolledSubscription:
+    """A subscription of :meth:`PolledSubscriptions.create_polled_subscription`: ``take_all``
+    returns what is queued on it, in arrival order."""
+
+    __slots__ = ("sub", "_pending", "_handle", "_args")
+
+    def __init__(self, sub, pending: list):
+        self.sub = sub
+        self._pending = pending
+        try:
+            self._handle = sub.handle
+            self._args = (sub.msg_type, bool(sub.raw))
+            self._handle.take_message       # noqa: B018 (rclpy's take, checked once)
+        except Exception:
+            self._handle = None
+
+    @property
+    def can_take(self) -> bool:
+        return self._handle is not None
+
+    @property
+    def topic_name(self) -> str:
+        return self.sub.topic_name
+
+    def take_all(self, limit: int = 100_000, *, info: bool = False) -> list:
+        """Every message queued now (at most ``limit``), oldest first: messages (CDR bytes for a
+        raw subscription), or with ``info`` pairs (message, rclpy's message info dict - with
+        ``received_timestamp`` [ns, system clock] - or None for a message an executor handed
+        over)."""
+        out: list = []
+        if self._pending:
+            out.extend((m, None) if info else m for m in self._pending)
+            self._pending.clear()
+        handle = self._handle
+        if handle is None:
+            return out
+        typ, raw = self._args
+        append = out.append
+        try:
+            with handle:
+                take = handle.take_message
+                for _ in range(limit - len(out)):
+                    got = take(typ, raw)
+                    if got is None:
+                        break
+                    append(got if info else got[0])
+        except InvalidHandle:   # a destroyed subscription (node shut down) has nothing left
+            pass
+        return out
 
 
 def window_msg(data, cls):
