@@ -53,7 +53,7 @@ def load(probe: Path) -> dict:
             name = "vehicle"
         elif any("wrench_window" in t for t in pubs):
             name = "replay"
-        elif subs:
+        elif subs or any(e[0] == "subscribe" for e in ev):    # (polled: no callbacks)
             name = "recorder"
         else:
             continue

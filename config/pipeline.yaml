@@ -14,3 +14,6 @@
     guide: auto              # what guides step 1 (vehicle_node's guide): auto = the drive's recorded
                              # sensors (ins > imu > wheels; the replay publishes them) or else its
                              # /truth; ins, imu, wheels, or truth. Default auto.
+    # The recorder inside runs with its defaults (config/recorder_node.yaml), e.g. poll_period
+    # 0.02 s: it takes the queued windows of its twelve streams every 20 ms (no wake-up per
+    # window) and finalises the bag within about that long after the last final window.

@@ -18,3 +18,7 @@ recorder_node:
     stall_timeout: 30.0      # [s] after the first window: no window for this long (a publisher
                              # died) -> finalise the bag, marked partial, and exit 1. 0 = wait
                              # forever. Default 30. A vanished publisher is logged at once.
+    poll_period: 0.02        # [s] the queued windows of all streams are taken this often (a window
+                             # wakes nobody: ~40-50 us of CPU saved per window, ~1200 windows/s at
+                             # window 10); the bag is finalised within about this long after the
+                             # last final window. 0 = a callback per window. Default 0.02.

@@ -3,8 +3,9 @@ process whose PYTHONPATH holds this directory and whose environment sets ROADCAL
 Appends to ROADCALC_PROBE_DIR/<pid>.txt, one line per event, CLOCK_MONOTONIC seconds (shared by
 the processes): ``pub topic first_sample t`` per window message published, ``sub topic
 first_sample t0 t1`` per subscription callback (taken .. returned), ``timer period t0 t1``,
-``gc gen t0 t1`` per collection longer than 0.2 ms, ``cpu t user+system`` every 0.2 s at a
-window's arrival. No effect on what the nodes compute."""
+``gc gen t0 t1`` per collection longer than 0.2 ms, ``subscribe topic`` per window subscription
+made, ``cpu t user+system`` every 0.2 s at a window's arrival or a publication. No effect on
+what the nodes compute."""
 import os
 
 _DIR = os.environ.get("ROADCALC_PROBE_DIR")
@@ -74,6 +75,7 @@ if _DIR:
     def create_subscription(self, msg_type, topic, callback, *a, **k):
         if not topic.endswith("_window"):
             return _cs(self, msg_type, topic, callback, *a, **k)
+        _w(f"subscribe {topic}")       # (a polled subscription's callback never runs)
         full = []
 
         def cb(m):

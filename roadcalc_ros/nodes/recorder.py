@@ -13,6 +13,17 @@ The bag is opened at the first window, written under a locked hidden temporary b
 recorder leaves nothing at ``output`` and its temporary for ``roadcalc repair``. A stream whose
 publisher disappears before its final window is reported at once; after ``stall_timeout`` seconds
 without any window the bag is finalised, marked partial, and the node fails (exit 1).
+
+Issue 12 (live CPU): the window subscriptions are polled (:class:`~roadcalc_ros.nodes.common.
+PolledSubscriptions`): no executor serves them, so a window arriving wakes nobody, and a timer
+takes everything queued every ``poll_period`` seconds (at window 10 the twelve streams bring
+~1200 windows/s; each wake-up of the process cost ~40-50 us, at the moment the latency chain
+replay -> vehicle -> inversions needs the cores). Each topic's windows are handled in arrival
+order as the callbacks handled them (the same checks, problems, buffers and bag writes); the
+wrench and state topics of a poll before the profile topics, so that their due batches are
+still written in a profile window's handling. ``poll_period`` 0: a callback per window, as
+before. Whatever is queued when the node finalises (final windows, stall, SIGINT/SIGTERM) is
+taken first.
 """
 from __future__ import annotations
 
@@ -27,6 +38,7 @@ from roadcalc_ros.io.bags import BagError, BagWriter
 from roadcalc_ros.io.stream import StreamTracker, WindowError
 from roadcalc_ros.msg import RoadProfileWindow, SpindleStateWindow, WrenchWindow
 from roadcalc_ros.nodes.common import (
+    PolledSubscriptions,
     fast_log,
     WINDOW_QOS,
     ProgressReporter,
@@ -55,6 +67,8 @@ FIELDS_OF = {"wrench": ("wrench",), "state": ("position", "velocity", "accelerat
 FLUSH_SAMPLES = 1000
 #: at most this many queued windows of a topic are taken in one callback (issue 12, burst)
 DRAIN_WINDOWS = 32
+#: default ``poll_period`` [s] (issue 12): the window subscriptions are drained this often
+POLL_PERIOD_S = 0.02
 
 
 def default_topics(kinds=("wrench",)) -> list[str]:
@@ -72,7 +86,7 @@ def stream_kind(window_topic: str) -> tuple[type, str]:
                      f"(name must end in {', '.join(SUFFIXES)})")
 
 
-class RecorderNode(Node):
+class RecorderNode(PolledSubscriptions, Node):
     """Records window streams into a rosbag2 (MCAP) directory (see module docstring)."""
 
     def __init__(self, *, node_name: str = "recorder_node", **kwargs):
@@ -89,7 +103,12 @@ class RecorderNode(Node):
         p("stall_timeout", 30.0, describe("finalise the bag (partial) and fail when no window "
                                           "arrived for this long after the first one; 0 = wait "
                                           "forever", unit="s", lo=0.0))
-        self.add_on_set_parameters_callback(reject_changes(["output", "topics", "overwrite"]))
+        p("poll_period", POLL_PERIOD_S, describe(
+            "take the queued windows of all streams this often (no wake-up per window; the "
+            "bag is finalised within about this long after the last final window); 0 = a "
+            "callback per window", unit="s", lo=0.0))
+        self.add_on_set_parameters_callback(reject_changes(["output", "topics", "overwrite",
+                                                            "poll_period"]))
         output = self.get_parameter("output").value
         if not output:
             raise ValueError("recorder_node: parameter 'output' is empty: name the bag to write")
@@ -109,16 +128,26 @@ class RecorderNode(Node):
         self.last_window = None    # monotonic time of the last window
         self.streams: dict[str, dict] = {}
         self._offsets: dict[tuple, np.ndarray] = {}   # (n, period) -> per-sample stamp offsets [ns]
-        self.subs = []
+        self.poll_period = float(self.get_parameter("poll_period").value)
+        self.subs = []             # the rclpy subscriptions (graph, publisher counts)
+        self.polled = []           # (topic, stream, PolledSubscription) in the order drained
+        self._polling = False      # in _poll (a close from there takes nothing more)
         for i, topic in enumerate(topics):
             cls, kind = stream_kind(topic)
             self.streams[topic] = dict(kind=kind, tracker=StreamTracker(), final=False,
                                        samples=0, windows=0, first=None, buf=[], buffered=0,
                                        cls=cls, stagger=i / len(topics), flushed=False)
             # raw (issue 12): the CDR bytes, read by window_msg without a Python message
-            self.subs.append(self.create_subscription(
-                cls, topic, lambda msg, topic=topic: self._on_window(topic, msg), WINDOW_QOS,
-                raw=True))
+            if self.poll_period > 0:
+                polled = self.create_polled_subscription(cls, topic, WINDOW_QOS, raw=True)
+                self.subs.append(polled.sub)
+                self.polled.append((topic, self.streams[topic], polled))
+            else:
+                self.subs.append(self.create_subscription(
+                    cls, topic, lambda msg, topic=topic: self._on_window(topic, msg),
+                    WINDOW_QOS, raw=True))
+        # wrench and state topics first: their batches due are written at a profile window
+        self.polled.sort(key=lambda e: e[1]["kind"] == "profile")
         self._sub_of = dict(zip(self.streams, self.subs))
         self._trackers = [v["tracker"] for v in self.streams.values()]
         self._takers: dict[str, object] = {}     # topic -> take() of its queued messages
@@ -133,6 +162,8 @@ class RecorderNode(Node):
         self.closed = False
         self.lost_publishers: set[str] = set()
         self.watch = self.create_timer(1.0, timer_callback(self._watch))
+        self.poller = self.create_timer(self.poll_period, timer_callback(self._poll)) \
+            if self.polled else None
         self._warm = self._start_warm_up()
         self.get_logger().info(f"recording {len(topics)} streams to {output}")
 
@@ -172,6 +203,8 @@ class RecorderNode(Node):
     def _watch(self) -> None:
         """Publisher gone before the final window: say so at once; no window for
         ``stall_timeout``: finalise partial."""
+        if self.polled:
+            self._poll()           # (what is queued counts as arrived)
         if self.closed or self.last_window is None:
             return
         for sub, (topic, s) in zip(self.subs, self.streams.items()):
@@ -204,6 +237,30 @@ class RecorderNode(Node):
                     break
         if not self.closed:
             self._report_progress()
+
+    def _poll(self) -> None:
+        """Issue 12: every window queued on the polled subscriptions handled as its callback
+        would have been (per topic in arrival order; wrench and state topics before profile
+        topics), then one progress report, published at once."""
+        if self.closed or self._polling:
+            return
+        self._polling = True
+        try:
+            got = False
+            for topic, s, polled in self.polled:
+                msgs = polled.take_all()
+                if not msgs:
+                    continue
+                got = True
+                for m in msgs:
+                    self._window(topic, s, m)
+                    if self.closed:
+                        return
+            if got:
+                self._report_progress()
+                self.progress.flush()    # (no timer of its own: the process is awake now)
+        finally:
+            self._polling = False
 
     def _report_progress(self) -> None:
         ends = [t.expected for t in self._trackers]
@@ -323,7 +380,13 @@ class RecorderNode(Node):
         """Finalise the bag (idempotent); mark it partial when anything is missing."""
         if self.closed:
             return
+        if self.polled and not self._polling:
+            self._poll()       # what is queued first (its final windows may close the bag)
+            if self.closed:
+                return
         self.closed = True
+        if self.poller is not None:
+            self.poller.cancel()
         # the last progress report (ProgressReporter sends it from a timer) goes out now: the
         # recorder's process ends with its bag, and a replay paced by it waits for it
         self.progress.flush()
