@@ -15,7 +15,8 @@
 
 The data phase starts once the consumers are warm (compiled kernels loaded, warm-up threads
 done; seven processes: the replay is started only then), so that it measures the drive and
-not the start-up of the other processes.
+not the start-up of the other processes. ``BENCH_RECORDER_PARAMS="poll_period:=0"`` (environment)
+passes more parameters to the seven-process suite's recorder_node.
 
     .venv/bin/python benchmarks/bench_suite.py [--span 4] [--windows 1 10 50] [--guides truth ins]
         [--executors default events] [--skip-processes] [--skip-live] [--skip-burst]
@@ -114,8 +115,11 @@ def suite_processes(bag, out, window, offset, guide="auto", executor=None, rate=
         logs.append(tempfile.TemporaryFile("w+"))
         return subprocess.Popen([str(lib / exe), "--ros-args", *ns, *a], env=env,
                                 stdout=subprocess.DEVNULL, stderr=logs[-1], text=True)
+    # BENCH_RECORDER_PARAMS="poll_period:=0 ...": more recorder parameters (issue 12: the
+    # recorder's callback per window against its polled subscriptions, side by side)
+    extra = [a for kv in os.environ.get("BENCH_RECORDER_PARAMS", "").split() for a in ("-p", kv)]
     procs = [run("recorder_node", "-p", f"output:={out}", "-p", "overwrite:=true",
-                 "-p", f"topics:=[{','.join(topics)}]"),
+                 "-p", f"topics:=[{','.join(topics)}]", *extra),
              run("vehicle_node", "-p", f"reference_bag:={bag}", "-p", f"guide:={guide}")]
     from roadcalc_ros.nodes.entry import LATENCY_SENSORS
     lat = ["-p", f"latency_sensors:={LATENCY_SENSORS[guide]}"] \

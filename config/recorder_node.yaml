@@ -21,4 +21,4 @@ recorder_node:
     poll_period: 0.02        # [s] the queued windows of all streams are taken this often (a window
                              # wakes nobody: ~40-50 us of CPU saved per window, ~1200 windows/s at
                              # window 10); the bag is finalised within about this long after the
-                             # last final window. 0 = a callback per window. Default 0.02.
+                             # last final window. 0.0 = a callback per window. Default 0.02.
