@@ -36,6 +36,7 @@ from rclpy.task import Future
 from roadcalc_ros import WHEELS
 from roadcalc_ros.msg import SpindleStateWindow, WrenchWindow
 from roadcalc_ros.nodes.common import (
+    PolledSubscriptions,
     fast_log,
     start_kernels,
     WINDOW_QOS,
@@ -56,8 +57,24 @@ from roadcalc_ros.nodes.common import (
 #: 1000 nothing more is taken
 DRAIN_SAMPLES = 250
 
+#: issue 12 (live): the sensor stream of each set-up whose message releases the guidance rows
+#: that wait after a wrench window (the slowest one in use: a paced replay sends its next
+#: message when due, after the window) - served by the executor, a callback per message; the
+#: other sensor streams are polled subscriptions (nodes.common.PolledSubscriptions: a message
+#: wakes nobody), taken where they are needed (a wrench window, the releasing stream's
+#: callback, the sensor timers). ``None``: the set-up is chosen only at the drive's first
+#: window (guide auto without reference_bag: from the topics that have publishers); sensors
+#: not used (truth, unguided): none
+EVENT_STREAMS = {"ins": ("odom",), "imu": ("imu",), "wheels": (), None: ("odom", "imu")}
+#: issue 12 (live): when the guidance rows wait only for polled streams (their messages sent
+#: with the one that released the rows, or with the window, and not yet arrived when it was
+#: handled), they are taken again after these delays [s] (a one-shot timer, re-armed with the
+#: next delay, the last repeated, while they still wait): the first retry catches a message
+#: sent in the same instant, the growing ones bound the wake-ups of a stream that lags
+POLL_S = (0.0005, 0.001, 0.002, 0.004)
 
-class VehicleNode(Node):
+
+class VehicleNode(PolledSubscriptions, Node):
     """Step 1 as a node (see module docstring)."""
 
     def __init__(self, *, node_name: str = "vehicle_node", **kwargs):
@@ -100,14 +117,31 @@ class VehicleNode(Node):
         from roadcalc_ros.nodes.sensors import LIVE_TOPICS, SENSOR_QOS, SensorInbox
         self.inbox = SensorInbox(self._problem)
         # raw (issue 12): the CDR bytes, read by SensorInbox.add_raw without rclpy's conversion
-        # into Python messages (a 1 kHz joint-state stream: ~30 us per message saved)
-        self.sensor_subs = [self.create_subscription(typ, topic, lambda m, a=attr: self._on_sensor(a, m),
-                                                     SENSOR_QOS, raw=True)
-                            for topic, (typ, attr) in LIVE_TOPICS.items()]
+        # into Python messages (a 1 kHz joint-state stream: ~30 us per message saved); only the
+        # stream that releases guidance rows is served by the executor, the others are polled
+        # (EVENT_STREAMS: no wake-up per message)
+        unknown = self.setup is None and self.reference is None and self.guide_mode == "auto" \
+            and not g("reference_bag")
+        self.event_streams = frozenset(EVENT_STREAMS[None] if unknown else
+                                       EVENT_STREAMS.get(self.setup, ()))
+        self._polled: dict = {}        # attr -> PolledSubscription
+        self.sensor_subs = []          # the rclpy subscriptions (graph, announce_when_ready)
+        for topic, (typ, attr) in LIVE_TOPICS.items():
+            if attr in self.event_streams:
+                sub = self.create_subscription(typ, topic, lambda m, a=attr: self._on_sensor(a, m),
+                                               SENSOR_QOS, raw=True)
+            else:
+                self._polled[attr] = self.create_polled_subscription(typ, topic, SENSOR_QOS,
+                                                                     raw=True)
+                sub = self._polled[attr].sub
+            self.sensor_subs.append(sub)
         self._sensor_sub = {attr: sub for (_, (_, attr)), sub in zip(LIVE_TOPICS.items(),
                                                                      self.sensor_subs)}
         self._final_wait = None
         self._release_timer = None     # step 1 over rows the sensors released (_on_sensor)
+        self._poll_timer = None        # polled streams taken again (_arm_poll): the armed one
+        self._poll_timers = [None] * len(POLL_S)
+        self._poll_tries = 0
         self._started: set[str] = set()   # sensor streams whose first message was checked
         self.create_timer(0.02, timer_callback(self._flush_sensors))
         # raw (issue 12): the CDR bytes, read by window_msg without a Python message
@@ -209,13 +243,21 @@ class VehicleNode(Node):
         # waited for (issue 12, live: a 100 Hz INS stamp after a window's last samples arrives
         # after that window; waiting for the 20 ms timer or the next window cost up to a window
         # of latency; in a burst the next wrench window, queued behind its sensor messages, is
-        # served first and its push covers those rows: no extra push or state window)
+        # served first and its push covers those rows: no extra push or state window).
+        # Issue 12: the executor serves only the releasing streams (EVENT_STREAMS); what the
+        # polled ones hold now is taken with it (the IMU's message sent with the INS')
         self._drain_sensor(attr, [msg])
+        if self.setup is not None:
+            for a in self._uses():
+                if a != attr and a in self._polled:
+                    self._drain_sensor(a, [])
         if self._released():
             if self._release_timer is None:
                 self._release_timer = self.create_timer(0.0, timer_callback(self._push_released))
             elif self._release_timer.is_canceled():
                 self._release_timer.reset()
+        else:
+            self._arm_poll()
 
     def _released(self) -> bool:
         """Do the sensor messages in hand release guidance rows that wrench samples wait for?"""
@@ -234,27 +276,90 @@ class VehicleNode(Node):
             return
         for a in self._uses():
             self._drain_sensor(a, [])
-        self._flush_sensors()
+        self._push_sensors()
+        self._arm_poll()
+
+    def _waits_on_polled(self) -> bool:
+        """Issue 12: do guidance rows wait only for polled sensor streams - the wrench samples
+        of the next row are in, every stream the executor serves has reached its time, a polled
+        one has not? Then nothing else would wake step 1 for them (:meth:`_arm_poll`)."""
+        if self.setup is None or self.stream is None or self._final_wait is not None \
+                or self._failing is not None or not self._polled:
+            return False
+        t = self.stream.waiting_for()
+        if t is None or t > self.t_first + (self.stream.n_received - 1) * self.dt + 1e-9:
+            return False                # (the start window: the next wrench windows come first)
+        last = self.inbox.last_t
+        wait = [a for a in self._uses() if last[a] < t]
+        return bool(wait) and all(a in self._polled and self._sensor_sub[a] is self._polled[a].sub
+                                  for a in wait)
+
+    def _arm_poll(self) -> None:
+        """Issue 12: if the guidance rows wait only for polled streams (:meth:`_waits_on_polled`:
+        their messages sent with the one that released the rows, or with the wrench window, and
+        not yet in when it was handled), take them again after POLL_S (one-shot, re-armed with
+        the next delay while they still wait): step 1 releases every sample as soon as its
+        inputs are in, as when every stream woke the node."""
+        if not self._waits_on_polled():
+            self._poll_tries = 0
+            return
+        if self._poll_timer is not None and not self._poll_timer.is_canceled():
+            return                      # (armed)
+        i = min(self._poll_tries, len(POLL_S) - 1)
+        self._poll_tries += 1
+        timer = self._poll_timers[i]    # one per delay, made once (re-armed by reset)
+        if timer is None:
+            timer = self._poll_timers[i] = self.create_timer(
+                POLL_S[i], timer_callback(self._poll_released))
+        else:
+            timer.reset()
+        self._poll_timer = timer
+
+    def _poll_released(self) -> None:
+        """(one-shot, :meth:`_arm_poll`) the polled streams taken; step 1 over what they release."""
+        if self._poll_timer is not None:
+            self._poll_timer.cancel()
+        if not self._waits_on_polled():
+            self._poll_tries = 0
+            return
+        for a in self._uses():
+            if a in self._polled:
+                self._drain_sensor(a, [])
+        if self._released():
+            self._push_sensors()
+        self._arm_poll()
+
+    def _drain_polled(self) -> None:
+        """What every polled sensor subscription holds now into the inbox (also while no drive
+        reads them: their readers' histories must not fill up, a reliable writer would block)."""
+        for a in self._polled:
+            self._drain_sensor(a, [])
 
     def _drain_sensor(self, attr: str, batch: list) -> None:
         """``batch`` and what else is queued on the attr's subscription now into the inbox: an
         executor hands over one message per subscription and wait cycle, far fewer than 1000
         joint states per second of drive; the CDR bytes of them all are read at once (issue
-        12: SensorInbox.add_raw_batch)."""
+        12: SensorInbox.add_raw_batch). A polled subscription (issue 12) is read only here."""
         sub = self._sensor_sub[attr]
         typ, raw = sub.msg_type, sub.raw
-        try:
-            handle = sub.handle
-            with handle:
-                take = handle.take_message
-                append = batch.append
-                for _ in range(5000):
-                    got = take(typ, raw)
-                    if got is None:
-                        break
-                    append(got[0])
-        except Exception:        # rclpy internals not as expected: one per callback then
-            pass
+        polled = self._polled.get(attr)
+        if polled is not None and polled.sub is sub:
+            got = polled.take_all()
+            if got:
+                batch.extend(got)
+        else:
+            try:
+                handle = sub.handle
+                with handle:
+                    take = handle.take_message
+                    append = batch.append
+                    for _ in range(5000):
+                        got = take(typ, raw)
+                        if got is None:
+                            break
+                        append(got[0])
+            except Exception:        # rclpy internals not as expected: one per callback then
+                pass
         if not batch:
             return
         if raw and set(map(type, batch)) == {bytes}:      # (in C: no Python per message)
@@ -273,6 +378,13 @@ class VehicleNode(Node):
         self.inbox.add(attr, msg)
 
     def _flush_sensors(self) -> None:
+        """(every 20 ms) the polled streams taken; step 1 over every row their messages release."""
+        self._drain_polled()
+        self._push_sensors()
+        self._arm_poll()
+
+    def _push_sensors(self) -> None:
+        """Step 1 over the sensor messages in the inbox (no new wrench samples)."""
         if self.setup is None or self.stream is None or self._final_wait is not None \
                 or self._failing is not None or not any(self.inbox.rows.values()):
             return
@@ -356,6 +468,9 @@ class VehicleNode(Node):
             self._process()
 
     def _on_window(self, wheel: str, msg) -> None:
+        # issue 12: the polled sensor streams' messages sent before it, in the inbox before it
+        # is handled (as the executor served them first when each woke the node)
+        self._drain_polled()
         got = self.inputs.receive(wheel, window_msg(msg, WrenchWindow)) is not None
         if self._failing is not None:     # (kept for after the failure is known, see _fail)
             return
@@ -380,6 +495,7 @@ class VehicleNode(Node):
             if not self.aligner.available() or self._final_wait is not None:
                 break
             self._process()
+        self._arm_poll()
 
     def _drain_windows(self, limit: int = DRAIN_SAMPLES) -> bool:
         """Receive the wrench windows queued on the four subscriptions (per wheel until they
@@ -485,6 +601,9 @@ class VehicleNode(Node):
     def _check_final(self) -> None:
         if self._final_wait is None:
             return
+        for a in self._uses():
+            if a in self._polled:
+                self._drain_sensor(a, [])
         if any(self.inbox.rows.values()):
             out = self.stream.push(np.empty((4, 0, 6)), **self._sensor_batch())
             self._publish(out, final=False)
