@@ -18,7 +18,11 @@ only once every sensor stream in use has a message stamped at or after its sampl
 result does not depend on arrival order.  A stream whose first message is stamped more than
 ``SensorLimits.max_gap`` after the drive's first wrench sample (its first messages lost, e.g.
 published before this node's subscription matched: ``replay_node`` waits for it,
-``wait_for_sensor_subscribers``) is reported.
+``wait_for_sensor_subscribers``) is reported.  Issue 12: of the sensor streams only the one
+whose message releases the rows after a window (:data:`EVENT_STREAMS`: ins the odometry, imu
+the IMU, wheels none) wakes the node; the others are polled subscriptions (still this node's in
+the ROS graph), taken with each wrench window, with that stream's messages, on the sensor
+timers, and - when rows wait only for them - by a short one-shot poll (:data:`POLL_S`).
 
 A gap in any wheel's stream is reported with its sample indices and not bridged: the drive so
 far is flushed (not final) and integration starts again at the first sample after the gap (a new
@@ -300,11 +304,14 @@ class VehicleNode(PolledSubscriptions, Node):
         not yet in when it was handled), take them again after POLL_S (one-shot, re-armed with
         the next delay while they still wait): step 1 releases every sample as soon as its
         inputs are in, as when every stream woke the node."""
+        armed = self._poll_timer is not None and not self._poll_timer.is_canceled()
         if not self._waits_on_polled():
             self._poll_tries = 0
+            if armed:                   # (what it waited for came otherwise: no wake-up)
+                self._poll_timer.cancel()
             return
-        if self._poll_timer is not None and not self._poll_timer.is_canceled():
-            return                      # (armed)
+        if armed:
+            return
         i = min(self._poll_tries, len(POLL_S) - 1)
         self._poll_tries += 1
         timer = self._poll_timers[i]    # one per delay, made once (re-armed by reset)
