@@ -185,7 +185,8 @@ def test_polled_recorder_records_what_the_callback_path_records(ros_context, tmp
     assert set(a) == set(b) == set(BAG_TOPICS.values())
     for topic, bag_topic in BAG_TOPICS.items():
         assert a[bag_topic] == b[bag_topic], topic
-        expect = [i for i in range(N) if not (topic == "spindle/fl/state_window" and 200 <= i < 220)]
+        gap = range(200, 220) if topic == "spindle/fl/state_window" else ()
+        expect = [i for i in range(N) if i not in gap]
         stamps = [t for t, _ in a[bag_topic]]
         assert stamps == [T0_NS + i * 1_000_000 for i in expect], topic
     # the samples' values (a wrench message's 6 doubles end its CDR bytes)
