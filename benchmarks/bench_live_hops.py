@@ -9,6 +9,8 @@ per hop p50/p99/max [ms] over the windows:
 - vehicle -> inversion: a state window's publication -> the inversion's callback starts;
 - inversion cb: the state callback (the one that publishes the profile) duration;
 - replay -> inversion (wrench): the wrench's publication -> the inversion's wrench callback;
+  with poll_inputs (issue 12: no wrench callback) ``received``: -> its DDS reception, and
+  ``taken``: -> the inversion took it (at a state window);
 - chain: the replay's publication of wrench window k -> the first profile publication after
   the arrival of the state window that step 1 published for it (starts STEP1_LAG samples
   earlier), all wheels;
@@ -92,6 +94,12 @@ def analyse(procs: dict, sim: float) -> None:
                     hops["chain: replay pub -> profile pub"].append(prof[i] - pub_w[kw])
             if "wrench_window" in e[1] and k in pub_w:
                 hops["replay -> inversion (wrench)"].append(float(e[3]) - pub_w[k])
+        for e in ev:
+            if e[0] == "take" and "wrench_window" in e[1] and (w, int(e[2])) in pub_w:
+                t_pub = pub_w[(w, int(e[2]))]
+                if float(e[4]) > 0:
+                    hops["replay -> inversion (wrench received)"].append(float(e[4]) - t_pub)
+                hops["replay -> inversion (wrench taken)"].append(float(e[3]) - t_pub)
     print("| hop | p50/p99/max [ms] | n |\n|---|---|---|")
     for k, v in hops.items():
         print(f"| {k} | {q(v)} | {len(v)} |")

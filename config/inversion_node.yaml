@@ -12,3 +12,9 @@
     surrogate: ""            # tire-surrogate YAML (DESIGN.md "surrogate:" block, optional per-wheel
                              # overrides under "wheels:"); "" = the shipped config/surrogate.yaml.
     report_progress: true    # publish progress on replay/progress. Default true.
+    latency_sensors: ""      # live latency statistics only: comma-separated guidance sensor topics
+                             # slower than the wrench (e.g. chassis/odom,chassis/imu) whose arrival
+                             # the 'ready' latency also counts; "" = the wrench windows only.
+    poll_inputs: true        # take the wrench windows and latency_sensors messages when a state
+                             # window arrives (they wake nobody; arrivals = their DDS reception
+                             # stamps) instead of one callback each. Same profiles. Default true.

@@ -2,7 +2,10 @@
 process whose PYTHONPATH holds this directory and whose environment sets ROADCALC_PROBE_DIR.
 Appends to ROADCALC_PROBE_DIR/<pid>.txt, one line per event, CLOCK_MONOTONIC seconds (shared by
 the processes): ``pub topic first_sample t`` per window message published, ``sub topic
-first_sample t0 t1`` per subscription callback (taken .. returned), ``timer period t0 t1``,
+first_sample t0 t1`` per subscription callback (taken .. returned), ``take topic first_sample
+t rx`` per window message taken from a polled subscription (nodes.common.PolledSubscription.
+take_all, issue 12: taken at t, received by DDS at rx - its reception stamp on the monotonic
+clock, -1 if none), ``timer period t0 t1``,
 ``gc gen t0 t1`` per collection longer than 0.2 ms, ``cpu t user+system`` every 0.2 s at a
 window's arrival. No effect on what the nodes compute."""
 import os
@@ -91,6 +94,27 @@ if _DIR:
         full.append(sub.topic_name)
         return sub
     rclpy.node.Node.create_subscription = create_subscription
+
+    try:        # polled subscriptions (issue 12): no callback, their takes are logged instead
+        from roadcalc_ros.nodes import common as _common
+
+        _take_all = _common.PolledSubscription.take_all
+
+        def take_all(self, limit=100_000, *, info=False):
+            got = _take_all(self, limit, info=True)
+            name = self.sub.topic_name
+            if got and name.endswith("_window"):
+                t = _mono()
+                off = time.time_ns() - time.monotonic_ns()
+                for m, i in got:
+                    rx = (i or {}).get("received_timestamp") or 0
+                    r = (rx - off) * 1e-9 if rx > 0 else -1.0
+                    fs = _first(m[:64]) if isinstance(m, bytes) else getattr(m, "first_sample", -1)
+                    _w(f"take {name} {fs} {t:.6f} {r:.6f}")
+            return got if info else [m for m, _ in got]
+        _common.PolledSubscription.take_all = take_all
+    except Exception:
+        pass
 
     _ct = rclpy.node.Node.create_timer
 

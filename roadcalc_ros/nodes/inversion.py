@@ -28,6 +28,15 @@ later); ``steady_*`` = without the start-up (samples that arrived before the
 drive's first profile publication: e.g. the 0.5 s start-state fit of sensor guidance). Each
 node publishes every sample as soon as its inputs allow it (step 1: each wrench window;
 the inverter: each joined wrench + state window).
+
+Wake-ups (issue 12, ``poll_inputs``, default on): only a state window wakes the node (a
+callback); the wrench windows and the ``latency_sensors`` messages are polled subscriptions
+(:class:`~roadcalc_ros.nodes.common.PolledSubscriptions`: in the graph, served by no executor),
+taken when a state window arrives - the vehicle computes it from the wrench window, which is
+therefore queued already - with a short poll as the fallback while the wrench stream is behind
+(states replayed from a bag), and a slow one that keeps their queues short between drives.
+Their arrivals for the latencies above are their DDS reception stamps (rclpy's message info),
+mapped onto time.monotonic(), not the times they were taken: the figures keep their meaning.
 """
 from __future__ import annotations
 
@@ -49,11 +58,13 @@ from roadcalc_ros.nodes.common import (
     start_kernels,
     WINDOW_QOS,
     JoinedInputs,
+    PolledSubscriptions,
     ProgressReporter,
     WindowEncoder,
     describe,
     queued_taker,
     reject_changes,
+    timer_callback,
     window_msg,
 )
 
@@ -65,6 +76,56 @@ STEP1_LAG = Step1Stream.lag
 #: at most this many queued windows per input stream are taken in one callback (issue 12, burst:
 #: one inverter push and one profile window for all of them)
 DRAIN_WINDOWS = 32
+
+
+#: poll_inputs: while the wrench stream is behind the state stream after a state window (no
+#: wrench window queued for its samples: states replayed from a bag arrive together with the
+#: wrenches, in no guaranteed order across the topics), the wrench subscription is polled this
+#: often [s] ...
+WRENCH_POLL_S = 0.001
+#: ... for at most this long without a new wrench window [s]; then (and always) every
+#: IDLE_POLL_S: this poll also drains the latency_sensors' queues while no state window comes
+#: (between drives), so that their DDS histories stay short
+WRENCH_POLL_FOR_S = 1.0
+IDLE_POLL_S = 0.5
+#: a reception stamp further than this before its take is not believed (the system clock was
+#: stepped back meanwhile): the take's time counts [s]
+MAX_QUEUED_S = 60.0
+
+
+def _arrival_clock():
+    """``(offset, now)``: ``now`` = time.monotonic() [s], ``offset`` = time.time_ns() -
+    time.monotonic_ns() [ns, integer: no rounding of the 1.8e18 ns stamps], read together, to
+    map a message's DDS reception stamp onto the monotonic clock that the node's latencies
+    use (:func:`_arrival`)."""
+    a = time.monotonic_ns()
+    w = time.time_ns()
+    b = time.monotonic_ns()
+    return w - (a + b) // 2, b * 1e-9
+
+
+def _arrival(info, offset: float, now: float) -> float:
+    """The arrival [s, time.monotonic()] of a message taken at ``now`` with rclpy's message
+    ``info``: its ``received_timestamp`` (rmw_fastrtps: Fast DDS's SampleInfo
+    reception_timestamp, set when the receive thread stored the sample in the reader's history,
+    system clock [ns]) minus ``offset`` (:func:`_arrival_clock`, read at the take), i.e. when
+    DDS delivered it, not when the node took it (a message that waited in the queue keeps its
+    wait in the latency statistics). Error: the two clock readings of ``offset`` (< 1 us
+    apart: half of that) plus any change of time.time() - time.monotonic() between the
+    reception and the take. NTP's frequency slewing applies to both clocks alike, so only a
+    step of the system clock changes it (settimeofday, a leap second): a stamp after the take
+    or more than MAX_QUEUED_S before it is such a case, and the take's time counts. Without a
+    stamp (no info: a message an executor handed over, or an RMW that leaves it 0) the take's
+    time counts too."""
+    if info is None:
+        return now
+    rx = info.get("received_timestamp") or 0
+    if rx <= 0:
+        return now
+    t = (rx - offset) * 1e-9
+    if t > now or t < now - MAX_QUEUED_S:
+        return now
+    return t
 
 
 def _runs(ends: list, lo: int, hi: int) -> list:
@@ -107,7 +168,7 @@ def _p50_p99_max(a: np.ndarray) -> tuple[float, float, float]:
     return float(med), float(p99), float(s[-1])
 
 
-class InversionNode(Node):
+class InversionNode(PolledSubscriptions, Node):
     """Step 2 of one wheel as a node (see module docstring)."""
 
     def __init__(self, *, node_name: str | None = None, wheel: str | None = None, **kwargs):
@@ -124,8 +185,12 @@ class InversionNode(Node):
             "a profile sample then counts from the later of its wrench window and, on each, the "
             "first message stamped at or after its look-ahead sample (the guidance interpolates "
             "to it); empty = the wrench windows only"))
+        p("poll_inputs", True, describe(
+            "issue 12: take the wrench windows and the latency_sensors messages when a state "
+            "window arrives (their messages wake nobody; arrivals from their DDS reception "
+            "stamps) instead of a callback per message; same profiles either way"))
         self.add_on_set_parameters_callback(reject_changes(["wheel", "vehicle", "surrogate",
-                                                            "latency_sensors"]))
+                                                            "latency_sensors", "poll_inputs"]))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.wheel = g("wheel")
         if self.wheel not in WHEELS:
@@ -136,13 +201,18 @@ class InversionNode(Node):
         self.cfg = load_two_step_config(g("vehicle"), g("surrogate") or None)
         w = self.wheel
         self.topics = {"wrench": f"spindle/{w}/wrench_window", "state": f"spindle/{w}/state_window"}
+        # issue 12: polled inputs (see poll_inputs and _take_wrench); falls back to a callback
+        # per message where rclpy's internals do not allow taking (PolledSubscription.can_take)
+        self._poll = bool(g("poll_inputs"))
+        self._wrench_poll = None          # the polled wrench subscription, if polled
+        self._wq: deque = deque()         # wrench messages taken from it: (CDR bytes, arrival)
+        self._sensor_polls: list = []     # (polled subscription, arrivals) of latency_sensors
         # raw (issue 12): the CDR bytes, read by window_msg without a Python message
-        self.subs = subs = [self.create_subscription(WrenchWindow, self.topics["wrench"],
-                                         lambda m: self._on_window("wrench", m), WINDOW_QOS,
-                                         raw=True),
-                self.create_subscription(SpindleStateWindow, self.topics["state"],
-                                         lambda m: self._on_window("state", m), WINDOW_QOS,
-                                         raw=True)]
+        wsub, self._wrench_poll = self._subscribe(WrenchWindow, self.topics["wrench"], WINDOW_QOS,
+                                                  lambda m: self._on_window("wrench", m))
+        self.subs = subs = [wsub, self.create_subscription(
+            SpindleStateWindow, self.topics["state"], lambda m: self._on_window("state", m),
+            WINDOW_QOS, raw=True)]
         # issue 12: arrival of the guidance's slower sensor messages, for 'ready' (see
         # latency_sensors): topic -> ([stamp], [arrival]) of those a later sample may need
         self._sensor_arrivals: dict[str, tuple[list, list]] = {}
@@ -151,10 +221,22 @@ class InversionNode(Node):
             if topic not in LIVE_TOPICS:
                 raise ValueError(f"inversion_node: parameter 'latency_sensors': {topic!r} is not "
                                  f"one of {', '.join(LIVE_TOPICS)}")
-            self._sensor_arrivals[topic] = ([], [])
-            self.create_subscription(LIVE_TOPICS[topic][0], topic,
-                                     lambda m, a=self._sensor_arrivals[topic]: self._on_sensor(a, m),
-                                     SENSOR_QOS, raw=True)
+            self._sensor_arrivals[topic] = arrivals = ([], [])
+            _, polled = self._subscribe(LIVE_TOPICS[topic][0], topic, SENSOR_QOS,
+                                        lambda m, a=arrivals: self._on_sensor(a, m))
+            if polled is not None:
+                self._sensor_polls.append((polled, arrivals))
+        # issue 12, polled: the wrench stream behind the state stream (no wrench window queued
+        # for a state window's samples, e.g. states replayed from a bag): a short poll
+        # (_on_wrench_poll); and a slow one that drains the sensors' queues while no state
+        # window comes (between drives) and takes over a wrench poll that found nothing
+        self._wrench_timer = None
+        self._wrench_poll_since = 0.0
+        self._idle_timer = None
+        if self._wrench_poll is not None or self._sensor_polls:
+            self._wrench_timer = self.create_timer(WRENCH_POLL_S, timer_callback(self._on_wrench_poll))
+            self._wrench_timer.cancel()       # armed when needed (_arm_wrench_poll)
+            self._idle_timer = self.create_timer(IDLE_POLL_S, timer_callback(self._on_idle_poll))
         self.pub = self.create_publisher(RoadProfileWindow, f"road/{w}/profile_window", WINDOW_QOS)
         self._enc = WindowEncoder(RoadProfileWindow)   # CDR bytes published (issue 12)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -237,20 +319,40 @@ class InversionNode(Node):
         self.problems.append(text)
         fast_log(self).warning(text)
 
+    def _subscribe(self, cls, topic: str, qos, callback):
+        """``(subscription, polled)``: with poll_inputs a polled subscription (raw: CDR
+        bytes) and its rclpy subscription, else (or where rclpy's internals do not allow
+        taking) an ordinary one with ``callback`` per message and None."""
+        if self._poll:
+            polled = self.create_polled_subscription(cls, topic, qos, raw=True)
+            if polled.can_take:
+                return polled.sub, polled
+            self.destroy_subscription(polled.sub)     # (would be served, into a list)
+        return self.create_subscription(cls, topic, callback, qos, raw=True), None
+
     def _on_window(self, kind: str, msg) -> None:
         now = time.monotonic()
         msg = window_msg(msg, WrenchWindow if kind == "wrench" else SpindleStateWindow)
+        if self._sensor_polls:      # (the publication that this window may bring needs them)
+            self._drain_sensors()
         # issue 12 (burst): the windows queued behind it on both subscriptions are taken now
         # too, so that the inverter pushes once over all their common samples and one (longer)
         # profile window is published (the inverter's output does not depend on how the samples
         # are cut; windows are matched by first_sample); live (rate 1) nothing is queued and
-        # this changes nothing
+        # this changes nothing. poll_inputs: the wrench windows are taken here (and by the
+        # polls) only: the vehicle computes each state window from them, so those its samples
+        # need were published before it and are almost always queued
         taken = self._take_queued(stop=kind if msg.final else None)
         if taken is None:           # nothing queued (live): this window alone
             if self._receive(kind, msg, now) is not None:
                 self._process()
-            return
-        taken[kind].insert(0, (msg, now))
+        else:
+            taken[kind].insert(0, (msg, now))
+            self._receive_taken(taken)
+        if self._wrench_poll is not None:
+            self._arm_wrench_poll()
+
+    def _receive_taken(self, taken: dict) -> None:
         got = False
         # both streams in the order of their samples (each stream's own order kept), as window
         # by window: a gap in one stream ends the drive after the other stream's samples
@@ -261,11 +363,100 @@ class InversionNode(Node):
         if got:
             self._process()
 
+    def _take_wrench(self) -> None:
+        """poll_inputs: move the wrench messages queued on the polled subscription to
+        :attr:`_wq`, each with its arrival = its DDS reception (:func:`_arrival`): the 'own'
+        and 'ready' latencies count from there, not from the take (else a window that waited
+        for the state window would count as arrived when it was taken and the statistics would
+        improve by construction; test_inversion_polled)."""
+        pairs = self._wrench_poll.take_all(info=True)
+        if pairs:
+            off, now = _arrival_clock()
+            self._wq.extend((m, _arrival(i, off, now)) for m, i in pairs)
+
+    def _queued_wrench(self) -> list:
+        """poll_inputs: the wrench windows queued now, ``(message, arrival)`` in order, up to
+        and with the first final window (the next drive's wait in :attr:`_wq`, see
+        :meth:`_take_queued`). All of them, not DRAIN_WINDOWS: no callback of their own
+        comes for those left."""
+        self._take_wrench()
+        wq = self._wq
+        out = []
+        while wq:
+            m, t = wq.popleft()
+            msg = window_msg(m, WrenchWindow)      # bad bytes raise here as in the callback
+            out.append((msg, t))
+            if msg.final:
+                break
+        return out
+
+    def _drain_sensors(self) -> None:
+        """poll_inputs: the latency_sensors messages queued now, each noted (:meth:`_on_sensor`)
+        with its arrival = its DDS reception (:func:`_arrival`), not the time it was taken."""
+        for polled, arrivals in self._sensor_polls:
+            pairs = polled.take_all(info=True)
+            if pairs:
+                off, now = _arrival_clock()
+                for m, info in pairs:
+                    self._on_sensor(arrivals, m, _arrival(info, off, now))
+
+    def _wrench_behind(self) -> bool:
+        """State samples wait for wrench samples that have not come: the state stream has
+        samples beyond the joined ones, or waits after a gap, or holds the next drive's
+        windows while this drive's wrench has not ended (with the vehicle node the state
+        stream is always behind: step 1 lags)."""
+        inp = self.inputs
+        return bool(self.aligner._buf["state"] or inp.waiting["state"] or inp.held["state"])
+
+    def _arm_wrench_poll(self) -> None:
+        """poll_inputs, after a state window: the fallback when its wrench window was not
+        queued (states replayed from a bag: no order across topics) - poll the wrench
+        subscription every WRENCH_POLL_S while the wrench stream is behind."""
+        timer = self._wrench_timer
+        if self._wrench_behind():
+            if timer.is_canceled():
+                self._wrench_poll_since = time.monotonic()
+                timer.reset()
+        elif not timer.is_canceled():
+            timer.cancel()
+
+    def _poll_inputs(self) -> bool:
+        """Take and handle what is queued on every input (a timer's poll); True if a wrench
+        window came."""
+        if self._sensor_polls:
+            self._drain_sensors()
+        taken = self._take_queued()
+        if taken is None:
+            return False
+        self._receive_taken(taken)
+        return bool(taken["wrench"])
+
+    def _on_wrench_poll(self) -> None:
+        got = self._poll_inputs()
+        if not self._wrench_behind():
+            self._wrench_timer.cancel()
+        elif got:
+            self._wrench_poll_since = time.monotonic()
+        elif time.monotonic() - self._wrench_poll_since > WRENCH_POLL_FOR_S:
+            self._wrench_timer.cancel()           # the idle poll takes over
+
+    def _on_idle_poll(self) -> None:
+        """Every IDLE_POLL_S: the polled queues drained (sensors noted, wrench windows kept in
+        :attr:`_wq` with their arrivals), so that no DDS history grows while no state window
+        comes; the wrench stream behind: handled as by the short poll."""
+        if self._wrench_poll is not None and self._wrench_behind():
+            self._poll_inputs()
+            return
+        if self._sensor_polls:
+            self._drain_sensors()
+        if self._wrench_poll is not None:
+            self._take_wrench()
+
     @staticmethod
-    def _on_sensor(arrivals: tuple, msg) -> None:
+    def _on_sensor(arrivals: tuple, msg, arrival: float | None = None) -> None:
         """A guidance sensor message (CDR bytes): its header stamp (as SensorInbox reads it)
-        and its arrival, for the 'ready' latency (latency_sensors)."""
-        now = time.monotonic()
+        and its ``arrival`` (default now), for the 'ready' latency (latency_sensors)."""
+        now = time.monotonic() if arrival is None else arrival
         try:
             sec, nsec = struct.unpack_from("<iI", msg, 4)
         except (struct.error, TypeError):
@@ -305,6 +496,8 @@ class InversionNode(Node):
         callback then)."""
         out = []
         for kind, sub in zip(("wrench", "state"), self.subs):
+            if kind == "wrench" and self._wrench_poll is not None:
+                continue               # (polled: _queued_wrench)
             take = queued_taker(sub)
             if take is None:
                 return []
@@ -315,14 +508,20 @@ class InversionNode(Node):
 
     def _take_queued(self, limit: int = DRAIN_WINDOWS, stop=None) -> dict | None:
         """The window messages queued now on the wrench and state subscriptions, each with the
-        time it was taken (monotonic; its arrival for the latency statistics), at most ``limit``
-        per stream; a stream's final window ends its part (the next drive's windows wait for
-        the next callback; ``stop`` names a stream whose final window the callback got). None
-        when nothing was queued."""
+        time it was taken (monotonic; its arrival for the latency statistics; a polled wrench
+        window's: its DDS reception, :meth:`_take_wrench`), at most ``limit`` per stream (a
+        polled wrench: all); a stream's final window ends its part (the next drive's windows
+        wait for the next callback; ``stop`` names a stream whose final window the callback
+        got). None when nothing was queued."""
         takers = self._taker_list
         if takers is None:
             takers = self._taker_list = self._takers()
         out = None
+        if self._wrench_poll is not None and stop != "wrench":
+            got = self._queued_wrench()
+            if got:
+                out = {n: [] for n in self.topics}
+                out["wrench"] = got
         for kind, cls, take in takers:
             if kind == stop:
                 continue
