@@ -215,6 +215,9 @@ def test_states_before_their_wrenches_still_give_the_whole_drive(ros_context, mo
 
 
 M = 50
+#: the most a message's DDS reception may come after its publisher's call returned [s] (same
+#: process, localhost: ~0.1 ms; a bound for a loaded machine)
+DELIVERY = 0.05
 
 
 def test_arrivals_are_the_reception_times_not_the_takes(ros_context, ref_bag):
@@ -251,9 +254,11 @@ def test_arrivals_are_the_reception_times_not_the_takes(ros_context, ref_bag):
         t_end = time.monotonic()
         n = inv.samples_out
         assert n == M - inv.inverter.lag
+        # the publication P is after t_s0 and before t_end; a reception after the publisher's
+        # call started and at most DELIVERY after it returned
         own = np.concatenate([np.full(c, v) for v, c in inv.lat_own])
         assert own.size == n
-        assert np.all(own >= t_s0 - t_w1) and np.all(own <= t_end - t_w0), \
+        assert np.all(own >= t_s0 - t_w1 - DELIVERY) and np.all(own <= t_end - t_w0), \
             (own.min(), t_s0 - t_w1, t_end - t_w0)
         ready = np.concatenate([r if isinstance(r, np.ndarray) else np.full(r[1], r[0])
                                 for r in inv.lat_ready])
@@ -262,9 +267,12 @@ def test_arrivals_are_the_reception_times_not_the_takes(ros_context, ref_bag):
         j = np.arange(n)
         by_odom = (j + look > 40) & (j + look <= 50)     # waits for the 50 ms message
         assert np.count_nonzero(by_odom) == 10
-        assert np.all(ready[~by_odom] >= t_s0 - t_w1) and np.all(ready[~by_odom] <= t_end - t_w0)
-        assert np.all(ready[by_odom] >= t_s0 - t_o1) and np.all(ready[by_odom] <= t_end - t_o0)
-        assert np.all(ready[by_odom] < t_s0 - t_w1)       # (not its wrench's)
+        assert np.all(ready[~by_odom] >= t_s0 - t_w1 - DELIVERY)
+        assert np.all(ready[~by_odom] <= t_end - t_w0)
+        assert np.all(ready[by_odom] >= t_s0 - t_o1 - DELIVERY)
+        assert np.all(ready[by_odom] <= t_end - t_o0)
+        # the same publication: at least the 0.3 s between the wrench and that message shorter
+        assert np.all(own[by_odom] - ready[by_odom] >= t_o0 - t_w1 - DELIVERY)
     finally:
         rig.close()
 
