@@ -5,9 +5,9 @@ the processes): ``pub topic first_sample t`` per window message published, ``sub
 first_sample t0 t1`` per subscription callback (taken .. returned), ``take topic first_sample
 t rx`` per window message taken from a polled subscription (nodes.common.PolledSubscription.
 take_all, issue 12: taken at t, received by DDS at rx - its reception stamp on the monotonic
-clock, -1 if none), ``timer period t0 t1``,
-``gc gen t0 t1`` per collection longer than 0.2 ms, ``subscribe topic`` per window subscription
-made, ``cpu t user+system`` every 0.2 s at a window's arrival or a publication. No effect on what the nodes compute."""
+clock, -1 if none), ``timer period t0 t1``, ``gc gen t0 t1`` per collection longer than
+0.2 ms, ``subscribe topic`` per window subscription made, ``cpu t user+system`` every 0.2 s at a
+window's arrival or a publication. No effect on what the nodes compute."""
 import os
 
 _DIR = os.environ.get("ROADCALC_PROBE_DIR")
