@@ -231,12 +231,14 @@ def test_two_drives_queued_back_to_back_end_each_with_its_final_window(ros_conte
         rig.close()
 
 
+@pytest.mark.parametrize("poll_period", [0.0, 0.02])
 def test_recorder_takes_queued_windows_and_writes_the_same_bag(ros_context, synthetic_bag,
-                                                               tmp_path):
+                                                               tmp_path, poll_period):
     """recorder_node likewise (issue 12): the wrench windows of a whole drive queued before it
     spins (with a repeated and a NaN window in fl) are taken in far fewer callbacks than
-    windows; the problems reported and the bag equal those of window-by-window calls without
-    DDS, and the bag holds the drive bit for bit."""
+    windows (``poll_period`` 0: a callback per window, which drains what is queued behind it)
+    or in none (polled on its timer); the problems reported and the bag equal those of
+    window-by-window calls without DDS, and the bag holds the drive bit for bit."""
     from roadcalc_ros import WHEELS
     from roadcalc_ros.io.bags import read_drive
     from rclpy.parameter import Parameter
@@ -263,10 +265,11 @@ def test_recorder_takes_queued_windows_and_writes_the_same_bag(ros_context, synt
                 if w == "fl" and first == 3 * win:
                     yield w, m()                             # duplicate
 
-    def recorder(ns, out):
+    def recorder(ns, out, poll=0.0):
         return RecorderNode(context=ros_context, namespace=ns,
                             parameter_overrides=[Parameter("output", value=str(out)),
-                                                 Parameter("report_progress", value=False)])
+                                                 Parameter("report_progress", value=False),
+                                                 Parameter("poll_period", value=poll)])
 
     direct = recorder(uniq("drain_rec_direct"), tmp_path / "direct")
     try:
@@ -277,7 +280,7 @@ def test_recorder_takes_queued_windows_and_writes_the_same_bag(ros_context, synt
         direct.destroy_node()
 
     ns = uniq("drain_rec_dds")
-    rec = recorder(ns, tmp_path / "dds")
+    rec = recorder(ns, tmp_path / "dds", poll_period)
     src = Node("src", context=ros_context, namespace=ns)
     pubs = {w: src.create_publisher(WrenchWindow, f"spindle/{w}/wrench_window", WINDOW_QOS)
             for w in WHEELS}
@@ -304,7 +307,10 @@ def test_recorder_takes_queued_windows_and_writes_the_same_bag(ros_context, synt
         ex.shutdown()
         rec.destroy_node()
         src.destroy_node()
-    assert len(calls) < n_msgs / 4, (len(calls), n_msgs)
+    if poll_period > 0:
+        assert calls == [] and not set(rec.subs) & set(rec.subscriptions)   # no executor serves them
+    else:
+        assert 0 < len(calls) < n_msgs / 4, (len(calls), n_msgs)
     assert rec.problems == direct.problems and len(rec.problems) == 2, rec.problems
     assert "duplicate: window 150..199" in rec.problems[0]
     assert "(first_sample 250)" in rec.problems[1] and "not finite at sample 252" in rec.problems[1]
