@@ -163,6 +163,10 @@ class VehicleNode(PolledSubscriptions, Node):
         self.problems: list[str] = []
         self.failure: str | None = None
         self._failing: str | None = None     # a failure not yet made known (_fail)
+        # a drive whose step 1 diverged or could not start: its remaining windows are dropped
+        # until its final window (the next drive starts afresh); restarting step 1 mid-drive
+        # from a steady state would publish a made-up transient after the failure
+        self._abandoned = False
         self.inputs = JoinedInputs({w: f"spindle/{w}/wrench_window" for w in WHEELS},
                                    {w: w for w in WHEELS}, report=self._problem,
                                    on_gap=self._on_gap, what="step 1")
@@ -548,6 +552,8 @@ class VehicleNode(PolledSubscriptions, Node):
 
     def _process(self) -> None:
         while (item := self.aligner.pop()) is not None:
+            if self._abandoned:
+                continue
             first, data = item
             W = np.stack([data[w]["wrench"] for w in WHEELS])        # (4, m, 6)
             t_start = time.perf_counter()
@@ -573,9 +579,9 @@ class VehicleNode(PolledSubscriptions, Node):
                         self.stream = make_step1_stream(self.cfg, self.t_first, self.dt, W[:, 0],
                                                         self.reference)
                 except ValueError as exc:
-                    self._fail(f"step 1 cannot start at sample {first}: {exc}")
-                    self.aligner.reset()
-                    return
+                    self._fail(f"step 1 cannot start at sample {first}: {exc}; drive abandoned")
+                    self._abandoned = True
+                    continue
             if self.setup is not None:
                 out = self.stream.push(W, **self._sensor_batch())
             else:
@@ -588,11 +594,12 @@ class VehicleNode(PolledSubscriptions, Node):
                 self._fail(f"step 1 diverged in samples {lo}..{first + W.shape[1] - 1} "
                            f"(non-finite spindle motion); drive abandoned")
                 self.stream = None
-                self.aligner.reset()
-                return
+                self._abandoned = True
+                continue
             self.compute_time += time.perf_counter() - t_start
             self._publish(out, final=False)
         if self.aligner.final and self._final_wait is None:
+            self._abandoned = False             # its final window: the next drive starts afresh
             if self.setup is not None and self.stream is not None:
                 # the sensor messages up to the drive's end may still be on their way
                 self._final_wait = time.monotonic()
