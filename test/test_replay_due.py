@@ -246,7 +246,9 @@ def test_a_span_inside_the_drive_sends_the_sensor_messages_around_it_only(ros_co
     """A replay of 0.3 s from 2 s into the 10 s drive sends, per sensor stream, the last message
     stamped at or before the span's first sample (skip_before), every one inside the span and
     the first one after its last sample - nothing of the 7.7 s after it (the final window sent
-    the rest of the drive's ~7700 joint states, INS and IMU messages before)."""
+    the rest of the drive's ~7700 joint states, INS and IMU messages before). A message stamped
+    at the last sample does not count as after it (SensorPublisher._next_after: the guidance's
+    row there can be an ulp later): the 1 kHz joint states send the one after it too."""
     from roadcalc_ros.io.sensors import read_sensors
     drive = read_drive(ref_bag)
     records, _ = read_sensors(ref_bag)
@@ -259,9 +261,9 @@ def test_a_span_inside_the_drive_sends_the_sensor_messages_around_it_only(ros_co
     for topic, (_, attr) in LIVE_TOPICS.items():
         t = getattr(records, attr).t
         i_first = int(np.searchsorted(t, t0 - 1e-12, side="left")) - 1   # last one before t0
-        i_after = int(np.searchsorted(t, t1 - 1e-12, side="left"))       # first one at/after t1
+        i_after = int(np.searchsorted(t, t1 + 1e-12, side="right"))      # first one after t1
         want = t[max(i_first, 0):i_after + 1]
         stamps = np.array([_stamp_s(b) for _, b in got[topic]])
         assert stamps.size == want.size, (topic, stamps.size, want.size)
         np.testing.assert_allclose(stamps, want, rtol=0, atol=1e-9, err_msg=topic)
-        assert stamps[-1] >= t1 - 1e-9 and (stamps.size < 2 or stamps[-2] < t1 - 1e-9), topic
+        assert stamps[-1] > t1 + 1e-9 and (stamps.size < 2 or stamps[-2] < t1 + 1e-9), topic

@@ -189,14 +189,16 @@ def _live(ros_context, ref_bag, guide, n, *, all_events=False):
                 assert spin(lambda: "odom" in seen["sensor"][s0:] and (
                     vehicle._release_timer is None or vehicle._release_timer.is_canceled()), 20)
                 send_next("imu", t_end, float(d.t[hi]) + 0.01)
+            # and, as the paced replay sends it when due, the joint state after the window's
+            # last sample: a window whose last row's time lies a rounding beyond the joint
+            # state stamped there needs it (without it, ~10 % of the windows lagged a sample
+            # more, their last row coming with the next window)
+            send_next("joints", t_end, float(d.t[hi]) + 0.01)
             t_sent = time.perf_counter()
             if not vehicle.samples_out:       # before step 1's start: a short look only
                 spin(lambda: vehicle.samples_out > 0, 0.03)
             if vehicle.samples_out:
-                # (a window whose last row's time lies a rounding beyond its last stamp lags a
-                # sample more, whoever wakes the node: its last row comes with the next window)
-                spin(lambda: vehicle.samples_out >= hi - 3)
-                spin(lambda: vehicle.samples_out >= hi - 2, 0.05)
+                spin(lambda: vehicle.samples_out >= hi - 2)
                 out.append((hi, vehicle.samples_out, time.perf_counter() - t_sent))
     finally:
         ex.shutdown()
@@ -226,9 +228,8 @@ def test_a_live_feed_gets_every_sample_once_its_inputs_are_in(ros_context, ref_b
         # every window's motion up to its last sample (step 1's lag) before the next window,
         # what the node released when every stream woke it
         assert hi == hi_r and published == published_r, (hi, published, published_r)
-        assert published in (hi - 2, hi - 3) and delay < LIMIT_S, (hi, published, delay)
         lag[hi - published] += 1
-    assert lag[2] > 0.8 * len(steps), lag
+        assert published == hi - 2 and delay < LIMIT_S, (hi, published, delay, lag)
     for w in WHEELS:
         assert sorted(rows[w]) == sorted(ref[w]) and len(rows[w]) >= n - 1000
         for s in ref[w]:

@@ -4,8 +4,9 @@ With ``sensors`` (default) the drive's recorded sensors go out too, on ``chassis
 ``chassis/imu`` and ``spindle/joint_states`` at their own stamps: before each wrench window
 every sensor message up to the window's last sample (the rest with the final window), and
 paced (``rate`` > 0) between windows the first message after the last window's last sample of
-each slower stream (INS, IMU) once it is due: the guidance of that window's last samples
-interpolates to it.
+each stream once it is due: the guidance of that window's last samples interpolates to it (the
+100 Hz INS and 200 Hz IMU; and the 1 kHz joint states' message after the last sample, which the
+row there needs when its time lies a rounding beyond the joint state stamped at it).
 With ``wait_for_subscribers`` it also waits until every sensor topic has a subscriber
 (``wait_for_sensor_subscribers``): the sensor and wrench subscriptions of a vehicle node match
 independently, and a VOLATILE message published before its reader matched is never delivered.
@@ -412,11 +413,12 @@ class ReplayNode(Node):
                 self._publish(self.k)
                 self.k += 1
             if self.sensors is not None and 0 < self.k < n:
-                # issue 12: a sensor stream slower than the wrench (the 100 Hz INS, the 200 Hz
-                # IMU) has its next message after the last window's last sample: the guidance
-                # of that window's last samples needs it (it interpolates), so it goes out when
-                # due (its stamp), not with the next window (which cost a window of latency);
-                # the others (1 kHz joint states) stay batched with the windows
+                # issue 12: each sensor stream's next message after the last window's last
+                # sample (the 100 Hz INS, the 200 Hz IMU; the 1 kHz joint states' one after
+                # the last sample, SensorPublisher._next_after): the guidance of that window's
+                # last samples needs it (it interpolates), so it goes out when due (its
+                # stamp), not with the next window (which cost a window of latency); the rest
+                # of the joint states stay batched with the windows
                 t_last = float(self.drive.t[self.windows[self.k - 1][1] - 1])
                 ts = self.sensors.next_due(t_last)
                 if ts is not None and ts <= float(t_first) + elapsed + 1e-12:

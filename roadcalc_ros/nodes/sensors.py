@@ -159,11 +159,19 @@ class SensorPublisher:
         return n
 
     def _next_after(self, attr: str, t_last: float) -> int | None:
-        """Index of the stream's next message if it has sent nothing stamped at or after
-        ``t_last`` (the last window's last sample) and has one left, else None."""
+        """Index of the stream's next message if it has sent nothing stamped after ``t_last``
+        (the last window's last sample) and has one left, else None.
+
+        A message stamped at ``t_last`` (to 1e-12 s) does not count: the guidance row at the
+        window's last sample, ``t0 + k h`` in its own arithmetic, can be an ulp later than that
+        stamp, and then needs the stream's next message (without the rounding it would have
+        interpolated with weight 0 to the same value, bit for bit). Issue 12: at window 10 the
+        1 kHz joint states, batched with the windows, made that row - and the profile samples
+        that need it - wait for the next window in ~10 % of the windows (the live one-process
+        p99 of ~9.7 ms); sent when due, the message they need comes 1 ms after the window."""
         t = self.records_t[attr]
         i = self.sent[attr]
-        if i >= t.size or (i > 0 and t[i - 1] >= t_last - 1e-12):
+        if i >= t.size or (i > 0 and t[i - 1] > t_last + 1e-12):
             return None
         return i
 
@@ -182,10 +190,13 @@ class SensorPublisher:
 
     def publish_next_due(self, t_last: float, t_now: float) -> int:
         """Issue 12 (paced replay, between windows): of each stream that has sent nothing
-        stamped at or after ``t_last`` (the last window's last sample), its next message if
-        its stamp is <= ``t_now`` (due); returns the count."""
+        stamped after ``t_last`` (the last window's last sample; :meth:`_next_after`), its next
+        message if its stamp is <= ``t_now`` (due); returns the count."""
         n = 0
-        for attr, pub in self.pubs.items():
+        # (joint states, IMU, odometry: the stream that wakes the vehicle - odometry with INS
+        # guidance, the IMU with IMU guidance - after the ones it polls, so that their messages
+        # of the same due time are queued already when it wakes)
+        for attr, pub in reversed(self.pubs.items()):
             i = self._next_after(attr, t_last)
             if i is None or self.records_t[attr][i] > t_now + 1e-12:
                 continue
