@@ -17,6 +17,18 @@ os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="roadcalc_roslog_")
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
 # `ros2 run`-style lookup (ament index) of the package installed into this venv's prefix
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+# The reference path's float64 elementary functions as libm's (README "Speed", bit-identical):
+# on a CPU with AVX-512 numpy computes tan, exp, log, power, arctan2, ... with its own SIMD
+# routines, which differ from libm (what the compiled kernels and the math module call) in the
+# last bit of ~1-10 % of the values; the tests that hold the kernels to the reference bit for
+# bit would then compare two libms. Set before numpy is first imported (here and in every
+# process a test starts); NPY_DISABLE_CPU_FEATURES given by the caller is kept.
+NPY_LIBM_FEATURES = "X86_V4 AVX512_ICL AVX512_SPR"
+os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", NPY_LIBM_FEATURES)
+if "numpy" in sys.modules:          # (too late for this process: imported by a plugin)
+    import warnings
+    warnings.warn("numpy was imported before test/conftest.py: NPY_DISABLE_CPU_FEATURES does not "
+                  "apply to this process; the bit-for-bit kernel tests may fail on an AVX-512 CPU")
 
 
 @pytest.fixture

@@ -5,6 +5,8 @@ drive the compiled path must give the reference's numbers bit for bit; the issue
 1e-12 relative, we assert equality where the kernel is a line-for-line copy.
 """
 
+import os
+
 import numpy as np
 import pytest
 
@@ -35,6 +37,28 @@ def drive():
                          spindle_vel=res.spindle_vel, drive_torque=res.drive_torque,
                          target_speed=50.0 / 3.6)
     return dict(res=res, ref=ref, cfg=TwoStepConfig(vehicle=vp, surrogate=_surrogate()))
+
+
+def test_the_reference_paths_elementary_functions_are_libms():
+    """The precondition of the bit-for-bit tests below: numpy's float64 elementary functions,
+    which the reference path calls on arrays, give libm's values (the math module's, what the
+    compiled kernels call) - on a CPU with AVX-512 only without numpy's AVX-512 routines
+    (test/conftest.py sets NPY_DISABLE_CPU_FEATURES; README "Speed")."""
+    import math
+    rng = np.random.default_rng(7)
+    x = rng.uniform(-3.0, 3.0, 20000)
+    y = rng.uniform(-3.0, 3.0, 20000)
+    xp = np.abs(x) + 1e-3
+    cases = {"sin": (np.sin(x), map(math.sin, x)), "cos": (np.cos(x), map(math.cos, x)),
+             "tan": (np.tan(x), map(math.tan, x)), "exp": (np.exp(x), map(math.exp, x)),
+             "log": (np.log(xp), map(math.log, xp)), "arctan": (np.arctan(x), map(math.atan, x)),
+             "arcsin": (np.arcsin(x / 3), map(math.asin, x / 3)),
+             "arctan2": (np.arctan2(x, y), map(math.atan2, x, y)),
+             "power": (np.power(xp, 0.25), (math.pow(v, 0.25) for v in xp))}
+    differ = {k: int(np.count_nonzero(a != np.fromiter(b, float))) for k, (a, b) in cases.items()}
+    assert not any(differ.values()), (
+        f"numpy's float64 functions differ from libm in the last bit (values of 20000): {differ}; "
+        f"NPY_DISABLE_CPU_FEATURES={os.environ.get('NPY_DISABLE_CPU_FEATURES')!r}")
 
 
 def test_mode_switch_and_environment(monkeypatch):

@@ -2,12 +2,17 @@
 executor serves - a message on it wakes nobody - but that stays the node's (its DDS reader,
 seen in the ROS graph under the node) and gives every message, in order, to ``take_all``.
 
-Checked with each executor the suite can run (EventsExecutor, SingleThreadedExecutor, and
-rclpy's MultiThreadedExecutor): 300 messages published, the executor spun while they arrive,
-the polled subscription's callback is never called and ``take_all`` returns all 300 in the
-order sent (and then nothing); an ordinary subscription of the same node on the same topic
-gets all 300 through its callback; the graph lists the topic among the node's subscriptions;
-after the node is destroyed ``take_all`` gives nothing instead of failing."""
+Checked with each executor the suite can run (EventsExecutor, SingleThreadedExecutor) and with
+rclpy's MultiThreadedExecutor: 300 messages published, the executor spun while they arrive; an
+ordinary subscription of the same node on the same topic gets all 300 through its callback;
+``take_all`` returns all 300 in the order sent (and then nothing); the graph lists the topic
+among the node's subscriptions; after the node is destroyed ``take_all`` gives nothing instead
+of failing. With the Events and SingleThreaded executors the polled subscription's callback is
+never called. The MultiThreadedExecutor serves it (the fallback: its callback keeps the
+messages for take_all): with a subscription hidden from it, the ordinary one stopped after
+60-170 of the 300 (rclpy 9.1.2 on an AMD EPYC; reproducible, also with a plain rclpy node
+whose ``subscriptions`` leaves one out), and the node is added to it after the polled
+subscription was made or before."""
 from __future__ import annotations
 
 import time
@@ -64,7 +69,13 @@ def test_a_polled_subscription_wakes_no_executor_and_loses_nothing(ros_context, 
     while len(ordinary) < N and time.monotonic() < t_end:
         ex.spin_once(timeout_sec=0.01)
     assert ordinary == list(range(N))
-    assert polled._pending == []          # no executor called the polled callback
+    if executor == "multi":       # the fallback: served, its callback kept every message
+        assert not polled.can_take and polled.sub in list(node.subscriptions)
+        while len(polled._pending) < N and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.01)
+    else:
+        assert polled.can_take and polled.sub not in list(node.subscriptions)
+        assert polled._pending == []          # no executor called the polled callback
     got = polled.take_all()
     values = [m.data for m in got] if not raw else \
         [int.from_bytes(b[4:12], "little") for b in got]      # CDR: 4-byte header, uint64
@@ -77,7 +88,9 @@ def test_a_polled_subscription_wakes_no_executor_and_loses_nothing(ros_context, 
     while not pairs and time.monotonic() < t_end:
         ex.spin_once(timeout_sec=0.01)
         pairs = polled.take_all(info=True)
-    assert len(pairs) == 1 and pairs[0][1]["received_timestamp"] > 0
+    assert len(pairs) == 1 and pairs[0][0] is not None
+    if executor != "multi":       # (a message the executor handed over has no info)
+        assert pairs[0][1]["received_timestamp"] > 0
     ex.shutdown()
     node.destroy_node()
     assert polled.take_all() == []
@@ -120,3 +133,32 @@ def test_without_rclpy_internals_the_callback_keeps_the_messages(ros_context):
         got += [m.data for m in polled.take_all()]
     assert got == list(range(20))
     ex.shutdown()
+
+
+def test_a_polled_subscription_made_in_a_multithreaded_executor_is_served(ros_context):
+    """A node already in a MultiThreadedExecutor makes its polled subscriptions in the fallback
+    mode (see the module): served by the executor, every message kept in order for take_all."""
+    ns = uniq("polled_mt")
+    node = _Polling("polling", context=ros_context, namespace=ns)
+    ex = MultiThreadedExecutor(num_threads=2, context=ros_context)
+    ex.add_node(node)
+    polled = node.create_polled_subscription(UInt64, "numbers", WINDOW_QOS)
+    assert not polled.can_take and polled.sub in list(node.subscriptions)
+    ordinary = []
+    node.create_subscription(UInt64, "numbers", lambda m: ordinary.append(m.data), WINDOW_QOS)
+    pub_node = Node("pub", context=ros_context, namespace=ns)
+    pub = pub_node.create_publisher(UInt64, "numbers", WINDOW_QOS)
+    ex.add_node(pub_node)
+    t_end = time.monotonic() + 20.0
+    while pub.get_subscription_count() < 2 and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.01)
+    for k in range(N):
+        pub.publish(UInt64(data=k))
+    got = []
+    while (len(got) < N or len(ordinary) < N) and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.01)
+        got += [m.data for m in polled.take_all()]
+    assert ordinary == list(range(N)) and got == list(range(N))
+    ex.shutdown()
+    node.destroy_node()
+    pub_node.destroy_node()

@@ -285,10 +285,17 @@ class PolledSubscriptions:
     each wake-up of a process costs ~40-50 us of CPU beyond the message itself, and the
     processes that wake at a window's arrival compete for 2 cores).
 
-    rclpy's executors (Events, SingleThreaded, MultiThreaded) learn a node's subscriptions
-    from ``Node.subscriptions``; this property leaves the polled ones out. Where rclpy's
-    internals are not as expected the polled subscriptions are ordinary ones whose callback
-    keeps the message for the next ``take_all`` (nothing is lost, only the wake-ups stay)."""
+    rclpy's executors learn a node's subscriptions from ``Node.subscriptions``; this property
+    leaves the polled ones out while the node is in an executor that is known to serve the rest
+    unchanged: rclpy's EventsExecutor and SingleThreadedExecutor (the suite's). Otherwise - a
+    MultiThreadedExecutor, any other executor class, or rclpy's internals not as expected - the
+    polled subscriptions are ordinary ones whose callback keeps each message for the next
+    ``take_all`` (nothing is lost, in order; only the wake-ups stay). Why not the
+    MultiThreadedExecutor: with a subscription hidden from it, another subscription of the same
+    node on the same topic stopped being served after 60-170 of 300 queued messages (rclpy
+    9.1.2, Fast DDS, AMD EPYC; the messages stayed queued, its wait set no longer reported
+    them), reproducibly, while a hidden one of another node did not; the EventsExecutor and
+    SingleThreadedExecutor are not affected (test_polled_subscription)."""
 
     @property
     def subscriptions(self):
@@ -301,6 +308,26 @@ class PolledSubscriptions:
             if s not in polled:
                 yield s
 
+    @property
+    def executor(self):
+        return _NodeClass().executor.fget(self)
+
+    @executor.setter
+    def executor(self, new_executor) -> None:
+        # (rclpy's Executor.add_node sets it, before the executor waits on the node)
+        if new_executor is not None and not _hides_polled(new_executor):
+            self._serve_polled()
+        _NodeClass().executor.fset(self, new_executor)
+
+    def _serve_polled(self) -> None:
+        """The fallback (see the class): every polled subscription handed to the executors,
+        its callback keeping the messages for take_all, which then takes nothing directly."""
+        for polled in getattr(self, "_polled_list", ()):
+            polled._handle = None
+        ids = getattr(self, "_polled_subscription_ids", None)
+        if ids:
+            ids.clear()
+
     def create_polled_subscription(self, msg_type, topic: str, qos, *, raw: bool = False,
                                    **kwargs) -> "PolledSubscription":
         """A subscription that no executor serves (see the class); its messages (CDR bytes
@@ -311,11 +338,34 @@ class PolledSubscriptions:
             pending.append(msg)
         sub = self.create_subscription(msg_type, topic, keep, qos, raw=raw, **kwargs)
         polled = PolledSubscription(sub, pending)
+        ex = self.executor
+        if ex is not None and not _hides_polled(ex):
+            polled._handle = None    # (in an executor that must serve it: the fallback)
         if polled.can_take:     # else the executor serves it: keep() collects for take_all
             if not hasattr(self, "_polled_subscription_ids"):
                 self._polled_subscription_ids = set()
             self._polled_subscription_ids.add(sub)
+        if not hasattr(self, "_polled_list"):
+            self._polled_list = []
+        self._polled_list.append(polled)
         return polled
+
+
+def _NodeClass():
+    from rclpy.node import Node
+    return Node
+
+
+def _hides_polled(executor) -> bool:
+    """May :class:`PolledSubscriptions` leave its polled subscriptions out of ``executor``'s
+    view? Only for the executors known to serve the rest unchanged (see there)."""
+    from rclpy.executors import SingleThreadedExecutor
+    try:        # (rclpy.experimental.EventsExecutor is a factory of this class)
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+        events = (rclpy_implementation.EventsExecutor,)
+    except (ImportError, AttributeError):        # (an rclpy without it)
+        events = ()
+    return isinstance(executor, (SingleThreadedExecutor, *events))
 
 
 class PolledSubscription:
