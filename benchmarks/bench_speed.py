@@ -109,7 +109,13 @@ def bench_core(span):
         ab = lambda: simulate_coupled(m, sur, t, iv.u, r.x0, iv.q_b[:, 0], iv.v_b[:, 0])  # noqa: E731
         tb, a = timed(ab, "numpy")
         ta, b = timed(ab, "compiled", 3)
-        assert np.array_equal(a.wrench, b.wrench)          # bit-identical (test_kernels)
+        # bit-identical where numpy's float64 elementary functions are libm's (test_kernels;
+        # on an AVX-512 CPU numpy's own SIMD routines differ in the last bit: README "Speed"),
+        # always within the 1e-12 relative
+        rel = float(np.max(np.abs(a.wrench - b.wrench)) / np.max(np.abs(a.wrench)))
+        assert rel <= 1e-12, f"system AB {label}: compiled vs numpy {rel:.3g} relative"
+        print(f"  (system AB, {label}: compiled vs numpy path "
+              f"{'bit-identical' if rel == 0 else f'{rel:.2g} relative'})")
         row(f"system AB, {label} surrogate, RTF", tb / span, ta / span, "(study ≤ 8 s)")
 
     def inv():
