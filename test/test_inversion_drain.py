@@ -54,15 +54,22 @@ def offline_profile(cfg, data):
 
 
 class Rig:
-    """An inversion node (fl) and a source node that publishes its input windows and collects
-    its profile windows, in one executor."""
+    """An inversion node (fl; ``parameters``: its parameter overrides) and a source node that
+    publishes its input windows (and with ``odometry`` chassis/odom messages) and collects its
+    profile windows, in one executor."""
 
-    def __init__(self, ctx, name):
+    def __init__(self, ctx, name, parameters=(), odometry=False):
         ns = uniq(name)
-        self.inv = InversionNode(context=ctx, namespace=ns, wheel="fl")
+        self.inv = InversionNode(context=ctx, namespace=ns, wheel="fl",
+                                 parameter_overrides=list(parameters))
         self.src = Node("src", context=ctx, namespace=ns)
         self.pw = self.src.create_publisher(WrenchWindow, "spindle/fl/wrench_window", WINDOW_QOS)
         self.ps = self.src.create_publisher(SpindleStateWindow, "spindle/fl/state_window", WINDOW_QOS)
+        self.po = None
+        if odometry:
+            from nav_msgs.msg import Odometry
+            from roadcalc_ros.nodes.sensors import SENSOR_QOS
+            self.po = self.src.create_publisher(Odometry, "chassis/odom", SENSOR_QOS)
         self.got: list = []
         self.src.create_subscription(RoadProfileWindow, "road/fl/profile_window", self.got.append,
                                      WINDOW_QOS)
@@ -70,7 +77,8 @@ class Rig:
         self.ex.add_node(self.inv)
         self.ex.add_node(self.src)
         assert self.spin(lambda: self.pw.get_subscription_count() and self.ps.get_subscription_count()
-                         and self.src.count_publishers("road/fl/profile_window"), 20)
+                         and self.src.count_publishers("road/fl/profile_window")
+                         and (self.po is None or self.po.get_subscription_count()), 20)
 
     def spin(self, cond, timeout=30.0):
         t_end = time.monotonic() + timeout

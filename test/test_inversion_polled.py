@@ -16,33 +16,30 @@ import time
 
 import numpy as np
 import pytest
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from conftest import uniq
 from roadcalc_ros.io.bags import read_drive
 from roadcalc_ros.io.inputs import load_two_step_config
-from roadcalc_ros.msg import RoadProfileWindow, SpindleStateWindow, WrenchWindow
-from roadcalc_ros.nodes.common import WINDOW_QOS, fill_window_msg
-from roadcalc_ros.nodes.inversion import STEP1_LAG, InversionNode
+from roadcalc_ros.msg import SpindleStateWindow, WrenchWindow
+from roadcalc_ros.nodes.common import fill_window_msg
+from roadcalc_ros.nodes.inversion import STEP1_LAG
 from test_inversion_drain import H, N, WIN, drive, joined, offline_profile, profiles
+from test_inversion_drain import Rig as DrainRig
 
 pytestmark = pytest.mark.dds
 
 SENSORS = "chassis/odom,chassis/imu"
 
 
-class Rig:
-    """An inversion node (fl; ``poll``: its poll_inputs) and a source node that publishes its
-    input windows (and odometry) and collects its profile windows, in one executor; counts the
-    node's window callbacks per kind."""
+class Rig(DrainRig):
+    """test_inversion_drain's rig with the node's ``poll_inputs`` = ``poll`` and
+    ``latency_sensors`` = ``sensors`` (and then an odometry publisher); counts the node's window
+    callbacks per kind."""
 
     def __init__(self, ctx, name, poll: bool, sensors: str = ""):
-        ns = uniq(name)
-        self.inv = InversionNode(context=ctx, namespace=ns, wheel="fl", parameter_overrides=[
+        super().__init__(ctx, name, parameters=[
             Parameter("poll_inputs", value=poll), Parameter("latency_sensors", value=sensors),
-            Parameter("report_progress", value=False)])
+            Parameter("report_progress", value=False)], odometry=bool(sensors))
         self.calls = {"wrench": 0, "state": 0}
         on_window = self.inv._on_window
 
@@ -50,29 +47,6 @@ class Rig:
             self.calls[kind] += 1
             return on_window(kind, msg)
         self.inv._on_window = counted        # (the subscriptions' callbacks look it up)
-        self.src = Node("src", context=ctx, namespace=ns)
-        self.pw = self.src.create_publisher(WrenchWindow, "spindle/fl/wrench_window", WINDOW_QOS)
-        self.ps = self.src.create_publisher(SpindleStateWindow, "spindle/fl/state_window",
-                                            WINDOW_QOS)
-        from nav_msgs.msg import Odometry
-        from roadcalc_ros.nodes.sensors import SENSOR_QOS
-        self.Odometry = Odometry
-        self.po = self.src.create_publisher(Odometry, "chassis/odom", SENSOR_QOS)
-        self.got: list = []
-        self.src.create_subscription(RoadProfileWindow, "road/fl/profile_window", self.got.append,
-                                     WINDOW_QOS)
-        self.ex = SingleThreadedExecutor(context=ctx)
-        self.ex.add_node(self.inv)
-        self.ex.add_node(self.src)
-        assert self.spin(lambda: self.pw.get_subscription_count() and self.ps.get_subscription_count()
-                         and self.src.count_publishers("road/fl/profile_window")
-                         and (not sensors or self.po.get_subscription_count()), 20)
-
-    def spin(self, cond, timeout=30.0):
-        t_end = time.monotonic() + timeout
-        while not cond() and time.monotonic() < t_end:
-            self.ex.spin_once(timeout_sec=0.02)
-        return cond()
 
     def wrench(self, data, a, b, n):
         t, wr = data[0], data[4]
@@ -87,15 +61,11 @@ class Rig:
                                         position=q[a:b], velocity=v[a:b], acceleration=acc[a:b]))
 
     def odom(self, stamp: float):
-        m = self.Odometry()
+        from nav_msgs.msg import Odometry
+        m = Odometry()
         m.header.stamp.sec = int(np.floor(stamp))
         m.header.stamp.nanosec = int(round((stamp - np.floor(stamp)) * 1e9))
         self.po.publish(m)
-
-    def close(self):
-        self.ex.shutdown()
-        self.inv.destroy_node()
-        self.src.destroy_node()
 
 
 @pytest.mark.parametrize("poll", [True, False])
