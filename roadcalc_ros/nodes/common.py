@@ -21,6 +21,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.exceptions import InvalidHandle
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from roadcalc_ros import WHEELS as _WHEELS_T
@@ -310,14 +311,14 @@ class PolledSubscriptions:
 
     @property
     def executor(self):
-        return _NodeClass().executor.fget(self)
+        return Node.executor.fget(self)
 
     @executor.setter
     def executor(self, new_executor) -> None:
         # (rclpy's Executor.add_node sets it, before the executor waits on the node)
         if new_executor is not None and not _hides_polled(new_executor):
             self._serve_polled()
-        _NodeClass().executor.fset(self, new_executor)
+        Node.executor.fset(self, new_executor)
 
     def _serve_polled(self) -> None:
         """The fallback (see the class): every polled subscription handed to the executors,
@@ -349,11 +350,6 @@ class PolledSubscriptions:
             self._polled_list = []
         self._polled_list.append(polled)
         return polled
-
-
-def _NodeClass():
-    from rclpy.node import Node
-    return Node
 
 
 def _hides_polled(executor) -> bool:
