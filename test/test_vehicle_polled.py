@@ -5,7 +5,8 @@ node's subscriptions in the ROS graph but wake nobody, and are taken where they 
 
 Live feed through DDS (one executor, a replay-like publisher node): the windows of M samples
 with the sensor messages up to their last sample before them, then - as a paced replay sends
-them when due - the next INS and IMU messages. To make the case that only the poll covers
+them when due - the next INS and IMU messages and the joint state after the window's last
+sample. To make the case that only the poll covers
 deterministic, one stream's messages are held until the node has handled what came before:
 ins - the IMU's next message only after the INS' (its callback and the push of what it released
 have run, the IMU's was not in yet); wheels - the joint states of a window's last samples only after the node has handled the
@@ -17,7 +18,6 @@ release delays (last input sent -> state published) of both are printed, and hel
 generous bound (a broken release would wait for the next window, which never comes)."""
 from __future__ import annotations
 
-import collections
 import time
 
 import numpy as np
@@ -223,13 +223,11 @@ def test_a_live_feed_gets_every_sample_once_its_inputs_are_in(ros_context, ref_b
     assert not problems and not problems_ref, (problems, problems_ref)
     assert polled_calls == 0 and calls_ref > n // M         # the polled streams woke nobody
     assert len(steps) >= 20 and len(steps) == len(steps_ref)
-    lag = collections.Counter()
     for (hi, published, delay), (hi_r, published_r, _) in zip(steps, steps_ref):
         # every window's motion up to its last sample (step 1's lag) before the next window,
         # what the node released when every stream woke it
         assert hi == hi_r and published == published_r, (hi, published, published_r)
-        lag[hi - published] += 1
-        assert published == hi - 2 and delay < LIMIT_S, (hi, published, delay, lag)
+        assert published == hi - 2 and delay < LIMIT_S, (hi, published, delay)
     for w in WHEELS:
         assert sorted(rows[w]) == sorted(ref[w]) and len(rows[w]) >= n - 1000
         for s in ref[w]:
